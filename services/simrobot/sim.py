@@ -1,0 +1,366 @@
+"""simrobot's core: a SAPIEN 3 scene with PhysX physics and rendering of the PR2, a table and
+the objects of a scene file. No I/O beyond loading the robot model; numpy in, numpy out.
+
+The world frame is the robot's ``base_footprint`` (the robot base is fixed at the origin).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import tempfile
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import sapien
+
+from shared.robot import pr2
+from shared.scene import mesh_path, validate_scene
+
+log = logging.getLogger("simrobot.sim")
+
+ROBOT_COLLISION_GROUP_BIT = 1  # a bit shared by every robot shape in collision group 2: no self collision
+
+
+@dataclass
+class CameraConfig:
+    width: int = 960
+    height: int = 540
+    # Kinect v2 colour camera: about 84.1 x 53.8 degrees; fx = fy ~ 530 at 960 x 540.
+    focal: float = 530.0
+    near: float = 0.05
+    far: float = 10.0
+    min_depth: float = 0.5   # the Kinect v2 measures 0.5 .. 4.5 m; outside is invalid (0)
+    max_depth: float = 4.5
+
+    def scaled_focal(self) -> float:
+        return self.focal * self.width / 960.0
+
+
+@dataclass
+class ExecutionConfig:
+    timestep: float = 1.0 / 240.0
+    stiffness: float = 2000.0
+    damping: float = 200.0
+    tracking_tolerance: float = 0.35   # rad: farther than this from the target for too long fails
+    tracking_patience: float = 0.6     # s
+    settle_time: float = 0.3           # s holding the last point of each part
+    velocity_margin: float = 1.05      # allowed factor over the PR2 velocity limits
+
+
+@dataclass
+class Frame:
+    rgb: np.ndarray          # (H, W, 3) uint8
+    depth: np.ndarray        # (H, W) float32, metres along the optical axis, 0 = invalid
+    labels: np.ndarray       # (H, W) int32, object index + 1, 0 = not an object (ground truth)
+    K: np.ndarray            # (3, 3), integer pixel coordinates at pixel centres
+    T_base_camera: np.ndarray  # (4, 4) optical frame -> base_footprint
+    joint_names: list[str]
+    joint_positions: np.ndarray
+    stamp: float
+
+
+@dataclass
+class ExecutionResult:
+    ok: bool
+    failed_part: str | None = None
+    error: str | None = None
+    max_tracking_error: float = 0.0
+
+
+@dataclass
+class _Object:
+    spec: dict[str, Any]
+    entity: sapien.Entity
+
+
+class Simulation:
+    def __init__(self, camera: CameraConfig | None = None, execution: ExecutionConfig | None = None,
+                 with_robot: bool = True, render: bool = True):
+        self.camera_config = camera or CameraConfig()
+        self.exec_config = execution or ExecutionConfig()
+        self.scene = sapien.Scene()
+        self.scene.set_timestep(self.exec_config.timestep)
+        self.scene.add_ground(0.0)
+        self.time = 0.0
+        self.scene_doc: dict[str, Any] | None = None
+        self._objects: list[_Object] = []
+        self._table: list[sapien.Entity] = []
+        self.robot = self._load_robot() if with_robot else None
+        self.camera = self._mount_camera() if (render and with_robot) else None
+        if render:
+            self.scene.set_ambient_light([0.45, 0.45, 0.45])
+            self.scene.add_directional_light([0.3, 0.2, -1.0], [0.75, 0.75, 0.72], shadow=True)
+            self.scene.add_point_light([0.6, 0.0, 2.2], [0.6, 0.6, 0.6])
+
+    # ------------------------------------------------------------------ robot
+
+    def _load_robot(self) -> Any:
+        loader = self.scene.create_urdf_loader()
+        loader.fix_root_link = True
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "pr2.urdf"
+            path.write_text(pr2.urdf())
+            robot = loader.load(str(path))
+        robot.set_name("pr2")
+        for link in robot.links:
+            for shape in link.collision_shapes:
+                groups = shape.get_collision_groups()
+                groups[2] |= ROBOT_COLLISION_GROUP_BIT
+                shape.set_collision_groups(groups)
+        self.joints = {j.name: j for j in robot.active_joints}
+        self.joint_names = [j.name for j in robot.active_joints]
+        self.links = {link.name: link for link in robot.links}
+        for joint in robot.active_joints:
+            limit = pr2.JOINT_LIMITS[joint.name]
+            stiffness = self.exec_config.stiffness * (20 if joint.name == "torso_lift_joint" else 1)
+            joint.set_drive_properties(stiffness=stiffness, damping=self.exec_config.damping * (20 if joint.name == "torso_lift_joint" else 1),
+                                       force_limit=max(limit.effort, 30.0))
+        q0 = pr2.default_joint_positions()
+        qpos = np.array([q0[name] for name in self.joint_names])
+        robot.set_qpos(qpos)
+        for name, value in q0.items():
+            self.joints[name].set_drive_target(value)
+        return robot
+
+    def _mount_camera(self) -> Any:
+        c = self.camera_config
+        link = self.links[pr2.CAMERA_LINK]
+        fovy = 2 * math.atan(c.height / 2 / c.scaled_focal())
+        cam = self.scene.add_mounted_camera("head_camera", link.entity, sapien.Pose(), c.width, c.height,
+                                            fovy, c.near, c.far)
+        cam.set_focal_lengths(c.scaled_focal(), c.scaled_focal())
+        cam.set_principal_point(c.width / 2, c.height / 2)
+        return cam
+
+    def qpos(self) -> np.ndarray:
+        return np.asarray(self.robot.get_qpos(), dtype=np.float64)
+
+    def arm_indices(self, arm: str) -> list[int]:
+        return [self.joint_names.index(n) for n in pr2.arm_joints(arm)]
+
+    def link_pose(self, name: str) -> np.ndarray:
+        return self.links[name].entity_pose.to_transformation_matrix()
+
+    # ------------------------------------------------------------------ scene
+
+    def load(self, scene: dict[str, Any]) -> None:
+        """Replace table and objects with those of a scene document; robot arms go home."""
+        validate_scene(scene)
+        for obj in self._objects:
+            self.scene.remove_entity(obj.entity)
+        for entity in self._table:
+            self.scene.remove_entity(entity)
+        self._objects, self._table = [], []
+        self.scene_doc = scene
+        self._build_table(scene["table"])
+        for spec in scene["objects"]:
+            self._objects.append(_Object(spec, self._build_object(spec)))
+        if self.robot is not None:
+            q0 = pr2.default_joint_positions()
+            self.robot.set_qpos(np.array([q0[n] for n in self.joint_names]))
+            self.robot.set_qvel(np.zeros(len(self.joint_names)))
+            for name, value in q0.items():
+                self.joints[name].set_drive_target(value)
+
+    def _material(self, friction: float) -> Any:
+        return sapien.physx.PhysxMaterial(static_friction=friction, dynamic_friction=friction, restitution=0.0)
+
+    def _build_table(self, table: dict[str, Any]) -> None:
+        sx, sy = table["size"]
+        height, thick = table["height"], table.get("thickness", 0.04)
+        color = [*table.get("color", [0.55, 0.42, 0.3]), 1.0]
+        base = sapien.Pose(table["pose"]["position"], table["pose"]["quaternion"])
+        builder = self.scene.create_actor_builder()
+        top = sapien.Pose([0, 0, height - thick / 2])
+        builder.add_box_collision(top, [sx / 2, sy / 2, thick / 2], material=self._material(table.get("friction", 0.5)))
+        builder.add_box_visual(top, [sx / 2, sy / 2, thick / 2], material=color)
+        for lx in (-1, 1):
+            for ly in (-1, 1):
+                leg = sapien.Pose([lx * (sx / 2 - 0.04), ly * (sy / 2 - 0.04), (height - thick) / 2])
+                builder.add_box_collision(leg, [0.025, 0.025, (height - thick) / 2])
+                builder.add_box_visual(leg, [0.025, 0.025, (height - thick) / 2], material=[0.3, 0.3, 0.3, 1])
+        builder.set_physx_body_type("static")
+        entity = builder.build(name="table")
+        entity.set_pose(base)
+        self._table.append(entity)
+
+    def _build_object(self, spec: dict[str, Any]) -> sapien.Entity:
+        builder = self.scene.create_actor_builder()
+        material = self._material(spec.get("friction", 0.5))
+        color = [*spec.get("color", [0.5, 0.5, 0.5]), 1.0]
+        if spec["shape"] == "box":
+            half = [s / 2 for s in spec["size"]]
+            builder.add_box_collision(half_size=half, material=material)
+            builder.add_box_visual(half_size=half, material=color)
+        elif spec["shape"] == "cylinder":
+            # SAPIEN cylinders lie along x; scene cylinders stand along z
+            along_z = sapien.Pose(q=[math.cos(math.pi / 4), 0, math.sin(math.pi / 4), 0])
+            builder.add_cylinder_collision(along_z, spec["radius"], spec["height"] / 2, material=material)
+            builder.add_cylinder_visual(along_z, spec["radius"], spec["height"] / 2, material=color)
+        else:
+            path, scale = str(mesh_path(spec)), spec.get("scale", [1.0, 1.0, 1.0])
+            builder.add_convex_collision_from_file(path, scale=scale, material=material)
+            builder.add_visual_from_file(path, scale=scale, material=sapien.render.RenderMaterial(base_color=color))
+        entity = builder.build(name=spec["name"])
+        # PhysX computed mass and inertia from the default density; scale both to the given mass
+        body = entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+        ratio = spec["mass"] / body.get_mass()
+        body.set_mass(spec["mass"])
+        body.set_inertia(np.asarray(body.get_inertia()) * ratio)
+        entity.set_pose(sapien.Pose(spec["pose"]["position"], spec["pose"]["quaternion"]))
+        return entity
+
+    # ------------------------------------------------------------------ physics
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            if self.robot is not None:
+                self.robot.set_qf(self.robot.compute_passive_force(gravity=True, coriolis_and_centrifugal=True))
+            self.scene.step()
+            self.time += self.exec_config.timestep
+
+    def settle(self, max_time: float = 3.0, speed_tol: float = 2e-3, min_time: float = 0.2) -> float:
+        """Step until every object is at rest (or max_time); returns the simulated time spent."""
+        dt = self.exec_config.timestep
+        spent = 0.0
+        while spent < max_time:
+            self.step(12)
+            spent += 12 * dt
+            if spent >= min_time and self.max_object_speed() < speed_tol:
+                break
+        return spent
+
+    def max_object_speed(self) -> float:
+        speeds = [0.0]
+        for obj in self._objects:
+            body = obj.entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+            speeds.append(float(np.linalg.norm(body.linear_velocity)))
+            speeds.append(float(np.linalg.norm(body.angular_velocity)) * 0.05)
+        return max(speeds)
+
+    # ------------------------------------------------------------------ sensing
+
+    def object_states(self) -> list[dict[str, Any]]:
+        """Ground truth: each object's spec and pose (position, quaternion w x y z)."""
+        out = []
+        for obj in self._objects:
+            pose = obj.entity.pose
+            out.append({"spec": obj.spec, "position": np.asarray(pose.p, dtype=np.float64),
+                        "quaternion": np.asarray(pose.q, dtype=np.float64)})
+        return out
+
+    def camera_pose(self) -> np.ndarray:
+        T = self.link_pose(pr2.CAMERA_LINK)
+        T[:3, :3] = T[:3, :3] @ pr2.LINK_FROM_OPTICAL
+        return T
+
+    def intrinsics(self) -> np.ndarray:
+        K = np.asarray(self.camera.get_intrinsic_matrix(), dtype=np.float64).copy()
+        # SAPIEN puts pixel u's centre at u + 0.5; the protocol puts it at u.
+        K[0, 2] -= 0.5
+        K[1, 2] -= 0.5
+        return K
+
+    def render(self) -> Frame:
+        if self.camera is None:
+            raise RuntimeError("this simulation has no camera")
+        c = self.camera_config
+        self.scene.update_render()
+        self.camera.take_picture()
+        color = self.camera.get_picture("Color")
+        position = self.camera.get_picture("Position")
+        seg = self.camera.get_picture("Segmentation")
+        rgb = np.clip(color[..., :3] * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        depth = -position[..., 2]
+        invalid = (position[..., 3] >= 1.0) | (depth < c.min_depth) | (depth > c.max_depth)
+        depth = np.where(invalid, 0.0, depth).astype(np.float32)
+        ids = seg[..., 1].astype(np.int64)
+        lut = np.zeros(max(int(ids.max()), max((o.entity.per_scene_id for o in self._objects), default=0)) + 1,
+                       dtype=np.int32)
+        for i, obj in enumerate(self._objects):
+            lut[obj.entity.per_scene_id] = i + 1
+        labels = lut[ids]
+        return Frame(rgb=rgb, depth=depth, labels=labels, K=self.intrinsics(),
+                     T_base_camera=self.camera_pose(), joint_names=list(self.joint_names),
+                     joint_positions=self.qpos(), stamp=self.time)
+
+    # ------------------------------------------------------------------ execution
+
+    def check_trajectory(self, joint_names: list[str], times: np.ndarray, positions: np.ndarray) -> str | None:
+        """What makes a trajectory unexecutable (unknown joint, limit, speed), or None."""
+        for name in joint_names:
+            if name not in self.joints:
+                return f"unknown joint {name!r}"
+        margin = self.exec_config.velocity_margin
+        for j, name in enumerate(joint_names):
+            lim = pr2.JOINT_LIMITS[name]
+            q = positions[:, j]
+            if not lim.continuous and (q.min() < lim.lower - 1e-6 or q.max() > lim.upper + 1e-6):
+                return f"{name} leaves its limits [{lim.lower}, {lim.upper}]: {q.min():.3f} .. {q.max():.3f}"
+            if len(times) > 1:
+                speed = np.abs(np.diff(q) / np.diff(times)).max()
+                if speed > lim.velocity * margin:
+                    return f"{name} at {speed:.2f} rad/s exceeds its limit {lim.velocity} rad/s"
+        return None
+
+    def track(self, joint_names: list[str], times: np.ndarray, positions: np.ndarray,
+              abort: threading.Event | None = None) -> ExecutionResult:
+        """Drive the named joints along a timed path with physics; fails on lag or abort."""
+        problem = self.check_trajectory(joint_names, times, positions)
+        if problem:
+            return ExecutionResult(False, error=problem)
+        cfg = self.exec_config
+        idx = [self.joint_names.index(n) for n in joint_names]
+        joints = [self.joints[n] for n in joint_names]
+        t0 = self.time
+        duration = float(times[-1] - times[0]) if len(times) > 1 else 0.0
+        worst, lagging_since = 0.0, None
+        t = 0.0
+        while t <= duration + cfg.settle_time:
+            if abort is not None and abort.is_set():
+                self._hold()
+                return ExecutionResult(False, error="aborted", max_tracking_error=worst)
+            target = np.array([np.interp(times[0] + min(t, duration), times, positions[:, j])
+                               for j in range(len(joint_names))])
+            for joint, value in zip(joints, target):
+                joint.set_drive_target(float(value))
+            self.step()
+            t = self.time - t0
+            err = float(np.abs(self.qpos()[idx] - target).max())
+            worst = max(worst, err) if t <= duration else worst
+            if err > cfg.tracking_tolerance:
+                lagging_since = t if lagging_since is None else lagging_since
+                if t - lagging_since > cfg.tracking_patience:
+                    self._hold()
+                    return ExecutionResult(False, error=f"tracking failed: {err:.2f} rad from the target at t={t:.2f} s",
+                                           max_tracking_error=worst)
+            else:
+                lagging_since = None
+        return ExecutionResult(True, max_tracking_error=worst)
+
+    def _hold(self) -> None:
+        q = self.qpos()
+        for name, joint in self.joints.items():
+            joint.set_drive_target(float(q[self.joint_names.index(name)]))
+
+    def go_home(self, arm: str, speed: float = 0.8) -> ExecutionResult:
+        """Raise the arm (shoulder lift first, away from the table), then move all joints home."""
+        idx = self.arm_indices(arm)
+        names = pr2.arm_joints(arm)
+        start = self.qpos()[idx]
+        home = pr2.home_pose(arm)
+        # continuous joints: go the short way round
+        for j, name in enumerate(names):
+            if pr2.JOINT_LIMITS[name].continuous:
+                home[j] = start[j] + (home[j] - start[j] + math.pi) % (2 * math.pi) - math.pi
+        raised = start.copy()
+        raised[1] = min(start[1], home[1])
+        waypoints = np.stack([start, raised, home])
+        gaps = np.abs(np.diff(waypoints, axis=0)).max(axis=1)
+        times = np.concatenate([[0.0], np.cumsum(np.maximum(gaps / speed, 0.05))])
+        result = self.track(names, times, waypoints)
+        return result

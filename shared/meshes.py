@@ -1,0 +1,100 @@
+"""Small convex meshes the project makes itself (nothing is downloaded): OBJ read/write and
+generators for prisms and ellipsoids. ``scenes/meshes/*.obj`` are written by
+``python -m shared.meshes`` and shipped in the repository."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+
+def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (N, 3) and triangle indices (M, 3) of a Wavefront OBJ (v and f lines only)."""
+    vertices, faces = [], []
+    for line in Path(path).read_text().splitlines():
+        parts = line.split()
+        if not parts:
+            continue
+        if parts[0] == "v":
+            vertices.append([float(v) for v in parts[1:4]])
+        elif parts[0] == "f":
+            idx = [int(p.split("/")[0]) - 1 for p in parts[1:]]
+            faces += [[idx[0], idx[i], idx[i + 1]] for i in range(1, len(idx) - 1)]
+    return np.array(vertices, dtype=np.float64), np.array(faces, dtype=np.int64)
+
+
+def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def prism(sides: int, radius: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """A right prism on a regular polygon, centred at the origin, axis z."""
+    angles = 2 * math.pi * np.arange(sides) / sides
+    ring = np.stack([radius * np.cos(angles), radius * np.sin(angles)], axis=1)
+    bottom = np.hstack([ring, np.full((sides, 1), -height / 2)])
+    top = np.hstack([ring, np.full((sides, 1), height / 2)])
+    vertices = np.vstack([bottom, top])
+    faces = []
+    for i in range(sides):
+        j = (i + 1) % sides
+        faces += [[i, j, sides + j], [i, sides + j, sides + i]]
+    for i in range(1, sides - 1):
+        faces += [[0, i + 1, i], [sides, sides + i, sides + i + 1]]
+    return vertices, np.array(faces)
+
+
+def wedge(length: float, width: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """A triangular prism lying on a rectangular face (a cheese wedge), centred at the origin."""
+    tri = np.array([[-length / 2, -height / 2], [length / 2, -height / 2], [-length / 2, height / 2]])
+    v = [[x, -width / 2, z] for x, z in tri] + [[x, width / 2, z] for x, z in tri]
+    faces = [[0, 2, 1], [3, 4, 5], [0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4], [2, 0, 3], [2, 3, 5]]
+    return np.array(v, dtype=np.float64), np.array(faces)
+
+
+def ellipsoid(radii: tuple[float, float, float], rings: int = 10, segments: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    vertices = [[0.0, 0.0, -radii[2]]]
+    for r in range(1, rings):
+        phi = -math.pi / 2 + math.pi * r / rings
+        for s in range(segments):
+            th = 2 * math.pi * s / segments
+            vertices.append([radii[0] * math.cos(phi) * math.cos(th),
+                             radii[1] * math.cos(phi) * math.sin(th), radii[2] * math.sin(phi)])
+    vertices.append([0.0, 0.0, radii[2]])
+    faces, top = [], len(vertices) - 1
+    for s in range(segments):
+        faces.append([0, 1 + (s + 1) % segments, 1 + s])
+    for r in range(rings - 2):
+        a, b = 1 + r * segments, 1 + (r + 1) * segments
+        for s in range(segments):
+            t = (s + 1) % segments
+            faces += [[a + s, a + t, b + t], [a + s, b + t, b + s]]
+    last = 1 + (rings - 2) * segments
+    for s in range(segments):
+        faces.append([last + s, last + (s + 1) % segments, top])
+    return np.array(vertices), np.array(faces)
+
+
+# The meshes shipped in scenes/meshes/: name -> (generator, arguments). Test family first.
+MESHES = {
+    "test_hex_box": (prism, (6, 0.05, 0.06)),
+    "test_wedge": (wedge, (0.12, 0.07, 0.06)),
+    "train_oct_box": (prism, (8, 0.045, 0.07)),
+    "train_tri_prism": (prism, (3, 0.055, 0.06)),
+    "train_pebble": (ellipsoid, ((0.06, 0.04, 0.03),)),
+}
+
+
+def main() -> None:
+    out = Path(__file__).resolve().parent.parent / "scenes" / "meshes"
+    out.mkdir(parents=True, exist_ok=True)
+    for name, (make, args) in MESHES.items():
+        write_obj(out / f"{name}.obj", *make(*args))
+        print(out / f"{name}.obj")
+
+
+if __name__ == "__main__":
+    main()

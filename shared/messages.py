@@ -1,0 +1,142 @@
+"""The messages of the singulate protocol (docs/protocol.md is the prose version of this file).
+
+Units: metres, radians, seconds. Quaternions are (w, x, y, z). Poses and points are in the
+robot's ``base_footprint`` frame unless a field says otherwise.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from shared.wire import Array, Bool, Float, Int, ListOf, Map, Schema, Str, struct
+
+ARM_CHOICES = ("left", "right")
+SHAPES = ("box", "cylinder", "mesh")
+
+_JOINT_NAMES = ListOf(Str(max_len=128), max_len=128)
+
+
+def check_execute(body: dict[str, Any]) -> str | None:
+    """Cross-field rules of an execute request; returns what is wrong, or None."""
+    n = len(body["joint_names"])
+    for part in body["parts"]:
+        times, positions = part["times"], part["positions"]
+        if positions.shape != (len(times), n):
+            return (
+                f"part {part['name']!r}: positions shape {list(positions.shape)}, "
+                f"expected [{len(times)}, {n}]"
+            )
+        if len(times) and ((times[1:] - times[:-1]) <= 0).any():
+            return f"part {part['name']!r}: times must increase strictly"
+    return None
+
+
+def check_frame(body: dict[str, Any]) -> str | None:
+    """Cross-field rules of a frame; returns what is wrong, or None."""
+    h, w = body["height"], body["width"]
+    if body["rgb"].shape[:2] != (h, w) or body["depth"].shape != (h, w):
+        return f"rgb {list(body['rgb'].shape)} / depth {list(body['depth'].shape)} do not match {w} x {h}"
+    if len(body["joint_names"]) != len(body["joint_positions"]):
+        return "joint_names and joint_positions differ in length"
+    return None
+
+
+FRAME = Schema(
+    "singulate/frame",
+    (1, 0),
+    struct(
+        frame_id=Str(max_len=256),
+        scene=Str(max_len=256),
+        stamp=Float(lo=0.0),
+        width=Int(lo=1, hi=8192),
+        height=Int(lo=1, hi=8192),
+        rgb=Array("uint8", (None, None, 3)),
+        depth=Array("float32", (None, None)),
+        K=Array("float64", (3, 3), finite=True),
+        T_base_camera=Array("float64", (4, 4), finite=True),
+        joint_names=_JOINT_NAMES,
+        joint_positions=Array("float64", (None,), finite=True, max_elements=128),
+    ),
+    rule=check_frame,
+)
+
+GROUND_TRUTH = Schema(
+    "singulate/ground_truth",
+    (1, 0),
+    struct(
+        optional=("labels", "frame_id"),
+        frame_id=Str(max_len=256),
+        scene=Str(max_len=256),
+        stamp=Float(lo=0.0),
+        objects=ListOf(
+            struct(
+                optional=("mesh",),
+                name=Str(max_len=256),
+                shape=Str(choices=SHAPES),
+                size=Array("float64", (3,), finite=True),
+                mesh=Str(),
+                position=Array("float64", (3,), finite=True),
+                quaternion=Array("float64", (4,), finite=True),
+            ),
+            max_len=256,
+        ),
+        labels=Array("int32", (None, None)),
+    ),
+)
+
+RESET_REQUEST = Schema("singulate/reset_request", (1, 0), struct(scene=Map()))
+
+CAPTURE_REQUEST = Schema("singulate/capture_request", (1, 0), struct())
+
+ABORT_REQUEST = Schema("singulate/abort_request", (1, 0), struct())
+
+GROUND_TRUTH_REQUEST = Schema("singulate/ground_truth_request", (1, 0), struct())
+
+ACK = Schema(
+    "singulate/ack",
+    (1, 0),
+    struct(optional=("error", "frame_id"), ok=Bool(), error=Str(), frame_id=Str(max_len=256)),
+)
+
+TRAJECTORY_PART = struct(
+    name=Str(max_len=64),
+    times=Array("float64", (None,), finite=True, max_elements=100_000),
+    positions=Array("float64", (None, None), finite=True, max_elements=1_000_000),
+)
+
+EXECUTE_REQUEST = Schema(
+    "singulate/execute_request",
+    (1, 0),
+    struct(
+        arm=Str(choices=ARM_CHOICES),
+        joint_names=_JOINT_NAMES,
+        parts=ListOf(TRAJECTORY_PART, min_len=1, max_len=16),
+    ),
+    rule=check_execute,
+)
+
+EXECUTE_REPLY = Schema(
+    "singulate/execute_reply",
+    (1, 0),
+    struct(
+        optional=("failed_part", "error", "frame_id"),
+        ok=Bool(),
+        failed_part=Str(max_len=64),
+        error=Str(),
+        frame_id=Str(max_len=256),
+        max_tracking_error=Float(lo=0.0),
+    ),
+)
+
+ERROR_REPORT = Schema(
+    "singulate/error_report",
+    (1, 0),
+    struct(
+        role=Str(max_len=64),
+        implementation=Str(max_len=128),
+        key=Str(),
+        schema=Str(),
+        reason=Str(max_len=16384),
+        time=Float(),
+    ),
+)

@@ -1,0 +1,174 @@
+"""The scene file format ``singulate.scene`` 1.0 (docs/scenes.md) and its validation.
+
+A scene is JSON: a table and the objects on it, poses in ``base_footprint`` (metres,
+quaternions w, x, y, z). ``load_scene`` and ``validate_scene`` raise ``SceneError`` naming the
+file and the field that is wrong.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+SCENE_FORMAT = "singulate.scene"
+SCENE_VERSION = (1, 0)
+SCENES_ROOT = Path(__file__).resolve().parent.parent / "scenes"
+SHAPES = ("box", "cylinder", "mesh")
+
+
+class SceneError(ValueError):
+    pass
+
+
+def _numbers(value: Any, n: int, where: str, positive: bool = False) -> list[float]:
+    if (
+        not isinstance(value, list)
+        or len(value) != n
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+    ):
+        raise SceneError(f"{where}: expected a list of {n} finite numbers, got {value!r}")
+    if positive and not all(v > 0 for v in value):
+        raise SceneError(f"{where}: all values must be > 0, got {value!r}")
+    return [float(v) for v in value]
+
+
+def _number(value: Any, where: str, lo: float = 0.0, hi: float = math.inf, strict_lo: bool = True) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SceneError(f"{where}: expected a number, got {value!r}")
+    if value < lo or (strict_lo and value == lo) or value > hi:
+        raise SceneError(f"{where}: {value} is outside the allowed range ({lo}, {hi}]")
+    return float(value)
+
+
+def _pose(value: Any, where: str) -> None:
+    if not isinstance(value, dict):
+        raise SceneError(f"{where}: expected {{position, quaternion}}")
+    _numbers(value.get("position"), 3, f"{where}.position")
+    q = _numbers(value.get("quaternion"), 4, f"{where}.quaternion")
+    norm = math.sqrt(sum(v * v for v in q))
+    if abs(norm - 1.0) > 1e-3:
+        raise SceneError(f"{where}.quaternion: norm {norm:.4f}, must be a unit quaternion (w, x, y, z)")
+
+
+def _color(value: Any, where: str) -> None:
+    c = _numbers(value, 3, where)
+    if not all(0.0 <= v <= 1.0 for v in c):
+        raise SceneError(f"{where}: colour components must lie in [0, 1]")
+
+
+def mesh_path(obj: dict[str, Any]) -> Path:
+    """Where an object's mesh lies: relative paths are resolved against the scenes folder."""
+    path = Path(obj["mesh"])
+    return path if path.is_absolute() else SCENES_ROOT / path
+
+
+def validate_scene(scene: Any, source: str = "scene") -> dict[str, Any]:
+    """Check a scene document; returns it unchanged or raises SceneError."""
+    if not isinstance(scene, dict):
+        raise SceneError(f"{source}: a scene is a JSON object")
+    if scene.get("format") != SCENE_FORMAT:
+        raise SceneError(f"{source}: format is {scene.get('format')!r}, expected {SCENE_FORMAT!r}")
+    version = scene.get("version")
+    if not isinstance(version, str) or not version.count(".") == 1:
+        raise SceneError(f"{source}: version must be 'MAJOR.MINOR', got {version!r}")
+    major = version.split(".")[0]
+    if major != str(SCENE_VERSION[0]):
+        raise SceneError(f"{source}: version {version} is not supported (this reader speaks {SCENE_VERSION[0]}.x)")
+    if not isinstance(scene.get("name"), str) or not scene["name"]:
+        raise SceneError(f"{source}: name must be a non-empty string")
+
+    table = scene.get("table")
+    if not isinstance(table, dict):
+        raise SceneError(f"{source}: table is missing")
+    _numbers(table.get("size"), 2, f"{source}: table.size", positive=True)
+    _number(table.get("height"), f"{source}: table.height", 0.1, 2.0)
+    _number(table.get("thickness", 0.04), f"{source}: table.thickness", 0.0, 0.5)
+    _pose(table.get("pose"), f"{source}: table.pose")
+    _number(table.get("friction", 0.5), f"{source}: table.friction", 0.0, 5.0, strict_lo=False)
+    if "color" in table:
+        _color(table["color"], f"{source}: table.color")
+
+    objects = scene.get("objects")
+    if not isinstance(objects, list) or not objects:
+        raise SceneError(f"{source}: objects must be a non-empty list")
+    names: set[str] = set()
+    for i, obj in enumerate(objects):
+        where = f"{source}: objects[{i}]"
+        if not isinstance(obj, dict):
+            raise SceneError(f"{where}: expected an object")
+        name = obj.get("name")
+        if not isinstance(name, str) or not name:
+            raise SceneError(f"{where}.name: must be a non-empty string")
+        if name in names:
+            raise SceneError(f"{where}.name: {name!r} appears twice")
+        names.add(name)
+        shape = obj.get("shape")
+        if shape == "box":
+            _numbers(obj.get("size"), 3, f"{where}.size", positive=True)
+        elif shape == "cylinder":
+            _number(obj.get("radius"), f"{where}.radius", 0.0, 1.0)
+            _number(obj.get("height"), f"{where}.height", 0.0, 1.0)
+        elif shape == "mesh":
+            if not isinstance(obj.get("mesh"), str):
+                raise SceneError(f"{where}.mesh: must be a path to an .obj file")
+            if not mesh_path(obj).is_file():
+                raise SceneError(f"{where}.mesh: {mesh_path(obj)} does not exist")
+            _numbers(obj.get("scale", [1.0, 1.0, 1.0]), 3, f"{where}.scale", positive=True)
+        else:
+            raise SceneError(f"{where}.shape: {shape!r} is not one of {list(SHAPES)}")
+        _number(obj.get("mass"), f"{where}.mass", 0.0, 50.0)
+        _number(obj.get("friction", 0.5), f"{where}.friction", 0.0, 5.0, strict_lo=False)
+        _color(obj.get("color", [0.5, 0.5, 0.5]), f"{where}.color")
+        _pose(obj.get("pose"), f"{where}.pose")
+    return scene
+
+
+def load_scene(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise SceneError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        scene = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SceneError(f"{path}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+    return validate_scene(scene, str(path))
+
+
+def save_scene(scene: dict[str, Any], path: str | Path) -> None:
+    validate_scene(scene, str(path))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(scene, indent=1) + "\n")
+
+
+def object_extent(obj: dict[str, Any]) -> list[float]:
+    """Full size (x, y, z) of an object's local bounding box."""
+    if obj["shape"] == "box":
+        return list(obj["size"])
+    if obj["shape"] == "cylinder":
+        return [2 * obj["radius"], 2 * obj["radius"], obj["height"]]
+    import numpy as np  # only meshes need it
+
+    from shared.meshes import read_obj
+
+    vertices, _ = read_obj(mesh_path(obj))
+    vertices = vertices * np.asarray(obj.get("scale", [1.0, 1.0, 1.0]))
+    return list(map(float, vertices.max(axis=0) - vertices.min(axis=0)))
+
+
+def table_top_height(scene: dict[str, Any]) -> float:
+    table = scene["table"]
+    return float(table["pose"]["position"][2] + table["height"])
+
+
+def with_poses(scene: dict[str, Any], poses: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
+    out = copy.deepcopy(scene)
+    for obj in out["objects"]:
+        if obj["name"] in poses:
+            obj["pose"] = poses[obj["name"]]
+    return out

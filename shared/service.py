@@ -1,0 +1,195 @@
+"""A small base for every service: liveliness, inputs fed to worker lanes, errors, shutdown.
+
+Zenoh callbacks only hand a sample or query to an inbox; the work runs on a worker thread (a
+"lane"). Inputs that must be served while a long job runs (an abort during an execution) go on a
+lane of their own. Whatever an input cannot use is rejected with a log line and an
+``singulate/error_report`` on ``<ns>/errors/<role>``, and the service keeps serving.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import zenoh
+
+from shared.messages import ERROR_REPORT
+from shared.session import SessionConfig, open_session
+from shared.wire import Schema, WireError
+
+Body = dict[str, Any]
+MessageHandler = Callable[[Body, str], None]
+QueryHandler = Callable[[Body, str], tuple[Schema, Body]]
+
+INBOX_LIMIT = 64
+
+
+def setup_logging(level: int = logging.INFO) -> None:
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+
+
+class Rejected(Exception):
+    """Raised by a handler for a request it cannot serve; becomes an error reply, not a crash."""
+
+
+@dataclass
+class _Input:
+    key: str
+    schema: Schema
+    handler: Callable[..., Any]
+    is_query: bool
+    newest_only: bool
+
+
+class _Lane:
+    """A worker thread and its bounded inbox of (input, payload, query)."""
+
+    def __init__(self, name: str, service: "Service"):
+        self.name, self.service = name, service
+        self.cond = threading.Condition()
+        self.items: deque[tuple[_Input, bytes, zenoh.Query | None]] = deque()
+        self.thread = threading.Thread(target=self._loop, name=f"lane-{name}", daemon=True)
+
+    def push(self, inp: _Input, payload: bytes, query: zenoh.Query | None) -> None:
+        with self.cond:
+            if inp.newest_only:
+                self.items = deque(item for item in self.items if item[0] is not inp)
+            if len(self.items) >= INBOX_LIMIT:
+                dropped = self.items.popleft()
+                self.service.log.warning("inbox of lane %s full: dropped one from %s", self.name, dropped[0].key)
+            self.items.append((inp, payload, query))
+            self.cond.notify()
+
+    def _loop(self) -> None:
+        while not self.service.stopping.is_set():
+            with self.cond:
+                if not self.items:
+                    self.cond.wait(0.2)
+                    continue
+                inp, payload, query = self.items.popleft()
+            self.service._dispatch(inp, payload, query)
+
+
+class Service:
+    """Subclass, register inputs in ``__init__`` with ``on_message`` / ``on_query``, call ``run``."""
+
+    role = "service"
+
+    def __init__(self, config: SessionConfig, implementation: str):
+        self.config = config
+        self.implementation = implementation
+        self.keys = config.keys
+        self.log = logging.getLogger(self.role)
+        self.stopping = threading.Event()
+        self.session = open_session(config)
+        self._lanes: dict[str, _Lane] = {}
+        self._declared: list[Any] = []
+        self._errors = self.session.declare_publisher(self.keys.errors(self.role))
+
+    # ------------------------------------------------------------ inputs and outputs
+
+    def on_message(self, key: str, schema: Schema, handler: MessageHandler,
+                   newest_only: bool = True, lane: str = "main") -> None:
+        inp = _Input(key, schema, handler, is_query=False, newest_only=newest_only)
+        target = self._lane(lane)
+        self._declared.append(self.session.declare_subscriber(
+            key, lambda sample: target.push(inp, sample.payload.to_bytes(), None)))
+
+    def on_query(self, key: str, schema: Schema, handler: QueryHandler, lane: str = "main") -> None:
+        inp = _Input(key, schema, handler, is_query=True, newest_only=False)
+        target = self._lane(lane)
+
+        def enqueue(query: zenoh.Query) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            target.push(inp, payload, query)
+
+        self._declared.append(self.session.declare_queryable(key, enqueue))
+
+    def publisher(self, key: str, schema: Schema) -> Callable[[Body], None]:
+        pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._declared.append(pub)
+        return lambda body: pub.put(schema.encode(body))
+
+    def report_error(self, key: str, schema: str, reason: str) -> bytes:
+        """Log what was rejected and publish it on the errors key; returns the encoded report."""
+        self.log.error("rejected on %s (schema %s): %s", key, schema, reason)
+        report = ERROR_REPORT.encode({
+            "role": self.role, "implementation": self.implementation,
+            "key": key, "schema": schema, "reason": reason[:16000], "time": time.time(),
+        })
+        self._errors.put(report)
+        return report
+
+    # ------------------------------------------------------------ running
+
+    def run(self) -> None:
+        """Serve until SIGTERM / SIGINT (or ``stop()``), then close everything."""
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                signal.signal(sig, lambda *_: self.stop())
+        token = self.session.liveliness().declare_token(self.keys.alive(self.role, self.implementation))
+        for lane in self._lanes.values():
+            lane.thread.start()
+        self.log.info("%s (%s) up on namespace %s", self.role, self.implementation, self.keys.namespace)
+        try:
+            while not self.stopping.wait(0.5):
+                pass
+        finally:
+            token.undeclare()
+            for lane in self._lanes.values():
+                lane.thread.join(timeout=5.0)
+            self.close()
+            self.log.info("stopped")
+
+    def stop(self) -> None:
+        self.stopping.set()
+
+    def close(self) -> None:
+        for entity in reversed(self._declared):
+            try:
+                entity.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self._declared.clear()
+        self.session.close()
+
+    # ------------------------------------------------------------ internals
+
+    def _lane(self, name: str) -> _Lane:
+        if name not in self._lanes:
+            self._lanes[name] = _Lane(name, self)
+        return self._lanes[name]
+
+    def _dispatch(self, inp: _Input, payload: bytes, query: zenoh.Query | None) -> None:
+        try:
+            try:
+                body = inp.schema.decode(payload, inp.key)
+            except WireError as exc:
+                report = self.report_error(exc.key, exc.schema, exc.reason)
+                if query is not None:
+                    query.reply_err(report)
+                return
+            try:
+                result = inp.handler(body, inp.key)
+            except Rejected as exc:
+                report = self.report_error(inp.key, inp.schema.name, str(exc))
+                if query is not None:
+                    query.reply_err(report)
+                return
+            except Exception as exc:  # a bug or a failed dependency: report, keep serving
+                self.log.exception("handler for %s failed", inp.key)
+                report = self.report_error(inp.key, inp.schema.name, f"{type(exc).__name__}: {exc}")
+                if query is not None:
+                    query.reply_err(report)
+                return
+            if query is not None:
+                schema, reply = result
+                query.reply(inp.key, schema.encode(reply))
+        finally:
+            if query is not None:
+                query.drop()
