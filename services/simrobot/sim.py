@@ -253,6 +253,20 @@ class Simulation:
                         "quaternion": np.asarray(pose.q, dtype=np.float64)})
         return out
 
+    def _object_entities(self) -> list[sapien.Entity]:
+        return [obj.entity for obj in self._objects]
+
+    def bodies(self) -> list[tuple[str, sapien.Pose, list[Any]]]:
+        """(entity path, pose, collision shapes) of every body: robot links, table, objects."""
+        out: list[tuple[str, sapien.Pose, list[Any]]] = []
+        if self.robot is not None:
+            out += [(f"robot/{link.name}", link.entity_pose, link.collision_shapes) for link in self.robot.links]
+        for entity in self._table:
+            out.append(("table", entity.pose, _shapes(entity)))
+        for obj in self._objects:
+            out.append((f"objects/{obj.spec['name']}", obj.entity.pose, _shapes(obj.entity)))
+        return out
+
     def camera_pose(self) -> np.ndarray:
         T = self.link_pose(pr2.CAMERA_LINK)
         T[:3, :3] = T[:3, :3] @ pr2.LINK_FROM_OPTICAL
@@ -364,3 +378,11 @@ class Simulation:
         times = np.concatenate([[0.0], np.cumsum(np.maximum(gaps / speed, 0.05))])
         result = self.track(names, times, waypoints)
         return result
+
+
+def _shapes(entity: sapien.Entity) -> list[Any]:
+    for cls in (sapien.physx.PhysxRigidDynamicComponent, sapien.physx.PhysxRigidStaticComponent):
+        body = entity.find_component_by_type(cls)
+        if body is not None:
+            return list(body.collision_shapes)
+    return []

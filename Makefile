@@ -1,0 +1,34 @@
+# Quick start: `make demo` (the stack on a scene, watched in Rerun) and `make test`.
+# Both create or reuse .venv and install only what is missing.
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+SCENE ?= scenes/exp1/000.json
+DEMO_ARGS ?= --viewer
+
+.PHONY: setup demo test snapshot bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml scripts/ensure_vulkan.sh
+	bash scripts/ensure_vulkan.sh
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -c "import cv2, sapien, zenoh, rerun, ompl, pr2_ikfast" 
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/singulate up --scene $(SCENE) $(DEMO_ARGS)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+snapshot: $(STAMP)
+	$(VENV)/bin/singulate snapshot --scene $(SCENE) --out runs/snapshot
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_frames.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache

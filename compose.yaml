@@ -1,0 +1,43 @@
+# The singulate stack. `singulate up` reads this file and runs every service labelled
+# singulate.kind=service as a local process (with "python" meaning the project's interpreter and
+# its own loopback router and Rerun sink); with Docker, `docker compose up` runs the same
+# commands in containers. Docker is not exercised in CI.
+name: singulate
+
+x-service-env: &service-env
+  SINGULATE_ZENOH_MODE: peer
+  SINGULATE_ZENOH_CONNECT: tcp/router:7447
+  SINGULATE_NAMESPACE: singulate
+  SINGULATE_RERUN_URL: rerun+http://rerun:9876/proxy
+
+services:
+  router:
+    build: .
+    image: singulate:latest
+    command: ["python", "-m", "singulate.router", "--listen", "tcp/0.0.0.0:7447"]
+    labels:
+      singulate.kind: router
+    networks: [singulate]
+
+  rerun:
+    image: singulate:latest
+    command: ["rerun", "--serve-grpc", "--port", "9876", "--bind", "0.0.0.0", "--save", "/runs/recording.rrd"]
+    labels:
+      singulate.kind: rerun
+    volumes: ["./runs:/runs"]
+    ports: ["127.0.0.1:9876:9876"]
+    networks: [singulate]
+
+  simrobot:
+    image: singulate:latest
+    command: ["python", "-m", "services.simrobot"]
+    environment: *service-env
+    depends_on: [router, rerun]
+    labels:
+      singulate.kind: service
+      singulate.role: simrobot
+    networks: [singulate]
+
+networks:
+  singulate:
+    internal: false

@@ -1,0 +1,128 @@
+"""simrobot's Zenoh adapter: frames out, reset / capture / execute / abort in, ground truth aside.
+
+All simulation work runs on the main lane (SAPIEN is not thread-safe); abort has a lane of its
+own so that it is answered while an execution runs.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import numpy as np
+
+from services.simrobot.sim import CameraConfig, Frame, Simulation
+from services.simrobot.viz import SimViz
+from shared.messages import (
+    ABORT_REQUEST, ACK, CAPTURE_REQUEST, EXECUTE_REPLY, EXECUTE_REQUEST, FRAME, GROUND_TRUTH,
+    GROUND_TRUTH_REQUEST, RESET_REQUEST,
+)
+from shared.protocol import FrameIds
+from shared.robot import pr2
+from shared.scene import SceneError, object_extent, validate_scene
+from shared.service import Body, Rejected, Service
+from shared.session import SessionConfig
+from shared.wire import Schema
+
+
+class SimRobotService(Service):
+    role = "simrobot"
+
+    def __init__(self, config: SessionConfig, camera: CameraConfig | None = None,
+                 settle_time: float = 3.0):
+        super().__init__(config, implementation="sapien")
+        self.sim = Simulation(camera)
+        self.settle_time = settle_time
+        self.ids = FrameIds()
+        self.abort = threading.Event()
+        self.viz = SimViz(self.sim)
+        self._frame_count = 0
+        self._publish_frame = self.publisher(self.keys.frame, FRAME)
+        self._publish_truth = self.publisher(self.keys.ground_truth_frame, GROUND_TRUTH)
+        self.on_query(self.keys.reset, RESET_REQUEST, self.handle_reset)
+        self.on_query(self.keys.capture, CAPTURE_REQUEST, self.handle_capture)
+        self.on_query(self.keys.execute, EXECUTE_REQUEST, self.handle_execute)
+        self.on_query(self.keys.ground_truth_query, GROUND_TRUTH_REQUEST, self.handle_ground_truth)
+        self.on_query(self.keys.abort, ABORT_REQUEST, self.handle_abort, lane="control")
+
+    # ------------------------------------------------------------ handlers
+
+    def handle_reset(self, body: Body, key: str) -> tuple[Schema, Body]:
+        try:
+            scene = validate_scene(dict(body["scene"]), "reset request scene")
+        except SceneError as exc:
+            raise Rejected(str(exc)) from None
+        self.sim.load(scene)
+        self.sim.settle(self.settle_time)
+        self.log.info("reset to scene %s (%d objects)", scene["name"], len(scene["objects"]))
+        return ACK, {"ok": True, "frame_id": self.emit_frame()}
+
+    def handle_capture(self, body: Body, key: str) -> tuple[Schema, Body]:
+        self._require_scene()
+        return ACK, {"ok": True, "frame_id": self.emit_frame()}
+
+    def handle_ground_truth(self, body: Body, key: str) -> tuple[Schema, Body]:
+        self._require_scene()
+        return GROUND_TRUTH, self._truth(frame_id=None, labels=None)
+
+    def handle_abort(self, body: Body, key: str) -> tuple[Schema, Body]:
+        self.abort.set()
+        return ACK, {"ok": True}
+
+    def handle_execute(self, body: Body, key: str) -> tuple[Schema, Body]:
+        self._require_scene()
+        arm = body["arm"]
+        expected = pr2.arm_joints(arm)
+        if sorted(body["joint_names"]) != sorted(expected):
+            raise Rejected(f"joint_names must be the 7 joints of the {arm} arm: {expected}")
+        order = [body["joint_names"].index(n) for n in expected]
+        self.abort.clear()
+        reply: Body = {"ok": True, "max_tracking_error": 0.0}
+        for part in body["parts"]:
+            result = self.sim.track(expected, part["times"], part["positions"][:, order], self.abort)
+            reply["max_tracking_error"] = max(reply["max_tracking_error"], result.max_tracking_error)
+            if not result.ok:
+                reply.update(ok=False, failed_part=part["name"], error=result.error)
+                self.log.warning("execution stopped in part %s: %s", part["name"], result.error)
+                break
+        home = self.sim.go_home(arm)
+        if not home.ok and reply["ok"]:
+            reply.update(ok=False, failed_part="home", error=home.error)
+        self.sim.settle(self.settle_time)
+        reply["frame_id"] = self.emit_frame()
+        return EXECUTE_REPLY, reply
+
+    # ------------------------------------------------------------ frames
+
+    def _require_scene(self) -> None:
+        if self.sim.scene_doc is None:
+            raise Rejected("no scene loaded yet: send a reset first")
+
+    def emit_frame(self) -> str:
+        frame = self.sim.render()
+        frame_id = self.ids.next()
+        self._frame_count += 1
+        self._publish_frame(self._frame_body(frame, frame_id))
+        self._publish_truth(self._truth(frame_id, frame.labels))
+        self.viz.log_frame(self._frame_count, frame)
+        return frame_id
+
+    def _frame_body(self, frame: Frame, frame_id: str) -> Body:
+        return {
+            "frame_id": frame_id, "scene": self.sim.scene_doc["name"], "stamp": frame.stamp,
+            "width": frame.rgb.shape[1], "height": frame.rgb.shape[0],
+            "rgb": frame.rgb, "depth": frame.depth, "K": frame.K, "T_base_camera": frame.T_base_camera,
+            "joint_names": frame.joint_names, "joint_positions": frame.joint_positions,
+        }
+
+    def _truth(self, frame_id: str | None, labels: np.ndarray | None) -> Body:
+        objects: list[dict[str, Any]] = []
+        for state in self.sim.object_states():
+            spec = state["spec"]
+            objects.append({
+                "name": spec["name"], "shape": spec["shape"],
+                "size": np.asarray(object_extent(spec), dtype=np.float64),
+                "mesh": spec.get("mesh"), "position": state["position"], "quaternion": state["quaternion"],
+            })
+        return {"frame_id": frame_id, "scene": self.sim.scene_doc["name"], "stamp": self.sim.time,
+                "objects": objects, "labels": labels}

@@ -1,0 +1,148 @@
+"""The ``singulate`` command: up, snapshot, scenes."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from shared.service import setup_logging
+from shared.session import add_session_args, session_config_from_args
+
+log = logging.getLogger("singulate")
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from shared.client import request
+    from shared.messages import ACK, RESET_REQUEST
+    from shared.scene import load_scene
+    from singulate.launcher import Stack, StackOptions
+
+    scene = load_scene(args.scene) if args.scene else None
+    options = StackOptions(namespace=args.namespace, router_port=args.router_port, rerun_port=args.rerun_port,
+                           web_viewer_port=args.web_viewer_port, viewer=args.viewer, skip=tuple(args.skip),
+                           run_dir=Path(args.run_dir) if args.run_dir else None)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    with Stack(options) as stack:
+        print(f"singulate: run {options.run_id}, recording to {stack.run_dir / 'recording.rrd'}", flush=True)
+        if args.viewer:
+            print(f"singulate: watch live with   rerun --connect {stack.rerun_url}\n"
+                  f"singulate: or in a browser   http://127.0.0.1:{args.web_viewer_port}"
+                  f"?url={stack.rerun_url.replace(':', '%3A').replace('/', '%2F')}", flush=True)
+        try:
+            stack.wait_ready(timeout=args.timeout)
+        except RuntimeError as exc:
+            log.error("%s", exc)
+            return 1
+        if args.skip:
+            print(f"singulate: left out {', '.join(args.skip)}: start your own on "
+                  f"{stack.session_config.connect[0]} (namespace {args.namespace})", flush=True)
+        print(f"singulate: stack up ({', '.join(sorted(stack.roles_alive()))}); Ctrl-C stops it", flush=True)
+        if scene is not None:
+            from shared.session import open_session
+
+            with open_session(stack.session_config) as session:
+                ack = request(session, stack.session_config.keys.reset, RESET_REQUEST, {"scene": scene}, ACK,
+                              timeout=120.0)
+                print(f"singulate: scene {scene['name']} loaded, frame {ack.get('frame_id')}", flush=True)
+        deadline = time.monotonic() + args.duration if args.duration else None
+        while not stop.wait(0.5):
+            if deadline and time.monotonic() > deadline:
+                break
+            failed = stack.failed_children()
+            if failed:
+                log.error("stopping: %s exited", ", ".join(failed))
+                return 1
+    print("singulate: stopped", flush=True)
+    return 0
+
+
+def cmd_snapshot(args: argparse.Namespace) -> int:
+    from shared.scene import SceneError
+    from singulate.snapshot import snapshot
+
+    try:
+        meta = snapshot(args.scene, args.out, session_config_from_args(args))
+    except SceneError as exc:
+        log.error("%s", exc)
+        return 2
+    print(f"wrote {args.out}: frame {meta['frame_id']}, {len(meta['objects'])} objects")
+    return 0
+
+
+def cmd_scenes_generate(args: argparse.Namespace) -> int:
+    from services.simrobot.scenegen import generate_set
+
+    for path in generate_set(args.set, args.count, args.out, seed=args.seed, n_objects=args.objects,
+                             family=args.family):
+        print(path)
+    return 0
+
+
+def cmd_scenes_validate(args: argparse.Namespace) -> int:
+    from shared.scene import SceneError, load_scene
+
+    bad = 0
+    for path in args.files:
+        try:
+            load_scene(path)
+        except SceneError as exc:
+            print(f"invalid: {exc}")
+            bad += 1
+    print(f"{len(args.files) - bad} valid, {bad} invalid")
+    return 1 if bad else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="singulate", description="Push-based object singulation stack.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    up = sub.add_parser("up", help="run the stack of compose.yaml as local processes")
+    up.add_argument("--scene", help="reset to this scene file once the stack is up")
+    up.add_argument("--viewer", action="store_true", help="also serve a web viewer and print how to watch live")
+    up.add_argument("--skip", action="append", default=[], metavar="NAME",
+                    help="leave this service out (an outside implementation takes its place)")
+    up.add_argument("--namespace", default="singulate")
+    up.add_argument("--router-port", type=int, default=7447)
+    up.add_argument("--rerun-port", type=int, default=9876)
+    up.add_argument("--web-viewer-port", type=int, default=9090)
+    up.add_argument("--run-dir", help="default runs/<run id>")
+    up.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until Ctrl-C)")
+    up.add_argument("--timeout", type=float, default=180.0, help="seconds to wait for the services to come up")
+    up.set_defaults(func=cmd_up)
+
+    snap = sub.add_parser("snapshot", help="reset to a scene and save one frame (rgb.png, depth.npy, meta.json)")
+    snap.add_argument("--scene", required=True)
+    snap.add_argument("--out", required=True)
+    add_session_args(snap)
+    snap.set_defaults(func=cmd_snapshot)
+
+    scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command", required=True)
+    gen = scenes.add_parser("generate", help="settled cluttered scenes from a seed")
+    gen.add_argument("--set", required=True, help="name of the set, e.g. exp1")
+    gen.add_argument("--count", type=int, required=True)
+    gen.add_argument("--objects", type=int, required=True)
+    gen.add_argument("--family", choices=("test", "test-sponges", "train"), default="test")
+    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--out", default="scenes")
+    gen.set_defaults(func=cmd_scenes_generate)
+    val = scenes.add_parser("validate", help="check scene files")
+    val.add_argument("files", nargs="+")
+    val.set_defaults(func=cmd_scenes_validate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    setup_logging()
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

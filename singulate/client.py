@@ -1,0 +1,90 @@
+"""A tool's connection to a stack: join a running one, or start what is needed for the call."""
+
+from __future__ import annotations
+
+import logging
+import time
+from contextlib import contextmanager
+from typing import Iterator
+
+import zenoh
+
+from shared.keys import Keys
+from shared.messages import FRAME
+from shared.session import SessionConfig, open_session
+from shared.wire import WireError
+from singulate.launcher import Stack, StackOptions, port_open
+
+log = logging.getLogger("singulate")
+
+
+def roles_alive(session: zenoh.Session, keys: Keys, timeout: float = 2.0) -> set[str]:
+    roles = set()
+    for reply in session.liveliness().get(keys.all_alive, timeout=timeout):
+        if reply.ok is not None:
+            parsed = keys.parse_alive(str(reply.ok.key_expr))
+            if parsed:
+                roles.add(parsed[0])
+    return roles
+
+
+@contextmanager
+def connect(config: SessionConfig, need: tuple[str, ...]) -> Iterator[zenoh.Session]:
+    """A session to a stack serving the roles in ``need``; starts a private stack if none runs."""
+    router_port = _local_router_port(config)
+    if router_port is None or port_open(router_port):
+        session = open_session(config)
+        missing = set(need) - roles_alive(session, config.keys)
+        if not missing:
+            log.info("joined the running stack on %s", ",".join(config.connect))
+            try:
+                yield session
+            finally:
+                session.close()
+            return
+        session.close()
+        if router_port is None:
+            raise RuntimeError(f"no {sorted(missing)} reachable on {config.connect}")
+    log.info("no stack running: starting %s", ", ".join(need))
+    with Stack(StackOptions(namespace=config.namespace, router_port=0, rerun=False, only=need)) as stack:
+        stack.wait_ready()
+        session = open_session(stack.session_config)
+        try:
+            yield session
+        finally:
+            session.close()
+
+
+def _local_router_port(config: SessionConfig) -> int | None:
+    """The port of a loopback tcp router endpoint (one we could start ourselves), else None."""
+    for endpoint in config.connect:
+        if endpoint.startswith(("tcp/127.0.0.1:", "tcp/localhost:")):
+            return int(endpoint.rsplit(":", 1)[1])
+    return None
+
+
+class FrameWaiter:
+    """Subscribes to frames before a request is sent, then hands back the one with a given id."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys):
+        self.key = keys.frame
+        self.sub = session.declare_subscriber(self.key, zenoh.handlers.FifoChannel(16))
+
+    def wait(self, frame_id: str, timeout: float = 30.0) -> dict:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            sample = self.sub.try_recv()
+            if sample is None:
+                time.sleep(0.005)
+                continue
+            try:
+                frame = FRAME.decode(sample.payload.to_bytes(), self.key)
+            except WireError as exc:
+                log.warning("%s", exc)
+                continue
+            if frame["frame_id"] == frame_id:
+                return frame
+        raise TimeoutError(f"frame {frame_id} did not arrive on {self.key} within {timeout:.0f} s")
+
+    def close(self) -> None:
+        self.sub.undeclare()

@@ -1,0 +1,31 @@
+"""A Zenoh router as a Python session: ``python -m singulate.router --listen ENDPOINT``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+
+from shared.service import setup_logging
+from shared.session import SessionConfig, open_session
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="singulate-router", description=__doc__)
+    parser.add_argument("--listen", "-l", action="append", required=True, metavar="ENDPOINT")
+    parser.add_argument("--zenoh-config", default=None, metavar="FILE")
+    args = parser.parse_args()
+    setup_logging()
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    config = SessionConfig(mode="router", connect=[], listen=args.listen, config_file=args.zenoh_config)
+    with open_session(config):
+        logging.getLogger("router").info("listening on %s", ", ".join(args.listen))
+        while not stop.wait(0.5):
+            pass
+
+
+if __name__ == "__main__":
+    main()
