@@ -5,7 +5,7 @@
 name: singulate
 
 x-service-env: &service-env
-  SINGULATE_ZENOH_MODE: peer
+  SINGULATE_ZENOH_MODE: client
   SINGULATE_ZENOH_CONNECT: tcp/router:7447
   SINGULATE_NAMESPACE: singulate
   SINGULATE_RERUN_URL: rerun+http://rerun:9876/proxy

@@ -1,16 +1,17 @@
 """One set of Zenoh session flags for every service and tool, from arguments or the environment.
 
 Flags (environment variable in brackets):
-  --mode      peer | client | router            [SINGULATE_ZENOH_MODE, default peer]
+  --mode      client | peer | router            [SINGULATE_ZENOH_MODE, default client]
   --connect   endpoints to connect to, repeated [SINGULATE_ZENOH_CONNECT, comma-separated,
                                                  default tcp/127.0.0.1:7447]
   --listen    endpoints to listen on, repeated  [SINGULATE_ZENOH_LISTEN, comma-separated]
   --namespace key prefix of this stack          [SINGULATE_NAMESPACE, default singulate]
   --zenoh-config  a Zenoh JSON5 config file applied first (TLS, access control)
                                                 [SINGULATE_ZENOH_CONFIG]
-Multicast scouting is always off: a stack only talks to the endpoints it is given. A peer
-listens nowhere unless told to and retries its connect endpoints until they answer, so a
-service can start before the router and rides out a router restart.
+Multicast scouting is always off: a stack only talks to the endpoints it is given. Services are
+clients of one router by default (peers would need listen endpoints of their own to reach each
+other); opening a session waits until a connect endpoint answers, so a service may start before
+its router.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import zenoh
 from shared.keys import Keys, default_namespace
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
-MODES = ("peer", "client", "router")
+MODES = ("client", "peer", "router")
 
 
 def _env_list(name: str, default: list[str]) -> list[str]:
@@ -35,7 +36,7 @@ def _env_list(name: str, default: list[str]) -> list[str]:
 
 @dataclass
 class SessionConfig:
-    mode: str = "peer"
+    mode: str = "client"
     connect: list[str] = field(default_factory=lambda: [DEFAULT_ROUTER])
     listen: list[str] = field(default_factory=list)
     namespace: str = "singulate"
@@ -44,7 +45,7 @@ class SessionConfig:
     @classmethod
     def from_env(cls) -> "SessionConfig":
         return cls(
-            mode=os.environ.get("SINGULATE_ZENOH_MODE", "peer"),
+            mode=os.environ.get("SINGULATE_ZENOH_MODE", "client"),
             connect=_env_list("SINGULATE_ZENOH_CONNECT", [DEFAULT_ROUTER]),
             listen=_env_list("SINGULATE_ZENOH_LISTEN", []),
             namespace=default_namespace(),
@@ -75,7 +76,7 @@ class SessionConfig:
         conf.insert_json5("connect/endpoints", json.dumps(self.connect))
         conf.insert_json5("listen/endpoints", json.dumps(self.listen))
         conf.insert_json5("scouting/multicast/enabled", "false")
-        if self.mode != "client":  # a client cannot open without its router
+        if self.mode != "router":  # wait for (and keep retrying) the connect endpoints
             conf.insert_json5("connect/exit_on_failure", "false")
             conf.insert_json5("connect/timeout_ms", "-1")
         return conf

@@ -128,7 +128,7 @@ class Stack:
 
     @property
     def session_config(self) -> SessionConfig:
-        return SessionConfig(mode="peer", connect=[f"tcp/127.0.0.1:{self.router_port}"], listen=[],
+        return SessionConfig(mode="client", connect=[f"tcp/127.0.0.1:{self.router_port}"], listen=[],
                              namespace=self.options.namespace)
 
     @property
