@@ -1,0 +1,187 @@
+"""End to end over Zenoh on loopback: the real launcher, router and simrobot, shared by the tests."""
+
+import json
+import subprocess
+import sys
+import time
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+
+from shared.client import RequestError, request
+from shared.messages import (
+    ABORT_REQUEST, ACK, CAPTURE_REQUEST, ERROR_REPORT, EXECUTE_REPLY, EXECUTE_REQUEST, FRAME, GROUND_TRUTH,
+    GROUND_TRUTH_REQUEST, RESET_REQUEST,
+)
+from shared.robot import pr2
+from shared.scene import SCENES_ROOT, load_scene
+from shared.session import open_session
+from singulate.client import FrameWaiter
+from singulate.compose import REPO_ROOT
+from singulate.launcher import Stack, StackOptions, free_port
+from singulate.snapshot import snapshot
+
+pytestmark = pytest.mark.e2e
+SCENE = load_scene(SCENES_ROOT / "exp1" / "000.json")
+
+
+@pytest.fixture(scope="session")
+def stack(tmp_path_factory):
+    options = StackOptions(namespace="test", router_port=0, rerun=False,
+                           run_dir=tmp_path_factory.mktemp("run"))
+    with Stack(options) as running:
+        running.wait_ready(timeout=180)
+        yield running
+
+
+@pytest.fixture(scope="session")
+def session(stack):
+    with open_session(stack.session_config) as s:
+        yield s
+
+
+@pytest.fixture()
+def keys(stack):
+    return stack.session_config.keys
+
+
+def _reset(session, keys):
+    waiter = FrameWaiter(session, keys)
+    try:
+        ack = request(session, keys.reset, RESET_REQUEST, {"scene": SCENE}, ACK, timeout=120)
+        return ack, waiter.wait(ack["frame_id"])
+    finally:
+        waiter.close()
+
+
+def test_liveliness_of_every_service_is_seen(stack):
+    assert "simrobot" in stack.roles_alive()
+    assert ("simrobot", "sapien") in stack.alive
+
+
+def test_reset_sends_a_frame_that_decodes(session, keys):
+    ack, frame = _reset(session, keys)
+    assert ack["ok"] and frame["scene"] == "exp1/000"
+    assert frame["rgb"].shape == (540, 960, 3) and frame["depth"].dtype == np.float32
+    assert frame["joint_names"] == sorted(frame["joint_names"], key=frame["joint_names"].index)
+    assert set(pr2.arm_joints("left")) <= set(frame["joint_names"])
+    np.testing.assert_allclose(frame["K"][0, 0], 530.0)
+
+
+def test_frame_ids_differ_across_requests(session, keys):
+    first = request(session, keys.capture, CAPTURE_REQUEST, {}, ACK)["frame_id"]
+    second = request(session, keys.capture, CAPTURE_REQUEST, {}, ACK)["frame_id"]
+    assert first != second
+
+
+def test_ground_truth_names_every_object(session, keys):
+    truth = request(session, keys.ground_truth_query, GROUND_TRUTH_REQUEST, {}, GROUND_TRUTH)
+    assert [o["name"] for o in truth["objects"]] == [o["name"] for o in SCENE["objects"]]
+    for obj, spec in zip(truth["objects"], SCENE["objects"]):
+        assert np.linalg.norm(obj["position"] - spec["pose"]["position"]) < 0.01  # settled start
+
+
+def test_bad_input_is_reported_and_the_service_keeps_serving(session, keys):
+    reports = session.declare_subscriber(keys.all_errors, zenoh.handlers.FifoChannel(16))
+    time.sleep(0.3)
+    # not msgpack
+    with pytest.raises(RequestError, match="not msgpack"):
+        for reply in session.get(keys.reset, payload=b"\x00\xffjunk", timeout=10):
+            raise RequestError(keys.reset, ERROR_REPORT.decode(reply.err.payload.to_bytes())["reason"])
+    # a future major version
+    future = msgpack.packb({"schema": "singulate/reset_request", "version": [9, 0], "body": {}})
+    for reply in session.get(keys.reset, payload=future, timeout=10):
+        assert "version 9.0 is not supported" in ERROR_REPORT.decode(reply.err.payload.to_bytes())["reason"]
+    # a scene that fails validation
+    broken = dict(SCENE, objects=[dict(SCENE["objects"][0], mass=-1)])
+    with pytest.raises(RequestError, match="objects\\[0\\].mass"):
+        request(session, keys.reset, RESET_REQUEST, {"scene": broken}, ACK)
+    deadline, seen = time.monotonic() + 5, []
+    while len(seen) < 3 and time.monotonic() < deadline:
+        sample = reports.try_recv()
+        if sample is None:
+            time.sleep(0.05)
+            continue
+        seen.append(ERROR_REPORT.decode(sample.payload.to_bytes()))
+    reports.undeclare()
+    assert len(seen) == 3 and all(r["role"] == "simrobot" and r["key"] == keys.reset for r in seen)
+    ack, frame = _reset(session, keys)  # still serving
+    assert ack["ok"] and frame["frame_id"] == ack["frame_id"]
+
+
+def _arm_request(arm, positions, duration=2.0):
+    times = np.linspace(0.0, duration, len(positions))
+    return {"arm": arm, "joint_names": pr2.arm_joints(arm),
+            "parts": [{"name": "wave", "times": times, "positions": np.asarray(positions, dtype=np.float64)}]}
+
+
+def test_execute_tracks_with_physics_and_returns_home(session, keys):
+    home = pr2.home_pose("left")
+    raised = home + np.array([-0.4, 0.2, 0.0, 0.5, 0.0, 0.2, 0.0])
+    reply = request(session, keys.execute, EXECUTE_REQUEST, _arm_request("left", [home, raised, home]),
+                    EXECUTE_REPLY, timeout=60)
+    assert reply["ok"], reply
+    assert reply["max_tracking_error"] < 0.2
+    waiter = FrameWaiter(session, keys)
+    frame_id = request(session, keys.capture, CAPTURE_REQUEST, {}, ACK)["frame_id"]
+    frame = waiter.wait(frame_id)
+    waiter.close()
+    q = dict(zip(frame["joint_names"], frame["joint_positions"]))
+    assert max(abs(q[n] - h) for n, h in zip(pr2.arm_joints("left"), home)) < 0.05
+
+
+def test_execute_refuses_limits_and_says_which_part(session, keys):
+    home = pr2.home_pose("right")
+    beyond = home.copy()
+    beyond[3] = 0.5  # elbow flex upper limit is 0
+    reply = request(session, keys.execute, EXECUTE_REQUEST, _arm_request("right", [home, beyond]),
+                    EXECUTE_REPLY, timeout=60)
+    assert not reply["ok"] and reply["failed_part"] == "wave" and "r_elbow_flex_joint" in reply["error"]
+    with pytest.raises(RequestError, match="7 joints of the left arm"):
+        bad = _arm_request("left", [home, home])
+        bad["joint_names"] = pr2.arm_joints("right")
+        request(session, keys.execute, EXECUTE_REQUEST, bad, EXECUTE_REPLY)
+
+
+def test_abort_stops_a_running_execution(session, keys):
+    home = pr2.home_pose("left")
+    slow = home + np.array([-0.6, 0.3, 0.0, 0.6, 0.0, 0.3, 0.0])
+    # physics runs faster than real time: a motion of 200 simulated seconds is still running
+    start = time.monotonic()
+    replies = session.get(keys.execute, payload=EXECUTE_REQUEST.encode(_arm_request("left", [home, slow, home], 200.0)),
+                          timeout=120)
+    time.sleep(0.5)
+    assert request(session, keys.abort, ABORT_REQUEST, {}, ACK)["ok"]
+    reply = EXECUTE_REPLY.decode(next(iter(replies)).ok.payload.to_bytes())
+    assert not reply["ok"] and reply["error"] == "aborted" and reply["frame_id"]
+    assert time.monotonic() - start < 20
+
+
+def test_snapshot_joins_the_running_stack(stack, tmp_path):
+    meta = snapshot(SCENES_ROOT / "exp1" / "000.json", tmp_path, stack.session_config)
+    assert {p.name for p in tmp_path.iterdir()} == {"rgb.png", "depth.npy", "meta.json"}
+    saved = json.loads((tmp_path / "meta.json").read_text())
+    assert saved["width"] == 960 and np.asarray(saved["camera_pose"]).shape == (4, 4)
+    depth = np.load(tmp_path / "depth.npy")
+    assert depth.shape == (540, 960) and depth.dtype == np.float32 and meta["frame_id"]
+    assert [o["name"] for o in saved["objects"]] == [o["name"] for o in SCENE["objects"]]
+
+
+def test_up_leaves_a_recording_with_images_and_robot(tmp_path):
+    run_dir = tmp_path / "run"
+    cmd = [sys.executable, "-m", "singulate.cli", "up", "--scene", str(SCENES_ROOT / "exp1" / "000.json"),
+           "--router-port", str(free_port()), "--rerun-port", str(free_port()), "--namespace", "rec",
+           "--run-dir", str(run_dir), "--duration", "3"]
+    result = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "simrobot |" in result.stdout and "stack up" in result.stdout
+    recording = run_dir / "recording.rrd"
+    assert recording.stat().st_size > 10_000
+    rrd = subprocess.run([str(REPO_ROOT / ".venv" / "bin" / "rerun"), "rrd", "print", str(recording)],
+                         capture_output=True, text=True, timeout=120)
+    listing = rrd.stdout + rrd.stderr
+    for entity in ("/simrobot/world/camera/rgb", "/simrobot/world/camera/depth",
+                   "/simrobot/world/robot/l_upper_arm_link"):
+        assert entity in listing, listing[-2000:]

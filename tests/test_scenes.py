@@ -1,0 +1,65 @@
+import json
+
+import pytest
+
+from services.simrobot.scenegen import check_clutter
+from shared.scene import SCENES_ROOT, SceneError, load_scene, validate_scene
+
+SETS = {"exp1": (25, 4), "exp2": (10, 6), "exp3": (20, 6), "exp4": (10, 8)}
+
+
+@pytest.mark.parametrize("name", sorted(SETS))
+def test_shipped_sets_are_complete_and_valid(name):
+    count, n_objects = SETS[name]
+    files = sorted((SCENES_ROOT / name).glob("*.json"))
+    assert [f.stem for f in files] == [f"{i:03d}" for i in range(count)]
+    for f in files:
+        scene = load_scene(f)
+        assert len(scene["objects"]) == n_objects
+        assert scene["object_family"].startswith("test")
+    if name == "exp3":
+        sizes = {tuple(o["size"]) for f in files for o in load_scene(f)["objects"]}
+        assert len(sizes) == 1  # identical sponges
+
+
+@pytest.mark.parametrize("path", ["exp1/000.json", "exp2/003.json", "exp4/009.json"])
+def test_shipped_scenes_start_cluttered(path):
+    assert check_clutter(load_scene(SCENES_ROOT / path), want_stacked=False) is None
+
+
+def test_scenes_never_use_training_objects():
+    for f in SCENES_ROOT.glob("exp*/*.json"):
+        assert not any(o["name"].startswith("train") or "train_" in o.get("mesh", "") for o in load_scene(f)["objects"])
+
+
+def _good():
+    return json.loads((SCENES_ROOT / "exp1" / "000.json").read_text())
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (lambda s: s.update(format="other"), "format is 'other'"),
+    (lambda s: s.update(version="2.0"), "version 2.0 is not supported"),
+    (lambda s: s["table"].update(height=-1), "table.height"),
+    (lambda s: s["objects"][0].update(shape="torus"), "objects[0].shape"),
+    (lambda s: s["objects"][1].update(mass="heavy"), "objects[1].mass"),
+    (lambda s: s["objects"][0]["pose"].update(quaternion=[1, 1, 0, 0]), "unit quaternion"),
+    (lambda s: s["objects"][0]["pose"].update(position=[0, float("nan"), 0]), "finite numbers"),
+    (lambda s: s["objects"][2].update(name=s["objects"][0]["name"]), "appears twice"),
+    (lambda s: s["objects"].append({**s["objects"][0], "name": "m", "shape": "mesh", "mesh": "meshes/nope.obj"}), "does not exist"),
+    (lambda s: s.update(objects=[]), "non-empty list"),
+])
+def test_bad_scenes_get_a_clear_error(mutate, needle):
+    scene = _good()
+    mutate(scene)
+    with pytest.raises(SceneError) as info:
+        validate_scene(scene, "my.json")
+    assert needle in str(info.value) and "my.json" in str(info.value)
+
+
+def test_unreadable_scene_files_are_named(tmp_path):
+    with pytest.raises(SceneError, match="cannot read"):
+        load_scene(tmp_path / "missing.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(SceneError, match="bad.json: not JSON"):
+        load_scene(bad)
