@@ -9,6 +9,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from urllib.parse import quote
 
 from shared.service import setup_logging
 from shared.session import add_session_args, session_config_from_args
@@ -34,7 +35,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         if args.viewer:
             print(f"singulate: watch live with   rerun --connect {stack.rerun_url}\n"
                   f"singulate: or in a browser   http://127.0.0.1:{args.web_viewer_port}"
-                  f"?url={stack.rerun_url.replace(':', '%3A').replace('/', '%2F')}", flush=True)
+                  f"?url={quote(stack.rerun_url, safe='')}", flush=True)
         try:
             stack.wait_ready(timeout=args.timeout)
         except RuntimeError as exc:

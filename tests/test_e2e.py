@@ -1,6 +1,7 @@
 """End to end over Zenoh on loopback: the real launcher, router and simrobot, shared by the tests."""
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -185,3 +186,24 @@ def test_up_leaves_a_recording_with_images_and_robot(tmp_path):
     for entity in ("/simrobot/world/camera/rgb", "/simrobot/world/camera/depth",
                    "/simrobot/world/robot/l_upper_arm_link"):
         assert entity in listing, listing[-2000:]
+
+
+def test_an_outside_service_takes_the_place_of_a_skipped_one(tmp_path):
+    options = StackOptions(namespace="swap", router_port=0, rerun=False, skip=("simrobot",), run_dir=tmp_path)
+    with Stack(options) as stack:
+        assert not stack.specs
+        stack.wait_ready(timeout=30)  # nothing of its own to wait for
+        env = {**os.environ, **stack.session_config.env(), "PYTHONPATH": str(REPO_ROOT)}
+        outside = subprocess.Popen([sys.executable, "-m", "services.simrobot", "--width", "320", "--height", "180"],
+                                   cwd=REPO_ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            deadline = time.monotonic() + 120
+            while "simrobot" not in stack.roles_alive() and time.monotonic() < deadline:
+                time.sleep(0.2)
+            assert "simrobot" in stack.roles_alive()
+            with open_session(stack.session_config) as s:
+                ack, frame = _reset(s, stack.session_config.keys)
+            assert frame["width"] == 320 and frame["depth"].shape == (180, 320)
+        finally:
+            outside.terminate()
+            outside.wait(timeout=30)

@@ -63,3 +63,13 @@ def test_unreadable_scene_files_are_named(tmp_path):
     bad.write_text("{not json")
     with pytest.raises(SceneError, match="bad.json: not JSON"):
         load_scene(bad)
+
+
+def test_generation_is_seeded_and_gives_a_cluttered_start():
+    from services.simrobot.scenegen import generate_scene
+
+    a = generate_scene("t/000", 4, "train", seed=11)
+    b = generate_scene("t/000", 4, "train", seed=11)
+    assert a == b
+    assert check_clutter(a, want_stacked=False) is None
+    assert all(o["name"].startswith("train_") for o in a["objects"])

@@ -34,10 +34,11 @@ class SimViz:
 
         v = self.viz
         v.set_time(sequence=sequence, sim_time=frame.stamp)
-        if self._scene_name != self.sim.scene_doc["name"]:  # new scene: new object shapes
+        if self._scene_name != self.sim.scene_doc["name"]:  # new scene: new table and objects
             self._scene_name = self.sim.scene_doc["name"]
             self._shapes_logged = {p for p in self._shapes_logged if p.startswith("robot/")}
-            v.log("world", rr.Clear(recursive=True))
+            v.log("world/objects", rr.Clear(recursive=True))
+            v.log("world/table", rr.Clear(recursive=True))
             v.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for path, pose, shapes in self.sim.bodies():
             if path not in self._shapes_logged:
@@ -53,11 +54,17 @@ class SimViz:
         v.log("world/camera/depth", rr.DepthImage(frame.depth, meter=1.0))
 
     def _log_shapes(self, path: str, shapes: list[Any]) -> None:
+        """Robot shapes are static; table and object shapes belong to a scene and are cleared with it."""
         import rerun as rr
+
+        static = path.startswith("robot/")
 
         boxes: dict[str, list[Any]] = {"half_sizes": [], "centers": [], "quaternions": []}
         cylinders: dict[str, list[Any]] = {"lengths": [], "radii": [], "centers": [], "quaternions": []}
-        color = [150, 150, 160] if path.startswith("robot/") else [200, 170, 120]
+        color = [150, 150, 160] if static else [200, 170, 120]
+        if path.startswith("objects/"):  # the object's own colour, as in the camera image
+            spec = next(o for o in self.sim.scene_doc["objects"] if o["name"] == path.split("/", 1)[1])
+            color = [int(255 * c) for c in spec.get("color", [0.5, 0.5, 0.5])]
         for i, shape in enumerate(shapes):
             local = shape.local_pose
             if isinstance(shape, sapien.physx.PhysxCollisionShapeBox):
@@ -75,9 +82,9 @@ class SimViz:
                 vertices = vertices @ local.to_transformation_matrix()[:3, :3].T + local.p
                 self.viz.log(f"world/{path}/mesh{i}", rr.Mesh3D(
                     vertex_positions=vertices, triangle_indices=np.asarray(shape.triangles),
-                    albedo_factor=color), static=True)
+                    albedo_factor=color), static=static)
         if boxes["centers"]:
-            self.viz.log(f"world/{path}/boxes", rr.Boxes3D(**boxes, colors=color, fill_mode="solid"), static=True)
+            self.viz.log(f"world/{path}/boxes", rr.Boxes3D(**boxes, colors=color, fill_mode="solid"), static=static)
         if cylinders["centers"]:
             self.viz.log(f"world/{path}/cylinders", rr.Cylinders3D(**cylinders, colors=color, fill_mode="solid"),
-                         static=True)
+                         static=static)
