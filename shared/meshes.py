@@ -5,13 +5,20 @@ generators for prisms and ellipsoids. ``scenes/meshes/*.obj`` are written by
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 
 def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (N, 3) and triangle indices (M, 3) of a Wavefront OBJ (v and f lines only)."""
+    """Vertices (N, 3) and triangle indices (M, 3) of a Wavefront OBJ (v and f lines only).
+    Cached (per-frame ground truth asks for mesh extents); the arrays are read-only."""
+    return _read_obj(str(path))
+
+
+@lru_cache(maxsize=64)
+def _read_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
     vertices, faces = [], []
     for line in Path(path).read_text().splitlines():
         parts = line.split()
@@ -22,7 +29,9 @@ def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         elif parts[0] == "f":
             idx = [int(p.split("/")[0]) - 1 for p in parts[1:]]
             faces += [[idx[0], idx[i], idx[i + 1]] for i in range(1, len(idx) - 1)]
-    return np.array(vertices, dtype=np.float64), np.array(faces, dtype=np.int64)
+    v, f = np.array(vertices, dtype=np.float64), np.array(faces, dtype=np.int64)
+    v.flags.writeable = f.flags.writeable = False
+    return v, f
 
 
 def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:
