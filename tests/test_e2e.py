@@ -13,7 +13,7 @@ import zenoh
 
 from shared.client import RequestError, request
 from shared.messages import (
-    ABORT_REQUEST, ACK, CAPTURE_REQUEST, ERROR_REPORT, EXECUTE_REPLY, EXECUTE_REQUEST, FRAME, GROUND_TRUTH,
+    ABORT_REQUEST, ACK, CAPTURE_REQUEST, ERROR_REPORT, EXECUTE_REPLY, EXECUTE_REQUEST, GROUND_TRUTH,
     GROUND_TRUTH_REQUEST, RESET_REQUEST,
 )
 from shared.robot import pr2

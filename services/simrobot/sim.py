@@ -6,7 +6,6 @@ The world frame is the robot's ``base_footprint`` (the robot base is fixed at th
 
 from __future__ import annotations
 
-import logging
 import math
 import tempfile
 import threading
@@ -20,7 +19,6 @@ import sapien
 from shared.robot import pr2
 from shared.scene import mesh_path, validate_scene
 
-log = logging.getLogger("simrobot.sim")
 
 ROBOT_COLLISION_GROUP_BIT = 1  # a bit shared by every robot shape in collision group 2: no self collision
 
