@@ -85,9 +85,12 @@ class Simulation:
         self.scene.add_ground(0.0)
         self.time = 0.0
         self.scene_doc: dict[str, Any] | None = None
+        self.scene_generation = 0  # counts loads, so observers can tell a new scene
         self._objects: list[_Object] = []
         self._table: list[sapien.Entity] = []
-        self.robot = self._load_robot() if with_robot else None
+        self.robot: Any = None
+        if with_robot:
+            self._load_robot()
         self.camera = self._mount_camera() if (render and with_robot) else None
         if render:
             self.scene.set_ambient_light([0.45, 0.45, 0.45])
@@ -96,7 +99,7 @@ class Simulation:
 
     # ------------------------------------------------------------------ robot
 
-    def _load_robot(self) -> Any:
+    def _load_robot(self) -> None:
         loader = self.scene.create_urdf_loader()
         loader.fix_root_link = True
         with tempfile.TemporaryDirectory() as tmp:
@@ -113,16 +116,20 @@ class Simulation:
         self.joint_names = [j.name for j in robot.active_joints]
         self.links = {link.name: link for link in robot.links}
         for joint in robot.active_joints:
-            limit = pr2.JOINT_LIMITS[joint.name]
-            stiffness = self.exec_config.stiffness * (20 if joint.name == "torso_lift_joint" else 1)
-            joint.set_drive_properties(stiffness=stiffness, damping=self.exec_config.damping * (20 if joint.name == "torso_lift_joint" else 1),
-                                       force_limit=max(limit.effort, 30.0))
+            gain = 20.0 if joint.name == "torso_lift_joint" else 1.0  # the torso carries the arms
+            joint.set_drive_properties(stiffness=gain * self.exec_config.stiffness,
+                                       damping=gain * self.exec_config.damping,
+                                       force_limit=max(pr2.JOINT_LIMITS[joint.name].effort, 30.0))
+        self.robot = robot
+        self._reset_robot()
+
+    def _reset_robot(self) -> None:
+        """Every joint at its default (arms home), at rest, drives holding it."""
         q0 = pr2.default_joint_positions()
-        qpos = np.array([q0[name] for name in self.joint_names])
-        robot.set_qpos(qpos)
+        self.robot.set_qpos(np.array([q0[n] for n in self.joint_names]))
+        self.robot.set_qvel(np.zeros(len(self.joint_names)))
         for name, value in q0.items():
             self.joints[name].set_drive_target(value)
-        return robot
 
     def _mount_camera(self) -> Any:
         c = self.camera_config
@@ -157,12 +164,9 @@ class Simulation:
         self._build_table(scene["table"])
         for spec in scene["objects"]:
             self._objects.append(_Object(spec, self._build_object(spec)))
+        self.scene_generation += 1
         if self.robot is not None:
-            q0 = pr2.default_joint_positions()
-            self.robot.set_qpos(np.array([q0[n] for n in self.joint_names]))
-            self.robot.set_qvel(np.zeros(len(self.joint_names)))
-            for name, value in q0.items():
-                self.joints[name].set_drive_target(value)
+            self._reset_robot()
 
     def _material(self, friction: float) -> Any:
         return sapien.physx.PhysxMaterial(static_friction=friction, dynamic_friction=friction, restitution=0.0)

@@ -25,7 +25,7 @@ class SimViz:
         self.sim = sim
         self.viz = Viz("simrobot")
         self._shapes_logged: set[str] = set()
-        self._scene_name: str | None = None
+        self._scene_generation = 0
 
     def log_frame(self, sequence: int, frame: Frame) -> None:
         if not self.viz.enabled:
@@ -34,8 +34,8 @@ class SimViz:
 
         v = self.viz
         v.set_time(sequence=sequence, sim_time=frame.stamp)
-        if self._scene_name != self.sim.scene_doc["name"]:  # new scene: new table and objects
-            self._scene_name = self.sim.scene_doc["name"]
+        if self._scene_generation != self.sim.scene_generation:  # new scene: new table and objects
+            self._scene_generation = self.sim.scene_generation
             self._shapes_logged = {p for p in self._shapes_logged if p.startswith("robot/")}
             v.log("world/objects", rr.Clear(recursive=True))
             v.log("world/table", rr.Clear(recursive=True))
