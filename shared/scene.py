@@ -7,7 +7,6 @@ file and the field that is wrong.
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 from pathlib import Path
@@ -164,11 +163,3 @@ def object_extent(obj: dict[str, Any]) -> list[float]:
 def table_top_height(scene: dict[str, Any]) -> float:
     table = scene["table"]
     return float(table["pose"]["position"][2] + table["height"])
-
-
-def with_poses(scene: dict[str, Any], poses: dict[str, dict[str, list[float]]]) -> dict[str, Any]:
-    out = copy.deepcopy(scene)
-    for obj in out["objects"]:
-        if obj["name"] in poses:
-            obj["pose"] = poses[obj["name"]]
-    return out

@@ -42,7 +42,6 @@ class _Input:
     key: str
     schema: Schema
     handler: Callable[..., Any]
-    is_query: bool
     newest_only: bool
 
 
@@ -95,13 +94,13 @@ class Service:
 
     def on_message(self, key: str, schema: Schema, handler: MessageHandler,
                    newest_only: bool = True, lane: str = "main") -> None:
-        inp = _Input(key, schema, handler, is_query=False, newest_only=newest_only)
+        inp = _Input(key, schema, handler, newest_only=newest_only)
         target = self._lane(lane)
         self._declared.append(self.session.declare_subscriber(
             key, lambda sample: target.push(inp, sample.payload.to_bytes(), None)))
 
     def on_query(self, key: str, schema: Schema, handler: QueryHandler, lane: str = "main") -> None:
-        inp = _Input(key, schema, handler, is_query=True, newest_only=False)
+        inp = _Input(key, schema, handler, newest_only=False)
         target = self._lane(lane)
 
         def enqueue(query: zenoh.Query) -> None:

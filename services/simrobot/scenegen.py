@@ -138,7 +138,7 @@ def _herd(sim: Simulation, seconds: float, accel: float = 7.0) -> None:
     steps = int(seconds / sim.exec_config.timestep)
     centre = np.array(PILE_CENTRE)
     for _ in range(steps):
-        for state, entity in zip(sim.object_states(), sim._object_entities()):
+        for state, entity in zip(sim.object_states(), sim.object_entities()):
             body = entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
             d = centre - state["position"][:2]
             dist = np.linalg.norm(d)

@@ -255,7 +255,7 @@ class Simulation:
                         "quaternion": np.asarray(pose.q, dtype=np.float64)})
         return out
 
-    def _object_entities(self) -> list[sapien.Entity]:
+    def object_entities(self) -> list[sapien.Entity]:
         return [obj.entity for obj in self._objects]
 
     def bodies(self) -> list[tuple[str, sapien.Pose, list[Any]]]:
