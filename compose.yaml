@@ -38,6 +38,16 @@ services:
       singulate.role: simrobot
     networks: [singulate]
 
+  perception:
+    image: singulate:latest
+    command: ["python", "-m", "services.perception"]
+    environment: *service-env
+    depends_on: [router, rerun]
+    labels:
+      singulate.kind: service
+      singulate.role: perception
+    networks: [singulate]
+
 networks:
   singulate:
     internal: false

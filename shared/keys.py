@@ -66,6 +66,11 @@ class Keys:
     def ground_truth_query(self) -> str:
         return self._k("groundtruth", "query")
 
+    # perception
+    @property
+    def proposals(self) -> str:
+        return self._k("perception", "proposals")
+
     # every service
     def errors(self, role: str) -> str:
         return self._k("errors", role)

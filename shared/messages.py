@@ -60,9 +60,11 @@ FRAME = Schema(
     rule=check_frame,
 )
 
+ROBOT_LABEL = -1  # ground-truth label of pixels that see the robot; objects are 1.., nothing is 0
+
 GROUND_TRUTH = Schema(
     "singulate/ground_truth",
-    (1, 0),
+    (1, 1),  # 1.1: robot pixels are labelled ROBOT_LABEL
     struct(
         optional=("labels", "frame_id"),
         frame_id=Str(max_len=256),
@@ -139,4 +141,53 @@ ERROR_REPORT = Schema(
         reason=Str(max_len=16384),
         time=Float(),
     ),
+)
+
+
+def check_proposals(body: dict[str, Any]) -> str | None:
+    """Cross-field rules of a proposals message; returns what is wrong, or None."""
+    if body.get("error") is None and (body.get("table") is None or body.get("segments") is None):
+        return "table and segments are required unless error says why there are none"
+    if body.get("segments") is not None and body["segments"].shape != (body["height"], body["width"]):
+        return f"segments {list(body['segments'].shape)} do not match {body['width']} x {body['height']}"
+    p = body["proposals"]
+    m = len(p["angle"])
+    shapes = {"pixel": (m, 2), "start": (m, 3), "direction": (m, 3), "length": (m,), "segment": (m,)}
+    for name, shape in shapes.items():
+        if p[name].shape != shape:
+            return f"proposals.{name} has shape {list(p[name].shape)}, expected {list(shape)} ({m} proposals)"
+    return None
+
+
+MAX_PROPOSALS = 4096
+
+PROPOSALS = Schema(
+    "singulate/proposals",
+    (1, 0),
+    struct(
+        optional=("table", "segments", "error"),
+        frame_id=Str(max_len=256),
+        stamp=Float(lo=0.0),
+        width=Int(lo=1, hi=8192),
+        height=Int(lo=1, hi=8192),
+        K=Array("float64", (3, 3), finite=True),
+        T_base_camera=Array("float64", (4, 4), finite=True),
+        table=struct(
+            normal=Array("float64", (3,), finite=True),
+            offset=Float(),
+            hull=Array("float64", (None, 3), finite=True, max_elements=3 * 4096),
+        ),
+        segments=Array("int32", (None, None)),
+        proposals=struct(  # columns: row i of each is proposal i
+            pixel=Array("int32", (None, 2), max_elements=2 * MAX_PROPOSALS),
+            angle=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),
+            start=Array("float64", (None, 3), finite=True, max_elements=3 * MAX_PROPOSALS),
+            direction=Array("float64", (None, 3), finite=True, max_elements=3 * MAX_PROPOSALS),
+            length=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),
+            segment=Array("int32", (None,), max_elements=MAX_PROPOSALS),
+        ),
+        elapsed=Float(lo=0.0),
+        error=Str(max_len=16384),
+    ),
+    rule=check_proposals,
 )

@@ -77,6 +77,23 @@ def cmd_snapshot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_proposals(args: argparse.Namespace) -> int:
+    from shared.scene import SceneError
+    from singulate.proposals import take_proposals
+
+    try:
+        doc = take_proposals(args.scene, args.out, session_config_from_args(args))
+    except SceneError as exc:
+        log.error("%s", exc)
+        return 2
+    except (RuntimeError, TimeoutError) as exc:
+        log.error("%s", exc)
+        return 1
+    segments = len({p["segment"] for p in doc["proposals"]})
+    print(f"wrote {args.out}: frame {doc['frame_id']}, {len(doc['proposals'])} proposals on {segments} segments")
+    return 0
+
+
 def cmd_scenes_generate(args: argparse.Namespace) -> int:
     from services.simrobot.scenegen import generate_set
 
@@ -123,6 +140,12 @@ def build_parser() -> argparse.ArgumentParser:
     snap.add_argument("--out", required=True)
     add_session_args(snap)
     snap.set_defaults(func=cmd_snapshot)
+
+    props = sub.add_parser("proposals", help="reset to a scene and save perception's segments and push proposals")
+    props.add_argument("--scene", required=True)
+    props.add_argument("--out", required=True)
+    add_session_args(props)
+    props.set_defaults(func=cmd_proposals)
 
     scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command", required=True)
     gen = scenes.add_parser("generate", help="settled cluttered scenes from a seed")

@@ -12,7 +12,7 @@ import zenoh
 from shared.keys import Keys
 from shared.messages import FRAME
 from shared.session import SessionConfig, open_session
-from shared.wire import WireError
+from shared.wire import Schema, WireError
 from singulate.launcher import Stack, StackOptions, port_open
 
 log = logging.getLogger("singulate")
@@ -63,12 +63,12 @@ def _local_router_port(config: SessionConfig) -> int | None:
     return None
 
 
-class FrameWaiter:
-    """Subscribes to frames before a request is sent, then hands back the one with a given id."""
+class MessageWaiter:
+    """Subscribes to a key before a request is sent, then hands back the message of one frame id."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys):
-        self.key = keys.frame
-        self.sub = session.declare_subscriber(self.key, zenoh.handlers.FifoChannel(16))
+    def __init__(self, session: zenoh.Session, key: str, schema: Schema):
+        self.key, self.schema = key, schema
+        self.sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(16))
 
     def wait(self, frame_id: str, timeout: float = 30.0) -> dict:
         deadline = time.monotonic() + timeout
@@ -78,13 +78,17 @@ class FrameWaiter:
                 time.sleep(0.005)
                 continue
             try:
-                frame = FRAME.decode(sample.payload.to_bytes(), self.key)
+                message = self.schema.decode(sample.payload.to_bytes(), self.key)
             except WireError as exc:
                 log.warning("%s", exc)
                 continue
-            if frame["frame_id"] == frame_id:
-                return frame
-        raise TimeoutError(f"frame {frame_id} did not arrive on {self.key} within {timeout:.0f} s")
+            if message["frame_id"] == frame_id:
+                return message
+        raise TimeoutError(f"no {self.schema.name} for frame {frame_id} on {self.key} within {timeout:.0f} s")
 
     def close(self) -> None:
         self.sub.undeclare()
+
+
+def frame_waiter(session: zenoh.Session, keys: Keys) -> MessageWaiter:
+    return MessageWaiter(session, keys.frame, FRAME)

@@ -18,7 +18,7 @@ from shared.client import request
 from shared.messages import ACK, GROUND_TRUTH, GROUND_TRUTH_REQUEST, RESET_REQUEST
 from shared.scene import load_scene
 from shared.session import SessionConfig
-from singulate.client import FrameWaiter, connect
+from singulate.client import connect, frame_waiter
 
 
 def snapshot(scene_path: str | Path, out_dir: str | Path, config: SessionConfig) -> dict[str, Any]:
@@ -27,7 +27,7 @@ def snapshot(scene_path: str | Path, out_dir: str | Path, config: SessionConfig)
     out.mkdir(parents=True, exist_ok=True)
     keys = config.keys
     with connect(config, need=("simrobot",)) as session:
-        waiter = FrameWaiter(session, keys)
+        waiter = frame_waiter(session, keys)
         try:
             ack = request(session, keys.reset, RESET_REQUEST, {"scene": scene}, ACK, timeout=120.0)
             if not ack["ok"]:

@@ -14,12 +14,12 @@ import zenoh
 from shared.client import RequestError, request
 from shared.messages import (
     ABORT_REQUEST, ACK, CAPTURE_REQUEST, ERROR_REPORT, EXECUTE_REPLY, EXECUTE_REQUEST, GROUND_TRUTH,
-    GROUND_TRUTH_REQUEST, RESET_REQUEST,
+    GROUND_TRUTH_REQUEST, PROPOSALS, RESET_REQUEST,
 )
 from shared.robot import pr2
 from shared.scene import SCENES_ROOT, load_scene
 from shared.session import open_session
-from singulate.client import FrameWaiter
+from singulate.client import MessageWaiter, frame_waiter
 from singulate.compose import REPO_ROOT
 from singulate.launcher import Stack, StackOptions, free_port
 from singulate.snapshot import snapshot
@@ -49,7 +49,7 @@ def keys(stack):
 
 
 def _reset(session, keys):
-    waiter = FrameWaiter(session, keys)
+    waiter = frame_waiter(session, keys)
     try:
         ack = request(session, keys.reset, RESET_REQUEST, {"scene": SCENE}, ACK, timeout=120)
         return ack, waiter.wait(ack["frame_id"])
@@ -125,7 +125,7 @@ def test_execute_tracks_with_physics_and_returns_home(session, keys):
                     EXECUTE_REPLY, timeout=60)
     assert reply["ok"], reply
     assert reply["max_tracking_error"] < 0.2
-    waiter = FrameWaiter(session, keys)
+    waiter = frame_waiter(session, keys)
     frame_id = request(session, keys.capture, CAPTURE_REQUEST, {}, ACK)["frame_id"]
     frame = waiter.wait(frame_id)
     waiter.close()
@@ -191,8 +191,8 @@ def test_up_leaves_a_recording_with_images_and_robot(tmp_path):
 def test_an_outside_service_takes_the_place_of_a_skipped_one(tmp_path):
     options = StackOptions(namespace="swap", router_port=0, rerun=False, skip=("simrobot",), run_dir=tmp_path)
     with Stack(options) as stack:
-        assert not stack.specs
-        stack.wait_ready(timeout=30)  # nothing of its own to wait for
+        assert [spec.role for spec in stack.specs] == ["perception"]
+        stack.wait_ready(timeout=60)
         env = {**os.environ, **stack.session_config.env(), "PYTHONPATH": str(REPO_ROOT)}
         outside = subprocess.Popen([sys.executable, "-m", "services.simrobot", "--width", "320", "--height", "180"],
                                    cwd=REPO_ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -202,8 +202,13 @@ def test_an_outside_service_takes_the_place_of_a_skipped_one(tmp_path):
                 time.sleep(0.2)
             assert "simrobot" in stack.roles_alive()
             with open_session(stack.session_config) as s:
+                results = MessageWaiter(s, stack.session_config.keys.proposals, PROPOSALS)
                 ack, frame = _reset(s, stack.session_config.keys)
+                result = results.wait(ack["frame_id"])
+                results.close()
             assert frame["width"] == 320 and frame["depth"].shape == (180, 320)
+            # the stack's own perception served the outside robot's frame
+            assert result["error"] is None and result["segments"].shape == (180, 320)
         finally:
             outside.terminate()
             outside.wait(timeout=30)

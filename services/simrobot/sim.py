@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import sapien
 
+from shared.messages import ROBOT_LABEL
 from shared.robot import pr2
 from shared.scene import mesh_path, validate_scene
 
@@ -53,7 +54,7 @@ class ExecutionConfig:
 class Frame:
     rgb: np.ndarray          # (H, W, 3) uint8
     depth: np.ndarray        # (H, W) float32, metres along the optical axis, 0 = invalid
-    labels: np.ndarray       # (H, W) int32, object index + 1, 0 = not an object (ground truth)
+    labels: np.ndarray       # (H, W) int32, object index + 1, ROBOT_LABEL, 0 = neither (ground truth)
     K: np.ndarray            # (3, 3), integer pixel coordinates at pixel centres
     T_base_camera: np.ndarray  # (4, 4) optical frame -> base_footprint
     joint_names: list[str]
@@ -295,8 +296,10 @@ class Simulation:
         invalid = (position[..., 3] >= 1.0) | (depth < c.min_depth) | (depth > c.max_depth)
         depth = np.where(invalid, 0.0, depth).astype(np.float32)
         ids = seg[..., 1].astype(np.int64)
-        lut = np.zeros(max(int(ids.max()), max((o.entity.per_scene_id for o in self._objects), default=0)) + 1,
+        robot_ids = [link.entity.per_scene_id for link in self.robot.links] if self.robot is not None else []
+        lut = np.zeros(max([int(ids.max()), *robot_ids, *(o.entity.per_scene_id for o in self._objects)]) + 1,
                        dtype=np.int32)
+        lut[robot_ids] = ROBOT_LABEL
         for i, obj in enumerate(self._objects):
             lut[obj.entity.per_scene_id] = i + 1
         labels = lut[ids]

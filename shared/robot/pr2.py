@@ -24,6 +24,15 @@ CAMERA_LINK = "head_camera_link"            # x forward, y left, z up (SAPIEN mo
 CAMERA_OPTICAL_FRAME = "head_camera_optical_frame"  # x right, y down, z forward
 CAMERA_MOUNT_XYZ = (0.02, 0.0, 0.06)        # on head_plate_frame: our Kinect v2 mount
 
+# the arm chain's joint origins (pr2_description), shared by the URDF and the forward kinematics
+BASE_LINK_Z = 0.051
+TORSO_ORIGIN = (-0.05, 0.0, 0.739675)
+SHOULDER_Y = 0.188          # shoulder_pan origin on the torso, +y left arm, -y right arm
+SHOULDER_LIFT_X = 0.1
+ELBOW_X = 0.4
+WRIST_X = 0.321
+TOOL_X = 0.18
+
 
 def prefix(arm: str) -> str:
     if arm not in ARMS:
@@ -167,10 +176,10 @@ def _arm(arm: str) -> list[str]:
     xml = [
         _link(f"{p}_shoulder_pan_link", 25.8, (Shape("box", (0.22, 0.2, 0.42), (0.0, 0.0, -0.12)),), dark),
         _joint(f"{p}_shoulder_pan_joint", "revolute", "torso_lift_link", f"{p}_shoulder_pan_link",
-               (0.0, side * 0.188, 0.0), axis=(0, 0, 1)),
+               (0.0, side * SHOULDER_Y, 0.0), axis=(0, 0, 1)),
         _link(f"{p}_shoulder_lift_link", 2.75, (Shape("cylinder", (0.08, 0.14), rpy=(math.pi / 2, 0, 0)),), dark),
         _joint(f"{p}_shoulder_lift_joint", "revolute", f"{p}_shoulder_pan_link", f"{p}_shoulder_lift_link",
-               (0.1, 0.0, 0.0), axis=(0, 1, 0)),
+               (SHOULDER_LIFT_X, 0.0, 0.0), axis=(0, 1, 0)),
         _link(f"{p}_upper_arm_roll_link", 0.1),
         _joint(f"{p}_upper_arm_roll_joint", "revolute", f"{p}_shoulder_lift_link", f"{p}_upper_arm_roll_link",
                axis=(1, 0, 0)),
@@ -179,7 +188,7 @@ def _arm(arm: str) -> list[str]:
         _joint(f"{p}_upper_arm_joint", "fixed", f"{p}_upper_arm_roll_link", f"{p}_upper_arm_link"),
         _link(f"{p}_elbow_flex_link", 1.90),
         _joint(f"{p}_elbow_flex_joint", "revolute", f"{p}_upper_arm_link", f"{p}_elbow_flex_link",
-               (0.4, 0.0, 0.0), axis=(0, 1, 0)),
+               (ELBOW_X, 0.0, 0.0), axis=(0, 1, 0)),
         _link(f"{p}_forearm_roll_link", 0.1),
         _joint(f"{p}_forearm_roll_joint", "continuous", f"{p}_elbow_flex_link", f"{p}_forearm_roll_link",
                axis=(1, 0, 0)),
@@ -188,7 +197,7 @@ def _arm(arm: str) -> list[str]:
         _joint(f"{p}_forearm_joint", "fixed", f"{p}_forearm_roll_link", f"{p}_forearm_link"),
         _link(f"{p}_wrist_flex_link", 0.61),
         _joint(f"{p}_wrist_flex_joint", "revolute", f"{p}_forearm_link", f"{p}_wrist_flex_link",
-               (0.321, 0.0, 0.0), axis=(0, 1, 0)),
+               (WRIST_X, 0.0, 0.0), axis=(0, 1, 0)),
         _link(f"{p}_wrist_roll_link", 0.1),
         _joint(f"{p}_wrist_roll_joint", "continuous", f"{p}_wrist_flex_link", f"{p}_wrist_roll_link",
                axis=(1, 0, 0)),
@@ -198,7 +207,7 @@ def _arm(arm: str) -> list[str]:
                Shape("box", (0.08, 0.035, 0.025), (0.15, 0.0, 0.0))), dark, com=(0.08, 0.0, 0.0)),
         _joint(f"{p}_gripper_palm_joint", "fixed", f"{p}_wrist_roll_link", f"{p}_gripper_palm_link"),
         _link(tool_frame(arm), 0.01),
-        _joint(f"{p}_gripper_tool_joint", "fixed", f"{p}_gripper_palm_link", tool_frame(arm), (0.18, 0.0, 0.0)),
+        _joint(f"{p}_gripper_tool_joint", "fixed", f"{p}_gripper_palm_link", tool_frame(arm), (TOOL_X, 0.0, 0.0)),
     ]
     return xml
 
@@ -210,10 +219,10 @@ def urdf() -> str:
         '<?xml version="1.0"?>', '<robot name="pr2">',
         _link("base_footprint", 0.01),
         _link("base_link", 116.0, (Shape("box", (0.668, 0.668, 0.30), (0.0, 0.0, 0.10)),), grey),
-        _joint("base_footprint_joint", "fixed", "base_footprint", "base_link", (0.0, 0.0, 0.051)),
+        _joint("base_footprint_joint", "fixed", "base_footprint", "base_link", (0.0, 0.0, BASE_LINK_Z)),
         _link("torso_lift_link", 36.2, (Shape("box", (0.30, 0.56, 0.62), (-0.10, 0.0, -0.08)),), white,
               com=(-0.10, 0.0, -0.08)),
-        _joint("torso_lift_joint", "prismatic", "base_link", "torso_lift_link", (-0.05, 0.0, 0.739675),
+        _joint("torso_lift_joint", "prismatic", "base_link", "torso_lift_link", TORSO_ORIGIN,
                axis=(0, 0, 1)),
         _link("head_pan_link", 1.0, (Shape("box", (0.12, 0.16, 0.10), (0.0, 0.0, 0.05)),), grey),
         _joint("head_pan_joint", "revolute", "torso_lift_link", "head_pan_link", (-0.01707, 0.0, 0.38145),
@@ -237,3 +246,48 @@ def urdf() -> str:
 # Rotation from the camera link (x forward, y left, z up) to the optical frame (x right, y down,
 # z forward): columns are the optical axes expressed in the link frame.
 LINK_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+# ------------------------------------------------------------------ forward kinematics
+
+
+def _rot(axis: str, angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R
+
+
+def arm_keypoints(arm: str, joints: dict[str, float]) -> dict[str, np.ndarray]:
+    """base_footprint positions of the shoulder, elbow, wrist and tool frame of an arm.
+
+    ``joints`` maps joint names to positions; missing ones take the home / body pose.
+    """
+    q = {**default_joint_positions(), **joints}
+    p = prefix(arm)
+    side = 1.0 if arm == "left" else -1.0
+    pos = np.array([TORSO_ORIGIN[0], 0.0, BASE_LINK_Z + TORSO_ORIGIN[2] + q["torso_lift_joint"]])
+    pos = pos + np.array([0.0, side * SHOULDER_Y, 0.0])
+    R = _rot("z", q[f"{p}_shoulder_pan_joint"])
+    shoulder = pos + R @ np.array([SHOULDER_LIFT_X, 0.0, 0.0])
+    R = R @ _rot("y", q[f"{p}_shoulder_lift_joint"]) @ _rot("x", q[f"{p}_upper_arm_roll_joint"])
+    elbow = shoulder + R @ np.array([ELBOW_X, 0.0, 0.0])
+    R = R @ _rot("y", q[f"{p}_elbow_flex_joint"]) @ _rot("x", q[f"{p}_forearm_roll_joint"])
+    wrist = elbow + R @ np.array([WRIST_X, 0.0, 0.0])
+    R = R @ _rot("y", q[f"{p}_wrist_flex_joint"]) @ _rot("x", q[f"{p}_wrist_roll_joint"])
+    tool = wrist + R @ np.array([TOOL_X, 0.0, 0.0])
+    return {"shoulder": shoulder, "elbow": elbow, "wrist": wrist, "tool": tool}
+
+
+# radius of a capsule around each arm segment that holds the link geometry above
+_SEGMENT_RADII = (("shoulder", "elbow", 0.08), ("elbow", "wrist", 0.06), ("wrist", "tool", 0.055))
+
+
+def arm_capsules(joints: dict[str, float]) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """(start, end, radius) capsules in base_footprint that enclose both arms' links."""
+    capsules = []
+    for arm in ARMS:
+        k = arm_keypoints(arm, joints)
+        capsules += [(k[a], k[b], r) for a, b, r in _SEGMENT_RADII]
+    return capsules

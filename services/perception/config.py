@@ -1,0 +1,47 @@
+"""Perception settings. Defaults follow the paper where it gives a value (l_a = 0.2 m)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    # working resolution: segmentation runs on every `stride`-th pixel; outputs are full resolution
+    stride: int = 2
+    # table plane (RANSAC)
+    ransac_iterations: int = 150
+    ransac_samples: int = 4000          # points scored per hypothesis
+    plane_tolerance: float = 0.01       # m, inlier distance
+    max_plane_tilt: float = math.radians(25.0)  # table normal vs base_footprint z
+    seed: int = 0
+    # what counts as standing on the table
+    min_height: float = 0.008           # m above the plane
+    max_height: float = 0.45            # m above the plane
+    robot_margin: float = 0.03          # m around the arms' links that is never an object
+    # surface-based over-segmentation
+    depth_jump: float = 0.012           # m between neighbours at 1 m range (scales with range)
+    normal_jump: float = math.radians(22.0)  # between neighbouring surface normals
+    colour_jump: float = 60.0           # RGB distance (0..441) between neighbours
+    min_segment_pixels: int = 30        # at working resolution; smaller fragments merge or drop
+    grow_pixels: int = 2                # boundary pixels join a segment this close (working px)
+    # push handles and proposals
+    handles_per_segment: int = 10
+    handle_height_fraction: float = 0.5  # of the segment's top height
+    min_handle_height: float = 0.01     # m above the plane
+    push_length: float = 0.2            # m (l_a)
+    max_proposals: int = 200
+    hull_margin: float = 0.0            # m the end point must stay inside the table hull
+    angle_step: float = 0.05            # m along the push used to measure the image angle
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any]) -> "PerceptionConfig":
+        """Overrides by field name (e.g. from a YAML file); unknown names are an error."""
+        known = {f.name: f.type for f in fields(cls)}
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ValueError(f"unknown perception settings {unknown}; known: {sorted(known)}")
+        current = cls()
+        return cls(**{k: type(getattr(current, k))(v) for k, v in values.items()})

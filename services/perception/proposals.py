@@ -1,0 +1,120 @@
+"""Push handles on each segment's footprint and the push proposals made from them.
+
+A handle is a point on the convex outline of the segment's footprint (its points projected onto
+the table plane), raised to a push height, with the push direction n_h = (-n_x, -n_y, 0): the
+outline's inward normal, parallel to base_footprint's xy-plane. A proposal is a handle whose push
+of ``push_length`` ends on the table, projected into the image as a start pixel and an angle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from services.perception.config import PerceptionConfig
+from services.perception.table import Table
+
+
+@dataclass(frozen=True)
+class Proposals:
+    pixel: np.ndarray      # (M, 2) int32 (u, v) start pixel, full resolution
+    angle: np.ndarray      # (M,) float64 image angle atan2(dv, du) of the push, (-pi, pi]
+    start: np.ndarray      # (M, 3) float64 base_footprint
+    direction: np.ndarray  # (M, 3) float64 unit, z = 0
+    length: np.ndarray     # (M,) float64 m
+    segment: np.ndarray    # (M,) int32 segment id
+
+    def __len__(self) -> int:
+        return len(self.angle)
+
+    @staticmethod
+    def empty() -> "Proposals":
+        return Proposals(np.zeros((0, 2), np.int32), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)),
+                         np.zeros(0), np.zeros(0, np.int32))
+
+
+def spread_order(n: int) -> np.ndarray:
+    """0..n-1 in van der Corput order, so that any prefix spreads around a closed outline."""
+    bits = max(1, int(np.ceil(np.log2(max(n, 2)))))
+    keys = [int(f"{i:0{bits}b}"[::-1], 2) for i in range(n)]
+    return np.argsort(keys, kind="stable")
+
+
+def segment_handles(points: np.ndarray, table: Table, config: PerceptionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 3) handle points and (k, 3) push directions of one segment's (N, 3) points, in spread order."""
+    heights = table.height(points)
+    top = float(heights.max())
+    if top < config.min_handle_height:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    on_plane = points - heights[:, None] * table.normal
+    hull = cv2.convexHull(on_plane[:, :2].astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    if len(hull) < 2:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    x, y = hull[:, 0], hull[:, 1]
+    if x @ np.roll(y, -1) - y @ np.roll(x, -1) < 0:
+        hull = hull[::-1]  # counter-clockwise, so the outward normal of edge e is (e_y, -e_x)
+    edges = np.roll(hull, -1, axis=0) - hull
+    lengths = np.linalg.norm(edges, axis=1)
+    perimeter = lengths.sum()
+    if perimeter < 1e-6:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    n = config.handles_per_segment
+    along = (np.arange(n) + 0.5) * perimeter / n
+    cum = np.concatenate([[0.0], np.cumsum(lengths)])
+    edge = np.clip(np.searchsorted(cum, along, side="right") - 1, 0, len(hull) - 1)
+    t = (along - cum[edge]) / np.maximum(lengths[edge], 1e-12)
+    xy = hull[edge] + t[:, None] * edges[edge]
+    outward = np.column_stack([edges[edge, 1], -edges[edge, 0]]) / np.maximum(lengths[edge], 1e-12)[:, None]
+    push_height = float(np.clip(config.handle_height_fraction * top, config.min_handle_height, top))
+    plane_z = -(table.offset + xy @ table.normal[:2]) / table.normal[2]
+    handles = np.column_stack([xy, plane_z]) + push_height * table.normal
+    directions = np.column_stack([-outward, np.zeros(n)])
+    order = spread_order(n)
+    return handles[order], directions[order]
+
+
+def make_proposals(segment_points: dict[int, np.ndarray], table: Table, K: np.ndarray,
+                   T_base_camera: np.ndarray, image_size: tuple[int, int],
+                   config: PerceptionConfig) -> Proposals:
+    """Proposals of every segment (``{id: (N, 3) base_footprint points}``), at most ``max_proposals``."""
+    starts, dirs, seg_ids, ranks = [], [], [], []
+    for seg_id, pts in segment_points.items():
+        h, d = segment_handles(pts, table, config)
+        starts.append(h)
+        dirs.append(d)
+        seg_ids.append(np.full(len(h), seg_id, np.int32))
+        ranks.append(np.arange(len(h)))
+    if not starts or sum(len(s) for s in starts) == 0:
+        return Proposals.empty()
+    start, direction = np.concatenate(starts), np.concatenate(dirs)
+    seg, rank = np.concatenate(seg_ids), np.concatenate(ranks)
+    end = start + config.push_length * direction
+    keep = (table.height(start) >= 0) & table.contains_xy(start[:, :2]) \
+        & table.contains_xy(end[:, :2], config.hull_margin)
+    pixel_f, depth = project(start, K, T_base_camera)
+    step_f, step_depth = project(start + config.angle_step * direction, K, T_base_camera)
+    width, height = image_size
+    pixel = np.rint(pixel_f).astype(np.int64)
+    keep &= (depth > 0) & (step_depth > 0)
+    keep &= (pixel[:, 0] >= 0) & (pixel[:, 0] < width) & (pixel[:, 1] >= 0) & (pixel[:, 1] < height)
+    idx = np.flatnonzero(keep)
+    # the cap takes every segment's best-spread handles first: rank-major, segment-minor
+    idx = idx[np.lexsort((seg[idx], rank[idx]))][: config.max_proposals]
+    idx.sort(kind="stable")
+    delta = step_f[idx] - pixel_f[idx]
+    angle = np.arctan2(delta[:, 1], delta[:, 0])
+    angle = np.where(angle <= -np.pi, np.pi, angle)
+    return Proposals(pixel=pixel[idx].astype(np.int32), angle=angle, start=start[idx], direction=direction[idx],
+                     length=np.full(len(idx), config.push_length), segment=seg[idx])
+
+
+def project(points: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) float pixel coordinates (integers at pixel centres) and (N,) camera depth of base points."""
+    T_camera_base = np.linalg.inv(T_base_camera)
+    cam = points @ T_camera_base[:3, :3].T + T_camera_base[:3, 3]
+    z = cam[:, 2]
+    safe = np.where(np.abs(z) < 1e-9, 1e-9, z)
+    uv = np.column_stack([K[0, 0] * cam[:, 0] / safe + K[0, 2], K[1, 1] * cam[:, 1] / safe + K[1, 2]])
+    return uv, z

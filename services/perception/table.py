@@ -1,0 +1,120 @@
+"""The table: a RANSAC plane fit to the back-projected depth and the convex hull of its inliers.
+
+Plane convention: ``normal . p + offset = 0`` for p on the table, in base_footprint, with the
+unit normal pointing up (normal_z > 0); ``normal . p + offset`` is then the height above it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from services.perception.config import PerceptionConfig
+
+
+class PerceptionError(ValueError):
+    """A frame that cannot be used; the message says why."""
+
+
+@dataclass(frozen=True)
+class Table:
+    normal: np.ndarray   # (3,) unit, up
+    offset: float
+    hull: np.ndarray     # (M, 3) counter-clockwise (seen from above) corners on the plane
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        return points @ self.normal + self.offset
+
+    def contains_xy(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Which (N, 2) points lie inside the hull's xy outline, at least ``margin`` from its edges."""
+        return inside_convex(self.hull[:, :2], xy, margin)
+
+
+def inside_convex(polygon: np.ndarray, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """(N,) bool: points inside a counter-clockwise convex polygon, ``margin`` away from its edges."""
+    a = polygon
+    b = np.roll(polygon, -1, axis=0)
+    edge = b - a
+    length = np.linalg.norm(edge, axis=1)
+    keep = length > 1e-9
+    a, edge, length = a[keep], edge[keep], length[keep]
+    rel = xy[:, None, :] - a[None, :, :]
+    cross = (edge[None, :, 0] * rel[..., 1] - edge[None, :, 1] * rel[..., 0]) / length[None]
+    return (cross >= margin).all(axis=1)
+
+
+def back_project(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, stride: int = 1) -> np.ndarray:
+    """(h, w, 3) base_footprint points of every ``stride``-th pixel (NaN where depth is 0)."""
+    z = depth[::stride, ::stride].astype(np.float64)
+    v, u = np.mgrid[0:depth.shape[0]:stride, 0:depth.shape[1]:stride]
+    x = (u - K[0, 2]) * z / K[0, 0]
+    y = (v - K[1, 2]) * z / K[1, 1]
+    cam = np.stack([x, y, z], axis=-1)
+    cam[z <= 0] = np.nan
+    return cam @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
+
+
+def fit_table(points: np.ndarray, config: PerceptionConfig) -> tuple[Table, np.ndarray]:
+    """The table plane and hull from an (h, w, 3) point image; also the (h, w) inlier mask."""
+    valid = np.isfinite(points[..., 0])
+    flat = points[valid]
+    if len(flat) < 100:
+        raise PerceptionError(f"only {len(flat)} pixels with valid depth: no table to fit")
+    rng = np.random.default_rng(config.seed)
+    scored = flat[rng.choice(len(flat), size=min(config.ransac_samples, len(flat)), replace=False)]
+    best, best_count = None, 0
+    min_up = np.cos(config.max_plane_tilt)
+    for _ in range(config.ransac_iterations):
+        p0, p1, p2 = scored[rng.choice(len(scored), size=3, replace=False)]
+        n = np.cross(p1 - p0, p2 - p0)
+        norm = np.linalg.norm(n)
+        if norm < 1e-9:
+            continue
+        n = n / norm
+        if n[2] < 0:
+            n = -n
+        if n[2] < min_up:
+            continue
+        count = int((np.abs(scored @ n - n @ p0) < config.plane_tolerance).sum())
+        if count > best_count:
+            best, best_count = (n, -float(n @ p0)), count
+    if best is None or best_count < 0.05 * len(scored):
+        raise PerceptionError("no table plane found: no horizontal surface covers 5% of the valid depth")
+    normal, offset = best
+    # refine on every inlier, then keep the largest connected inlier region (the table itself)
+    for _ in range(2):
+        dist = np.where(valid, np.abs(np.nan_to_num(points) @ normal + offset), np.inf)
+        inliers = dist < config.plane_tolerance
+        normal, offset = _least_squares_plane(points[inliers])
+    dist = np.where(valid, np.abs(np.nan_to_num(points) @ normal + offset), np.inf)
+    inliers = _largest_region(dist < config.plane_tolerance)
+    table_xy = points[inliers][:, :2].astype(np.float32)
+    hull_xy = cv2.convexHull(table_xy).reshape(-1, 2).astype(np.float64)
+    if len(hull_xy) < 3:
+        raise PerceptionError("the table region is degenerate: its hull has fewer than 3 corners")
+    if _signed_area(hull_xy) < 0:
+        hull_xy = hull_xy[::-1]
+    hull_z = -(offset + hull_xy @ normal[:2]) / normal[2]
+    return Table(normal, float(offset), np.column_stack([hull_xy, hull_z])), inliers
+
+
+def _least_squares_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
+    centre = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
+    n = vt[2] if vt[2][2] > 0 else -vt[2]
+    return n, -float(n @ centre)
+
+
+def _largest_region(mask: np.ndarray) -> np.ndarray:
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if count <= 1:
+        return mask
+    biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return labels == biggest
+
+
+def _signed_area(polygon: np.ndarray) -> float:
+    x, y = polygon[:, 0], polygon[:, 1]
+    return 0.5 * float(x @ np.roll(y, -1) - y @ np.roll(x, -1))
