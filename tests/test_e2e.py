@@ -13,8 +13,16 @@ import zenoh
 
 from shared.client import RequestError, request
 from shared.messages import (
-    ABORT_REQUEST, ACK, CAPTURE_REQUEST, ERROR_REPORT, EXECUTE_REPLY, EXECUTE_REQUEST, GROUND_TRUTH,
-    GROUND_TRUTH_REQUEST, PROPOSALS, RESET_REQUEST,
+    ABORT_REQUEST,
+    ACK,
+    CAPTURE_REQUEST,
+    ERROR_REPORT,
+    EXECUTE_REPLY,
+    EXECUTE_REQUEST,
+    GROUND_TRUTH,
+    GROUND_TRUTH_REQUEST,
+    PROPOSALS,
+    RESET_REQUEST,
 )
 from shared.robot import pr2
 from shared.scene import SCENES_ROOT, load_scene
@@ -26,26 +34,6 @@ from singulate.snapshot import snapshot
 
 pytestmark = pytest.mark.e2e
 SCENE = load_scene(SCENES_ROOT / "exp1" / "000.json")
-
-
-@pytest.fixture(scope="session")
-def stack(tmp_path_factory):
-    options = StackOptions(namespace="test", router_port=0, rerun=False,
-                           run_dir=tmp_path_factory.mktemp("run"))
-    with Stack(options) as running:
-        running.wait_ready(timeout=180)
-        yield running
-
-
-@pytest.fixture(scope="session")
-def session(stack):
-    with open_session(stack.session_config) as s:
-        yield s
-
-
-@pytest.fixture()
-def keys(stack):
-    return stack.session_config.keys
 
 
 def _reset(session, keys):
@@ -184,7 +172,8 @@ def test_up_leaves_a_recording_with_images_and_robot(tmp_path):
                          capture_output=True, text=True, timeout=120)
     listing = rrd.stdout + rrd.stderr
     for entity in ("/simrobot/world/camera/rgb", "/simrobot/world/camera/depth",
-                   "/simrobot/world/robot/l_upper_arm_link"):
+                   "/simrobot/world/robot/l_upper_arm_link", "/perception/image/segments",
+                   "/perception/image/proposals", "/perception/world/table_hull"):
         assert entity in listing, listing[-2000:]
 
 

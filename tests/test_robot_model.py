@@ -97,3 +97,19 @@ def test_home_pose_keeps_both_arms_out_of_the_camera_view():
             uv = cam[in_front, :2] / cam[in_front, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
             inside = (uv[:, 0] >= 0) & (uv[:, 0] < c.width) & (uv[:, 1] >= 0) & (uv[:, 1] < c.height)
             assert not inside.any(), f"{path} is in view at home"
+
+
+@pytest.mark.parametrize("arm", pr2.ARMS)
+def test_forward_kinematics_matches_the_loaded_model(sim, arm):
+    rng = np.random.default_rng(3)
+    p = pr2.prefix(arm)
+    links = {"shoulder": f"{p}_shoulder_lift_link", "elbow": f"{p}_elbow_flex_link",
+             "wrist": f"{p}_wrist_flex_link", "tool": pr2.tool_frame(arm)}
+    for _ in range(5):
+        q = {n: float(rng.uniform(max(pr2.JOINT_LIMITS[n].lower, -3), min(pr2.JOINT_LIMITS[n].upper, 3)))
+             for n in pr2.arm_joints(arm)}
+        _set(sim, q)
+        points = pr2.arm_keypoints(arm, q)
+        for key, link in links.items():
+            np.testing.assert_allclose(points[key], sim.link_pose(link)[:3, 3], atol=1e-5)
+    _set(sim, pr2.default_joint_positions())

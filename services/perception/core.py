@@ -4,13 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from services.perception.config import PerceptionConfig
 from services.perception.proposals import Proposals, make_proposals
 from services.perception.segmentation import segment
-from services.perception.table import PerceptionError, Table, back_project, fit_table
+from services.perception.table import PerceptionError, Table, back_project, back_project_pixels, fit_table
 
 Capsule = tuple[np.ndarray, np.ndarray, float]  # segment end points (base_footprint) and radius
 
@@ -43,8 +42,9 @@ def check_inputs(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camer
 
 
 def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,
-             config: PerceptionConfig = PerceptionConfig(), robot: list[Capsule] = ()) -> Perception:
+             config: PerceptionConfig | None = None, robot: list[Capsule] = ()) -> Perception:
     """Table, over-segmentation and proposals of one frame; ``robot`` masks the arms' links."""
+    config = config or PerceptionConfig()
     check_inputs(rgb, depth, K, T_base_camera)
     depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
     s = config.stride
@@ -63,6 +63,15 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: n
     proposals = make_proposals(segment_points, table, K, T_base_camera,
                                (depth.shape[1], depth.shape[0]), config)
     full = _upsample(labels, depth.shape, s)
+    full[depth <= 0] = 0  # an invalid pixel is never part of a segment, at any resolution
+    if robot:
+        # full-resolution pixels that see an arm: out of the segments, and no push starts there
+        rows, cols = np.nonzero(full)
+        arm = near_capsules(back_project_pixels(depth, K, T_base_camera, rows, cols), robot, config.robot_margin)
+        full[rows[arm], cols[arm]] = 0
+        u, v = proposals.pixel[:, 0], proposals.pixel[:, 1]
+        arm = near_capsules(back_project_pixels(depth, K, T_base_camera, v, u), robot, config.robot_margin)
+        proposals = proposals.select(~(arm & (depth[v, u] > 0)))
     return Perception(table=table, segments=full, segment_ids=np.array(sorted(segment_points), np.int32),
                       proposals=proposals)
 

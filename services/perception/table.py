@@ -56,6 +56,14 @@ def back_project(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, st
     return cam @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
 
 
+def back_project_pixels(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,
+                        rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(N, 3) base_footprint points of the given pixels (at the camera where depth is 0)."""
+    z = depth[rows, cols].astype(np.float64)
+    cam = np.column_stack([(cols - K[0, 2]) * z / K[0, 0], (rows - K[1, 2]) * z / K[1, 1], z])
+    return cam @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
+
+
 def fit_table(points: np.ndarray, config: PerceptionConfig) -> tuple[Table, np.ndarray]:
     """The table plane and hull from an (h, w, 3) point image; also the (h, w) inlier mask."""
     valid = np.isfinite(points[..., 0])

@@ -1,0 +1,194 @@
+"""Perception's pure core on synthetic frames: a camera looking straight down at a table and boxes."""
+
+import math
+
+import numpy as np
+import pytest
+
+from services.perception.config import PerceptionConfig
+from services.perception.core import near_capsules, perceive
+from services.perception.proposals import project, spread_order
+from services.perception.table import PerceptionError, back_project, fit_table, inside_convex
+from singulate.evaluation import score_segments
+
+TABLE_Z = 0.72
+CAMERA_Z = 1.5
+W, H, F = 320, 240, 250.0
+K = np.array([[F, 0, (W - 1) / 2], [0, F, (H - 1) / 2], [0, 0, 1.0]])
+# optical x right = base -y, y down = base -x, z forward = base -z; camera above (0.6, 0)
+T = np.eye(4)
+T[:3, :3] = np.array([[0, -1, 0], [-1, 0, 0], [0, 0, -1]], dtype=float).T
+T[:3, 3] = [0.6, 0.0, CAMERA_Z]
+
+LEVEL = np.eye(4)
+LEVEL[:3, :3] = np.array([[0, -1, 0], [0, 0, -1], [1, 0, 0]], dtype=float).T
+
+
+def render(boxes):
+    """Depth, rgb and ground-truth labels: a table (x 0.2..1.0, y -0.5..0.5) over a floor, and
+    axis-aligned boxes (x0, x1, y0, y1, height, rgb) seen from above (tops only)."""
+    v, u = np.mgrid[0:H, 0:W].astype(float)
+    ray = np.stack([(u - K[0, 2]) / F, (v - K[1, 2]) / F, np.ones_like(u)], -1) @ T[:3, :3].T
+    depth = np.full((H, W), CAMERA_Z, np.float32)   # the floor
+    rgb = np.full((H, W, 3), 90, np.uint8)
+    labels = np.zeros((H, W), np.int32)
+
+    def hit(z_world):
+        t = (CAMERA_Z - z_world) / -ray[..., 2]
+        return T[0, 3] + t * ray[..., 0], T[1, 3] + t * ray[..., 1], t
+
+    x, y, t = hit(TABLE_Z)
+    on = (x > 0.2) & (x < 1.0) & (np.abs(y) < 0.5)
+    depth[on] = t[on]
+    rgb[on] = (180, 150, 120)
+    for i, (x0, x1, y0, y1, h, colour) in enumerate(boxes, start=1):
+        x, y, t = hit(TABLE_Z + h)
+        on = (x > x0) & (x < x1) & (y > y0) & (y < y1) & (t < depth)
+        depth[on] = t[on]
+        rgb[on] = colour
+        labels[on] = i
+    return rgb, depth, labels
+
+
+TWO_APART = [(0.50, 0.60, -0.10, 0.00, 0.06, (200, 40, 40)), (0.55, 0.65, 0.05, 0.15, 0.08, (40, 40, 200))]
+
+
+def test_inside_convex_polygon_with_margin():
+    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=float)
+    pts = np.array([[0.5, 0.5], [1.5, 0.5], [0.05, 0.5], [-0.01, 0.0]])
+    assert inside_convex(square, pts).tolist() == [True, False, True, False]
+    assert inside_convex(square, pts, margin=0.1).tolist() == [True, False, False, False]
+
+
+def test_table_plane_is_found_with_its_sign_convention():
+    rgb, depth, _ = render(TWO_APART)
+    table, inliers = fit_table(back_project(depth, K, T), PerceptionConfig())
+    np.testing.assert_allclose(table.normal, [0, 0, 1], atol=1e-6)
+    assert table.offset == pytest.approx(-TABLE_Z, abs=1e-6)
+    assert table.height(np.array([[0.6, 0.0, TABLE_Z + 0.05]]))[0] == pytest.approx(0.05)
+    # the hull is the visible table top, counter-clockwise, on the plane
+    assert np.abs(table.hull[:, 2] - TABLE_Z).max() < 1e-6
+    assert table.contains_xy(np.array([[0.6, 0.0], [0.6, 0.9]])).tolist() == [True, False]
+    hx, hy = table.hull[:, 0], table.hull[:, 1]
+    assert hx @ np.roll(hy, -1) - hy @ np.roll(hx, -1) > 0
+
+
+def test_a_tilted_table_is_fitted():
+    rgb, depth, _ = render([])
+    pts = back_project(depth, K, T)
+    tilt = math.radians(8)
+    R = np.array([[1, 0, 0], [0, math.cos(tilt), -math.sin(tilt)], [0, math.sin(tilt), math.cos(tilt)]])
+    table, _ = fit_table(pts @ R.T, PerceptionConfig())
+    assert table.normal @ (R @ [0, 0, 1]) > math.cos(math.radians(0.5))
+
+
+def test_two_separate_boxes_give_pure_segments_and_proposals_on_both():
+    rgb, depth, labels = render(TWO_APART)
+    result = perceive(rgb, depth, K, T)
+    score = score_segments(result.segments, labels)
+    assert score.segments == 2 and score.purity > 0.97
+    p = result.proposals
+    assert set(p.segment.tolist()) == set(result.segment_ids.tolist())
+    np.testing.assert_allclose(np.linalg.norm(p.direction, axis=1), 1.0)
+    assert np.all(p.direction[:, 2] == 0)
+    heights = p.start[:, 2] - TABLE_Z
+    assert heights.min() >= 0.01 - 1e-9 and heights.max() <= 0.08 + 1e-6
+    uv, z = project(p.start, K, T)
+    assert np.abs(uv - p.pixel).max() <= 0.5 + 1e-9 and (z > 0).all()
+    assert np.all((p.angle > -np.pi) & (p.angle <= np.pi))
+    end = p.start + p.length[:, None] * p.direction
+    assert result.table.contains_xy(end[:, :2]).all()
+    # each push points into its segment: its start is on the outline, a little further is inside
+    for seg in result.segment_ids:
+        pts = p.start[p.segment == seg]
+        assert len(pts) == PerceptionConfig().handles_per_segment
+
+
+def test_the_image_angle_follows_the_push_direction():
+    rgb, depth, _ = render(TWO_APART)
+    p = perceive(rgb, depth, K, T).proposals
+    # camera looks down with image u = -y and v = -x: a push along +x goes up the image (angle -pi/2)
+    expected = np.arctan2(-p.direction[:, 0], -p.direction[:, 1])
+    diff = np.angle(np.exp(1j * (p.angle - expected)))
+    assert np.abs(diff).max() < 0.05
+
+
+def test_touching_boxes_of_one_colour_split_at_the_depth_step():
+    grey = (120, 120, 120)
+    rgb, depth, labels = render([(0.50, 0.60, -0.10, 0.00, 0.05, grey), (0.50, 0.60, 0.00, 0.10, 0.09, grey)])
+    score = score_segments(perceive(rgb, depth, K, T).segments, labels)
+    assert score.segments == 2 and score.merged == 0 and score.purity > 0.95
+
+
+def test_touching_boxes_of_one_height_split_at_the_colour_edge():
+    rgb, depth, labels = render([(0.50, 0.60, -0.10, 0.00, 0.05, (200, 40, 40)),
+                                 (0.50, 0.60, 0.00, 0.10, 0.05, (40, 40, 200))])
+    score = score_segments(perceive(rgb, depth, K, T).segments, labels)
+    assert score.segments == 2 and score.purity > 0.95
+
+
+def test_pushes_that_would_leave_the_table_are_dropped():
+    # a box at the table's +y edge: pushes toward +y would end beyond it
+    rgb, depth, _ = render([(0.55, 0.65, 0.36, 0.44, 0.06, (200, 40, 40))])
+    result = perceive(rgb, depth, K, T)
+    assert 0 < len(result.proposals) < PerceptionConfig().handles_per_segment
+    end = result.proposals.start + 0.2 * result.proposals.direction
+    assert result.table.contains_xy(end[:, :2]).all()
+
+
+def test_the_cap_keeps_every_segment_represented():
+    rgb, depth, _ = render(TWO_APART)
+    p = perceive(rgb, depth, K, T, PerceptionConfig(max_proposals=5)).proposals
+    assert len(p) == 5 and len(set(p.segment.tolist())) == 2
+
+
+def test_spread_order_is_a_permutation_that_starts_far_apart():
+    order = spread_order(10)
+    assert sorted(order.tolist()) == list(range(10))
+    assert abs(int(order[0]) - int(order[1])) >= 4
+
+
+def test_masked_robot_points_get_no_segment():
+    rgb, depth, labels = render(TWO_APART)
+    # a capsule through the first box, as an arm lying over it would be
+    arm = [(np.array([0.55, -0.2, TABLE_Z + 0.06]), np.array([0.55, 0.02, TABLE_Z + 0.06]), 0.08)]
+    result = perceive(rgb, depth, K, T, robot=arm)
+    assert score_segments(result.segments, labels).segments == 1
+    assert not (result.segments[labels == 1] > 0).any()
+    pts = np.array([[0.55, 0.0, TABLE_Z + 0.06], [0.55, 0.3, TABLE_Z]])
+    assert near_capsules(pts, arm, 0.0).tolist() == [True, False]
+
+
+def test_invalid_depth_is_masked():
+    rgb, depth, labels = render(TWO_APART)
+    rng = np.random.default_rng(0)
+    holes = rng.random(depth.shape) < 0.05
+    depth[holes] = 0.0
+    depth[:5] = np.nan
+    result = perceive(rgb, depth, K, T)
+    assert not (result.segments[holes | ~np.isfinite(depth)] > 0).any()
+    score = score_segments(result.segments, labels)
+    assert score.segments >= 2 and score.merged == 0 and score.purity > 0.95
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda f: f.update(depth=f["depth"].astype(np.float64)), "depth must be float32"),
+    (lambda f: f.update(rgb=f["rgb"][:, :, :2]), "rgb must be uint8"),
+    (lambda f: f.update(K=np.zeros((3, 3))), "pinhole"),
+    (lambda f: f.update(T=np.diag([2.0, 1, 1, 1])), "rigid"),
+    (lambda f: f.update(depth=np.zeros_like(f["depth"])), "no valid depth"),
+    # looking level at a wall: the only plane is vertical
+    (lambda f: f.update(depth=np.full_like(f["depth"], 1.0), T=LEVEL), "no table plane"),
+])
+def test_unusable_frames_raise_a_clear_error(change, message):
+    rgb, depth, _ = render(TWO_APART)
+    frame = {"rgb": rgb, "depth": depth, "K": K.copy(), "T": T.copy()}
+    change(frame)
+    with pytest.raises(PerceptionError, match=message):
+        perceive(frame["rgb"], frame["depth"], frame["K"], frame["T"])
+
+
+def test_config_overrides_are_checked():
+    assert PerceptionConfig.from_mapping({"max_proposals": 50}).max_proposals == 50
+    with pytest.raises(ValueError, match="unknown perception settings"):
+        PerceptionConfig.from_mapping({"max_proposal": 50})

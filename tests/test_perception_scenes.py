@@ -1,0 +1,91 @@
+"""Perception on rendered scenes, scored against the simulator's ground truth (object ids per
+pixel and object poses), which perception itself never sees."""
+
+import numpy as np
+import pytest
+
+from services.perception.core import perceive
+from services.perception.proposals import project
+from services.simrobot.sim import Simulation
+from shared.messages import ROBOT_LABEL
+from shared.robot import pr2
+from shared.scene import SCENES_ROOT, load_scene, table_top_height
+from singulate.evaluation import covered_objects, object_surface, score_segments
+
+SCENES = ["exp1/000", "exp1/001", "exp1/002", "exp4/000", "exp4/001", "exp4/002"]
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return Simulation()
+
+
+def _perceive(sim, frame):
+    joints = dict(zip(frame.joint_names, frame.joint_positions.tolist()))
+    return perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera, robot=pr2.arm_capsules(joints))
+
+
+@pytest.fixture(scope="module")
+def results(sim):
+    out = {}
+    for name in SCENES:
+        scene = load_scene(SCENES_ROOT / f"{name}.json")
+        sim.load(scene)
+        sim.settle(3.0)
+        frame = sim.render()
+        surfaces = {s["spec"]["name"]: object_surface(s["spec"], s["position"], s["quaternion"])
+                    for s in sim.object_states()}
+        out[name] = (scene, frame, surfaces, _perceive(sim, frame))
+    return out
+
+
+def test_segments_are_pure_and_objects_not_shattered(results):
+    scores = [score_segments(r.segments, frame.labels) for _, frame, _, r in results.values()]
+    assert np.mean([s.purity for s in scores]) >= 0.9, scores
+    assert np.mean([s.segments_per_object for s in scores]) <= 6, scores
+    assert sum(s.merged for s in scores) == 0, scores
+
+
+def test_every_object_gets_a_proposal_on_its_surface(results):
+    for name, (_, _, surfaces, r) in results.items():
+        distance = covered_objects(r.proposals.start, surfaces)
+        missed = {k: round(d * 100, 1) for k, d in distance.items() if d > 0.015}
+        assert not missed, f"{name}: objects without a proposal within 1.5 cm (cm): {missed}"
+
+
+def test_proposals_stay_on_the_table_and_match_their_pixels(results):
+    for name, (scene, frame, _, r) in results.items():
+        p = r.proposals
+        assert 0 < len(p) <= 200, name
+        table = scene["table"]
+        cx, cy = table["pose"]["position"][:2]
+        sx, sy = table["size"]
+        end = p.start + p.length[:, None] * p.direction
+        assert r.table.contains_xy(end[:, :2]).all(), name
+        # and on the real table, not just inside the estimated hull
+        assert (np.abs(end[:, 0] - cx) <= sx / 2).all() and (np.abs(end[:, 1] - cy) <= sy / 2).all(), name
+        assert (p.start[:, 2] >= table_top_height(scene) + 0.005).all(), name
+        uv, _ = project(p.start, frame.K, frame.T_base_camera)
+        assert np.abs(uv - p.pixel).max() <= 1.0, name
+        assert abs(r.table.offset + table_top_height(scene)) < 0.005 and r.table.normal[2] > 0.999, name
+
+
+def test_an_arm_in_view_gets_no_segment_and_no_proposal(sim):
+    sim.load(load_scene(SCENES_ROOT / "exp4" / "000.json"))
+    sim.settle(2.0)
+    q = sim.qpos()
+    reach = {"r_shoulder_pan_joint": 0.25, "r_shoulder_lift_joint": 0.05, "r_elbow_flex_joint": -0.15,
+             "r_wrist_flex_joint": -0.1}  # the right arm stretched out over the pile
+    for joint, value in reach.items():
+        q[sim.joint_names.index(joint)] = value
+    sim.robot.set_qpos(q)  # only for this picture: no physics step runs
+    frame = sim.render()
+    robot = frame.labels == ROBOT_LABEL
+    assert robot.sum() > 10_000  # the arm really is in view
+    r = _perceive(sim, frame)
+    assert not (r.segments[robot] > 0).any()
+    p = r.proposals
+    assert len(p) > 0 and not robot[p.pixel[:, 1], p.pixel[:, 0]].any()
+    # and without the arm's joint positions the same frame does give segments on it
+    blind = perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera)
+    assert (blind.segments[robot] > 0).sum() > 1000
