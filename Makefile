@@ -29,6 +29,7 @@ snapshot: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_frames.py
+	$(PY) benchmarks/bench_perception.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -62,7 +62,7 @@ def test_inside_convex_polygon_with_margin():
 
 def test_table_plane_is_found_with_its_sign_convention():
     rgb, depth, _ = render(TWO_APART)
-    table, inliers = fit_table(back_project(depth, K, T), PerceptionConfig())
+    table = fit_table(back_project(depth, K, T), PerceptionConfig())
     np.testing.assert_allclose(table.normal, [0, 0, 1], atol=1e-6)
     assert table.offset == pytest.approx(-TABLE_Z, abs=1e-6)
     assert table.height(np.array([[0.6, 0.0, TABLE_Z + 0.05]]))[0] == pytest.approx(0.05)
@@ -78,7 +78,7 @@ def test_a_tilted_table_is_fitted():
     pts = back_project(depth, K, T)
     tilt = math.radians(8)
     R = np.array([[1, 0, 0], [0, math.cos(tilt), -math.sin(tilt)], [0, math.sin(tilt), math.cos(tilt)]])
-    table, _ = fit_table(pts @ R.T, PerceptionConfig())
+    table = fit_table(pts @ R.T, PerceptionConfig())
     assert table.normal @ (R @ [0, 0, 1]) > math.cos(math.radians(0.5))
 
 

@@ -46,11 +46,18 @@ def test_segments_are_pure_and_objects_not_shattered(results):
     assert sum(s.merged for s in scores) == 0, scores
 
 
+MIN_VISIBLE_PIXELS = 200  # about 2.5 x 2.5 cm at 1 m; less is a sliver behind other objects
+
+
 def test_every_object_gets_a_proposal_on_its_surface(results):
-    for name, (_, _, surfaces, r) in results.items():
-        distance = covered_objects(r.proposals.start, surfaces)
+    hidden = 0
+    for name, (_, frame, surfaces, r) in results.items():
+        visible = {n for i, n in enumerate(surfaces, start=1) if (frame.labels == i).sum() >= MIN_VISIBLE_PIXELS}
+        hidden += len(surfaces) - len(visible)
+        distance = covered_objects(r.proposals.start, {n: s for n, s in surfaces.items() if n in visible})
         missed = {k: round(d * 100, 1) for k, d in distance.items() if d > 0.015}
         assert not missed, f"{name}: objects without a proposal within 1.5 cm (cm): {missed}"
+    assert hidden <= 2  # the test scenes really are scored on (nearly) all their objects
 
 
 def test_proposals_stay_on_the_table_and_match_their_pixels(results):

@@ -25,11 +25,13 @@ class PerceptionConfig:
     depth_jump: float = 0.012           # m between neighbours at 1 m range (scales with range)
     normal_jump: float = math.radians(22.0)  # between neighbouring surface normals
     colour_jump: float = 60.0           # RGB distance (0..441) between neighbours
-    min_segment_pixels: int = 30        # at working resolution; smaller fragments merge or drop
+    min_segment_pixels: int = 30        # at working resolution; smaller patches merge or drop
+    min_piece_pixels: int = 8           # an object's visible part smaller than this is dropped
     grow_pixels: int = 2                # boundary pixels join a segment this close (working px)
     # push handles and proposals
     handles_per_segment: int = 10
-    handle_height_fraction: float = 0.5  # of the segment's top height
+    handle_height_fraction: float = 0.5  # push at this fraction of the segment's top height ...
+    max_handle_depth: float = 0.04      # ... but at most this far below its top (stacked objects)
     min_handle_height: float = 0.01     # m above the plane
     push_length: float = 0.2            # m (l_a)
     max_proposals: int = 200

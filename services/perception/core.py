@@ -49,17 +49,26 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: n
     depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
     s = config.stride
     points = back_project(depth, K, T_base_camera, s)
-    table, _ = fit_table(points, config)
+    table = fit_table(points[::2, ::2], config)  # the plane needs far fewer points than the segments
     valid = np.isfinite(points[..., 0])
     safe = np.where(valid[..., None], points, 0.0)
     height = np.where(valid, safe @ table.normal + table.offset, -np.inf)
     objects = valid & (height > config.min_height) & (height < config.max_height)
-    rows, cols = np.nonzero(objects)  # the hull test is costly: only on the candidates
-    objects[rows, cols] = table.contains_xy(safe[rows, cols, :2])
+    rows, cols = np.nonzero(objects)  # the hull and arm tests are costly: only on the candidates
+    keep = table.contains_xy(safe[rows, cols, :2])
     if robot:
-        objects &= ~near_capsules(safe, robot, config.robot_margin)
-    labels = segment(points, rgb[::s, ::s], depth[::s, ::s], objects, config)
-    segment_points = {int(i): points[labels == i] for i in np.unique(labels) if i > 0}
+        keep &= ~near_capsules(safe[rows, cols], robot, config.robot_margin)
+    objects[rows, cols] = keep
+    labels = np.zeros(objects.shape, np.int32)
+    cores = np.zeros(objects.shape, np.int32)
+    if keep.any():  # segment only the box around what stands on the table
+        pad = 2
+        r0, r1 = max(rows[keep].min() - pad, 0), rows[keep].max() + pad + 1
+        c0, c1 = max(cols[keep].min() - pad, 0), cols[keep].max() + pad + 1
+        box = (slice(r0, r1), slice(c0, c1))
+        cores[box], labels[box] = segment(points[box], rgb[::s, ::s][box], depth[::s, ::s][box], objects[box], config)
+    # handles come from the cores: pixels on a discontinuity may belong to the neighbour
+    segment_points = {int(i): points[cores == i] for i in np.unique(cores) if i > 0}
     proposals = make_proposals(segment_points, table, K, T_base_camera,
                                (depth.shape[1], depth.shape[0]), config)
     full = _upsample(labels, depth.shape, s)
@@ -77,14 +86,18 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: n
 
 
 def near_capsules(points: np.ndarray, capsules: list[Capsule], margin: float) -> np.ndarray:
-    """(...,) bool: points within a capsule's radius + margin."""
-    flat = points.reshape(-1, 3)
-    near = np.zeros(len(flat), bool)
+    """(N,) bool: which of (N, 3) points lie within a capsule's radius + margin."""
+    near = np.zeros(len(points), bool)
     for a, b, radius in capsules:
-        ab = b - a
-        t = np.clip(((flat - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
-        near |= np.linalg.norm(flat - (a + t[:, None] * ab), axis=1) < radius + margin
-    return near.reshape(points.shape[:-1])
+        reach = radius + margin
+        lo, hi = np.minimum(a, b) - reach, np.maximum(a, b) + reach
+        idx = np.flatnonzero(((points >= lo) & (points <= hi)).all(axis=1))  # cheap box test first
+        if len(idx) == 0:
+            continue
+        pts, ab = points[idx], b - a
+        t = np.clip(((pts - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+        near[idx] |= np.linalg.norm(pts - (a + t[:, None] * ab), axis=1) < reach
+    return near
 
 
 def _upsample(labels: np.ndarray, shape: tuple[int, int], stride: int) -> np.ndarray:

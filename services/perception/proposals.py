@@ -49,7 +49,7 @@ def spread_order(n: int) -> np.ndarray:
 def segment_handles(points: np.ndarray, table: Table, config: PerceptionConfig) -> tuple[np.ndarray, np.ndarray]:
     """(k, 3) handle points and (k, 3) push directions of one segment's (N, 3) points, in spread order."""
     heights = table.height(points)
-    top = float(heights.max())
+    top = float(np.percentile(heights, 90))  # robust to the few stray pixels grown in at its outline
     if top < config.min_handle_height:
         return np.zeros((0, 3)), np.zeros((0, 3))
     on_plane = points - heights[:, None] * table.normal
@@ -71,7 +71,9 @@ def segment_handles(points: np.ndarray, table: Table, config: PerceptionConfig) 
     t = (along - cum[edge]) / np.maximum(lengths[edge], 1e-12)
     xy = hull[edge] + t[:, None] * edges[edge]
     outward = np.column_stack([edges[edge, 1], -edges[edge, 0]]) / np.maximum(lengths[edge], 1e-12)[:, None]
-    push_height = float(np.clip(config.handle_height_fraction * top, config.min_handle_height, top))
+    # an object resting on another has its bottom far above the table: stay near the top
+    below_top = min((1.0 - config.handle_height_fraction) * top, config.max_handle_depth)
+    push_height = float(np.clip(top - below_top, config.min_handle_height, top))
     plane_z = -(table.offset + xy @ table.normal[:2]) / table.normal[2]
     handles = np.column_stack([xy, plane_z]) + push_height * table.normal
     directions = np.column_stack([-outward, np.zeros(n)])

@@ -64,8 +64,8 @@ def back_project_pixels(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndar
     return cam @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
 
 
-def fit_table(points: np.ndarray, config: PerceptionConfig) -> tuple[Table, np.ndarray]:
-    """The table plane and hull from an (h, w, 3) point image; also the (h, w) inlier mask."""
+def fit_table(points: np.ndarray, config: PerceptionConfig) -> Table:
+    """The table plane and hull from an (h, w, 3) point image (NaN where depth is invalid)."""
     valid = np.isfinite(points[..., 0])
     flat = points[valid]
     if len(flat) < 100:
@@ -92,12 +92,11 @@ def fit_table(points: np.ndarray, config: PerceptionConfig) -> tuple[Table, np.n
         raise PerceptionError("no table plane found: no horizontal surface covers 5% of the valid depth")
     normal, offset = best
     # refine on every inlier, then keep the largest connected inlier region (the table itself)
+    safe = np.where(valid[..., None], points, 0.0)
     for _ in range(2):
-        dist = np.where(valid, np.abs(np.nan_to_num(points) @ normal + offset), np.inf)
-        inliers = dist < config.plane_tolerance
+        inliers = valid & (np.abs(safe @ normal + offset) < config.plane_tolerance)
         normal, offset = _least_squares_plane(points[inliers])
-    dist = np.where(valid, np.abs(np.nan_to_num(points) @ normal + offset), np.inf)
-    inliers = _largest_region(dist < config.plane_tolerance)
+    inliers = _largest_region(valid & (np.abs(safe @ normal + offset) < config.plane_tolerance))
     table_xy = points[inliers][:, :2].astype(np.float32)
     hull_xy = cv2.convexHull(table_xy).reshape(-1, 2).astype(np.float64)
     if len(hull_xy) < 3:
@@ -105,7 +104,7 @@ def fit_table(points: np.ndarray, config: PerceptionConfig) -> tuple[Table, np.n
     if _signed_area(hull_xy) < 0:
         hull_xy = hull_xy[::-1]
     hull_z = -(offset + hull_xy @ normal[:2]) / normal[2]
-    return Table(normal, float(offset), np.column_stack([hull_xy, hull_z])), inliers
+    return Table(normal, float(offset), np.column_stack([hull_xy, hull_z]))
 
 
 def _least_squares_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
