@@ -41,3 +41,9 @@ class FrameIds:
 
     def next(self) -> str:
         return f"{self.prefix}.{next(self._counter):06d}"
+
+
+def frame_sequence(frame_id: str) -> int | None:
+    """The counter at the end of a frame id ``<run>.<instance>.<counter>`` (Rerun's ``frame`` timeline)."""
+    tail = frame_id.rsplit(".", 1)[-1]
+    return int(tail) if tail.isdigit() else None

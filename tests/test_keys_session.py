@@ -50,3 +50,11 @@ def test_positive_threshold(monkeypatch):
     monkeypatch.setenv("SINGULATE_POSITIVE_THRESHOLD", "2")
     with pytest.raises(ValueError):
         positive_threshold()
+
+
+def test_frame_sequence_is_the_frame_id_counter():
+    from shared.protocol import FrameIds, frame_sequence
+
+    ids = FrameIds("run")
+    assert [frame_sequence(ids.next()) for _ in range(3)] == [1, 2, 3]
+    assert frame_sequence("not-a-frame-id") is None

@@ -6,15 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from services.perception.core import Perception
+from shared.protocol import frame_sequence
 from shared.viz import Viz
 
-ARROW_PIXELS = 40.0  # drawn length of a proposal arrow in the image
-
-
-def frame_sequence(frame_id: str) -> int | None:
-    """The counter at the end of a frame id ``<run>.<instance>.<counter>``, the ``frame`` timeline."""
-    tail = frame_id.rsplit(".", 1)[-1]
-    return int(tail) if tail.isdigit() else None
+ARROW_PIXELS = 28.0  # drawn length of a proposal arrow in the image
 
 
 class PerceptionViz:

@@ -17,7 +17,7 @@ from shared.messages import (
     ABORT_REQUEST, ACK, CAPTURE_REQUEST, EXECUTE_REPLY, EXECUTE_REQUEST, FRAME, GROUND_TRUTH,
     GROUND_TRUTH_REQUEST, RESET_REQUEST,
 )
-from shared.protocol import FrameIds
+from shared.protocol import FrameIds, frame_sequence
 from shared.robot import pr2
 from shared.scene import SceneError, object_extent, validate_scene
 from shared.service import Body, Rejected, Service
@@ -36,7 +36,6 @@ class SimRobotService(Service):
         self.ids = FrameIds()
         self.abort = threading.Event()
         self.viz = SimViz(self.sim)
-        self._frame_count = 0
         self._publish_frame = self.publisher(self.keys.frame, FRAME)
         self._publish_truth = self.publisher(self.keys.ground_truth_frame, GROUND_TRUTH)
         self.on_query(self.keys.reset, RESET_REQUEST, self.handle_reset)
@@ -101,10 +100,9 @@ class SimRobotService(Service):
     def emit_frame(self) -> str:
         frame = self.sim.render()
         frame_id = self.ids.next()
-        self._frame_count += 1
         self._publish_frame(self._frame_body(frame, frame_id))
         self._publish_truth(self._truth(frame_id, frame.labels))
-        self.viz.log_frame(self._frame_count, frame)
+        self.viz.log_frame(frame_sequence(frame_id), frame)
         return frame_id
 
     def _frame_body(self, frame: Frame, frame_id: str) -> Body:

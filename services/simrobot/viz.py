@@ -27,7 +27,7 @@ class SimViz:
         self._shapes_logged: set[str] = set()
         self._scene_generation = 0
 
-    def log_frame(self, sequence: int, frame: Frame) -> None:
+    def log_frame(self, sequence: int | None, frame: Frame) -> None:
         if not self.viz.enabled:
             return
         import rerun as rr
