@@ -46,8 +46,8 @@ def _reset(session, keys):
 
 
 def test_liveliness_of_every_service_is_seen(stack):
-    assert "simrobot" in stack.roles_alive()
-    assert ("simrobot", "sapien") in stack.alive
+    assert {"simrobot", "perception"} <= stack.roles_alive()
+    assert ("simrobot", "sapien") in stack.alive and ("perception", "surface-patches") in stack.alive
 
 
 def test_reset_sends_a_frame_that_decodes(session, keys):

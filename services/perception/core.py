@@ -18,7 +18,7 @@ Capsule = tuple[np.ndarray, np.ndarray, float]  # segment end points (base_footp
 class Perception:
     table: Table
     segments: np.ndarray     # (H, W) int32 full resolution, 0 = not a segment
-    segment_ids: np.ndarray  # (L,) int32 ids present in ``segments``
+    segment_ids: np.ndarray  # (L,) int32 ids of the segments found (before the arm mask)
     proposals: Proposals
 
 
