@@ -96,3 +96,20 @@ def test_an_arm_in_view_gets_no_segment_and_no_proposal(sim):
     # and without the arm's joint positions the same frame does give segments on it
     blind = perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera)
     assert (blind.segments[robot] > 0).sum() > 1000
+
+
+def test_depth_noise_of_a_real_sensor_does_not_merge_objects(results):
+    """Kinect-v2-like noise (1.5 mm at 1 m, growing with range squared) on the same frames."""
+    rng = np.random.default_rng(0)
+    scores = []
+    for name, (_, frame, surfaces, _) in results.items():
+        depth = frame.depth.copy()
+        valid = depth > 0
+        depth[valid] += (rng.normal(0.0, 0.0015, valid.sum()) * depth[valid] ** 2).astype(np.float32)
+        r = perceive(frame.rgb, depth, frame.K, frame.T_base_camera)
+        scores.append(score_segments(r.segments, frame.labels))
+        visible = {n for i, n in enumerate(surfaces, start=1) if (frame.labels == i).sum() >= MIN_VISIBLE_PIXELS}
+        distance = covered_objects(r.proposals.start, {n: s for n, s in surfaces.items() if n in visible})
+        assert max(distance.values()) <= 0.015, (name, distance)
+    assert np.mean([s.purity for s in scores]) >= 0.9 and sum(s.merged for s in scores) == 0, scores
+    assert np.mean([s.segments_per_object for s in scores]) <= 6, scores

@@ -69,18 +69,20 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: n
         cores[box], labels[box] = segment(points[box], rgb[::s, ::s][box], depth[::s, ::s][box], objects[box], config)
     # handles come from the cores: pixels on a discontinuity may belong to the neighbour
     segment_points = {int(i): points[cores == i] for i in np.unique(cores) if i > 0}
-    proposals = make_proposals(segment_points, table, K, T_base_camera,
-                               (depth.shape[1], depth.shape[0]), config)
+
+    def sees_arm(pixel: np.ndarray) -> np.ndarray:  # full-resolution pixels whose depth is on an arm
+        u, v = pixel[:, 0], pixel[:, 1]
+        seen = back_project_pixels(depth, K, T_base_camera, v, u)
+        return near_capsules(seen, robot, config.robot_margin) & (depth[v, u] > 0)
+
+    proposals = make_proposals(segment_points, table, K, T_base_camera, (depth.shape[1], depth.shape[0]),
+                               config, exclude=sees_arm if robot else None)
     full = _upsample(labels, depth.shape, s)
     full[depth <= 0] = 0  # an invalid pixel is never part of a segment, at any resolution
     if robot:
-        # full-resolution pixels that see an arm: out of the segments, and no push starts there
         rows, cols = np.nonzero(full)
-        arm = near_capsules(back_project_pixels(depth, K, T_base_camera, rows, cols), robot, config.robot_margin)
+        arm = sees_arm(np.column_stack([cols, rows]))
         full[rows[arm], cols[arm]] = 0
-        u, v = proposals.pixel[:, 0], proposals.pixel[:, 1]
-        arm = near_capsules(back_project_pixels(depth, K, T_base_camera, v, u), robot, config.robot_margin)
-        proposals = proposals.select(~(arm & (depth[v, u] > 0)))
     return Perception(table=table, segments=full, segment_ids=np.array(sorted(segment_points), np.int32),
                       proposals=proposals)
 

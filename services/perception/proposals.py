@@ -9,6 +9,7 @@ of ``push_length`` ends on the table, projected into the image as a start pixel 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -82,9 +83,12 @@ def segment_handles(points: np.ndarray, table: Table, config: PerceptionConfig) 
 
 
 def make_proposals(segment_points: dict[int, np.ndarray], table: Table, K: np.ndarray,
-                   T_base_camera: np.ndarray, image_size: tuple[int, int],
-                   config: PerceptionConfig) -> Proposals:
-    """Proposals of every segment (``{id: (N, 3) base_footprint points}``), at most ``max_proposals``."""
+                   T_base_camera: np.ndarray, image_size: tuple[int, int], config: PerceptionConfig,
+                   exclude: Callable[[np.ndarray], np.ndarray] | None = None) -> Proposals:
+    """Proposals of every segment (``{id: (N, 3) base_footprint points}``), at most ``max_proposals``.
+
+    ``exclude`` marks start pixels ((M, 2) u, v) that must not start a push, before the cap.
+    """
     starts, dirs, seg_ids, ranks = [], [], [], []
     for seg_id, pts in segment_points.items():
         h, d = segment_handles(pts, table, config)
@@ -106,6 +110,8 @@ def make_proposals(segment_points: dict[int, np.ndarray], table: Table, K: np.nd
     keep &= (depth > 0) & (step_depth > 0)
     keep &= (pixel[:, 0] >= 0) & (pixel[:, 0] < width) & (pixel[:, 1] >= 0) & (pixel[:, 1] < height)
     idx = np.flatnonzero(keep)
+    if exclude is not None and len(idx):
+        idx = idx[~exclude(pixel[idx])]
     # the cap takes every segment's best-spread handles first: rank-major, segment-minor
     idx = idx[np.lexsort((seg[idx], rank[idx]))][: config.max_proposals]
     idx.sort(kind="stable")
