@@ -192,3 +192,9 @@ def test_config_overrides_are_checked():
     assert PerceptionConfig.from_mapping({"max_proposals": 50}).max_proposals == 50
     with pytest.raises(ValueError, match="unknown perception settings"):
         PerceptionConfig.from_mapping({"max_proposal": 50})
+    with pytest.raises(ValueError, match="max_proposals must be int"):
+        PerceptionConfig.from_mapping({"max_proposals": [1]})
+    with pytest.raises(ValueError, match="out of range: push_length"):
+        PerceptionConfig.from_mapping({"push_length": 0})
+    with pytest.raises(ValueError, match="expected a map"):
+        PerceptionConfig.from_mapping(["push_length", 0.1])

@@ -38,12 +38,32 @@ class PerceptionConfig:
     hull_margin: float = 0.0            # m the end point must stay inside the table hull
     angle_step: float = 0.05            # m along the push used to measure the image angle
 
+    def __post_init__(self) -> None:
+        positive = ("stride", "ransac_iterations", "ransac_samples", "plane_tolerance", "handles_per_segment",
+                    "push_length", "angle_step", "depth_jump", "normal_jump", "min_segment_pixels")
+        bad = [name for name in positive if not getattr(self, name) > 0]
+        bad += [name for name in ("max_proposals", "min_height", "robot_margin", "grow_pixels", "min_piece_pixels",
+                                  "min_handle_height", "max_handle_depth", "hull_margin") if getattr(self, name) < 0]
+        if not 0.0 <= self.handle_height_fraction <= 1.0:
+            bad.append("handle_height_fraction")
+        if self.max_height <= self.min_height:
+            bad.append("max_height")
+        if bad:
+            raise ValueError(f"perception settings out of range: {', '.join(bad)}")
+
     @classmethod
-    def from_mapping(cls, values: dict[str, Any]) -> "PerceptionConfig":
-        """Overrides by field name (e.g. from a YAML file); unknown names are an error."""
-        known = {f.name: f.type for f in fields(cls)}
-        unknown = sorted(set(values) - set(known))
-        if unknown:
-            raise ValueError(f"unknown perception settings {unknown}; known: {sorted(known)}")
+    def from_mapping(cls, values: Any) -> "PerceptionConfig":
+        """Overrides by field name (e.g. from a YAML file); unknown names and bad values are errors."""
+        if not isinstance(values, dict):
+            raise ValueError(f"expected a map of setting names to values, got {type(values).__name__}")
         current = cls()
-        return cls(**{k: type(getattr(current, k))(v) for k, v in values.items()})
+        unknown = sorted(set(values) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown perception settings {unknown}; known: {sorted(f.name for f in fields(cls))}")
+        converted = {}
+        for name, value in values.items():
+            kind = type(getattr(current, name))
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and value != int(value)):
+                raise ValueError(f"perception setting {name} must be {kind.__name__}, got {value!r}")
+            converted[name] = kind(value)
+        return cls(**converted)
