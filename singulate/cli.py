@@ -9,6 +9,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any, Callable
 from urllib.parse import quote
 
 from shared.service import setup_logging
@@ -64,34 +65,37 @@ def cmd_up(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_snapshot(args: argparse.Namespace) -> int:
+def _run_tool(call: Callable[[], Any]) -> tuple[int, Any]:
+    """(exit code, result) of a one-shot tool: 2 for a bad scene file, 1 for a stack that failed it."""
     from shared.scene import SceneError
-    from singulate.snapshot import snapshot
 
     try:
-        meta = snapshot(args.scene, args.out, session_config_from_args(args))
+        return 0, call()
     except SceneError as exc:
         log.error("%s", exc)
-        return 2
-    print(f"wrote {args.out}: frame {meta['frame_id']}, {len(meta['objects'])} objects")
-    return 0
+        return 2, None
+    except (RuntimeError, TimeoutError) as exc:  # RequestError is a RuntimeError
+        log.error("%s", exc)
+        return 1, None
+
+
+def cmd_snapshot(args: argparse.Namespace) -> int:
+    from singulate.snapshot import snapshot
+
+    code, meta = _run_tool(lambda: snapshot(args.scene, args.out, session_config_from_args(args)))
+    if meta is not None:
+        print(f"wrote {args.out}: frame {meta['frame_id']}, {len(meta['objects'])} objects")
+    return code
 
 
 def cmd_proposals(args: argparse.Namespace) -> int:
-    from shared.scene import SceneError
     from singulate.proposals import take_proposals
 
-    try:
-        doc = take_proposals(args.scene, args.out, session_config_from_args(args))
-    except SceneError as exc:
-        log.error("%s", exc)
-        return 2
-    except (RuntimeError, TimeoutError) as exc:
-        log.error("%s", exc)
-        return 1
-    segments = len({p["segment"] for p in doc["proposals"]})
-    print(f"wrote {args.out}: frame {doc['frame_id']}, {len(doc['proposals'])} proposals on {segments} segments")
-    return 0
+    code, doc = _run_tool(lambda: take_proposals(args.scene, args.out, session_config_from_args(args)))
+    if doc is not None:
+        segments = len({p["segment"] for p in doc["proposals"]})
+        print(f"wrote {args.out}: frame {doc['frame_id']}, {len(doc['proposals'])} proposals on {segments} segments")
+    return code
 
 
 def cmd_scenes_generate(args: argparse.Namespace) -> int:

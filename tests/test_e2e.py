@@ -31,6 +31,7 @@ from singulate.client import MessageWaiter, frame_waiter
 from singulate.compose import REPO_ROOT
 from singulate.launcher import Stack, StackOptions, free_port
 from singulate.snapshot import snapshot
+from zenoh_helpers import receive
 
 pytestmark = pytest.mark.e2e
 SCENE = load_scene(SCENES_ROOT / "exp1" / "000.json")
@@ -87,13 +88,7 @@ def test_bad_input_is_reported_and_the_service_keeps_serving(session, keys):
     broken = dict(SCENE, objects=[dict(SCENE["objects"][0], mass=-1)])
     with pytest.raises(RequestError, match="objects\\[0\\].mass"):
         request(session, keys.reset, RESET_REQUEST, {"scene": broken}, ACK)
-    deadline, seen = time.monotonic() + 5, []
-    while len(seen) < 3 and time.monotonic() < deadline:
-        sample = reports.try_recv()
-        if sample is None:
-            time.sleep(0.05)
-            continue
-        seen.append(ERROR_REPORT.decode(sample.payload.to_bytes()))
+    seen = receive(reports, ERROR_REPORT, 3, timeout=5)
     reports.undeclare()
     assert len(seen) == 3 and all(r["role"] == "simrobot" and r["key"] == keys.reset for r in seen)
     ack, frame = _reset(session, keys)  # still serving

@@ -20,6 +20,7 @@ from shared.scene import SCENES_ROOT, load_scene
 from singulate.client import MessageWaiter, frame_waiter
 from singulate.compose import REPO_ROOT
 from singulate.evaluation import covered_objects, object_surface
+from zenoh_helpers import receive
 
 pytestmark = pytest.mark.e2e
 
@@ -65,13 +66,7 @@ def test_an_unusable_frame_is_reported_and_perception_goes_on(session, keys):
     failed = results.wait(fake_id, timeout=20)
     assert "no valid depth" in failed["error"] and len(failed["proposals"]["angle"]) == 0
     publish.put(b"\x93not a frame")
-    deadline, seen = time.monotonic() + 10, []
-    while len(seen) < 2 and time.monotonic() < deadline:
-        sample = reports.try_recv()
-        if sample is None:
-            time.sleep(0.05)
-            continue
-        seen.append(ERROR_REPORT.decode(sample.payload.to_bytes()))
+    seen = receive(reports, ERROR_REPORT, 2)
     reports.undeclare()
     publish.undeclare()
     assert len(seen) == 2 and all(r["role"] == "perception" and r["key"] == keys.frame for r in seen)
