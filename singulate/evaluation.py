@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from shared.geometry import pose_matrix, surface_points, transform_points
+from shared.geometry import min_distance, pose_matrix, surface_points, transform_points
 
 
 @dataclass(frozen=True)
@@ -39,15 +39,6 @@ def object_surface(spec: dict[str, Any], position: Any, quaternion: Any, spacing
     return transform_points(pose_matrix(position, quaternion), surface_points(spec, spacing))
 
 
-def distances_to_surface(points: np.ndarray, surface: np.ndarray) -> np.ndarray:
-    """(N,) distance from each point to the nearest surface sample."""
-    if len(points) == 0:
-        return np.zeros(0)
-    d2 = (points * points).sum(1)[:, None] + (surface * surface).sum(1)[None] - 2 * points @ surface.T
-    return np.sqrt(np.maximum(d2.min(axis=1), 0.0))
-
-
-def covered_objects(starts: np.ndarray, surfaces: dict[str, np.ndarray], tolerance: float = 0.015) -> dict[str, float]:
-    """For each object, the distance from its surface to the nearest proposal start (covered if <= tolerance)."""
-    return {name: float(distances_to_surface(starts, surface).min()) if len(starts) else float("inf")
-            for name, surface in surfaces.items()}
+def covered_objects(starts: np.ndarray, surfaces: dict[str, np.ndarray]) -> dict[str, float]:
+    """For each object, the distance from its surface to the nearest proposal start (inf if none)."""
+    return {name: min_distance(starts, surface) for name, surface in surfaces.items()}

@@ -11,11 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-import cv2
 import numpy as np
 
 from services.perception.config import PerceptionConfig
-from services.perception.table import Table
+from services.perception.table import Table, convex_hull_ccw
 
 
 @dataclass(frozen=True)
@@ -54,12 +53,9 @@ def segment_handles(points: np.ndarray, table: Table, config: PerceptionConfig) 
     if top < config.min_handle_height:
         return np.zeros((0, 3)), np.zeros((0, 3))
     on_plane = points - heights[:, None] * table.normal
-    hull = cv2.convexHull(on_plane[:, :2].astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    hull = convex_hull_ccw(on_plane[:, :2])  # counter-clockwise: edge e's outward normal is (e_y, -e_x)
     if len(hull) < 2:
         return np.zeros((0, 3)), np.zeros((0, 3))
-    x, y = hull[:, 0], hull[:, 1]
-    if x @ np.roll(y, -1) - y @ np.roll(x, -1) < 0:
-        hull = hull[::-1]  # counter-clockwise, so the outward normal of edge e is (e_y, -e_x)
     edges = np.roll(hull, -1, axis=0) - hull
     lengths = np.linalg.norm(edges, axis=1)
     perimeter = lengths.sum()

@@ -47,13 +47,10 @@ def inside_convex(polygon: np.ndarray, xy: np.ndarray, margin: float = 0.0) -> n
 
 def back_project(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, stride: int = 1) -> np.ndarray:
     """(h, w, 3) base_footprint points of every ``stride``-th pixel (NaN where depth is 0)."""
-    z = depth[::stride, ::stride].astype(np.float64)
-    v, u = np.mgrid[0:depth.shape[0]:stride, 0:depth.shape[1]:stride]
-    x = (u - K[0, 2]) * z / K[0, 0]
-    y = (v - K[1, 2]) * z / K[1, 1]
-    cam = np.stack([x, y, z], axis=-1)
-    cam[z <= 0] = np.nan
-    return cam @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
+    rows, cols = np.mgrid[0:depth.shape[0]:stride, 0:depth.shape[1]:stride]
+    points = back_project_pixels(depth, K, T_base_camera, rows.ravel(), cols.ravel()).reshape(*rows.shape, 3)
+    points[depth[::stride, ::stride] <= 0] = np.nan
+    return points
 
 
 def back_project_pixels(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,
@@ -62,6 +59,13 @@ def back_project_pixels(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndar
     z = depth[rows, cols].astype(np.float64)
     cam = np.column_stack([(cols - K[0, 2]) * z / K[0, 0], (rows - K[1, 2]) * z / K[1, 1], z])
     return cam @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
+
+
+def convex_hull_ccw(xy: np.ndarray) -> np.ndarray:
+    """(M, 2) convex hull of (N, 2) points, counter-clockwise seen from above (z up)."""
+    hull = cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    x, y = hull[:, 0], hull[:, 1]
+    return hull[::-1] if x @ np.roll(y, -1) - y @ np.roll(x, -1) < 0 else hull
 
 
 def fit_table(points: np.ndarray, config: PerceptionConfig) -> Table:
@@ -97,12 +101,9 @@ def fit_table(points: np.ndarray, config: PerceptionConfig) -> Table:
         inliers = valid & (np.abs(safe @ normal + offset) < config.plane_tolerance)
         normal, offset = _least_squares_plane(points[inliers])
     inliers = _largest_region(valid & (np.abs(safe @ normal + offset) < config.plane_tolerance))
-    table_xy = points[inliers][:, :2].astype(np.float32)
-    hull_xy = cv2.convexHull(table_xy).reshape(-1, 2).astype(np.float64)
+    hull_xy = convex_hull_ccw(points[inliers][:, :2])
     if len(hull_xy) < 3:
         raise PerceptionError("the table region is degenerate: its hull has fewer than 3 corners")
-    if _signed_area(hull_xy) < 0:
-        hull_xy = hull_xy[::-1]
     hull_z = -(offset + hull_xy @ normal[:2]) / normal[2]
     return Table(normal, float(offset), np.column_stack([hull_xy, hull_z]))
 
@@ -121,7 +122,3 @@ def _largest_region(mask: np.ndarray) -> np.ndarray:
     biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     return labels == biggest
 
-
-def _signed_area(polygon: np.ndarray) -> float:
-    x, y = polygon[:, 0], polygon[:, 1]
-    return 0.5 * float(x @ np.roll(y, -1) - y @ np.roll(x, -1))
