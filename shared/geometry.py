@@ -98,3 +98,50 @@ def min_distance(a: np.ndarray, b: np.ndarray, chunk: int = 2048) -> float:
         d2 = (block * block).sum(1)[:, None] + b_sq[None] - 2 * block @ b.T
         best = min(best, float(d2.min()))
     return math.sqrt(max(best, 0.0))
+
+
+def back_project(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, stride: int = 1) -> np.ndarray:
+    """(h, w, 3) base_footprint points of every ``stride``-th pixel (NaN where depth is 0)."""
+    rows, cols = np.mgrid[0:depth.shape[0]:stride, 0:depth.shape[1]:stride]
+    points = back_project_pixels(depth, K, T_base_camera, rows.ravel(), cols.ravel()).reshape(*rows.shape, 3)
+    points[depth[::stride, ::stride] <= 0] = np.nan
+    return points
+
+
+def back_project_pixels(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,
+                        rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(N, 3) base_footprint points of the given pixels (at the camera where depth is 0)."""
+    z = depth[rows, cols].astype(np.float64)
+    cam = np.column_stack([(cols - K[0, 2]) * z / K[0, 0], (rows - K[1, 2]) * z / K[1, 1], z])
+    return cam @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
+
+
+Capsule = tuple[np.ndarray, np.ndarray, float]  # segment end points (base_footprint) and radius
+
+
+def near_capsules(points: np.ndarray, capsules: list[Capsule], margin: float) -> np.ndarray:
+    """(N,) bool: which of (N, 3) points lie within a capsule's radius + margin."""
+    near = np.zeros(len(points), bool)
+    for a, b, radius in capsules:
+        reach = radius + margin
+        lo, hi = np.minimum(a, b) - reach, np.maximum(a, b) + reach
+        idx = np.flatnonzero(((points >= lo) & (points <= hi)).all(axis=1))  # cheap box test first
+        if len(idx) == 0:
+            continue
+        pts, ab = points[idx], b - a
+        t = np.clip(((pts - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+        near[idx] |= np.linalg.norm(pts - (a + t[:, None] * ab), axis=1) < reach
+    return near
+
+
+def inside_convex(polygon: np.ndarray, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """(N,) bool: points inside a counter-clockwise convex polygon, ``margin`` away from its edges."""
+    a = polygon
+    b = np.roll(polygon, -1, axis=0)
+    edge = b - a
+    length = np.linalg.norm(edge, axis=1)
+    keep = length > 1e-9
+    a, edge, length = a[keep], edge[keep], length[keep]
+    rel = xy[:, None, :] - a[None, :, :]
+    cross = (edge[None, :, 0] * rel[..., 1] - edge[None, :, 1] * rel[..., 0]) / length[None]
+    return (cross >= margin).all(axis=1)

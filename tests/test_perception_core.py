@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from services.perception.config import PerceptionConfig
-from services.perception.core import near_capsules, perceive
+from services.perception.core import perceive
 from services.perception.proposals import project, spread_order
-from services.perception.table import PerceptionError, back_project, fit_table, inside_convex
+from services.perception.table import PerceptionError, fit_table
+from shared.geometry import back_project, inside_convex, near_capsules
 from singulate.evaluation import score_segments
 
 TABLE_Z = 0.72

@@ -8,6 +8,7 @@ from services.perception.core import perceive
 from services.perception.proposals import project
 from services.simrobot.sim import Simulation
 from shared.messages import ROBOT_LABEL
+from shared.geometry import back_project
 from shared.robot import pr2
 from shared.scene import SCENES_ROOT, load_scene, table_top_height
 from singulate.evaluation import covered_objects, object_surface, score_segments
@@ -47,17 +48,24 @@ def test_segments_are_pure_and_objects_not_shattered(results):
 
 
 MIN_VISIBLE_PIXELS = 200  # about 2.5 x 2.5 cm at 1 m; less is a sliver behind other objects
+MIN_VISIBLE_HEIGHT = 0.02  # m above the table: lower parts are out of the tool's reach (it pushes at 3 cm)
+
+
+def _visible(frame, table, surfaces) -> set[str]:
+    """The objects with enough pixels standing high enough above the table to be pushed."""
+    raised = table.height(np.nan_to_num(back_project(frame.depth, frame.K, frame.T_base_camera))) > MIN_VISIBLE_HEIGHT
+    return {n for i, n in enumerate(surfaces, start=1) if ((frame.labels == i) & raised).sum() >= MIN_VISIBLE_PIXELS}
 
 
 def test_every_object_gets_a_proposal_on_its_surface(results):
     hidden = 0
     for name, (_, frame, surfaces, r) in results.items():
-        visible = {n for i, n in enumerate(surfaces, start=1) if (frame.labels == i).sum() >= MIN_VISIBLE_PIXELS}
+        visible = _visible(frame, r.table, surfaces)
         hidden += len(surfaces) - len(visible)
         distance = covered_objects(r.proposals.start, {n: s for n, s in surfaces.items() if n in visible})
         missed = {k: round(d * 100, 1) for k, d in distance.items() if d > 0.015}
         assert not missed, f"{name}: objects without a proposal within 1.5 cm (cm): {missed}"
-    assert hidden <= 2  # the test scenes really are scored on (nearly) all their objects
+    assert hidden <= 3  # the test scenes really are scored on (nearly) all their objects
 
 
 def test_proposals_stay_on_the_table_and_match_their_pixels(results):
@@ -108,7 +116,7 @@ def test_depth_noise_of_a_real_sensor_does_not_merge_objects(results):
         depth[valid] += (rng.normal(0.0, 0.0015, valid.sum()) * depth[valid] ** 2).astype(np.float32)
         r = perceive(frame.rgb, depth, frame.K, frame.T_base_camera)
         scores.append(score_segments(r.segments, frame.labels))
-        visible = {n for i, n in enumerate(surfaces, start=1) if (frame.labels == i).sum() >= MIN_VISIBLE_PIXELS}
+        visible = _visible(frame, r.table, surfaces)
         distance = covered_objects(r.proposals.start, {n: s for n, s in surfaces.items() if n in visible})
         assert max(distance.values()) <= 0.015, (name, distance)
     assert np.mean([s.purity for s in scores]) >= 0.9 and sum(s.merged for s in scores) == 0, scores

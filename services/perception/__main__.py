@@ -5,14 +5,12 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from pathlib import Path
-
-import yaml
 
 from services.perception.config import PerceptionConfig
 from services.perception.service import PerceptionService
 from shared.service import setup_logging
 from shared.session import add_session_args, session_config_from_args
+from shared.settings import settings_from_yaml
 
 
 def main() -> int:
@@ -24,9 +22,9 @@ def main() -> int:
     settings = PerceptionConfig()
     if args.config:
         try:
-            settings = PerceptionConfig.from_mapping(yaml.safe_load(Path(args.config).read_text()) or {})
-        except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
-            logging.getLogger("perception").error("cannot use --config %s: %s", args.config, exc)
+            settings = settings_from_yaml(PerceptionConfig, args.config, "perception")
+        except ValueError as exc:
+            logging.getLogger("perception").error("--config: %s", exc)
             return 2
     PerceptionService(session_config_from_args(args), settings).run()
     return 0

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
+
+from shared.settings import settings_from_mapping
 
 
 @dataclass(frozen=True)
@@ -30,8 +32,9 @@ class PerceptionConfig:
     grow_pixels: int = 2                # boundary pixels join a segment this close (working px)
     # push handles and proposals
     handles_per_segment: int = 10
-    handle_height_fraction: float = 0.5  # push at this fraction of the segment's top height ...
-    max_handle_depth: float = 0.04      # ... but at most this far below its top (stacked objects)
+    handle_height_fraction: float = 0.5  # push at this fraction of the way from its object's bottom
+    #                                      (the lowest point under its footprint) to the segment's top ...
+    max_handle_rise: float = 0.03       # ... but at most this far above that bottom (tall objects tip)
     min_handle_height: float = 0.01     # m above the plane
     push_length: float = 0.2            # m (l_a)
     max_proposals: int = 200
@@ -43,7 +46,7 @@ class PerceptionConfig:
                     "push_length", "angle_step", "depth_jump", "normal_jump", "min_segment_pixels")
         bad = [name for name in positive if not getattr(self, name) > 0]
         bad += [name for name in ("max_proposals", "min_height", "robot_margin", "grow_pixels", "min_piece_pixels",
-                                  "min_handle_height", "max_handle_depth", "hull_margin") if getattr(self, name) < 0]
+                                  "min_handle_height", "max_handle_rise", "hull_margin") if getattr(self, name) < 0]
         if not 0.0 <= self.handle_height_fraction <= 1.0:
             bad.append("handle_height_fraction")
         if self.max_height <= self.min_height:
@@ -54,16 +57,4 @@ class PerceptionConfig:
     @classmethod
     def from_mapping(cls, values: Any) -> "PerceptionConfig":
         """Overrides by field name (e.g. from a YAML file); unknown names and bad values are errors."""
-        if not isinstance(values, dict):
-            raise ValueError(f"expected a map of setting names to values, got {type(values).__name__}")
-        current = cls()
-        unknown = sorted(set(values) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ValueError(f"unknown perception settings {unknown}; known: {sorted(f.name for f in fields(cls))}")
-        converted = {}
-        for name, value in values.items():
-            kind = type(getattr(current, name))
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and value != int(value)):
-                raise ValueError(f"perception setting {name} must be {kind.__name__}, got {value!r}")
-            converted[name] = kind(value)
-        return cls(**converted)
+        return settings_from_mapping(cls, values, "perception")

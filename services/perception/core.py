@@ -9,10 +9,8 @@ import numpy as np
 from services.perception.config import PerceptionConfig
 from services.perception.proposals import Proposals, make_proposals
 from services.perception.segmentation import segment
-from services.perception.table import PerceptionError, Table, back_project, back_project_pixels, fit_table
-
-Capsule = tuple[np.ndarray, np.ndarray, float]  # segment end points (base_footprint) and radius
-
+from services.perception.table import PerceptionError, Table, fit_table
+from shared.geometry import Capsule, back_project, back_project_pixels, near_capsules
 
 @dataclass(frozen=True)
 class Perception:
@@ -85,21 +83,6 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: n
         full[rows[arm], cols[arm]] = 0
     return Perception(table=table, segments=full, segment_ids=np.array(sorted(segment_points), np.int32),
                       proposals=proposals)
-
-
-def near_capsules(points: np.ndarray, capsules: list[Capsule], margin: float) -> np.ndarray:
-    """(N,) bool: which of (N, 3) points lie within a capsule's radius + margin."""
-    near = np.zeros(len(points), bool)
-    for a, b, radius in capsules:
-        reach = radius + margin
-        lo, hi = np.minimum(a, b) - reach, np.maximum(a, b) + reach
-        idx = np.flatnonzero(((points >= lo) & (points <= hi)).all(axis=1))  # cheap box test first
-        if len(idx) == 0:
-            continue
-        pts, ab = points[idx], b - a
-        t = np.clip(((pts - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
-        near[idx] |= np.linalg.norm(pts - (a + t[:, None] * ab), axis=1) < reach
-    return near
 
 
 def _upsample(labels: np.ndarray, shape: tuple[int, int], stride: int) -> np.ndarray:

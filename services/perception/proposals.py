@@ -15,6 +15,10 @@ import numpy as np
 
 from services.perception.config import PerceptionConfig
 from services.perception.table import Table, convex_hull_ccw
+from shared.geometry import inside_convex
+
+FOOTPRINT_GROW = 0.01  # m: points this close outside a segment's footprint count as under it
+LOCAL_RADIUS = 0.02    # m around a handle (seen from above) whose surface sets its height
 
 
 @dataclass(frozen=True)
@@ -46,8 +50,13 @@ def spread_order(n: int) -> np.ndarray:
     return np.argsort(keys, kind="stable")
 
 
-def segment_handles(points: np.ndarray, table: Table, config: PerceptionConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(k, 3) handle points and (k, 3) push directions of one segment's (N, 3) points, in spread order."""
+def segment_handles(points: np.ndarray, table: Table, config: PerceptionConfig,
+                    others: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 3) handle points and (k, 3) push directions of one segment's (N, 3) points, in spread order.
+
+    ``others`` are all object points (every segment's): those under the segment's footprint tell
+    how low the object it belongs to reaches, so that a top face is pushed from its object's side.
+    """
     heights = table.height(points)
     top = float(np.percentile(heights, 90))  # robust to the few stray pixels grown in at its outline
     if top < config.min_handle_height:
@@ -68,14 +77,30 @@ def segment_handles(points: np.ndarray, table: Table, config: PerceptionConfig) 
     t = (along - cum[edge]) / np.maximum(lengths[edge], 1e-12)
     xy = hull[edge] + t[:, None] * edges[edge]
     outward = np.column_stack([edges[edge, 1], -edges[edge, 0]]) / np.maximum(lengths[edge], 1e-12)[:, None]
-    # an object resting on another has its bottom far above the table: stay near the top
-    below_top = min((1.0 - config.handle_height_fraction) * top, config.max_handle_depth)
-    push_height = float(np.clip(top - below_top, config.min_handle_height, top))
+    # push low on the object (a tall one tips over otherwise): its bottom is the lowest point
+    # under the footprint, far above the table for an object resting on another
+    column = heights if others is None else _heights_under(hull, others, table)
+    bottom = min(float(np.percentile(column, 10)), top) if len(column) else top
+    rise = min(config.handle_height_fraction * (top - bottom), config.max_handle_rise)
+    push_height = float(np.clip(bottom + rise, config.min_handle_height, top))
+    # where the surface at a handle is lower than that (the foot of a slope), push at its height
+    near = np.linalg.norm(on_plane[None, :, :2] - xy[:, None, :], axis=2) < LOCAL_RADIUS
+    local_top = np.where(near, heights[None, :], -np.inf).max(axis=1)
+    handle_height = np.clip(np.minimum(push_height, local_top), config.min_handle_height, None)
     plane_z = -(table.offset + xy @ table.normal[:2]) / table.normal[2]
-    handles = np.column_stack([xy, plane_z]) + push_height * table.normal
+    handles = np.column_stack([xy, plane_z]) + handle_height[:, None] * table.normal
     directions = np.column_stack([-outward, np.zeros(n)])
     order = spread_order(n)
     return handles[order], directions[order]
+
+
+def _heights_under(hull: np.ndarray, points: np.ndarray, table: Table) -> np.ndarray:
+    """Heights of the points whose footprint lies within FOOTPRINT_GROW of a (ccw) footprint hull."""
+    lo, hi = hull.min(axis=0) - FOOTPRINT_GROW, hull.max(axis=0) + FOOTPRINT_GROW
+    near = points[((points[:, :2] >= lo) & (points[:, :2] <= hi)).all(axis=1)]  # cheap box test first
+    heights = table.height(near)
+    on_plane = near - heights[:, None] * table.normal
+    return heights[inside_convex(hull, on_plane[:, :2], -FOOTPRINT_GROW)]
 
 
 def make_proposals(segment_points: dict[int, np.ndarray], table: Table, K: np.ndarray,
@@ -86,8 +111,9 @@ def make_proposals(segment_points: dict[int, np.ndarray], table: Table, K: np.nd
     ``exclude`` marks start pixels ((M, 2) u, v) that must not start a push, before the cap.
     """
     starts, dirs, seg_ids, ranks = [], [], [], []
+    every = np.concatenate(list(segment_points.values())) if segment_points else np.zeros((0, 3))
     for seg_id, pts in segment_points.items():
-        h, d = segment_handles(pts, table, config)
+        h, d = segment_handles(pts, table, config, every)
         starts.append(h)
         dirs.append(d)
         seg_ids.append(np.full(len(h), seg_id, np.int32))

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from services.perception.config import PerceptionConfig
+from shared.geometry import inside_convex
 
 
 class PerceptionError(ValueError):
@@ -30,35 +31,6 @@ class Table:
     def contains_xy(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """Which (N, 2) points lie inside the hull's xy outline, at least ``margin`` from its edges."""
         return inside_convex(self.hull[:, :2], xy, margin)
-
-
-def inside_convex(polygon: np.ndarray, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
-    """(N,) bool: points inside a counter-clockwise convex polygon, ``margin`` away from its edges."""
-    a = polygon
-    b = np.roll(polygon, -1, axis=0)
-    edge = b - a
-    length = np.linalg.norm(edge, axis=1)
-    keep = length > 1e-9
-    a, edge, length = a[keep], edge[keep], length[keep]
-    rel = xy[:, None, :] - a[None, :, :]
-    cross = (edge[None, :, 0] * rel[..., 1] - edge[None, :, 1] * rel[..., 0]) / length[None]
-    return (cross >= margin).all(axis=1)
-
-
-def back_project(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, stride: int = 1) -> np.ndarray:
-    """(h, w, 3) base_footprint points of every ``stride``-th pixel (NaN where depth is 0)."""
-    rows, cols = np.mgrid[0:depth.shape[0]:stride, 0:depth.shape[1]:stride]
-    points = back_project_pixels(depth, K, T_base_camera, rows.ravel(), cols.ravel()).reshape(*rows.shape, 3)
-    points[depth[::stride, ::stride] <= 0] = np.nan
-    return points
-
-
-def back_project_pixels(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,
-                        rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """(N, 3) base_footprint points of the given pixels (at the camera where depth is 0)."""
-    z = depth[rows, cols].astype(np.float64)
-    cam = np.column_stack([(cols - K[0, 2]) * z / K[0, 0], (rows - K[1, 2]) * z / K[1, 1], z])
-    return cam @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
 
 
 def convex_hull_ccw(xy: np.ndarray) -> np.ndarray:

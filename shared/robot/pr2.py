@@ -253,10 +253,40 @@ LINK_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0
 
 def _rot(axis: str, angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
-    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
-    R = np.eye(3)
-    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-    return R
+    if axis == "x":
+        return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    if axis == "y":
+        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def arm_frames(arm: str, q: "np.ndarray | list[float]", torso: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(R, origin) in base_footprint of the upper arm (at the shoulder), forearm (at the elbow) and
+    gripper (at the wrist, x along the fingers) of an arm at joint positions ``q`` (7, chain order).
+
+    The frames are those of upper_arm_link, forearm_link and gripper_palm_link; the tool frame is at
+    ``gripper origin + R[:, 0] * TOOL_X``.
+    """
+    side = 1.0 if arm == "left" else -1.0
+    pan = np.array([TORSO_ORIGIN[0], side * SHOULDER_Y, BASE_LINK_Z + TORSO_ORIGIN[2] + torso])
+    R = _rot("z", q[0])
+    shoulder = pan + R[:, 0] * SHOULDER_LIFT_X
+    R = R @ _rot("y", q[1]) @ _rot("x", q[2])
+    upper = (R, shoulder)
+    elbow = shoulder + R[:, 0] * ELBOW_X
+    R = R @ _rot("y", q[3]) @ _rot("x", q[4])
+    fore = (R, elbow)
+    wrist = elbow + R[:, 0] * WRIST_X
+    R = R @ _rot("y", q[5]) @ _rot("x", q[6])
+    return [upper, fore, (R, wrist)]
+
+
+def tool_pose(arm: str, q: "np.ndarray | list[float]", torso: float) -> np.ndarray:
+    """(4, 4) pose of the arm's tool frame in base_footprint."""
+    R, wrist = arm_frames(arm, q, torso)[2]
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, wrist + R[:, 0] * TOOL_X
+    return T
 
 
 def arm_keypoints(arm: str, joints: dict[str, float]) -> dict[str, np.ndarray]:
@@ -265,19 +295,8 @@ def arm_keypoints(arm: str, joints: dict[str, float]) -> dict[str, np.ndarray]:
     ``joints`` maps joint names to positions; missing ones take the home / body pose.
     """
     q = {**default_joint_positions(), **joints}
-    p = prefix(arm)
-    side = 1.0 if arm == "left" else -1.0
-    pos = np.array([TORSO_ORIGIN[0], 0.0, BASE_LINK_Z + TORSO_ORIGIN[2] + q["torso_lift_joint"]])
-    pos = pos + np.array([0.0, side * SHOULDER_Y, 0.0])
-    R = _rot("z", q[f"{p}_shoulder_pan_joint"])
-    shoulder = pos + R @ np.array([SHOULDER_LIFT_X, 0.0, 0.0])
-    R = R @ _rot("y", q[f"{p}_shoulder_lift_joint"]) @ _rot("x", q[f"{p}_upper_arm_roll_joint"])
-    elbow = shoulder + R @ np.array([ELBOW_X, 0.0, 0.0])
-    R = R @ _rot("y", q[f"{p}_elbow_flex_joint"]) @ _rot("x", q[f"{p}_forearm_roll_joint"])
-    wrist = elbow + R @ np.array([WRIST_X, 0.0, 0.0])
-    R = R @ _rot("y", q[f"{p}_wrist_flex_joint"]) @ _rot("x", q[f"{p}_wrist_roll_joint"])
-    tool = wrist + R @ np.array([TOOL_X, 0.0, 0.0])
-    return {"shoulder": shoulder, "elbow": elbow, "wrist": wrist, "tool": tool}
+    (_, shoulder), (_, elbow), (R, wrist) = arm_frames(arm, [q[n] for n in arm_joints(arm)], q["torso_lift_joint"])
+    return {"shoulder": shoulder, "elbow": elbow, "wrist": wrist, "tool": wrist + R[:, 0] * TOOL_X}
 
 
 # radius of a capsule around each arm segment that holds the link geometry above

@@ -1,0 +1,38 @@
+"""Service settings as frozen dataclasses of numbers, overridable by name from a YAML map."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+
+def settings_from_mapping(cls: type[T], values: Any, what: str) -> T:
+    """``cls`` with the fields named in ``values`` overridden; unknown names and bad values are errors."""
+    if not isinstance(values, dict):
+        raise ValueError(f"expected a map of setting names to values, got {type(values).__name__}")
+    current = cls()
+    known = sorted(f.name for f in fields(cls))  # type: ignore[arg-type]
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ValueError(f"unknown {what} settings {unknown}; known: {known}")
+    converted = {}
+    for name, value in values.items():
+        kind = type(getattr(current, name))
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and value != int(value)):
+            raise ValueError(f"{what} setting {name} must be {kind.__name__}, got {value!r}")
+        converted[name] = kind(value)
+    return cls(**converted)
+
+
+def settings_from_yaml(cls: type[T], path: str | Path, what: str) -> T:
+    """Settings from a YAML file of overrides; every failure is a ValueError naming the file."""
+    try:
+        values = yaml.safe_load(Path(path).read_text()) or {}
+        return settings_from_mapping(cls, values, what)
+    except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
+        raise ValueError(f"cannot use {path}: {exc}") from None
