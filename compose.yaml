@@ -48,6 +48,16 @@ services:
       singulate.role: perception
     networks: [singulate]
 
+  planner:
+    image: singulate:latest
+    command: ["python", "-m", "services.planner"]
+    environment: *service-env
+    depends_on: [router, rerun]
+    labels:
+      singulate.kind: service
+      singulate.role: planner
+    networks: [singulate]
+
 networks:
   singulate:
     internal: false

@@ -71,6 +71,11 @@ class Keys:
     def proposals(self) -> str:
         return self._k("perception", "proposals")
 
+    # planner
+    @property
+    def plan(self) -> str:
+        return self._k("planner", "plan")
+
     # every service
     def errors(self, role: str) -> str:
         return self._k("errors", role)

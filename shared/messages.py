@@ -106,27 +106,25 @@ TRAJECTORY_PART = struct(
     positions=Array("float64", (None, None), finite=True, max_elements=1_000_000),
 )
 
-EXECUTE_REQUEST = Schema(
-    "singulate/execute_request",
-    (1, 0),
-    struct(
-        arm=Str(choices=ARM_CHOICES),
-        joint_names=_JOINT_NAMES,
-        parts=ListOf(TRAJECTORY_PART, min_len=1, max_len=16),
-    ),
-    rule=check_execute,
+TRAJECTORY = struct(  # one arm's motion: what the planner answers and the robot executes
+    arm=Str(choices=ARM_CHOICES),
+    joint_names=_JOINT_NAMES,
+    parts=ListOf(TRAJECTORY_PART, min_len=1, max_len=16),
 )
+
+EXECUTE_REQUEST = Schema("singulate/execute_request", (1, 0), TRAJECTORY, rule=check_execute)
 
 EXECUTE_REPLY = Schema(
     "singulate/execute_reply",
-    (1, 0),
+    (1, 1),  # 1.1: table_contacts
     struct(
-        optional=("failed_part", "error", "frame_id"),
+        optional=("failed_part", "error", "frame_id", "table_contacts"),
         ok=Bool(),
         failed_part=Str(max_len=64),
         error=Str(),
         frame_id=Str(max_len=256),
         max_tracking_error=Float(lo=0.0),
+        table_contacts=ListOf(Str(max_len=128), max_len=128),
     ),
 )
 
@@ -161,6 +159,12 @@ def check_proposals(body: dict[str, Any]) -> str | None:
 
 MAX_PROPOSALS = 4096
 
+TABLE = struct(
+    normal=Array("float64", (3,), finite=True),
+    offset=Float(),
+    hull=Array("float64", (None, 3), finite=True, max_elements=3 * 4096),
+)
+
 PROPOSALS = Schema(
     "singulate/proposals",
     (1, 0),
@@ -172,11 +176,7 @@ PROPOSALS = Schema(
         height=Int(lo=1, hi=8192),
         K=Array("float64", (3, 3), finite=True),
         T_base_camera=Array("float64", (4, 4), finite=True),
-        table=struct(
-            normal=Array("float64", (3,), finite=True),
-            offset=Float(),
-            hull=Array("float64", (None, 3), finite=True, max_elements=3 * 4096),
-        ),
+        table=TABLE,
         segments=Array("int32", (None, None)),
         proposals=struct(  # columns: row i of each is proposal i
             pixel=Array("int32", (None, 2), max_elements=2 * MAX_PROPOSALS),
@@ -190,4 +190,63 @@ PROPOSALS = Schema(
         error=Str(max_len=16384),
     ),
     rule=check_proposals,
+)
+
+
+def check_plan_request(body: dict[str, Any]) -> str | None:
+    """Cross-field rules of a plan request; returns what is wrong, or None."""
+    p, scores = body["proposals"], body["scores"]
+    m = len(scores)
+    for name, shape in {"start": (m, 3), "direction": (m, 3), "length": (m,)}.items():
+        if p[name].shape != shape:
+            return f"proposals.{name} has shape {list(p[name].shape)}, expected {list(shape)} ({m} scores)"
+    if m and (scores.min() < 0.0 or scores.max() > 1.0):
+        return f"scores must lie in [0, 1], got {scores.min():.3g} .. {scores.max():.3g}"
+    if len(body["table"]["hull"]) < 3:
+        return "table.hull needs at least 3 corners"
+    return None
+
+
+PLAN_REQUEST = Schema(
+    "singulate/plan_request",
+    (1, 0),
+    struct(
+        optional=("max_attempts",),
+        frame_id=Str(max_len=256),
+        table=TABLE,
+        proposals=struct(
+            start=Array("float64", (None, 3), finite=True, max_elements=3 * MAX_PROPOSALS),
+            direction=Array("float64", (None, 3), finite=True, max_elements=3 * MAX_PROPOSALS),
+            length=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),
+        ),
+        scores=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),
+        max_attempts=Int(lo=1, hi=MAX_PROPOSALS),
+    ),
+    rule=check_plan_request,
+)
+
+PLAN_REPLY = Schema(
+    "singulate/plan_reply",
+    (1, 0),
+    struct(
+        optional=("proposal", "trajectory", "reason"),
+        ok=Bool(),
+        frame_id=Str(max_len=256),
+        proposal=Int(lo=0, hi=MAX_PROPOSALS),
+        trajectory=TRAJECTORY,
+        attempts=ListOf(
+            struct(
+                optional=("arm",),
+                proposal=Int(lo=0, hi=MAX_PROPOSALS),
+                score=Float(),
+                ok=Bool(),
+                arm=Str(choices=ARM_CHOICES),
+                reason=Str(max_len=4096),
+                elapsed=Float(lo=0.0),
+            ),
+            max_len=MAX_PROPOSALS,
+        ),
+        reason=Str(max_len=4096),
+        elapsed=Float(lo=0.0),
+    ),
 )

@@ -1,5 +1,5 @@
-"""Scoring perception against simulator ground truth (tests and benchmarks only: a service never
-sees ground truth)."""
+"""Scoring perception and pushes against simulator ground truth, and a stand-in ranking for
+planner tests (tests and benchmarks only: a service never sees ground truth)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from shared.geometry import min_distance, pose_matrix, surface_points, transform_points
+from shared.geometry import back_project, min_distance, pose_matrix, surface_points, transform_points
 
 
 @dataclass(frozen=True)
@@ -42,3 +42,37 @@ def object_surface(spec: dict[str, Any], position: Any, quaternion: Any, spacing
 def covered_objects(starts: np.ndarray, surfaces: dict[str, np.ndarray]) -> dict[str, float]:
     """For each object, the distance from its surface to the nearest proposal start (inf if none)."""
     return {name: min_distance(starts, surface) for name, surface in surfaces.items()}
+
+
+# a push "has an effect" (the planner issue's criterion) when its object moves this far, this close
+# to the push direction
+EFFECT_DISTANCE = 0.05   # m
+EFFECT_ANGLE = 30.0      # degrees
+
+
+def push_effect(before: np.ndarray, after: np.ndarray, direction: np.ndarray) -> tuple[float, float]:
+    """(distance moved in m, angle in degrees between the motion and the push) of an object's
+    position before and after a push, seen from above."""
+    move = np.asarray(after[:2], dtype=np.float64) - np.asarray(before[:2], dtype=np.float64)
+    d = np.asarray(direction[:2], dtype=np.float64)
+    distance = float(np.linalg.norm(move))
+    if distance < 1e-9:
+        return 0.0, 180.0
+    cos = float(move @ d) / (distance * max(float(np.linalg.norm(d)), 1e-12))
+    return distance, float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def centred_push_scores(proposals: dict[str, np.ndarray], segments: np.ndarray, depth: np.ndarray,
+                        K: np.ndarray, T_base_camera: np.ndarray, scale: float = 0.1) -> np.ndarray:
+    """A stand-in ranking until a ranker exists: scores in [0.5, 1] (all positive), highest for
+    pushes whose line passes through their segment's centroid (less spin, a straighter push)."""
+    points = back_project(depth, K, T_base_camera)
+    start, direction, seg = proposals["start"], proposals["direction"], proposals["segment"]
+    centroids = {int(i): np.nanmean(points[segments == i], axis=0) for i in np.unique(seg)}
+    scores = np.empty(len(seg))
+    for k in range(len(seg)):
+        rel = centroids[int(seg[k])][:2] - start[k][:2]
+        d = direction[k][:2] / max(float(np.linalg.norm(direction[k][:2])), 1e-12)
+        offset = abs(float(d[0] * rel[1] - d[1] * rel[0]))
+        scores[k] = 1.0 - 0.5 * min(offset / scale, 1.0)
+    return scores

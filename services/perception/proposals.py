@@ -80,7 +80,7 @@ def segment_handles(points: np.ndarray, table: Table, config: PerceptionConfig,
     # push low on the object (a tall one tips over otherwise): its bottom is the lowest point
     # under the footprint, far above the table for an object resting on another
     column = heights if others is None else _heights_under(hull, others, table)
-    bottom = min(float(np.percentile(column, 10)), top) if len(column) else top
+    bottom = min(float(np.percentile(column, 2)), top) if len(column) else top
     rise = min(config.handle_height_fraction * (top - bottom), config.max_handle_rise)
     push_height = float(np.clip(bottom + rise, config.min_handle_height, top))
     # where the surface at a handle is lower than that (the foot of a slope), push at its height

@@ -219,3 +219,13 @@ def generate_set(set_name: str, count: int, out: str | Path, seed: int, n_object
         save_scene(scene, path)
         paths.append(path)
     return paths
+
+
+def single_object_scene(name: str, seed: int, family: str = "test",
+                        x_range: tuple[float, float] = (0.5, 0.75), y_half: float = 0.25) -> dict[str, Any]:
+    """One object of the family at a seeded random position and yaw on the table (not settled)."""
+    rng = np.random.default_rng(seed)
+    obj = draw_objects(family, 1, rng)[0]
+    x, y = rng.uniform(*x_range), rng.uniform(-y_half, y_half)
+    z = TABLE["height"] + _half_height(obj) + 0.002
+    return _scene(name, [obj], [[float(x), float(y), float(z), float(rng.uniform(-math.pi, math.pi))]], family)

@@ -77,16 +77,23 @@ class SimRobotService(Service):
         order = [body["joint_names"].index(n) for n in expected]
         self.abort.clear()
         reply: Body = {"ok": True, "max_tracking_error": 0.0}
+        touched: set[str] = set()
         for part in body["parts"]:
             result = self.sim.track(expected, part["times"], part["positions"][:, order], self.abort)
             reply["max_tracking_error"] = max(reply["max_tracking_error"], result.max_tracking_error)
+            touched.update(result.table_contacts)
             if not result.ok:
                 reply.update(ok=False, failed_part=part["name"], error=result.error)
                 self.log.warning("execution stopped in part %s: %s", part["name"], result.error)
                 break
-        home = self.sim.go_home(arm)
-        if not home.ok and reply["ok"]:
-            reply.update(ok=False, failed_part="home", error=home.error)
+        if reply.get("error") != "aborted":  # an aborted arm stays where it stopped
+            home = self.sim.go_home(arm)
+            touched.update(home.table_contacts)
+            if not home.ok and reply["ok"]:
+                reply.update(ok=False, failed_part="home", error=home.error)
+        reply["table_contacts"] = sorted(touched)
+        if touched:
+            self.log.warning("the arm touched the table with %s", ", ".join(sorted(touched)))
         self.sim.settle(self.settle_time)
         reply["frame_id"] = self.emit_frame()
         return EXECUTE_REPLY, reply

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import tempfile
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +68,7 @@ class ExecutionResult:
     failed_part: str | None = None
     error: str | None = None
     max_tracking_error: float = 0.0
+    table_contacts: list[str] = field(default_factory=list)  # robot links that touched the table
 
 
 @dataclass
@@ -270,6 +271,21 @@ class Simulation:
             out.append((f"objects/{obj.spec['name']}", obj.entity.pose, _shapes(obj.entity)))
         return out
 
+    def robot_table_contacts(self) -> set[str]:
+        """Names of the robot links in contact with the table now (PhysX contact points that
+        touch, separation <= 0, or carry an impulse)."""
+        table = set(self._table)
+        touching = set()
+        for contact in self.scene.get_contacts():
+            a, b = contact.bodies
+            if a.entity in table:
+                a, b = b, a
+            if b.entity not in table or not isinstance(a, sapien.physx.PhysxArticulationLinkComponent):
+                continue
+            if any(p.separation <= 0.0 or np.abs(p.impulse).max() > 0.0 for p in contact.points):
+                touching.add(a.entity.name)
+        return touching
+
     def camera_pose(self) -> np.ndarray:
         T = self.link_pose(pr2.CAMERA_LINK)
         T[:3, :3] = T[:3, :3] @ pr2.LINK_FROM_OPTICAL
@@ -338,16 +354,18 @@ class Simulation:
         t0 = self.time
         duration = float(times[-1] - times[0]) if len(times) > 1 else 0.0
         worst, lagging_since = 0.0, None
+        touched: set[str] = set()
         t = 0.0
         while t <= duration + cfg.settle_time:
             if abort is not None and abort.is_set():
                 self._hold()
-                return ExecutionResult(False, error="aborted", max_tracking_error=worst)
-            target = np.array([np.interp(times[0] + min(t, duration), times, positions[:, j])
-                               for j in range(len(joint_names))])
-            for joint, value in zip(joints, target):
+                return ExecutionResult(False, error="aborted", max_tracking_error=worst, table_contacts=sorted(touched))
+            target, velocity = _sample(times, positions, times[0] + min(t, duration))
+            for joint, value, speed in zip(joints, target, velocity):
                 joint.set_drive_target(float(value))
+                joint.set_drive_velocity_target(float(speed))  # feed-forward: no lag from damping
             self.step()
+            touched |= self.robot_table_contacts()
             t = self.time - t0
             err = float(np.abs(self.qpos()[idx] - target).max())
             worst = max(worst, err) if t <= duration else worst
@@ -356,15 +374,16 @@ class Simulation:
                 if t - lagging_since > cfg.tracking_patience:
                     self._hold()
                     return ExecutionResult(False, error=f"tracking failed: {err:.2f} rad from the target at t={t:.2f} s",
-                                           max_tracking_error=worst)
+                                           max_tracking_error=worst, table_contacts=sorted(touched))
             else:
                 lagging_since = None
-        return ExecutionResult(True, max_tracking_error=worst)
+        return ExecutionResult(True, max_tracking_error=worst, table_contacts=sorted(touched))
 
     def _hold(self) -> None:
         q = self.qpos()
         for name, joint in self.joints.items():
             joint.set_drive_target(float(q[self.joint_names.index(name)]))
+            joint.set_drive_velocity_target(0.0)
 
     def go_home(self, arm: str, speed: float = 0.8) -> ExecutionResult:
         """Raise the arm (shoulder lift first, away from the table), then move all joints home."""
@@ -383,6 +402,16 @@ class Simulation:
         times = np.concatenate([[0.0], np.cumsum(np.maximum(gaps / speed, 0.05))])
         result = self.track(names, times, waypoints)
         return result
+
+
+def _sample(times: np.ndarray, positions: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity at time t of the piecewise-linear path (times, positions)."""
+    if len(times) < 2 or t >= times[-1]:
+        return positions[-1], np.zeros(positions.shape[1])
+    k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
+    span = times[k + 1] - times[k]
+    rate = (positions[k + 1] - positions[k]) / span
+    return positions[k] + rate * (t - times[k]), rate
 
 
 def _shapes(entity: sapien.Entity) -> list[Any]:

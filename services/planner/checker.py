@@ -1,0 +1,61 @@
+"""Is an arm configuration free? Links against the cloud and the table, the arm against the body.
+
+``tool_in_cloud`` says whether the gripper must keep clear of the cloud too (during the reach)
+or may touch it (during the push and the retract, where contact is the point). The table counts
+only where a part is over the table's hull: beside the table an arm may hang lower.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from services.planner.body import (
+    BOX_PARTS, CYLINDER_PARTS, PARTS, SPHERE_PART, SPHERE_RADII, TOOL_MASK, body_boxes, self_check_mask,
+    sphere_centres, table_clearances,
+)
+from services.planner.config import PlannerConfig
+from services.planner.world import World
+from shared.robot import pr2
+
+_CLEARANCE_PARTS = CYLINDER_PARTS + BOX_PARTS
+_CLEARANCE_SPHERES = [SPHERE_PART == PARTS.index(p) for p in _CLEARANCE_PARTS]
+
+
+class ArmChecker:
+    def __init__(self, arm: str, world: World, joints: dict[str, float], config: PlannerConfig):
+        self.arm, self.world, self.config = arm, world, config
+        self.torso = float({**pr2.default_joint_positions(), **joints}["torso_lift_joint"])
+        self.boxes = body_boxes(arm, joints)
+        self.self_mask = self_check_mask(arm, self.boxes)
+        self.cloud_reach = SPHERE_RADII + config.cloud_margin
+        self.body_reach = np.where(self.self_mask, SPHERE_RADII[:, None] + config.body_margin, -np.inf)
+        self.checks = 0
+
+    def problem(self, q: np.ndarray, tool_in_cloud: bool = True) -> str | None:
+        """What makes ``q`` invalid ("cloud: forearm", "table: palm ...", "self: forearm vs torso"), or None."""
+        self.checks += 1
+        cfg, world = self.config, self.world
+        frames = pr2.arm_frames(self.arm, q, self.torso)
+        origins = np.array([frames[0][1], frames[1][1], frames[2][1]])
+        x_axes = np.array([frames[0][0][:, 0], frames[1][0][:, 0], frames[2][0][:, 0]])
+        centres = sphere_centres(origins, x_axes)
+        heights = table_clearances(origins, x_axes, frames[2][0], world.normal, world.offset)
+        low = np.flatnonzero(heights < cfg.table_margin)
+        if len(low):
+            over = world.over_table(centres[:, :2], SPHERE_RADII.max() + cfg.table_margin)
+            for k in low:
+                if over[_CLEARANCE_SPHERES[k]].any():
+                    return f"table: {_CLEARANCE_PARTS[k]} {100 * heights[k]:.1f} cm above the plane"
+        short = world.field(centres) < self.cloud_reach
+        if not tool_in_cloud:
+            short &= ~TOOL_MASK
+        if short.any():
+            return f"cloud: {PARTS[SPHERE_PART[np.argmax(short)]]}"
+        body = self.boxes.sphere_gaps(centres, np.zeros(len(centres))) < self.body_reach
+        if body.any():
+            i, j = np.unravel_index(int(np.argmax(body)), body.shape)
+            return f"self: {PARTS[SPHERE_PART[i]]} vs {self.boxes.names[j]}"
+        return None
+
+    def valid(self, q: np.ndarray, tool_in_cloud: bool = True) -> bool:
+        return self.problem(q, tool_in_cloud) is None

@@ -1,0 +1,305 @@
+"""The planner's pure core: ranked push proposals in, one reach-push-retract trajectory out.
+
+For a proposal (start point, direction, length in base_footprint) and an arm:
+1. pre-push pose: the tool frame ``pre_push`` behind the start, at the start's height (at least
+   ``min_tool_height`` above the table), fingers pointing along the push and pitched down;
+   ikfast solutions within the joint limits, free of the cloud, nearest the current state first;
+2. push: the tool on a straight line through the start to start + length * direction, IK
+   waypoints ``waypoint_step`` apart, each a small joint change from the last and each checked
+   (the gripper may touch the cloud); then straight up by ``retract_lift``;
+3. reach: LBKPIECE1 from the current joints to the pre-push solution (the gripper kept off the
+   cloud); retract: LBKPIECE1 from the lifted pose to the arm's home pose.
+A proposal gets a plan only when all of these exist, before anything moves.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.planner import ik
+from services.planner.checker import ArmChecker
+from services.planner.config import PlannerConfig
+from services.planner.motion import plan_joint_path, straight_path_free, time_path
+from services.planner.world import PlanningError, World
+from shared.protocol import is_positive
+from shared.robot import pr2
+
+JOINT_WEIGHTS = np.array([2.0, 2.0, 1.5, 1.0, 0.5, 0.5, 0.3])  # proximal joints move more mass
+
+
+@dataclass
+class Part:
+    name: str
+    times: np.ndarray       # (n,) s from the part's start
+    positions: np.ndarray   # (n, 7) rad, columns pr2.arm_joints(arm)
+
+
+@dataclass
+class PushPlan:
+    arm: str
+    parts: list[Part]
+    tool_path: np.ndarray   # (m, 3) tool frame positions along push and retract lift (for display)
+    pitch: float
+
+    @property
+    def joint_names(self) -> list[str]:
+        return pr2.arm_joints(self.arm)
+
+    @property
+    def duration(self) -> float:
+        return float(sum(p.times[-1] for p in self.parts))
+
+
+@dataclass
+class Attempt:
+    index: int
+    score: float
+    ok: bool
+    reason: str             # why not (empty when ok)
+    elapsed: float          # s
+    arm: str | None = None
+
+
+@dataclass
+class PlanResult:
+    index: int | None                    # the proposal that got the plan
+    plan: PushPlan | None
+    attempts: list[Attempt] = field(default_factory=list)
+    elapsed: float = 0.0
+    reason: str = ""                     # why no plan, overall
+
+
+def arm_state(joints: dict[str, float], arm: str) -> np.ndarray:
+    missing = [n for n in pr2.arm_joints(arm) if n not in joints]
+    if missing:
+        raise PlanningError(f"the joint state lacks {missing}")
+    return np.array([joints[n] for n in pr2.arm_joints(arm)], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class PushWorlds:
+    before: World    # as sensed: the reach
+    during: World    # less what the push moves: the push, backing off and rising
+    after: World     # what was pushed predicted at the push's end: going home
+    top: float       # m above the table: the top of what the push moves
+
+
+def tool_rotation(direction: np.ndarray, up: np.ndarray, pitch: float) -> np.ndarray:
+    """Tool frame axes: x along the horizontal push direction pitched down, y horizontal, z up-ish
+    (the closed fingers' thin side is vertical)."""
+    x = math.cos(pitch) * direction - math.sin(pitch) * up
+    z = math.sin(pitch) * direction + math.cos(pitch) * up
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+class _Planner:
+    """Plans one proposal with one arm; every failure is a reason string."""
+
+    def __init__(self, arm: str, worlds: "PushWorlds", joints: dict[str, float], config: PlannerConfig,
+                 deadline: float):
+        self.arm, self.worlds, self.config, self.deadline = arm, worlds, config, deadline
+        self.world = worlds.before
+        self.q0 = arm_state(joints, arm)
+        self.torso = float({**pr2.default_joint_positions(), **joints}["torso_lift_joint"])
+        self.checker = ArmChecker(arm, worlds.before, joints, config)
+        # during the push the pushed things stay ahead of the tool; after it they lie further on
+        self.push_checker = ArmChecker(arm, worlds.during, joints, config)
+        self.after_checker = ArmChecker(arm, worlds.after, joints, config)
+        self.lower, self.upper, self.continuous = ik.limits(arm)
+        self.speeds = ik.velocities(arm) * config.joint_speed_fraction
+
+    def plan(self, start: np.ndarray, direction: np.ndarray, length: float) -> tuple[PushPlan | None, str]:
+        cfg, up = self.config, self.world.normal
+        problem = self.checker.problem(self.q0)
+        if problem:
+            return None, f"the current arm state is not free ({problem})"
+        lift = self.world.height(start[None])[0]
+        start = start + max(0.0, cfg.min_tool_height - lift) * up
+        pre, end = start - cfg.pre_push * direction, start + length * direction
+        reasons: list[str] = []
+        for pitch in cfg.pitches():
+            R = tool_rotation(direction, up, pitch)
+            candidates, why = self._pre_push_solutions(_pose(R, pre))
+            if not candidates:
+                reasons.append(why)
+                continue
+            for q_pre in candidates:
+                if time.perf_counter() > self.deadline:
+                    return None, "planning time used up" + (f" ({reasons[-1]})" if reasons else "")
+                plan, why = self._plan_from(q_pre, R, pre, end, pitch)
+                if plan is not None:
+                    return plan, ""
+                reasons.append(why)
+        return None, _most_telling(reasons)
+
+    def _pre_push_solutions(self, T: np.ndarray) -> tuple[list[np.ndarray], str]:
+        found = ik.sample(self.arm, T, self.torso, self.q0, self.config.ik_samples)
+        if len(found) == 0:
+            return [], "pre-push pose out of reach (no IK solution within the joint limits)"
+        problems = [self.checker.problem(q) for q in found]
+        free = [q for q, p in zip(found, problems) if p is None]
+        if not free:
+            return [], f"pre-push pose in collision ({min(problems, key=problems.count)})"
+        free.sort(key=lambda q: float(JOINT_WEIGHTS @ np.abs(q - self.q0)))
+        return free[: self.config.ik_candidates], ""
+
+    def _plan_from(self, q_pre: np.ndarray, R: np.ndarray, pre: np.ndarray, end: np.ndarray,
+                   pitch: float) -> tuple[PushPlan | None, str]:
+        cfg = self.config
+        push, why = self._cartesian(q_pre, R, pre, end)
+        if push is None:
+            return None, f"push: {why}"
+        # back away from the pushed object, rise above it, then go home clear of where it went
+        up, direction = self.world.normal, (end - pre) / np.linalg.norm(end - pre)
+        backed = end - cfg.back_off * direction
+        rise = max(cfg.retract_lift, self.worlds.top + cfg.lift_clearance - float(self.world.height(end[None])[0]))
+        lift, why = self._cartesian(push[-1], R, end, backed)
+        if lift is not None:
+            more, why = self._cartesian(lift[-1], R, backed, backed + rise * up)
+            lift = None if more is None else np.vstack([lift, more[1:]])
+        if lift is None:
+            return None, f"retract: {why}"
+        remaining = self.deadline - time.perf_counter()
+        reach, why = self._joint_motion(self.checker, self.q0, q_pre, 0.6 * remaining, tool_in_cloud=True)
+        if reach is None:
+            return None, f"reach: {why}"
+        home = ik.unwrap(pr2.home_pose(self.arm), lift[-1], self.continuous)
+        back, why = self._joint_motion(self.after_checker, lift[-1], home, self.deadline - time.perf_counter(),
+                                       tool_in_cloud=True)
+        if back is None:
+            return None, f"retract: {why}"
+        step_time = cfg.waypoint_step / cfg.push_speed
+        push_times = time_path(push, self.speeds / cfg.joint_speed_fraction, cfg.min_segment_time,
+                               np.full(len(push) - 1, step_time))
+        retract = np.vstack([lift, back[1:]])
+        lift_times = np.full(len(lift) - 1, step_time)
+        retract_times = time_path(retract, self.speeds, cfg.min_segment_time,
+                                  np.concatenate([lift_times, np.zeros(len(back) - 1)]))
+        parts = [Part("reach", time_path(reach, self.speeds, cfg.min_segment_time), reach),
+                 Part("push", push_times, push), Part("retract", retract_times, retract)]
+        tool = np.array([pr2.tool_pose(self.arm, q, self.torso)[:3, 3] for q in np.vstack([push, lift[1:]])])
+        return PushPlan(self.arm, parts, tool, pitch), ""
+
+    def _cartesian(self, q_from: np.ndarray, R: np.ndarray, p_from: np.ndarray,
+                   p_to: np.ndarray) -> tuple[np.ndarray | None, str]:
+        """Joint waypoints moving the tool on the line p_from -> p_to (orientation R); the first is
+        ``q_from``, which must already put the tool at ``p_from``. A step whose joints change by
+        more than ``max_joint_step`` is halved (up to 3 times) before it counts as a discontinuity."""
+        cfg = self.config
+        count = max(1, math.ceil(float(np.linalg.norm(p_to - p_from)) / cfg.waypoint_step))
+        path, q = [q_from], q_from
+        fractions = [k / count for k in range(count, 0, -1)]  # a stack: next target on top
+        done, halvings = 0.0, 0
+        while fractions:
+            f = fractions[-1]
+            nxt = ik.nearest(self.arm, _pose(R, p_from + (p_to - p_from) * f), self.torso, q)
+            where = f"at {100 * f:.0f} % of the line"
+            if nxt is None:
+                return None, f"{where} out of reach"
+            jump = float(np.abs(nxt - q).max())
+            if jump > cfg.max_joint_step:
+                if halvings >= 3:
+                    return None, f"{where}: joints jump {jump:.2f} rad (no continuous IK)"
+                fractions.append((done + f) / 2)
+                halvings += 1
+                continue
+            problem = self.push_checker.problem(nxt, tool_in_cloud=False)
+            if problem:
+                return None, f"{where}: {problem}"
+            fractions.pop()
+            path.append(nxt)
+            q, done, halvings = nxt, f, 0
+        return np.array(path), ""
+
+    def _joint_motion(self, checker: ArmChecker, a: np.ndarray, b: np.ndarray, seconds: float,
+                      tool_in_cloud: bool) -> tuple[np.ndarray | None, str]:
+        """A free joint path a -> b: the straight motion when it is free, else LBKPIECE1's."""
+        lower = np.where(self.continuous, np.minimum(a, b) - math.pi, self.lower)
+        upper = np.where(self.continuous, np.maximum(a, b) + math.pi, self.upper)
+        problem = checker.problem(b, tool_in_cloud)
+        if problem:
+            return None, f"goal not free ({problem})"
+        step = self.config.check_resolution * float(np.linalg.norm(upper - lower))
+        valid = lambda q: checker.valid(q, tool_in_cloud)  # noqa: E731
+        if straight_path_free(a, b, valid, step):
+            return np.stack([a, b]), ""
+        return plan_joint_path(a, b, valid, lower, upper, seconds, self.config.check_resolution)
+
+
+def _most_telling(reasons: list[str]) -> str:
+    """The reason that got furthest (push beats pre-push, reach beats push), else the first."""
+    for stage in ("retract", "reach", "push"):
+        for r in reasons:
+            if r.startswith(stage):
+                return r
+    return reasons[0] if reasons else "no pitch to try"
+
+
+def arm_order(start: np.ndarray) -> list[str]:
+    """The arm on the start's side first."""
+    return ["left", "right"] if start[1] >= 0 else ["right", "left"]
+
+
+def plan_proposal(start: np.ndarray, direction: np.ndarray, length: float, world: World,
+                  joints: dict[str, float], config: PlannerConfig, deadline: float) -> tuple[PushPlan | None, str]:
+    """A plan for one proposal with whichever arm has one (its side's arm first), or why not."""
+    direction = direction - (direction @ world.normal) * world.normal  # pushes run along the table
+    norm = float(np.linalg.norm(direction))
+    if norm < 1e-6:
+        return None, "the push direction is perpendicular to the table"
+    if not length > 0:
+        return None, f"push length {length} is not positive"
+    direction = direction / norm
+    worlds = PushWorlds(world, *world.push_worlds(start, direction, length, config.corridor_half_width, config.voxel))
+    reasons = []
+    for arm in arm_order(start):
+        if time.perf_counter() > deadline:
+            reasons.append(f"{arm}: planning time used up")
+            break
+        plan, why = _Planner(arm, worlds, joints, config, deadline).plan(start, direction, length)
+        if plan is not None:
+            return plan, ""
+        reasons.append(f"{arm}: {why}")
+    return None, "; ".join(reasons)
+
+
+def plan_ranked(starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray, scores: np.ndarray,
+                world: World, joints: dict[str, float], config: PlannerConfig | None = None,
+                threshold: float | None = None) -> PlanResult:
+    """Try the positive proposals in rank order (highest score first, at most ``max_attempts``);
+    the first with a full plan wins."""
+    config = config or PlannerConfig()
+    began = time.perf_counter()
+    total_deadline = began + config.total_time
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    positives = [int(i) for i in order if is_positive(float(scores[i]), threshold)][: config.max_attempts]
+    result = PlanResult(None, None)
+    if not positives:
+        result.reason = "no positive proposal"
+    for i in positives:
+        now = time.perf_counter()
+        if now >= total_deadline:
+            result.reason = f"total planning time ({config.total_time} s) used up after {len(result.attempts)} proposals"
+            break
+        deadline = min(now + config.time_per_proposal, total_deadline)
+        plan, why = plan_proposal(starts[i], directions[i], float(lengths[i]), world, joints, config, deadline)
+        result.attempts.append(Attempt(i, float(scores[i]), plan is not None, why, time.perf_counter() - now,
+                                       plan.arm if plan else None))
+        if plan is not None:
+            result.index, result.plan = i, plan
+            break
+    else:
+        if positives and result.plan is None:
+            result.reason = f"none of the {len(positives)} positive proposals tried has a plan"
+    result.elapsed = time.perf_counter() - began
+    return result

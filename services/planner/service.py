@@ -1,0 +1,121 @@
+"""planner's Zenoh adapter: frames in (the last few kept), plan requests answered with one
+reach-push-retract trajectory or the reason each proposal tried has none."""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from services.planner import motion
+from services.planner.config import PlannerConfig
+from services.planner.core import PlanResult, plan_ranked
+from services.planner.viz import PlannerViz
+from services.planner.world import PlanningError, World, build_world
+from shared.messages import FRAME, PLAN_REPLY, PLAN_REQUEST
+from shared.robot import pr2
+from shared.service import Body, Rejected, Service
+from shared.session import SessionConfig
+
+FRAMES_KEPT = 8
+
+
+@dataclass(frozen=True)
+class SensedFrame:
+    frame_id: str
+    stamp: float
+    depth: np.ndarray
+    K: np.ndarray
+    T_base_camera: np.ndarray
+    joints: dict[str, float]
+
+
+class PlannerService(Service):
+    role = "planner"
+
+    def __init__(self, config: SessionConfig, settings: PlannerConfig | None = None, frame_wait: float = 2.0):
+        super().__init__(config, implementation="ompl-lbkpiece1")
+        self.settings = settings or PlannerConfig()
+        self.frame_wait = frame_wait
+        motion.seed(self.settings.seed)
+        self.viz = PlannerViz()
+        self._frames: OrderedDict[str, SensedFrame] = OrderedDict()
+        self._frames_changed = threading.Condition()
+        self._world: tuple[tuple, World] | None = None
+        # frames decode on their own lane, so a long plan never delays the next frame
+        self.on_message(self.keys.frame, FRAME, self.handle_frame, newest_only=False, lane="frames")
+        self.on_query(self.keys.plan, PLAN_REQUEST, self.handle_plan)
+
+    def handle_frame(self, frame: Body, key: str) -> None:
+        joints = dict(zip(frame["joint_names"], frame["joint_positions"].tolist()))
+        sensed = SensedFrame(frame["frame_id"], frame["stamp"], frame["depth"], frame["K"],
+                             frame["T_base_camera"], joints)
+        with self._frames_changed:
+            self._frames[sensed.frame_id] = sensed
+            while len(self._frames) > FRAMES_KEPT:
+                self._frames.popitem(last=False)
+            self._frames_changed.notify_all()
+
+    def frame(self, frame_id: str) -> SensedFrame:
+        """The frame of that id, waiting ``frame_wait`` for one that is still on its way."""
+        with self._frames_changed:
+            if not self._frames_changed.wait_for(lambda: frame_id in self._frames, self.frame_wait):
+                raise Rejected(f"frame {frame_id!r} was not received on {self.keys.frame} "
+                               f"(the planner keeps the last {FRAMES_KEPT} frames)")
+            return self._frames[frame_id]
+
+    def handle_plan(self, body: Body, key: str) -> tuple:
+        frame = self.frame(body["frame_id"])
+        settings = self.settings
+        if body.get("max_attempts") is not None:
+            settings = replace(settings, max_attempts=body["max_attempts"])
+        p = body["proposals"]
+        try:
+            world = self._world_of(frame, body["table"])
+            result = plan_ranked(p["start"], p["direction"], p["length"], body["scores"], world, frame.joints,
+                                 settings)
+        except PlanningError as exc:
+            raise Rejected(f"frame {frame.frame_id}: {exc}") from None
+        self._log_result(frame, result)
+        self.viz.log(frame.frame_id, frame.stamp, p["start"], p["direction"], p["length"], result)
+        return PLAN_REPLY, reply_body(frame.frame_id, result)
+
+    def _world_of(self, frame: SensedFrame, table: Body) -> World:
+        """The collision world of a frame and table (the last one is kept: plans often repeat)."""
+        key = (frame.frame_id, float(table["offset"]), table["normal"].tobytes(), table["hull"].tobytes())
+        if self._world is None or self._world[0] != key:
+            robot = pr2.arm_capsules(frame.joints) if set(pr2.arm_joints("left") + pr2.arm_joints("right")) \
+                <= set(frame.joints) else []
+            world = build_world(frame.depth, frame.K, frame.T_base_camera, table["normal"], float(table["offset"]),
+                                table["hull"], robot, self.settings)
+            self._world = (key, world)
+        return self._world[1]
+
+    def _log_result(self, frame: SensedFrame, result: PlanResult) -> None:
+        if result.plan is not None:
+            self.log.info("frame %s: proposal %d planned for the %s arm (%d tried, %.2f s, %.1f s of motion)",
+                          frame.frame_id, result.index, result.plan.arm, len(result.attempts), result.elapsed,
+                          result.plan.duration)
+        else:
+            self.log.info("frame %s: no plan (%s; %d tried, %.2f s)", frame.frame_id, result.reason,
+                          len(result.attempts), result.elapsed)
+
+
+def reply_body(frame_id: str, result: PlanResult) -> Body:
+    body: Body = {
+        "ok": result.plan is not None, "frame_id": frame_id, "elapsed": result.elapsed,
+        "attempts": [{"proposal": a.index, "score": a.score, "ok": a.ok, "arm": a.arm, "reason": a.reason[:4000],
+                      "elapsed": a.elapsed} for a in result.attempts],
+    }
+    if result.plan is None:
+        body["reason"] = result.reason[:4000]
+        return body
+    plan = result.plan
+    body["proposal"] = result.index
+    body["trajectory"] = {
+        "arm": plan.arm, "joint_names": plan.joint_names,
+        "parts": [{"name": part.name, "times": part.times, "positions": part.positions} for part in plan.parts],
+    }
+    return body

@@ -1,0 +1,138 @@
+"""The collision world from sensing: the table plane and a distance field of the frame's cloud.
+
+Nothing here reads simulator ground truth: a real robot's depth image, camera pose and joint
+state build the same world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from services.planner.config import PlannerConfig
+from shared.geometry import Capsule, back_project, inside_convex, near_capsules
+
+GRID_PAD = 0.12  # m of free space around the cloud's box; farther away counts as free
+
+
+class PlanningError(ValueError):
+    """The inputs of a plan request cannot be used (bad depth, plane, or joint state)."""
+
+
+@dataclass(frozen=True)
+class DistanceField:
+    origin: np.ndarray   # (3,) corner of voxel (0, 0, 0)
+    voxel: float
+    distance: np.ndarray  # (X, Y, Z) float32: m between the voxel's centre and the nearest occupied
+    #                       voxel's, less a voxel diagonal (a query point and a cloud point each lie
+    #                       up to half a diagonal from their voxel's centre): never an overstatement
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """(n,) clearance of (n, 3) points; outside the grid at least GRID_PAD."""
+        idx = np.floor((points - self.origin) / self.voxel).astype(np.int64)
+        inside = ((idx >= 0) & (idx < self.distance.shape)).all(axis=1)
+        out = np.full(len(points), GRID_PAD, dtype=np.float64)
+        if inside.any():
+            i = idx[inside]
+            out[inside] = self.distance[i[:, 0], i[:, 1], i[:, 2]]
+        return out
+
+    @staticmethod
+    def empty() -> "DistanceField":
+        return DistanceField(np.zeros(3), 1.0, np.full((1, 1, 1), GRID_PAD, np.float32))
+
+    @staticmethod
+    def of_points(points: np.ndarray, voxel: float) -> "DistanceField":
+        if len(points) == 0:
+            return DistanceField.empty()
+        origin = points.min(axis=0) - GRID_PAD
+        shape = np.ceil((points.max(axis=0) + GRID_PAD - origin) / voxel).astype(np.int64) + 1
+        occupied = np.zeros(shape, bool)
+        idx = np.floor((points - origin) / voxel).astype(np.int64)
+        occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+        metres = distance_transform_edt(~occupied) * voxel - voxel * np.sqrt(3.0)
+        return DistanceField(origin, voxel, np.minimum(metres, GRID_PAD).astype(np.float32))
+
+
+@dataclass(frozen=True)
+class World:
+    normal: np.ndarray    # (3,) table plane normal, pointing up
+    offset: float         # normal . p + offset = 0 on the table
+    hull: np.ndarray      # (M, 2) counter-clockwise xy outline of the table (grown by a margin)
+    cloud: np.ndarray     # (n, 3) obstacle points: above the table, not the robot
+    field: DistanceField
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        return points @ self.normal + self.offset
+
+    def push_worlds(self, start: np.ndarray, direction: np.ndarray, length: float,
+                    half_width: float, voxel: float) -> tuple["World", "World", float]:
+        """The world during a push and after it, and the top height of what the push moves.
+
+        The points the push moves are those ahead of ``start`` (up to ``length`` plus
+        ``half_width``) within ``half_width`` of its line, seen from above. During the push they
+        are gone (they stay ahead of the tool); after it they are predicted ``length`` further on.
+        """
+        rel = self.cloud - start
+        along = rel @ direction
+        lateral = rel - np.outer(along, direction)
+        lateral -= np.outer(lateral @ self.normal, self.normal)
+        moved = (along > -half_width / 4) & (along < length + half_width) & \
+            (np.linalg.norm(lateral, axis=1) < half_width)
+        if not moved.any():
+            return self, self, 0.0
+        rest = self.cloud[~moved]
+        after = np.vstack([rest, self.cloud[moved] + length * direction])
+        top = float(self.height(self.cloud[moved]).max())
+        return (World(self.normal, self.offset, self.hull, rest, DistanceField.of_points(rest, voxel)),
+                World(self.normal, self.offset, self.hull, after, DistanceField.of_points(after, voxel)), top)
+
+    def over_table(self, xy: np.ndarray, reach: np.ndarray | float = 0.0) -> np.ndarray:
+        """(n,) whether each xy point is within ``reach`` of the table's outline (or inside it)."""
+        return inside_convex(self.hull, xy, margin=-np.max(reach))
+
+
+def check_plane(normal: np.ndarray, offset: float) -> tuple[np.ndarray, float]:
+    normal = np.asarray(normal, dtype=np.float64)
+    length = float(np.linalg.norm(normal))
+    if not np.isfinite(normal).all() or not np.isfinite(offset) or length < 1e-6:
+        raise PlanningError(f"table normal {normal.tolist()} / offset {offset} is not a plane")
+    normal, offset = normal / length, float(offset) / length
+    if normal[2] < 0.5:
+        raise PlanningError(f"table normal {normal.round(3).tolist()} does not point up")
+    return normal, offset
+
+
+def check_hull(hull: np.ndarray, margin: float) -> np.ndarray:
+    """The hull's xy corners, counter-clockwise, each moved ``margin`` out from the centroid."""
+    xy = np.asarray(hull, dtype=np.float64)[:, :2]
+    if len(xy) < 3 or not np.isfinite(xy).all():
+        raise PlanningError(f"the table hull needs at least 3 finite corners, got {len(xy)}")
+    x, y = xy[:, 0], xy[:, 1]
+    area = 0.5 * float(x @ np.roll(y, -1) - y @ np.roll(x, -1))
+    if abs(area) < 1e-4:
+        raise PlanningError(f"the table hull encloses {area:.2g} m^2: no table")
+    xy = xy if area > 0 else xy[::-1]
+    away = xy - xy.mean(axis=0)
+    return xy + margin * away / np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-9)
+
+
+def build_world(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, normal: np.ndarray,
+                offset: float, hull: np.ndarray, robot: list[Capsule], config: PlannerConfig) -> World:
+    """Obstacles are the valid depth points above the table plane, minus those on the arms; the
+    table is the plane within its hull (grown by ``hull_margin``: the hull is what was seen)."""
+    if depth.ndim != 2 or not np.isfinite(K).all() or not np.isfinite(T_base_camera).all():
+        raise PlanningError("depth must be (H, W) and K, T_base_camera finite")
+    normal, offset = check_plane(normal, offset)
+    hull_xy = check_hull(hull, config.hull_margin)
+    depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
+    points = back_project(depth, K, T_base_camera, config.cloud_stride).reshape(-1, 3)
+    points = points[np.isfinite(points[:, 0])]
+    height = points @ normal + offset
+    keep = (height > config.min_obstacle_height) & (np.linalg.norm(points[:, :2], axis=1) < config.max_obstacle_range)
+    points = points[keep]
+    if robot and len(points):
+        points = points[~near_capsules(points, robot, config.robot_margin)]
+    return World(normal, offset, hull_xy, points, DistanceField.of_points(points, config.voxel))

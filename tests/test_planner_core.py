@@ -1,0 +1,195 @@
+"""The planner's pure core on synthetic worlds: a table plane, a few boxes of cloud, no simulator."""
+
+import math
+
+import numpy as np
+import pytest
+
+from services.planner import ik, motion
+from services.planner.checker import ArmChecker
+from services.planner.config import PlannerConfig
+from services.planner.core import plan_proposal, plan_ranked, tool_rotation
+from services.planner.world import DistanceField, PlanningError, World, build_world, check_hull, check_plane
+from shared.robot import pr2
+
+TABLE_Z = 0.72
+UP = np.array([0.0, 0.0, 1.0])
+HULL = np.array([[0.4, -0.6, TABLE_Z], [1.2, -0.6, TABLE_Z], [1.2, 0.6, TABLE_Z], [0.4, 0.6, TABLE_Z]])
+JOINTS = pr2.default_joint_positions()
+motion.seed(0)
+
+
+def box_cloud(centre, size, spacing=0.01) -> np.ndarray:
+    axes = [np.arange(-s / 2, s / 2 + 1e-9, spacing) for s in size]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return grid + np.asarray(centre)
+
+
+def world_of(cloud=np.zeros((0, 3)), config=PlannerConfig()) -> World:
+    return World(UP, -TABLE_Z, check_hull(HULL, config.hull_margin), cloud, DistanceField.of_points(cloud, config.voxel))
+
+
+def test_settings_are_checked_and_pitches_go_nearest_first():
+    config = PlannerConfig()
+    assert config.pitches() == pytest.approx([0.45, 0.7, 0.2, 0.95, 1.2])
+    assert PlannerConfig.from_mapping({"max_attempts": 5}).max_attempts == 5
+    with pytest.raises(ValueError, match="unknown planner settings"):
+        PlannerConfig.from_mapping({"max_attempt": 5})
+    with pytest.raises(ValueError, match="out of range: total_time"):
+        PlannerConfig(total_time=0.0)
+
+
+def test_the_distance_field_never_overstates_the_clearance():
+    cloud = box_cloud([0.7, 0.0, 0.8], [0.1, 0.1, 0.1])
+    field = DistanceField.of_points(cloud, 0.01)
+    queries = np.random.default_rng(0).uniform([0.5, -0.2, 0.7], [0.9, 0.2, 0.95], (500, 3))
+    exact = np.linalg.norm(queries[:, None] - cloud[None], axis=2).min(axis=1)
+    got = field(queries)
+    assert (got <= exact + 1e-9).all()                      # conservative everywhere
+    near = exact < 0.1                                       # and within two voxel diagonals where it matters
+    assert (exact[near] - got[near] <= 2 * np.sqrt(3) * 0.01 + 1e-9).all()
+    assert field(np.array([[5.0, 5.0, 5.0]]))[0] > 0.1      # far outside the grid: free
+
+
+def test_the_world_is_what_stands_on_the_table_less_the_arms():
+    # a camera 1.5 m above the table looking straight down at a 10 cm cube
+    w, h, f = 160, 120, 100.0
+    K = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]])
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    T[:3, 3] = [0.7, 0.0, TABLE_Z + 1.5]
+    depth = np.full((h, w), 1.5, np.float32)
+    depth[50:70, 70:90] = 1.4  # the cube's top, 10 cm above the table
+    joints = dict(JOINTS)
+    world = build_world(depth, K, T, UP, -TABLE_Z, HULL, [], PlannerConfig())
+    assert len(world.cloud) == (depth < 1.45)[::2, ::2].sum()
+    assert np.allclose(world.cloud[:, 2], TABLE_Z + 0.1, atol=1e-6)
+    # an arm capsule through the cube hides its points
+    masked = build_world(depth, K, T, UP, -TABLE_Z, HULL, [(np.array([0.6, 0, 0.82]), np.array([0.8, 0, 0.82]), 0.15)],
+                         PlannerConfig())
+    assert len(masked.cloud) == 0
+    with pytest.raises(PlanningError, match="does not point up"):
+        build_world(depth, K, T, -UP, TABLE_Z, HULL, [], PlannerConfig())
+    with pytest.raises(PlanningError, match="at least 3"):
+        build_world(depth, K, T, UP, -TABLE_Z, HULL[:2], [], PlannerConfig())
+    assert check_plane(2 * UP, -2 * TABLE_Z)[1] == pytest.approx(-TABLE_Z)
+    assert joints  # the world never needs the joints: the arms come as capsules
+
+
+def test_a_push_moves_the_cloud_ahead_of_it_out_of_the_way_and_on():
+    cube = box_cloud([0.75, 0.0, 0.76], [0.08, 0.08, 0.08])
+    other = box_cloud([0.75, 0.3, 0.76], [0.08, 0.08, 0.08])
+    world = world_of(np.vstack([cube, other]))
+    during, after, top = world.push_worlds(np.array([0.71, 0.0, 0.76]), np.array([1.0, 0.0, 0.0]), 0.2, 0.08, 0.01)
+    assert len(during.cloud) == len(other) and top == pytest.approx(0.08, abs=1e-6)
+    assert len(after.cloud) == len(cube) + len(other)
+    assert after.cloud[:, 0].max() == pytest.approx(cube[:, 0].max() + 0.2)
+
+
+def test_ik_solutions_put_the_tool_where_asked_within_the_limits():
+    R = tool_rotation(np.array([1.0, 0.0, 0.0]), UP, 0.45)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, [0.55, 0.15, 0.78]
+    found = ik.sample("left", T, JOINTS["torso_lift_joint"], pr2.home_pose("left"), 12)
+    assert len(found) > 0
+    lower, upper, continuous = ik.limits("left")
+    for q in found:
+        np.testing.assert_allclose(pr2.tool_pose("left", q, JOINTS["torso_lift_joint"]), T, atol=1e-9)
+        assert (((q >= lower) & (q <= upper)) | continuous).all()
+        assert (np.abs(q - pr2.home_pose("left"))[continuous] <= math.pi + 1e-9).all()
+    assert ik.nearest("left", T, JOINTS["torso_lift_joint"], found[0]) == pytest.approx(found[0])
+
+
+def test_the_checker_names_what_a_configuration_hits():
+    q_home = pr2.home_pose("left")
+    checker = ArmChecker("left", world_of(), JOINTS, PlannerConfig())
+    assert checker.problem(q_home) is None
+    # fingers down at 1 cm above the table
+    R = tool_rotation(np.array([1.0, 0.0, 0.0]), UP, 1.2)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, [0.6, 0.2, TABLE_Z + 0.005]
+    low = ik.sample("left", T, JOINTS["torso_lift_joint"], q_home, 12)
+    assert len(low) and all(checker.problem(q).startswith("table: ") for q in low)
+    # the same over no table (the hull far away) is free of the table
+    beside = World(UP, -TABLE_Z, check_hull(HULL + [3.0, 0.0, 0.0], 0.0), np.zeros((0, 3)), DistanceField.empty())
+    assert not any((ArmChecker("left", beside, JOINTS, PlannerConfig()).problem(q) or "").startswith("table") for q in low)
+    # a box of cloud around the fingertips: a collision for the reach, not for the push
+    T[:3, 3] = [0.6, 0.2, TABLE_Z + 0.06]
+    up_high = ik.sample("left", T, JOINTS["torso_lift_joint"], q_home, 12)
+    cloud = box_cloud(T[:3, 3], [0.04, 0.04, 0.04], 0.005)
+    touching = ArmChecker("left", world_of(cloud), JOINTS, PlannerConfig())
+    free = [q for q in up_high if checker.problem(q) is None]
+    assert free and all(touching.problem(q).startswith("cloud: ") for q in free)
+    assert all(touching.problem(q, tool_in_cloud=False) is None for q in free)
+    # the arm reaching into the torso
+    assert (checker.problem(np.array([-0.6, 1.3, 1.8, -2.1, -1.1, 0.0, -2.6])) or "").startswith("self: ")
+
+
+def test_timing_keeps_every_joint_within_its_speed():
+    path = np.array([[0.0] * 7, [1.0, 0.5, 0, 0, 0, 0, 0], [1.0, 0.5, 0, 0, 0, 0, 0.01]])
+    speeds = np.full(7, 0.5)
+    times = motion.time_path(path, speeds, 0.05)
+    assert times[0] == 0 and np.diff(times) == pytest.approx([2.0, 0.05])
+    assert motion.time_path(path, speeds, 0.05, np.array([3.0, 0.0]))[1] == pytest.approx(3.0)
+
+
+def test_lbkpiece1_finds_a_way_around_a_joint_space_obstacle():
+    def valid(q):  # a wall in joints 0-1 with a gap only at high joint 1
+        return not (abs(q[0]) < 0.2 and q[1] < 0.8)
+
+    lower, upper = np.full(7, -1.5), np.full(7, 1.5)
+    start, goal = np.array([-1.0] + [0.0] * 6), np.array([1.0] + [0.0] * 6)
+    assert not motion.straight_path_free(start, goal, valid, 0.02)
+    path, why = motion.plan_joint_path(start, goal, valid, lower, upper, 2.0, 0.005)
+    assert path is not None, why
+    np.testing.assert_allclose(path[0], start)
+    np.testing.assert_allclose(path[-1], goal)
+    step = 0.005 * float(np.linalg.norm(upper - lower))  # the states OMPL checks along each motion
+    for a, b in zip(path[:-1], path[1:]):
+        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / step))
+        assert all(valid(a + (b - a) * k / n) for k in range(n + 1))
+
+
+REACHABLE = (np.array([0.62, 0.12, TABLE_Z + 0.04]), np.array([1.0, 0.0, 0.0]), 0.15)
+
+
+def test_a_reachable_push_gets_reach_push_and_retract():
+    start, direction, length = REACHABLE
+    plan, why = plan_proposal(start, direction, length, world_of(), JOINTS, PlannerConfig(), math.inf)
+    assert plan is not None, why
+    assert [p.name for p in plan.parts] == ["reach", "push", "retract"]
+    names = plan.joint_names
+    reach, push, retract = plan.parts
+    np.testing.assert_allclose(reach.positions[0], [JOINTS[n] for n in names])   # from the current state
+    np.testing.assert_allclose(retract.positions[-1], pr2.home_pose(plan.arm), atol=1e-9)  # home
+    np.testing.assert_allclose(reach.positions[-1], push.positions[0])
+    np.testing.assert_allclose(push.positions[-1], retract.positions[0])
+    # the tool runs on the push line, from 6 cm behind the start to its end
+    torso = JOINTS["torso_lift_joint"]
+    tool = np.array([pr2.tool_pose(plan.arm, q, torso)[:3, 3] for q in push.positions])
+    np.testing.assert_allclose(tool[0], start - 0.06 * direction, atol=1e-6)
+    np.testing.assert_allclose(tool[-1], start + length * direction, atol=1e-6)
+    assert np.abs(tool[:, 1:] - start[1:]).max() < 1e-6
+    for part in plan.parts:
+        speed = np.abs(np.diff(part.positions, axis=0)) / np.diff(part.times)[:, None]
+        assert (speed <= ik.velocities(plan.arm) + 1e-9).all()
+        lower, upper, continuous = ik.limits(plan.arm)
+        assert (((part.positions >= lower - 1e-9) & (part.positions <= upper + 1e-9)) | continuous).all()
+
+
+def test_ranked_planning_tries_positives_in_order_and_says_why_not():
+    start, direction, length = REACHABLE
+    starts = np.array([[1.7, 0.0, TABLE_Z + 0.04], start, start, [0.6, 0.0, TABLE_Z + 0.04]])
+    directions = np.tile(direction, (4, 1))
+    lengths = np.full(4, length)
+    result = plan_ranked(starts, directions, lengths, np.array([0.9, 0.3, 0.6, 0.8]), world_of(), JOINTS)
+    assert [a.index for a in result.attempts] == [0, 3, 2][: len(result.attempts)]
+    assert "out of reach" in result.attempts[0].reason
+    assert result.index in (3, 2) and result.attempts[-1].ok and result.plan is not None
+    none = plan_ranked(starts, directions, lengths, np.array([0.1, 0.2, 0.3, 0.4]), world_of(), JOINTS)
+    assert none.plan is None and none.attempts == [] and none.reason == "no positive proposal"
+    far = plan_ranked(starts[:1], directions[:1], lengths[:1], np.ones(1), world_of(), JOINTS)
+    assert far.plan is None and far.reason.startswith("none of the 1 positive")
+    capped = plan_ranked(np.tile(starts[:1], (30, 1)), np.tile(direction, (30, 1)), np.full(30, length),
+                         np.ones(30), world_of(), JOINTS, PlannerConfig(max_attempts=4))
+    assert len(capped.attempts) == 4

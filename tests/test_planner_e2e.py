@@ -1,0 +1,134 @@
+"""The planner in the running stack: a planned push moves the object, an unreachable proposal gets
+"no plan" with its reason, bad requests are refused while the planner goes on, and an abort
+stops a planned motion where it is."""
+
+import threading
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+from services.simrobot.scenegen import single_object_scene
+from shared.client import RequestError, request
+from shared.messages import (
+    ABORT_REQUEST, ACK, CAPTURE_REQUEST, ERROR_REPORT, EXECUTE_REPLY, EXECUTE_REQUEST, GROUND_TRUTH, GROUND_TRUTH_REQUEST,
+    PLAN_REPLY, PLAN_REQUEST, PROPOSALS, RESET_REQUEST,
+)
+from shared.robot import pr2
+from singulate.client import MessageWaiter, frame_waiter
+from singulate.evaluation import EFFECT_ANGLE, EFFECT_DISTANCE, centred_push_scores, push_effect
+
+pytestmark = pytest.mark.e2e
+PLAN_TIMEOUT = 30.0
+
+
+def _reset(session, keys, scene):
+    frames = frame_waiter(session, keys)
+    results = MessageWaiter(session, keys.proposals, PROPOSALS)
+    try:
+        ack = request(session, keys.reset, RESET_REQUEST, {"scene": scene}, ACK, timeout=120)
+        return frames.wait(ack["frame_id"]), results.wait(ack["frame_id"])
+    finally:
+        frames.close()
+        results.close()
+
+
+def _plan_request(frame, proposals, scores=None, **extra):
+    p = proposals["proposals"]
+    if scores is None:
+        scores = centred_push_scores(p, proposals["segments"], frame["depth"], frame["K"], frame["T_base_camera"])
+    return {"frame_id": frame["frame_id"], "table": proposals["table"],
+            "proposals": {"start": p["start"], "direction": p["direction"], "length": p["length"]},
+            "scores": np.asarray(scores, dtype=np.float64), **extra}
+
+
+def _object_position(session, keys):
+    truth = request(session, keys.ground_truth_query, GROUND_TRUTH_REQUEST, {}, GROUND_TRUTH)
+    return truth["objects"][0]["position"]
+
+
+def test_a_planned_push_moves_the_object(session, keys):
+    frame, proposals = _reset(session, keys, single_object_scene("single/e2e", seed=1))
+    before = _object_position(session, keys)
+    reply = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals), PLAN_REPLY,
+                    timeout=PLAN_TIMEOUT)
+    assert reply["ok"], reply
+    assert reply["attempts"][-1]["ok"] and reply["attempts"][-1]["proposal"] == reply["proposal"]
+    trajectory = reply["trajectory"]
+    assert [part["name"] for part in trajectory["parts"]] == ["reach", "push", "retract"]
+    for j, name in enumerate(trajectory["joint_names"]):
+        limit = pr2.JOINT_LIMITS[name]
+        for part in trajectory["parts"]:
+            q, t = part["positions"][:, j], part["times"]
+            assert limit.continuous or (limit.lower - 1e-9 <= q.min() and q.max() <= limit.upper + 1e-9)
+            assert (np.abs(np.diff(q)) <= limit.velocity * np.diff(t) + 1e-9).all()
+    executed = request(session, keys.execute, EXECUTE_REQUEST, trajectory, EXECUTE_REPLY, timeout=120)
+    assert executed["ok"], executed
+    assert executed["table_contacts"] == []
+    distance, angle = push_effect(before, _object_position(session, keys),
+                                  proposals["proposals"]["direction"][reply["proposal"]])
+    assert distance >= EFFECT_DISTANCE and angle <= EFFECT_ANGLE, (distance, angle)
+
+
+def test_an_unreachable_proposal_gets_no_plan_and_its_reason(session, keys):
+    frame, proposals = _reset(session, keys, single_object_scene("single/e2e", seed=2))
+    far = {"start": np.array([[1.6, 0.0, 0.76], [0.6, 0.0, 0.76]]),
+           "direction": np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), "length": np.array([0.2, 0.2])}
+    body = {"frame_id": frame["frame_id"], "table": proposals["table"], "proposals": far,
+            "scores": np.array([0.9, 0.1])}  # the second is not positive: never tried
+    reply = request(session, keys.plan, PLAN_REQUEST, body, PLAN_REPLY, timeout=PLAN_TIMEOUT)
+    assert not reply["ok"] and reply["trajectory"] is None
+    assert [a["proposal"] for a in reply["attempts"]] == [0]
+    assert "out of reach" in reply["attempts"][0]["reason"], reply
+    assert reply["reason"]
+
+
+def test_bad_plan_requests_are_refused_and_the_planner_goes_on(session, keys):
+    frame, proposals = _reset(session, keys, single_object_scene("single/e2e", seed=2))
+    with pytest.raises(RequestError, match="not received"):
+        request(session, keys.plan, PLAN_REQUEST, dict(_plan_request(frame, proposals), frame_id="no.such.frame"),
+                PLAN_REPLY, timeout=PLAN_TIMEOUT)
+    upside_down = dict(proposals["table"], normal=-proposals["table"]["normal"])
+    with pytest.raises(RequestError, match="does not point up"):
+        request(session, keys.plan, PLAN_REQUEST, dict(_plan_request(frame, proposals), table=upside_down),
+                PLAN_REPLY, timeout=PLAN_TIMEOUT)
+    # a score out of [0, 1], which our own encoder would refuse to send
+    envelope = msgpack.unpackb(PLAN_REQUEST.encode(_plan_request(frame, proposals)))
+    scores = envelope["body"]["scores"]
+    scores["data"] = np.full(len(proposals["proposals"]["length"]), 2.0).tobytes()
+    replies = list(session.get(keys.plan, payload=msgpack.packb(envelope), timeout=PLAN_TIMEOUT))
+    assert replies and replies[0].err is not None
+    assert "scores must lie in [0, 1]" in ERROR_REPORT.decode(replies[0].err.payload.to_bytes())["reason"]
+    reply = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals), PLAN_REPLY,
+                    timeout=PLAN_TIMEOUT)
+    assert reply["ok"], reply
+
+
+def test_an_abort_stops_a_planned_motion_where_it_is(session, keys):
+    frame, proposals = _reset(session, keys, single_object_scene("single/e2e", seed=1))
+    reply = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals), PLAN_REPLY,
+                    timeout=PLAN_TIMEOUT)
+    assert reply["ok"], reply
+    slow = dict(reply["trajectory"])  # 200 times slower: physics outruns the clock otherwise
+    slow["parts"] = [dict(part, times=part["times"] * 200.0) for part in slow["parts"]]
+    result = {}
+    runner = threading.Thread(target=lambda: result.update(
+        request(session, keys.execute, EXECUTE_REQUEST, slow, EXECUTE_REPLY, timeout=120)))
+    frames = frame_waiter(session, keys)
+    try:
+        runner.start()
+        time.sleep(1.0)
+        assert request(session, keys.abort, ABORT_REQUEST, {}, ACK)["ok"]
+        runner.join(60)
+        assert result and not result["ok"] and result["error"] == "aborted" and result["failed_part"] == "reach"
+        stopped = frames.wait(result["frame_id"])
+        later = frames.wait(request(session, keys.capture, CAPTURE_REQUEST, {}, ACK)["frame_id"])
+    finally:
+        frames.close()
+    arm = pr2.arm_joints(slow["arm"])
+    index = [stopped["joint_names"].index(n) for n in arm]
+    q_stop, q_later = stopped["joint_positions"][index], later["joint_positions"][index]
+    assert np.abs(q_stop - pr2.home_pose(slow["arm"])).max() > 0.05  # it left home and did not go back
+    np.testing.assert_allclose(q_later, q_stop, atol=2e-3)            # and it holds still
+
