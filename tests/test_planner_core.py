@@ -161,7 +161,8 @@ def test_a_reachable_push_gets_reach_push_and_retract():
     names = plan.joint_names
     reach, push, retract = plan.parts
     np.testing.assert_allclose(reach.positions[0], [JOINTS[n] for n in names])   # from the current state
-    np.testing.assert_allclose(retract.positions[-1], pr2.home_pose(plan.arm), atol=1e-9)  # home
+    home = ik.unwrap(pr2.home_pose(plan.arm), retract.positions[-1], ik.limits(plan.arm)[2])
+    np.testing.assert_allclose(retract.positions[-1], home, atol=1e-9)  # home (continuous joints: any turn)
     np.testing.assert_allclose(reach.positions[-1], push.positions[0])
     np.testing.assert_allclose(push.positions[-1], retract.positions[0])
     # the tool runs on the push line, from 6 cm behind the start to its end
@@ -193,3 +194,12 @@ def test_ranked_planning_tries_positives_in_order_and_says_why_not():
     capped = plan_ranked(np.tile(starts[:1], (30, 1)), np.tile(direction, (30, 1)), np.full(30, length),
                          np.ones(30), world_of(), JOINTS, PlannerConfig(max_attempts=4))
     assert len(capped.attempts) == 4
+
+
+def test_the_total_time_cap_stops_the_search():
+    start, direction, length = REACHABLE
+    starts, directions = np.tile(start, (5, 1)), np.tile(direction, (5, 1))
+    result = plan_ranked(starts, directions, np.full(5, length), np.ones(5), world_of(), JOINTS,
+                         PlannerConfig(total_time=1e-9))
+    assert result.plan is None and result.attempts == []
+    assert result.reason.startswith("total planning time")

@@ -43,7 +43,8 @@ def test_table_pixels_lie_on_the_table_plane(rendered):
     table = scene["table"]
     cx, cy = table["pose"]["position"][:2]
     sx, sy = table["size"]
-    on_top = (np.abs(points[:, 0] - cx) < sx / 2 - 0.02) & (np.abs(points[:, 1] - cy) < sy / 2 - 0.02) & (points[:, 2] > 0.3)
+    on_top = (np.abs(points[:, 0] - cx) < sx / 2 - 0.02) & (np.abs(points[:, 1] - cy) < sy / 2 - 0.02) \
+        & (points[:, 2] > table_top_height(scene) - 0.1)  # not the legs below
     assert on_top.sum() > 50_000
     assert np.abs(points[on_top, 2] - table_top_height(scene)).max() < 0.005
 

@@ -18,6 +18,7 @@ class PerceptionConfig:
     ransac_samples: int = 4000          # points scored per hypothesis
     plane_tolerance: float = 0.01       # m, inlier distance
     max_plane_tilt: float = math.radians(25.0)  # table normal vs base_footprint z
+    min_table_share: float = 0.1        # of the valid depth a plane must cover; the highest such is the table
     seed: int = 0
     # what counts as standing on the table
     min_height: float = 0.008           # m above the plane
@@ -49,6 +50,8 @@ class PerceptionConfig:
                                   "min_handle_height", "max_handle_rise", "hull_margin") if getattr(self, name) < 0]
         if not 0.0 <= self.handle_height_fraction <= 1.0:
             bad.append("handle_height_fraction")
+        if not 0.0 < self.min_table_share <= 1.0:
+            bad.append("min_table_share")
         if self.max_height <= self.min_height:
             bad.append("max_height")
         if bad:

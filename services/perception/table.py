@@ -48,7 +48,9 @@ def fit_table(points: np.ndarray, config: PerceptionConfig) -> Table:
         raise PerceptionError(f"only {len(flat)} pixels with valid depth: no table to fit")
     rng = np.random.default_rng(config.seed)
     scored = flat[rng.choice(len(flat), size=min(config.ransac_samples, len(flat)), replace=False)]
-    best, best_count = None, 0
+    # candidates: horizontal planes covering a good share of the view; the table is the highest
+    # of them (a camera high above the table also sees much of the floor)
+    candidates: list[tuple[int, float, np.ndarray, float]] = []  # (count, inliers' median z, n, d)
     min_up = np.cos(config.max_plane_tilt)
     for _ in range(config.ransac_iterations):
         p0, p1, p2 = scored[rng.choice(len(scored), size=3, replace=False)]
@@ -61,12 +63,15 @@ def fit_table(points: np.ndarray, config: PerceptionConfig) -> Table:
             n = -n
         if n[2] < min_up:
             continue
-        count = int((np.abs(scored @ n - n @ p0) < config.plane_tolerance).sum())
-        if count > best_count:
-            best, best_count = (n, -float(n @ p0)), count
-    if best is None or best_count < 0.05 * len(scored):
-        raise PerceptionError("no table plane found: no horizontal surface covers 5% of the valid depth")
-    normal, offset = best
+        near = np.abs(scored @ n - n @ p0) < config.plane_tolerance
+        count = int(near.sum())
+        if count >= config.min_table_share * len(scored):
+            candidates.append((count, float(np.median(scored[near, 2])), n, -float(n @ p0)))
+    if not candidates:
+        raise PerceptionError(f"no table plane found: no horizontal surface covers "
+                              f"{100 * config.min_table_share:.0f}% of the valid depth")
+    top = max(z for _, z, _, _ in candidates)
+    _, _, normal, offset = max((c for c in candidates if c[1] > top - 0.05), key=lambda c: c[0])
     # refine on every inlier, then keep the largest connected inlier region (the table itself)
     safe = np.where(valid[..., None], points, 0.0)
     for _ in range(2):

@@ -42,7 +42,7 @@ class PlannerConfig:
     corridor_half_width: float = 0.08  # m: cloud points this close to the push line, ahead of the
     #                                    start, move with the push and do not block the arm there
     table_margin: float = 0.008        # m kept between any link and the table plane
-    hull_margin: float = 0.05          # m the seen table hull is grown by
+    hull_margin: float = 0.02          # m the seen table hull is grown by
     body_margin: float = 0.02          # m kept between the arm and the body, other arm included
     # OMPL
     check_resolution: float = 0.002    # fraction of the joint space's extent between checks

@@ -24,7 +24,7 @@ from services.planner import ik
 from services.planner.checker import ArmChecker
 from services.planner.config import PlannerConfig
 from services.planner.motion import plan_joint_path, straight_path_free, time_path
-from services.planner.world import PlanningError, World
+from services.planner.world import DistanceField, PlanningError, World
 from shared.protocol import is_positive
 from shared.robot import pr2
 
@@ -123,8 +123,6 @@ class _Planner:
         problem = self.checker.problem(self.q0)
         if problem:
             return None, f"the current arm state is not free ({problem})"
-        lift = self.world.height(start[None])[0]
-        start = start + max(0.0, cfg.min_tool_height - lift) * up
         pre, end = start - cfg.pre_push * direction, start + length * direction
         reasons: list[str] = []
         for pitch in cfg.pitches():
@@ -245,6 +243,18 @@ def _most_telling(reasons: list[str]) -> str:
     return reasons[0] if reasons else "no pitch to try"
 
 
+def push_geometry(start: np.ndarray, direction: np.ndarray, world: World,
+                  config: PlannerConfig) -> tuple[np.ndarray, np.ndarray] | None:
+    """The tool's start (raised to ``min_tool_height`` above the table if lower) and the unit push
+    direction along the table; None if the direction is perpendicular to it."""
+    direction = direction - (direction @ world.normal) * world.normal
+    norm = float(np.linalg.norm(direction))
+    if norm < 1e-6:
+        return None
+    lift = max(0.0, config.min_tool_height - float(world.height(start[None])[0]))
+    return start + lift * world.normal, direction / norm
+
+
 def arm_order(start: np.ndarray) -> list[str]:
     """The arm on the start's side first."""
     return ["left", "right"] if start[1] >= 0 else ["right", "left"]
@@ -253,13 +263,12 @@ def arm_order(start: np.ndarray) -> list[str]:
 def plan_proposal(start: np.ndarray, direction: np.ndarray, length: float, world: World,
                   joints: dict[str, float], config: PlannerConfig, deadline: float) -> tuple[PushPlan | None, str]:
     """A plan for one proposal with whichever arm has one (its side's arm first), or why not."""
-    direction = direction - (direction @ world.normal) * world.normal  # pushes run along the table
-    norm = float(np.linalg.norm(direction))
-    if norm < 1e-6:
-        return None, "the push direction is perpendicular to the table"
     if not length > 0:
         return None, f"push length {length} is not positive"
-    direction = direction / norm
+    geometry = push_geometry(start, direction, world, config)
+    if geometry is None:
+        return None, "the push direction is perpendicular to the table"
+    start, direction = geometry
     worlds = PushWorlds(world, *world.push_worlds(start, direction, length, config.corridor_half_width, config.voxel))
     reasons = []
     for arm in arm_order(start):
@@ -271,6 +280,29 @@ def plan_proposal(start: np.ndarray, direction: np.ndarray, length: float, world
             return plan, ""
         reasons.append(f"{arm}: {why}")
     return None, "; ".join(reasons)
+
+
+def pre_push_reachable(start: np.ndarray, direction: np.ndarray, world: World, joints: dict[str, float],
+                       config: PlannerConfig, clear_of_table: bool = True) -> bool:
+    """Whether some arm can put its tool at the proposal's pre-push pose at some pitch: an IK
+    solution within the joint limits that (with ``clear_of_table``) keeps the arm off the table
+    and the body. The cloud is left out: getting around the objects is the planner's job."""
+    geometry = push_geometry(start, direction, world, config)
+    if geometry is None:
+        return False
+    start, direction = geometry
+    up = world.normal
+    torso = float({**pr2.default_joint_positions(), **joints}["torso_lift_joint"])
+    bare = World(world.normal, world.offset, world.hull, np.zeros((0, 3)), DistanceField.empty())
+    for arm in arm_order(start):
+        q0 = arm_state(joints, arm)
+        checker = ArmChecker(arm, bare, joints, config)
+        for pitch in config.pitches():
+            T = _pose(tool_rotation(direction, up, pitch), start - config.pre_push * direction)
+            found = ik.sample(arm, T, torso, q0, config.ik_samples)
+            if any(not clear_of_table or checker.valid(q) for q in found):
+                return True
+    return False
 
 
 def plan_ranked(starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray, scores: np.ndarray,

@@ -1,0 +1,102 @@
+"""One push, in process, for tests and benchmarks of the planner: render, perceive, rank with the
+stand-in ranking, plan, execute with physics, and measure what the push did to the object it
+was aimed at (from ground truth). The services do the same over Zenoh; this skips the transport.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.perception.core import Perception, perceive
+from services.planner.config import PlannerConfig
+from services.planner.core import PlanResult, plan_ranked
+from services.planner.world import World, build_world
+from services.simrobot.sim import Frame, Simulation
+from shared.robot import pr2
+from singulate.evaluation import EFFECT_ANGLE, EFFECT_DISTANCE, centred_push_scores, push_effect
+
+
+@dataclass
+class PushOutcome:
+    planned: bool
+    plan: PlanResult
+    world_s: float                        # s building the collision world
+    executed: bool = False                # every part ran to its end
+    failed: str = ""                      # part: error, when one failed
+    table_contacts: list[str] = field(default_factory=list)
+    target: int | None = None             # index of the object the push was aimed at
+    distance: float = 0.0                 # m it moved
+    angle: float = 180.0                  # degrees between its motion and the push
+    within_limits: bool = True            # every trajectory point inside the joint limits
+
+    @property
+    def effective(self) -> bool:
+        return self.executed and self.distance >= EFFECT_DISTANCE and self.angle <= EFFECT_ANGLE
+
+
+def within_limits(names: list[str], positions: np.ndarray) -> bool:
+    for j, name in enumerate(names):
+        lim = pr2.JOINT_LIMITS[name]
+        if not lim.continuous and (positions[:, j].min() < lim.lower - 1e-9 or positions[:, j].max() > lim.upper + 1e-9):
+            return False
+    return True
+
+
+@dataclass
+class Observation:
+    """A frame as the stack sees it: perception's output, the planner's world, stand-in scores."""
+    frame: Frame
+    joints: dict[str, float]
+    seen: Perception
+    world: World
+    world_s: float          # s building the collision world
+    scores: np.ndarray
+
+
+def observe(sim: Simulation, config: PlannerConfig) -> Observation:
+    frame = sim.render()
+    joints = dict(zip(frame.joint_names, frame.joint_positions.tolist()))
+    arms = pr2.arm_capsules(joints)
+    seen = perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera, robot=arms)
+    began = time.perf_counter()
+    world = build_world(frame.depth, frame.K, frame.T_base_camera, seen.table.normal, seen.table.offset,
+                        seen.table.hull, arms, config)
+    world_s = time.perf_counter() - began
+    p = seen.proposals
+    columns = {"start": p.start, "direction": p.direction, "segment": p.segment}
+    scores = centred_push_scores(columns, seen.segments, frame.depth, frame.K, frame.T_base_camera) if len(p) \
+        else np.zeros(0)
+    return Observation(frame, joints, seen, world, world_s, scores)
+
+
+def push_once(sim: Simulation, config: PlannerConfig | None = None, seen: Observation | None = None) -> PushOutcome:
+    """Plan and execute the best-ranked plannable proposal of the current scene."""
+    config = config or PlannerConfig()
+    seen = seen or observe(sim, config)
+    p = seen.seen.proposals
+    result = plan_ranked(p.start, p.direction, p.length, seen.scores, seen.world, seen.joints, config)
+    outcome = PushOutcome(result.plan is not None, result, seen.world_s)
+    if result.plan is None:
+        return outcome
+    plan, i = result.plan, result.index
+    # the object the push was aimed at: the one most of the pushed segment's pixels see
+    labels = seen.frame.labels[seen.seen.segments == p.segment[i]]
+    labels = labels[labels > 0]
+    outcome.target = int(np.bincount(labels).argmax()) - 1 if len(labels) else None
+    before = [s["position"].copy() for s in sim.object_states()]
+    outcome.executed = True
+    for part in plan.parts:
+        outcome.within_limits &= within_limits(plan.joint_names, part.positions)
+        done = sim.track(plan.joint_names, part.times, part.positions)
+        outcome.table_contacts += [c for c in done.table_contacts if c not in outcome.table_contacts]
+        if not done.ok:
+            outcome.executed, outcome.failed = False, f"{part.name}: {done.error}"
+            break
+    sim.settle(2.0)
+    if outcome.target is not None:
+        after = sim.object_states()[outcome.target]["position"]
+        outcome.distance, outcome.angle = push_effect(before[outcome.target], after, p.direction[i])
+    return outcome
