@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml scripts/ensure_vulkan.sh
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
-	$(PY) -c "import cv2, sapien, zenoh, rerun, ompl, pr2_ikfast" 
+	$(PY) -c "import cv2, sapien, zenoh, rerun, ompl, pr2_ikfast, scipy"
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -30,6 +30,7 @@ snapshot: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_frames.py
 	$(PY) benchmarks/bench_perception.py
+	$(PY) benchmarks/bench_planner.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -1,4 +1,4 @@
-"""The ``singulate`` command: up, snapshot, scenes."""
+"""The ``singulate`` command: up, snapshot, proposals, push, scenes."""
 
 from __future__ import annotations
 
@@ -98,6 +98,28 @@ def cmd_proposals(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_push(args: argparse.Namespace) -> int:
+    from singulate.push import push_scene
+
+    record = Path(args.record) if args.record else None
+    code, report = _run_tool(lambda: push_scene(args.scene, session_config_from_args(args), args.out, record))
+    if report is None:
+        return code
+    if not report["planned"]:
+        print(f"no plan for any of {len(report['attempts'])} proposals tried: {report['reason']}")
+        for a in report["attempts"]:
+            print(f"  proposal {a['proposal']} (score {a['score']:.2f}): {a['reason']}")
+        return 1
+    moved = ", ".join(f"{name} {100 * m['distance']:.1f} cm at {m['angle']:.0f} deg"
+                      for name, m in report["moved"].items())
+    status = "executed" if report["executed"] else f"stopped in {report['failed_part']}: {report['error']}"
+    print(f"proposal {report['proposal']} planned for the {report['arm']} arm in {report['plan_s']:.2f} s "
+          f"({len(report['attempts'])} tried), {status}; moved: {moved}")
+    if record:
+        print(f"recording: {record / 'recording.rrd'}")
+    return 0 if report["executed"] else 1
+
+
 def cmd_scenes_generate(args: argparse.Namespace) -> int:
     from services.simrobot.scenegen import generate_set
 
@@ -150,6 +172,13 @@ def build_parser() -> argparse.ArgumentParser:
     props.add_argument("--out", required=True)
     add_session_args(props)
     props.set_defaults(func=cmd_proposals)
+
+    push = sub.add_parser("push", help="reset to a scene, plan the best-ranked push and execute it")
+    push.add_argument("--scene", required=True)
+    push.add_argument("--out", help="write push.json here")
+    push.add_argument("--record", help="when no stack runs: record the private stack's run into this directory")
+    add_session_args(push)
+    push.set_defaults(func=cmd_push)
 
     scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command", required=True)
     gen = scenes.add_parser("generate", help="settled cluttered scenes from a seed")

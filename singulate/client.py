@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import time
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Iterator
 
 import zenoh
@@ -29,8 +30,9 @@ def roles_alive(session: zenoh.Session, keys: Keys, timeout: float = 2.0) -> set
 
 
 @contextmanager
-def connect(config: SessionConfig, need: tuple[str, ...]) -> Iterator[zenoh.Session]:
-    """A session to a stack serving the roles in ``need``; starts a private stack if none runs."""
+def connect(config: SessionConfig, need: tuple[str, ...], record_dir: Path | None = None) -> Iterator[zenoh.Session]:
+    """A session to a stack serving the roles in ``need``; starts a private stack if none runs
+    (recording to ``record_dir/recording.rrd`` when given; a running stack records on its own)."""
     router_port = _local_router_port(config)
     if router_port is None or port_open(router_port):
         session = open_session(config)
@@ -46,7 +48,9 @@ def connect(config: SessionConfig, need: tuple[str, ...]) -> Iterator[zenoh.Sess
         if router_port is None:
             raise RuntimeError(f"no {sorted(missing)} reachable on {config.connect}")
     log.info("no stack running: starting %s", ", ".join(need))
-    with Stack(StackOptions(namespace=config.namespace, router_port=0, rerun=False, only=need)) as stack:
+    options = StackOptions(namespace=config.namespace, router_port=0, rerun=record_dir is not None, rerun_port=0,
+                           only=need, run_dir=record_dir)
+    with Stack(options) as stack:
         stack.wait_ready()
         session = open_session(stack.session_config)
         try:

@@ -2,6 +2,10 @@
 "no plan" with its reason, bad requests are refused while the planner goes on, and an abort
 stops a planned motion where it is."""
 
+import json
+import re
+import subprocess
+import sys
 import threading
 import time
 
@@ -16,7 +20,10 @@ from shared.messages import (
     PLAN_REPLY, PLAN_REQUEST, PROPOSALS, RESET_REQUEST,
 )
 from shared.robot import pr2
+from shared.scene import save_scene
 from singulate.client import MessageWaiter, frame_waiter
+from singulate.compose import REPO_ROOT
+from singulate.launcher import free_port
 from singulate.evaluation import EFFECT_ANGLE, EFFECT_DISTANCE, centred_push_scores, push_effect
 
 pytestmark = pytest.mark.e2e
@@ -132,3 +139,36 @@ def test_an_abort_stops_a_planned_motion_where_it_is(session, keys):
     assert np.abs(q_stop - pr2.home_pose(slow["arm"])).max() > 0.05  # it left home and did not go back
     np.testing.assert_allclose(q_later, q_stop, atol=2e-3)            # and it holds still
 
+
+
+def _translations(rrd_print: str, entity: str) -> list[list[float]]:
+    """The Transform3D translations logged for one entity, in the order ``rerun rrd print -vvv`` shows."""
+    current, found = None, []
+    for line in rrd_print.splitlines():
+        chunk = re.match(r"Chunk\(\S+\) with \d+ rows .* - (\S+) - ", line)
+        if chunk:
+            current = chunk.group(1)
+        elif current == entity and "row_" in line:
+            found.append(json.loads(line.split("┆")[-1].strip(" │")[1:-1]))
+    return found
+
+
+def test_singulate_push_records_a_planned_push_that_moves_the_object(tmp_path):
+    scene_path = tmp_path / "single.json"
+    save_scene(single_object_scene("single/recorded", seed=1), scene_path)
+    run = subprocess.run([sys.executable, "-m", "singulate.cli", "push", "--scene", str(scene_path), "--out",
+                          str(tmp_path / "out"), "--record", str(tmp_path / "run"), "--connect",
+                          f"tcp/127.0.0.1:{free_port()}"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    report = json.loads((tmp_path / "out" / "push.json").read_text())
+    assert report["planned"] and report["executed"] and report["table_contacts"] == []
+    (name, moved), = report["moved"].items()
+    assert moved["distance"] >= EFFECT_DISTANCE and moved["angle"] <= EFFECT_ANGLE, report
+    listing = subprocess.run([str(REPO_ROOT / ".venv" / "bin" / "rerun"), "rrd", "print", "-vvv",
+                              str(tmp_path / "run" / "recording.rrd")], capture_output=True, timeout=120)
+    text = listing.stdout.decode("utf-8", errors="replace")
+    for entity in ("/planner/world/tool_path", "/planner/world/proposal", f"/simrobot/world/objects/{name}"):
+        assert f" - {entity} - " in text, entity
+    path = np.array(_translations(text, f"/simrobot/world/objects/{name}"))
+    assert len(path) > 20  # the motion is logged as it happens, not only at the frames
+    assert np.linalg.norm(path[-1, :2] - path[0, :2]) >= EFFECT_DISTANCE

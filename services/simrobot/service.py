@@ -79,7 +79,8 @@ class SimRobotService(Service):
         reply: Body = {"ok": True, "max_tracking_error": 0.0}
         touched: set[str] = set()
         for part in body["parts"]:
-            result = self.sim.track(expected, part["times"], part["positions"][:, order], self.abort)
+            result = self.sim.track(expected, part["times"], part["positions"][:, order], self.abort,
+                                    observe=self.viz.log_motion)
             reply["max_tracking_error"] = max(reply["max_tracking_error"], result.max_tracking_error)
             touched.update(result.table_contacts)
             if not result.ok:
@@ -87,7 +88,7 @@ class SimRobotService(Service):
                 self.log.warning("execution stopped in part %s: %s", part["name"], result.error)
                 break
         if reply.get("error") != "aborted":  # an aborted arm stays where it stopped
-            home = self.sim.go_home(arm)
+            home = self.sim.go_home(arm, observe=self.viz.log_motion)
             touched.update(home.table_contacts)
             if not home.ok and reply["ok"]:
                 reply.update(ok=False, failed_part="home", error=home.error)

@@ -11,7 +11,7 @@ import tempfile
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import sapien
@@ -343,8 +343,10 @@ class Simulation:
         return None
 
     def track(self, joint_names: list[str], times: np.ndarray, positions: np.ndarray,
-              abort: threading.Event | None = None) -> ExecutionResult:
-        """Drive the named joints along a timed path with physics; fails on lag or abort."""
+              abort: threading.Event | None = None, observe: Callable[[], None] | None = None,
+              observe_every: int = 12) -> ExecutionResult:
+        """Drive the named joints along a timed path with physics; fails on lag or abort.
+        ``observe`` (e.g. logging the bodies' poses) is called every ``observe_every`` steps."""
         problem = self.check_trajectory(joint_names, times, positions)
         if problem:
             return ExecutionResult(False, error=problem)
@@ -355,7 +357,7 @@ class Simulation:
         duration = float(times[-1] - times[0]) if len(times) > 1 else 0.0
         worst, lagging_since = 0.0, None
         touched: set[str] = set()
-        t = 0.0
+        t, steps = 0.0, 0
         while t <= duration + cfg.settle_time:
             if abort is not None and abort.is_set():
                 self._hold()
@@ -365,6 +367,9 @@ class Simulation:
                 joint.set_drive_target(float(value))
                 joint.set_drive_velocity_target(float(speed))  # feed-forward: no lag from damping
             self.step()
+            steps += 1
+            if observe is not None and steps % observe_every == 0:
+                observe()
             touched |= self.robot_table_contacts()
             t = self.time - t0
             err = float(np.abs(self.qpos()[idx] - target).max())
@@ -385,7 +390,7 @@ class Simulation:
             joint.set_drive_target(float(q[self.joint_names.index(name)]))
             joint.set_drive_velocity_target(0.0)
 
-    def go_home(self, arm: str, speed: float = 0.8) -> ExecutionResult:
+    def go_home(self, arm: str, speed: float = 0.8, observe: Callable[[], None] | None = None) -> ExecutionResult:
         """Raise the arm (shoulder lift first, away from the table), then move all joints home."""
         idx = self.arm_indices(arm)
         names = pr2.arm_joints(arm)
@@ -400,8 +405,7 @@ class Simulation:
         waypoints = np.stack([start, raised, home])
         gaps = np.abs(np.diff(waypoints, axis=0)).max(axis=1)
         times = np.concatenate([[0.0], np.cumsum(np.maximum(gaps / speed, 0.05))])
-        result = self.track(names, times, waypoints)
-        return result
+        return self.track(names, times, waypoints, observe=observe)
 
 
 def _sample(times: np.ndarray, positions: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:

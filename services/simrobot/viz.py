@@ -40,11 +40,7 @@ class SimViz:
             v.log("world/objects", rr.Clear(recursive=True))
             v.log("world/table", rr.Clear(recursive=True))
             v.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        for path, pose, shapes in self.sim.bodies():
-            if path not in self._shapes_logged:
-                self._log_shapes(path, shapes)
-                self._shapes_logged.add(path)
-            v.log(f"world/{path}", rr.Transform3D(translation=pose.p, quaternion=rr.Quaternion(xyzw=_xyzw(pose.q))))
+        self._log_bodies()
         T = frame.T_base_camera
         h, w = frame.depth.shape
         v.log("world/camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
@@ -52,6 +48,22 @@ class SimViz:
                                           camera_xyz=rr.ViewCoordinates.RDF))
         v.log("world/camera/rgb", rr.Image(frame.rgb).compress(jpeg_quality=90))
         v.log("world/camera/depth", rr.DepthImage(frame.depth, meter=1.0))
+
+    def log_motion(self) -> None:
+        """The bodies' poses now, on the sim_time timeline only: a motion plays back between frames."""
+        if not self.viz.enabled or self._scene_generation != self.sim.scene_generation:
+            return
+        self.viz.set_time(sim_time=self.sim.time)
+        self._log_bodies()
+
+    def _log_bodies(self) -> None:
+        import rerun as rr
+
+        for path, pose, shapes in self.sim.bodies():
+            if path not in self._shapes_logged:
+                self._log_shapes(path, shapes)
+                self._shapes_logged.add(path)
+            self.viz.log(f"world/{path}", rr.Transform3D(translation=pose.p, quaternion=rr.Quaternion(xyzw=_xyzw(pose.q))))
 
     def _log_shapes(self, path: str, shapes: list[Any]) -> None:
         """Robot shapes are static; table and object shapes belong to a scene and are cleared with it."""
