@@ -15,12 +15,17 @@ import numpy as np
 
 from shared.robot import pr2
 
-# link -> (x offsets of sphere centres along the link's x, radius): each set covers its link's shape
+def _along(xs: np.ndarray, y: float = 0.0) -> np.ndarray:
+    return np.column_stack([xs, np.full(len(xs), y)])
+
+
+# link -> ((x, y) of sphere centres in the link's frame, radius): each set covers its link's shape
 _SPHERES = {
-    "upper_arm": (np.linspace(0.07, 0.33, 5), 0.068),   # cylinder r 0.06, x 0.07 .. 0.33
-    "forearm": (np.linspace(0.05, 0.27, 5), 0.058),     # cylinder r 0.05, x 0.05 .. 0.27
-    "palm": (np.array([0.025, 0.06, 0.095]), 0.053),   # box 0.10 x 0.08 x 0.06 at x 0.06
-    "fingers": (np.array([0.12, 0.14, 0.16, 0.18]), 0.024),  # box 0.08 x 0.035 x 0.025 at x 0.15
+    "upper_arm": (_along(np.linspace(0.07, 0.33, 5)), 0.068),   # cylinder r 0.06, x 0.07 .. 0.33
+    "forearm": (_along(np.linspace(0.05, 0.27, 5)), 0.058),     # cylinder r 0.05, x 0.05 .. 0.27
+    "palm": (np.vstack([_along(np.array([0.025, 0.06, 0.095]), y) for y in (-0.02, 0.02)]),
+             0.04),                                              # box 0.10 x 0.08 x 0.06 at x 0.06
+    "fingers": (_along(np.array([0.12, 0.14, 0.16, 0.18])), 0.024),  # box 0.08 x 0.035 x 0.025 at x 0.15
 }
 LINK_OF = {"upper_arm": 0, "forearm": 1, "palm": 2, "fingers": 2}  # index into pr2.arm_frames
 TOOL_PARTS = ("palm", "fingers")
@@ -31,7 +36,7 @@ _BOXES = {"palm": (0.06, (0.05, 0.04, 0.03)), "fingers": (0.15, (0.04, 0.0175, 0
 
 PARTS = tuple(_SPHERES)
 SPHERE_LINK = np.concatenate([np.full(len(x), LINK_OF[name]) for name, (x, _) in _SPHERES.items()])
-SPHERE_X = np.concatenate([x for x, _ in _SPHERES.values()])
+SPHERE_XY = np.concatenate([xy for xy, _ in _SPHERES.values()])
 SPHERE_PART = np.concatenate([np.full(len(x), i) for i, (x, _) in enumerate(_SPHERES.values())])
 SPHERE_RADII = np.concatenate([np.full(len(x), r) for x, r in _SPHERES.values()])
 TOOL_MASK = np.isin(SPHERE_PART, [PARTS.index(p) for p in TOOL_PARTS])
@@ -44,9 +49,10 @@ BOX_CENTRE_X = np.array([cx for cx, _ in _BOXES.values()])
 BOX_HALVES = np.array([h for _, h in _BOXES.values()])  # both boxes are on the gripper (link 2)
 
 
-def sphere_centres(origins: np.ndarray, x_axes: np.ndarray) -> np.ndarray:
-    """(n, 3) sphere centres from the (3, 3) link origins and x axes (rows: upper, fore, gripper)."""
-    return origins[SPHERE_LINK] + SPHERE_X[:, None] * x_axes[SPHERE_LINK]
+def sphere_centres(origins: np.ndarray, x_axes: np.ndarray, y_axes: np.ndarray) -> np.ndarray:
+    """(n, 3) sphere centres from the (3, 3) link origins, x and y axes (rows: upper, fore, gripper)."""
+    return (origins[SPHERE_LINK] + SPHERE_XY[:, :1] * x_axes[SPHERE_LINK]
+            + SPHERE_XY[:, 1:] * y_axes[SPHERE_LINK])
 
 
 def table_clearances(origins: np.ndarray, x_axes: np.ndarray, gripper: np.ndarray, normal: np.ndarray,

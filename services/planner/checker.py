@@ -38,7 +38,8 @@ class ArmChecker:
         frames = pr2.arm_frames(self.arm, q, self.torso)
         origins = np.array([frames[0][1], frames[1][1], frames[2][1]])
         x_axes = np.array([frames[0][0][:, 0], frames[1][0][:, 0], frames[2][0][:, 0]])
-        centres = sphere_centres(origins, x_axes)
+        y_axes = np.array([frames[0][0][:, 1], frames[1][0][:, 1], frames[2][0][:, 1]])
+        centres = sphere_centres(origins, x_axes, y_axes)
         heights = table_clearances(origins, x_axes, frames[2][0], world.normal, world.offset)
         low = np.flatnonzero(heights < cfg.table_margin)
         if len(low):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -147,7 +148,9 @@ class _Planner:
         problems = [self.checker.problem(q) for q in found]
         free = [q for q, p in zip(found, problems) if p is None]
         if not free:
-            return [], f"pre-push pose in collision ({min(problems, key=problems.count)})"
+            kinds = Counter(" ".join(p.split()[:2]) for p in problems if p)  # "table: forearm", "cloud: palm"
+            summary = ", ".join(f"{n} {kind}" for kind, n in kinds.most_common())
+            return [], f"pre-push pose in collision (of {len(found)} IK solutions: {summary})"
         free.sort(key=lambda q: float(JOINT_WEIGHTS @ np.abs(q - self.q0)))
         return free[: self.config.ik_candidates], ""
 
