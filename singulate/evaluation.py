@@ -1,5 +1,6 @@
-"""Scoring perception and pushes against simulator ground truth, and a stand-in ranking for
-planner tests (tests and benchmarks only: a service never sees ground truth)."""
+"""Scoring perception and pushes against simulator ground truth (tests and benchmarks only: a
+service never sees ground truth), and a stand-in ranking that needs none, for the planner's
+tests, its benchmark and ``singulate push`` until a ranker service exists."""
 
 from __future__ import annotations
 
