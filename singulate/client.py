@@ -11,7 +11,8 @@ from typing import Iterator
 import zenoh
 
 from shared.keys import Keys
-from shared.messages import FRAME
+from shared.client import request
+from shared.messages import ACK, FRAME, PROPOSALS, RESET_REQUEST
 from shared.session import SessionConfig, open_session
 from shared.wire import Schema, WireError
 from singulate.launcher import Stack, StackOptions, port_open
@@ -96,3 +97,17 @@ class MessageWaiter:
 
 def frame_waiter(session: zenoh.Session, keys: Keys) -> MessageWaiter:
     return MessageWaiter(session, keys.frame, FRAME)
+
+
+def reset_and_perceive(session: zenoh.Session, keys: Keys, scene: dict, timeout: float = 120.0) -> tuple[dict, dict]:
+    """Reset the robot to a scene; (the frame it published, perception's message for that frame)."""
+    frames = frame_waiter(session, keys)
+    results = MessageWaiter(session, keys.proposals, PROPOSALS)
+    try:
+        ack = request(session, keys.reset, RESET_REQUEST, {"scene": scene}, ACK, timeout=timeout)
+        if not ack["ok"]:
+            raise RuntimeError(f"reset failed: {ack['error']}")
+        return frames.wait(ack["frame_id"]), results.wait(ack["frame_id"])
+    finally:
+        frames.close()
+        results.close()

@@ -12,11 +12,9 @@ from typing import Any
 
 import cv2
 
-from shared.client import request
-from shared.messages import ACK, PROPOSALS, RESET_REQUEST
 from shared.scene import load_scene
 from shared.session import SessionConfig
-from singulate.client import MessageWaiter, connect, frame_waiter
+from singulate.client import connect, reset_and_perceive
 from singulate.drawing import draw_overlay, draw_segments
 
 
@@ -44,17 +42,7 @@ def take_proposals(scene_path: str | Path, out_dir: str | Path, config: SessionC
     out.mkdir(parents=True, exist_ok=True)
     keys = config.keys
     with connect(config, need=("simrobot", "perception")) as session:
-        frames = frame_waiter(session, keys)
-        results = MessageWaiter(session, keys.proposals, PROPOSALS)
-        try:
-            ack = request(session, keys.reset, RESET_REQUEST, {"scene": scene}, ACK, timeout=120.0)
-            if not ack["ok"]:
-                raise RuntimeError(f"reset failed: {ack['error']}")
-            frame = frames.wait(ack["frame_id"])
-            message = results.wait(ack["frame_id"])
-        finally:
-            frames.close()
-            results.close()
+        frame, message = reset_and_perceive(session, keys, scene)
     if message["error"] is not None:
         raise RuntimeError(f"perception could not use frame {message['frame_id']}: {message['error']}")
     p = message["proposals"]

@@ -16,12 +16,11 @@ import numpy as np
 
 from shared.client import request
 from shared.messages import (
-    ACK, EXECUTE_REPLY, EXECUTE_REQUEST, GROUND_TRUTH, GROUND_TRUTH_REQUEST, PLAN_REPLY, PLAN_REQUEST, PROPOSALS,
-    RESET_REQUEST,
+    EXECUTE_REPLY, EXECUTE_REQUEST, GROUND_TRUTH, GROUND_TRUTH_REQUEST, PLAN_REPLY, PLAN_REQUEST,
 )
 from shared.scene import load_scene
 from shared.session import SessionConfig
-from singulate.client import MessageWaiter, connect, frame_waiter
+from singulate.client import connect, reset_and_perceive
 from singulate.evaluation import centred_push_scores, push_effect
 
 
@@ -30,14 +29,7 @@ def push_scene(scene_path: str | Path, config: SessionConfig, out_dir: str | Pat
     scene = load_scene(scene_path)
     keys = config.keys
     with connect(config, need=("simrobot", "perception", "planner"), record_dir=record_dir) as session:
-        frames = frame_waiter(session, keys)
-        results = MessageWaiter(session, keys.proposals, PROPOSALS)
-        try:
-            ack = request(session, keys.reset, RESET_REQUEST, {"scene": scene}, ACK, timeout=120.0)
-            frame, message = frames.wait(ack["frame_id"]), results.wait(ack["frame_id"])
-        finally:
-            frames.close()
-            results.close()
+        frame, message = reset_and_perceive(session, keys, scene)
         if message["error"] is not None:
             raise RuntimeError(f"perception could not use frame {message['frame_id']}: {message['error']}")
         p = message["proposals"]

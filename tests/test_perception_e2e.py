@@ -13,11 +13,11 @@ import zenoh
 
 from shared.client import request
 from shared.messages import (
-    ACK, CAPTURE_REQUEST, ERROR_REPORT, FRAME, GROUND_TRUTH, GROUND_TRUTH_REQUEST, PROPOSALS, RESET_REQUEST,
+    ACK, CAPTURE_REQUEST, ERROR_REPORT, FRAME, GROUND_TRUTH, GROUND_TRUTH_REQUEST, PROPOSALS,
 )
 from shared.protocol import FrameIds
 from shared.scene import SCENES_ROOT, load_scene
-from singulate.client import MessageWaiter, frame_waiter
+from singulate.client import MessageWaiter, reset_and_perceive
 from singulate.compose import REPO_ROOT
 from singulate.evaluation import covered_objects, object_surface
 from zenoh_helpers import receive
@@ -25,19 +25,8 @@ from zenoh_helpers import receive
 pytestmark = pytest.mark.e2e
 
 
-def _reset_and_wait(session, keys, scene):
-    frames = frame_waiter(session, keys)
-    results = MessageWaiter(session, keys.proposals, PROPOSALS)
-    try:
-        ack = request(session, keys.reset, RESET_REQUEST, {"scene": scene}, ACK, timeout=120)
-        return frames.wait(ack["frame_id"]), results.wait(ack["frame_id"])
-    finally:
-        frames.close()
-        results.close()
-
-
 def test_each_frame_gets_its_proposals(session, keys):
-    frame, result = _reset_and_wait(session, keys, load_scene(SCENES_ROOT / "exp1" / "000.json"))
+    frame, result = reset_and_perceive(session, keys, load_scene(SCENES_ROOT / "exp1" / "000.json"))
     assert result["error"] is None
     assert result["segments"].shape == (540, 960) and result["segments"].max() > 0
     np.testing.assert_array_equal(result["K"], frame["K"])

@@ -17,28 +17,17 @@ from services.simrobot.scenegen import single_object_scene
 from shared.client import RequestError, request
 from shared.messages import (
     ABORT_REQUEST, ACK, CAPTURE_REQUEST, ERROR_REPORT, EXECUTE_REPLY, EXECUTE_REQUEST, GROUND_TRUTH, GROUND_TRUTH_REQUEST,
-    PLAN_REPLY, PLAN_REQUEST, PROPOSALS, RESET_REQUEST,
+    PLAN_REPLY, PLAN_REQUEST,
 )
 from shared.robot import pr2
 from shared.scene import save_scene
-from singulate.client import MessageWaiter, frame_waiter
+from singulate.client import frame_waiter, reset_and_perceive
 from singulate.compose import REPO_ROOT
 from singulate.launcher import free_port
 from singulate.evaluation import EFFECT_ANGLE, EFFECT_DISTANCE, centred_push_scores, push_effect
 
 pytestmark = pytest.mark.e2e
 PLAN_TIMEOUT = 30.0
-
-
-def _reset(session, keys, scene):
-    frames = frame_waiter(session, keys)
-    results = MessageWaiter(session, keys.proposals, PROPOSALS)
-    try:
-        ack = request(session, keys.reset, RESET_REQUEST, {"scene": scene}, ACK, timeout=120)
-        return frames.wait(ack["frame_id"]), results.wait(ack["frame_id"])
-    finally:
-        frames.close()
-        results.close()
 
 
 def _plan_request(frame, proposals, scores=None, **extra):
@@ -56,7 +45,7 @@ def _object_position(session, keys):
 
 
 def test_a_planned_push_moves_the_object(session, keys):
-    frame, proposals = _reset(session, keys, single_object_scene("single/e2e", seed=1))
+    frame, proposals = reset_and_perceive(session, keys, single_object_scene("single/e2e", seed=1))
     before = _object_position(session, keys)
     reply = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals), PLAN_REPLY,
                     timeout=PLAN_TIMEOUT)
@@ -79,7 +68,7 @@ def test_a_planned_push_moves_the_object(session, keys):
 
 
 def test_an_unreachable_proposal_gets_no_plan_and_its_reason(session, keys):
-    frame, proposals = _reset(session, keys, single_object_scene("single/e2e", seed=2))
+    frame, proposals = reset_and_perceive(session, keys, single_object_scene("single/e2e", seed=2))
     far = {"start": np.array([[1.6, 0.0, 0.76], [0.6, 0.0, 0.76]]),
            "direction": np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), "length": np.array([0.2, 0.2])}
     body = {"frame_id": frame["frame_id"], "table": proposals["table"], "proposals": far,
@@ -92,7 +81,7 @@ def test_an_unreachable_proposal_gets_no_plan_and_its_reason(session, keys):
 
 
 def test_bad_plan_requests_are_refused_and_the_planner_goes_on(session, keys):
-    frame, proposals = _reset(session, keys, single_object_scene("single/e2e", seed=2))
+    frame, proposals = reset_and_perceive(session, keys, single_object_scene("single/e2e", seed=2))
     with pytest.raises(RequestError, match="not received"):
         request(session, keys.plan, PLAN_REQUEST, dict(_plan_request(frame, proposals), frame_id="no.such.frame"),
                 PLAN_REPLY, timeout=PLAN_TIMEOUT)
@@ -113,7 +102,7 @@ def test_bad_plan_requests_are_refused_and_the_planner_goes_on(session, keys):
 
 
 def test_an_abort_stops_a_planned_motion_where_it_is(session, keys):
-    frame, proposals = _reset(session, keys, single_object_scene("single/e2e", seed=1))
+    frame, proposals = reset_and_perceive(session, keys, single_object_scene("single/e2e", seed=1))
     reply = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals), PLAN_REPLY,
                     timeout=PLAN_TIMEOUT)
     assert reply["ok"], reply
