@@ -30,19 +30,11 @@ class PushOutcome:
     target: int | None = None             # index of the object the push was aimed at
     distance: float = 0.0                 # m it moved
     angle: float = 180.0                  # degrees between its motion and the push
-    within_limits: bool = True            # every trajectory point inside the joint limits
+    within_limits: bool = True            # every part inside the joint limits and velocity limits
 
     @property
     def effective(self) -> bool:
         return self.executed and self.distance >= EFFECT_DISTANCE and self.angle <= EFFECT_ANGLE
-
-
-def within_limits(names: list[str], positions: np.ndarray) -> bool:
-    for j, name in enumerate(names):
-        lim = pr2.JOINT_LIMITS[name]
-        if not lim.continuous and (positions[:, j].min() < lim.lower - 1e-9 or positions[:, j].max() > lim.upper + 1e-9):
-            return False
-    return True
 
 
 @dataclass
@@ -89,7 +81,7 @@ def push_once(sim: Simulation, config: PlannerConfig | None = None, seen: Observ
     before = [s["position"].copy() for s in sim.object_states()]
     outcome.executed = True
     for part in plan.parts:
-        outcome.within_limits &= within_limits(plan.joint_names, part.positions)
+        outcome.within_limits &= sim.check_trajectory(plan.joint_names, part.times, part.positions) is None
         done = sim.track(plan.joint_names, part.times, part.positions)
         outcome.table_contacts += [c for c in done.table_contacts if c not in outcome.table_contacts]
         if not done.ok:

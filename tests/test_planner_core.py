@@ -60,7 +60,6 @@ def test_the_world_is_what_stands_on_the_table_less_the_arms():
     T[:3, 3] = [0.7, 0.0, TABLE_Z + 1.5]
     depth = np.full((h, w), 1.5, np.float32)
     depth[50:70, 70:90] = 1.4  # the cube's top, 10 cm above the table
-    joints = dict(JOINTS)
     world = build_world(depth, K, T, UP, -TABLE_Z, HULL, [], PlannerConfig())
     assert len(world.cloud) == (depth < 1.45)[::2, ::2].sum()
     assert np.allclose(world.cloud[:, 2], TABLE_Z + 0.1, atol=1e-6)
@@ -73,7 +72,6 @@ def test_the_world_is_what_stands_on_the_table_less_the_arms():
     with pytest.raises(PlanningError, match="at least 3"):
         build_world(depth, K, T, UP, -TABLE_Z, HULL[:2], [], PlannerConfig())
     assert check_plane(2 * UP, -2 * TABLE_Z)[1] == pytest.approx(-TABLE_Z)
-    assert joints  # the world never needs the joints: the arms come as capsules
 
 
 def test_a_push_moves_the_cloud_ahead_of_it_out_of_the_way_and_on():

@@ -82,18 +82,18 @@ class Boxes:
         object.__setattr__(self, "_local_centres", np.einsum("bj,bji->bi", self.centres, self.rotations).ravel())
         object.__setattr__(self, "_flat_halves", self.halves.ravel())
 
-    def sphere_gaps(self, spheres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """(n, B) distance from each sphere's surface to each box (negative: overlap)."""
-        local = spheres @ self._axes - self._local_centres
-        outside = np.maximum(np.abs(local) - self._flat_halves, 0.0).reshape(len(spheres), -1, 3)
-        return np.sqrt((outside * outside).sum(axis=2)) - radii[:, None]
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        """(n, B) distance from each point to each box (0 inside)."""
+        local = points @ self._axes - self._local_centres
+        outside = np.maximum(np.abs(local) - self._flat_halves, 0.0).reshape(len(points), -1, 3)
+        return np.sqrt((outside * outside).sum(axis=2))
 
 
 def body_boxes(arm: str, joints: dict[str, float]) -> Boxes:
     """Boxes around what the moving ``arm`` must not hit: base, torso, head, both shoulders, and
     the other arm's links at their positions in ``joints``."""
     q = {**pr2.default_joint_positions(), **joints}
-    torso = q["torso_lift_joint"]
+    torso = pr2.torso_lift(q)
     top = pr2.BASE_LINK_Z + pr2.TORSO_ORIGIN[2] + torso   # torso_lift_link origin height
     x0 = pr2.TORSO_ORIGIN[0]
     rotations, centres, halves, names = [], [], [], []

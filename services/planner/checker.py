@@ -24,16 +24,14 @@ _CLEARANCE_SPHERES = [SPHERE_PART == PARTS.index(p) for p in _CLEARANCE_PARTS]
 class ArmChecker:
     def __init__(self, arm: str, world: World, joints: dict[str, float], config: PlannerConfig):
         self.arm, self.world, self.config = arm, world, config
-        self.torso = float({**pr2.default_joint_positions(), **joints}["torso_lift_joint"])
+        self.torso = pr2.torso_lift(joints)
         self.boxes = body_boxes(arm, joints)
         self.self_mask = self_check_mask(arm, self.boxes)
         self.cloud_reach = SPHERE_RADII + config.cloud_margin
         self.body_reach = np.where(self.self_mask, SPHERE_RADII[:, None] + config.body_margin, -np.inf)
-        self.checks = 0
 
     def problem(self, q: np.ndarray, tool_in_cloud: bool = True) -> str | None:
         """What makes ``q`` invalid ("cloud: forearm", "table: palm ...", "self: forearm vs torso"), or None."""
-        self.checks += 1
         cfg, world = self.config, self.world
         frames = pr2.arm_frames(self.arm, q, self.torso)
         origins = np.array([frames[0][1], frames[1][1], frames[2][1]])
@@ -52,7 +50,7 @@ class ArmChecker:
             short &= ~TOOL_MASK
         if short.any():
             return f"cloud: {PARTS[SPHERE_PART[np.argmax(short)]]}"
-        body = self.boxes.sphere_gaps(centres, np.zeros(len(centres))) < self.body_reach
+        body = self.boxes.distances(centres) < self.body_reach
         if body.any():
             i, j = np.unravel_index(int(np.argmax(body)), body.shape)
             return f"self: {PARTS[SPHERE_PART[i]]} vs {self.boxes.names[j]}"

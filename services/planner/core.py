@@ -6,9 +6,11 @@ For a proposal (start point, direction, length in base_footprint) and an arm:
    ikfast solutions within the joint limits, free of the cloud, nearest the current state first;
 2. push: the tool on a straight line through the start to start + length * direction, IK
    waypoints ``waypoint_step`` apart, each a small joint change from the last and each checked
-   (the gripper may touch the cloud); then straight up by ``retract_lift``;
-3. reach: LBKPIECE1 from the current joints to the pre-push solution (the gripper kept off the
-   cloud); retract: LBKPIECE1 from the lifted pose to the arm's home pose.
+   (the gripper may touch the cloud, and what the push moves does not block the arm);
+3. retract: back off, rise above what was pushed (IK waypoints again), then a joint motion home
+   checked against the pushed things where the push leaves them;
+4. reach: a joint motion from the current joints to the pre-push solution (the gripper kept off
+   the cloud). Joint motions are the straight one when it is free, else LBKPIECE1's.
 A proposal gets a plan only when all of these exist, before anything moves.
 """
 
@@ -18,6 +20,7 @@ import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -81,12 +84,32 @@ def arm_state(joints: dict[str, float], arm: str) -> np.ndarray:
     return np.array([joints[n] for n in pr2.arm_joints(arm)], dtype=np.float64)
 
 
-@dataclass(frozen=True)
 class PushWorlds:
-    before: World    # as sensed: the reach
-    during: World    # less what the push moves: the push, backing off and rising
-    after: World     # what was pushed predicted at the push's end: going home
-    top: float       # m above the table: the top of what the push moves
+    """The world of one push: ``before`` as sensed (the reach); ``during`` less what the push moves
+    (the push, backing off and rising); ``after`` with what was pushed predicted at the push's
+    end (going home); ``top``, the height of what the push moves. The last three cost two
+    distance fields, so they are built only for a proposal that gets that far."""
+
+    def __init__(self, before: World, start: np.ndarray, direction: np.ndarray, length: float,
+                 config: PlannerConfig):
+        self.before = before
+        self._push = (start, direction, length, config.corridor_half_width, config.voxel)
+
+    @cached_property
+    def _moved(self) -> tuple[World, World, float]:
+        return self.before.push_worlds(*self._push)
+
+    @property
+    def during(self) -> World:
+        return self._moved[0]
+
+    @property
+    def after(self) -> World:
+        return self._moved[1]
+
+    @property
+    def top(self) -> float:
+        return self._moved[2]
 
 
 def tool_rotation(direction: np.ndarray, up: np.ndarray, pitch: float) -> np.ndarray:
@@ -103,32 +126,46 @@ def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return T
 
 
+def pre_push_poses(start: np.ndarray, direction: np.ndarray, up: np.ndarray,
+                   config: PlannerConfig) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """(pitch, tool rotation, tool pose) of the pre-push pose at each pitch to try, preferred first."""
+    pre = start - config.pre_push * direction
+    out = []
+    for pitch in config.pitches():
+        R = tool_rotation(direction, up, pitch)
+        out.append((pitch, R, _pose(R, pre)))
+    return out
+
+
 class _Planner:
     """Plans one proposal with one arm; every failure is a reason string."""
 
-    def __init__(self, arm: str, worlds: "PushWorlds", joints: dict[str, float], config: PlannerConfig,
+    def __init__(self, arm: str, worlds: PushWorlds, joints: dict[str, float], config: PlannerConfig,
                  deadline: float):
-        self.arm, self.worlds, self.config, self.deadline = arm, worlds, config, deadline
+        self.arm, self.worlds, self.joints, self.config, self.deadline = arm, worlds, joints, config, deadline
         self.world = worlds.before
         self.q0 = arm_state(joints, arm)
-        self.torso = float({**pr2.default_joint_positions(), **joints}["torso_lift_joint"])
+        self.torso = pr2.torso_lift(joints)
         self.checker = ArmChecker(arm, worlds.before, joints, config)
-        # during the push the pushed things stay ahead of the tool; after it they lie further on
-        self.push_checker = ArmChecker(arm, worlds.during, joints, config)
-        self.after_checker = ArmChecker(arm, worlds.after, joints, config)
         self.lower, self.upper, self.continuous = ik.limits(arm)
         self.speeds = ik.velocities(arm) * config.joint_speed_fraction
 
+    @cached_property
+    def push_checker(self) -> ArmChecker:  # during the push the pushed things stay ahead of the tool
+        return ArmChecker(self.arm, self.worlds.during, self.joints, self.config)
+
+    @cached_property
+    def after_checker(self) -> ArmChecker:  # after it they lie further on
+        return ArmChecker(self.arm, self.worlds.after, self.joints, self.config)
+
     def plan(self, start: np.ndarray, direction: np.ndarray, length: float) -> tuple[PushPlan | None, str]:
-        cfg, up = self.config, self.world.normal
         problem = self.checker.problem(self.q0)
         if problem:
             return None, f"the current arm state is not free ({problem})"
-        pre, end = start - cfg.pre_push * direction, start + length * direction
+        pre, end = start - self.config.pre_push * direction, start + length * direction
         reasons: list[str] = []
-        for pitch in cfg.pitches():
-            R = tool_rotation(direction, up, pitch)
-            candidates, why = self._pre_push_solutions(_pose(R, pre))
+        for pitch, R, T in pre_push_poses(start, direction, self.world.normal, self.config):
+            candidates, why = self._pre_push_solutions(T)
             if not candidates:
                 reasons.append(why)
                 continue
@@ -272,7 +309,7 @@ def plan_proposal(start: np.ndarray, direction: np.ndarray, length: float, world
     if geometry is None:
         return None, "the push direction is perpendicular to the table"
     start, direction = geometry
-    worlds = PushWorlds(world, *world.push_worlds(start, direction, length, config.corridor_half_width, config.voxel))
+    worlds = PushWorlds(world, start, direction, length, config)
     reasons = []
     for arm in arm_order(start):
         if time.perf_counter() > deadline:
@@ -294,15 +331,12 @@ def pre_push_reachable(start: np.ndarray, direction: np.ndarray, world: World, j
     if geometry is None:
         return False
     start, direction = geometry
-    up = world.normal
-    torso = float({**pr2.default_joint_positions(), **joints}["torso_lift_joint"])
     bare = World(world.normal, world.offset, world.hull, np.zeros((0, 3)), DistanceField.empty())
     for arm in arm_order(start):
         q0 = arm_state(joints, arm)
         checker = ArmChecker(arm, bare, joints, config)
-        for pitch in config.pitches():
-            T = _pose(tool_rotation(direction, up, pitch), start - config.pre_push * direction)
-            found = ik.sample(arm, T, torso, q0, config.ik_samples)
+        for _, _, T in pre_push_poses(start, direction, world.normal, config):
+            found = ik.sample(arm, T, pr2.torso_lift(joints), q0, config.ik_samples)
             if any(not clear_of_table or checker.valid(q) for q in found):
                 return True
     return False
@@ -333,8 +367,8 @@ def plan_ranked(starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
         if plan is not None:
             result.index, result.plan = i, plan
             break
-    else:
-        if positives and result.plan is None:
+    else:  # every positive tried, none planned
+        if positives:
             result.reason = f"none of the {len(positives)} positive proposals tried has a plan"
     result.elapsed = time.perf_counter() - began
     return result

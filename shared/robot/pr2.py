@@ -103,6 +103,11 @@ def home_pose(arm: str) -> np.ndarray:
     return np.array(HOME_POSE[arm], dtype=np.float64)
 
 
+def torso_lift(joints: dict[str, float]) -> float:
+    """The torso lift of a joint state (the body pose's when the state leaves it out)."""
+    return float(joints.get("torso_lift_joint", BODY_POSE["torso_lift_joint"]))
+
+
 def default_joint_positions() -> dict[str, float]:
     q = dict(BODY_POSE)
     for arm in ARMS:
