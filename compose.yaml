@@ -58,6 +58,29 @@ services:
       singulate.role: planner
     networks: [singulate]
 
+  ranker:
+    image: singulate:latest
+    command: ["python", "-m", "services.ranker"]
+    environment:
+      <<: *service-env
+      SINGULATE_RANKER: ${SINGULATE_RANKER:-baseline}          # singulate up --ranker NAME
+      SINGULATE_RANKER_WEIGHTS: ${SINGULATE_RANKER_WEIGHTS:-}  # singulate up --weights FILE
+    depends_on: [router, rerun]
+    labels:
+      singulate.kind: service
+      singulate.role: ranker
+    networks: [singulate]
+
+  orchestrator:
+    image: singulate:latest
+    command: ["python", "-m", "services.orchestrator"]
+    environment: *service-env
+    depends_on: [router, rerun]
+    labels:
+      singulate.kind: service
+      singulate.role: orchestrator
+    networks: [singulate]
+
 networks:
   singulate:
     internal: false

@@ -145,3 +145,43 @@ def inside_convex(polygon: np.ndarray, xy: np.ndarray, margin: float = 0.0) -> n
     rel = xy[:, None, :] - a[None, :, :]
     cross = (edge[None, :, 0] * rel[..., 1] - edge[None, :, 1] * rel[..., 0]) / length[None]
     return (cross >= margin).all(axis=1)
+
+
+def convex_vertices(obj: dict[str, Any], segments: int = 64) -> np.ndarray:
+    """Vertices of a scene object's collision shape (convex for every shape), in its own frame.
+    Cylinders are inscribed polygons: they understate the radius by r (1 - cos(pi / segments))."""
+    if obj["shape"] == "box":
+        half = np.asarray(obj["size"], dtype=np.float64) / 2
+        corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=np.float64)
+        return corners * half
+    if obj["shape"] == "cylinder":
+        t = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
+        ring = np.stack([obj["radius"] * np.cos(t), obj["radius"] * np.sin(t)], 1)
+        h = obj["height"] / 2
+        return np.vstack([np.column_stack([ring, np.full(segments, z)]) for z in (-h, h)])
+    from shared.meshes import read_obj
+    from shared.scene import mesh_path
+
+    vertices, _ = read_obj(mesh_path(obj))
+    return vertices * np.asarray(obj.get("scale", [1.0, 1.0, 1.0]))
+
+
+def convex_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Exact distance between the convex hulls of two point sets (0 where they overlap).
+
+    The distance from the origin to the Minkowski difference D = conv(a - b) is 1 / ||y|| for the
+    least-distance problem min ||y|| s.t. d . y >= 1 for every d in D, which Lawson and Hanson's
+    reduction solves with one non-negative least squares (Solving Least Squares Problems, ch. 23).
+    """
+    from scipy.optimize import nnls
+
+    diff = (np.asarray(a, dtype=np.float64)[:, None, :] - np.asarray(b, dtype=np.float64)[None, :, :]).reshape(-1, 3)
+    scale = max(float(np.abs(diff).max()), 1e-12)  # conditioning: solve in units of the largest offset
+    E = np.vstack([(diff / scale).T, np.ones(len(diff))])
+    f = np.array([0.0, 0.0, 0.0, 1.0])
+    u, _ = nnls(E, f, maxiter=50 * E.shape[1])
+    r = E @ u - f
+    if abs(r[3]) < 1e-12 or np.linalg.norm(r) < 1e-12:
+        return 0.0  # the constraints are inconsistent: the origin lies in D, the hulls overlap
+    y = -r[:3] / r[3]
+    return float(scale / np.linalg.norm(y))

@@ -76,6 +76,20 @@ class Keys:
     def plan(self) -> str:
         return self._k("planner", "plan")
 
+    # ranker
+    @property
+    def rank(self) -> str:
+        return self._k("ranker", "rank")
+
+    # orchestrator
+    @property
+    def trial(self) -> str:
+        return self._k("orchestrator", "trial")
+
+    @property
+    def progress(self) -> str:
+        return self._k("orchestrator", "progress")
+
     # every service
     def errors(self, role: str) -> str:
         return self._k("errors", role)

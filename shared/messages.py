@@ -41,10 +41,17 @@ def check_frame(body: dict[str, Any]) -> str | None:
     return None
 
 
+CONTEXT = struct(  # where a frame sits in a run: for the shared ``push`` timeline and the ranker
+    trial_id=Str(max_len=256),
+    push=Int(lo=0, hi=10_000),        # pushes executed in this trial before this frame
+    step=Int(lo=0, hi=10**9),         # run-wide counter: Rerun's ``push`` timeline
+)
+
 FRAME = Schema(
     "singulate/frame",
-    (1, 0),
+    (1, 1),  # 1.1: optional context
     struct(
+        optional=("context",),
         frame_id=Str(max_len=256),
         scene=Str(max_len=256),
         stamp=Float(lo=0.0),
@@ -56,6 +63,7 @@ FRAME = Schema(
         T_base_camera=Array("float64", (4, 4), finite=True),
         joint_names=_JOINT_NAMES,
         joint_positions=Array("float64", (None,), finite=True, max_elements=128),
+        context=CONTEXT,
     ),
     rule=check_frame,
 )
@@ -86,9 +94,10 @@ GROUND_TRUTH = Schema(
     ),
 )
 
-RESET_REQUEST = Schema("singulate/reset_request", (1, 0), struct(scene=Map()))
+# 1.1: optional context, stamped on the frames that follow
+RESET_REQUEST = Schema("singulate/reset_request", (1, 1), struct(optional=("context",), scene=Map(), context=CONTEXT))
 
-CAPTURE_REQUEST = Schema("singulate/capture_request", (1, 0), struct())
+CAPTURE_REQUEST = Schema("singulate/capture_request", (1, 1), struct(optional=("context",), context=CONTEXT))
 
 ABORT_REQUEST = Schema("singulate/abort_request", (1, 0), struct())
 
@@ -112,19 +121,25 @@ TRAJECTORY = struct(  # one arm's motion: what the planner answers and the robot
     parts=ListOf(TRAJECTORY_PART, min_len=1, max_len=16),
 )
 
-EXECUTE_REQUEST = Schema("singulate/execute_request", (1, 0), TRAJECTORY, rule=check_execute)
+EXECUTE_REQUEST = Schema(
+    "singulate/execute_request",
+    (1, 1),  # 1.1: optional context, stamped on the frame after the motion
+    struct(optional=("context",), **TRAJECTORY.fields, context=CONTEXT),
+    rule=check_execute,
+)
 
 EXECUTE_REPLY = Schema(
     "singulate/execute_reply",
-    (1, 1),  # 1.1: table_contacts
+    (1, 2),  # 1.1: table_contacts; 1.2: timing
     struct(
-        optional=("failed_part", "error", "frame_id", "table_contacts"),
+        optional=("failed_part", "error", "frame_id", "table_contacts", "timing"),
         ok=Bool(),
         failed_part=Str(max_len=64),
         error=Str(),
         frame_id=Str(max_len=256),
         max_tracking_error=Float(lo=0.0),
         table_contacts=ListOf(Str(max_len=128), max_len=128),
+        timing=struct(motion=Float(lo=0.0), settle=Float(lo=0.0), render=Float(lo=0.0)),  # wall s
     ),
 )
 
@@ -165,11 +180,20 @@ TABLE = struct(
     hull=Array("float64", (None, 3), finite=True, max_elements=3 * 4096),
 )
 
+PROPOSAL_COLUMNS = struct(  # columns: row i of each is proposal i
+    pixel=Array("int32", (None, 2), max_elements=2 * MAX_PROPOSALS),
+    angle=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),
+    start=Array("float64", (None, 3), finite=True, max_elements=3 * MAX_PROPOSALS),
+    direction=Array("float64", (None, 3), finite=True, max_elements=3 * MAX_PROPOSALS),
+    length=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),
+    segment=Array("int32", (None,), max_elements=MAX_PROPOSALS),
+)
+
 PROPOSALS = Schema(
     "singulate/proposals",
-    (1, 0),
+    (1, 1),  # 1.1: optional context (the frame's)
     struct(
-        optional=("table", "segments", "error"),
+        optional=("table", "segments", "error", "context"),
         frame_id=Str(max_len=256),
         stamp=Float(lo=0.0),
         width=Int(lo=1, hi=8192),
@@ -178,16 +202,10 @@ PROPOSALS = Schema(
         T_base_camera=Array("float64", (4, 4), finite=True),
         table=TABLE,
         segments=Array("int32", (None, None)),
-        proposals=struct(  # columns: row i of each is proposal i
-            pixel=Array("int32", (None, 2), max_elements=2 * MAX_PROPOSALS),
-            angle=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),
-            start=Array("float64", (None, 3), finite=True, max_elements=3 * MAX_PROPOSALS),
-            direction=Array("float64", (None, 3), finite=True, max_elements=3 * MAX_PROPOSALS),
-            length=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),
-            segment=Array("int32", (None,), max_elements=MAX_PROPOSALS),
-        ),
+        proposals=PROPOSAL_COLUMNS,
         elapsed=Float(lo=0.0),
         error=Str(max_len=16384),
+        context=CONTEXT,
     ),
     rule=check_proposals,
 )
@@ -250,3 +268,101 @@ PLAN_REPLY = Schema(
         elapsed=Float(lo=0.0),
     ),
 )
+
+
+def check_rank_request(body: dict[str, Any]) -> str | None:
+    """Cross-field rules of a rank request; returns what is wrong, or None."""
+    h, w = body["height"], body["width"]
+    for name in ("rgb", "depth", "segments"):
+        if body[name].shape[:2] != (h, w):
+            return f"{name} {list(body[name].shape)} does not match {w} x {h}"
+    p = body["proposals"]
+    m = len(p["angle"])
+    shapes = {"pixel": (m, 2), "start": (m, 3), "direction": (m, 3), "length": (m,), "segment": (m,)}
+    for name, shape in shapes.items():
+        if p[name].shape != shape:
+            return f"proposals.{name} has shape {list(p[name].shape)}, expected {list(shape)} ({m} proposals)"
+    return None
+
+
+RANK_REQUEST = Schema(
+    "singulate/rank_request",
+    (1, 0),
+    struct(
+        frame_id=Str(max_len=256),
+        trial=struct(
+            optional=("previous", "step"),
+            trial_id=Str(max_len=256),
+            push=Int(lo=0, hi=10_000),              # pushes executed in this trial so far
+            step=Int(lo=0, hi=10**9),               # the run's ``push`` timeline (visualisation)
+            previous=struct(                        # the push executed last in this trial
+                frame_id=Str(max_len=256),           # the frame it was chosen on
+                proposal=Int(lo=0, hi=MAX_PROPOSALS),  # its index among that frame's proposals
+            ),
+        ),
+        width=Int(lo=1, hi=8192),
+        height=Int(lo=1, hi=8192),
+        rgb=Array("uint8", (None, None, 3)),
+        depth=Array("float32", (None, None)),
+        K=Array("float64", (3, 3), finite=True),
+        T_base_camera=Array("float64", (4, 4), finite=True),
+        table=TABLE,
+        segments=Array("int32", (None, None)),
+        proposals=PROPOSAL_COLUMNS,
+    ),
+    rule=check_rank_request,
+)
+
+def check_scores(body: dict[str, Any]) -> str | None:
+    scores = body["scores"]
+    if len(scores) and (scores.min() < 0.0 or scores.max() > 1.0):
+        return f"scores must lie in [0, 1], got {scores.min():.3g} .. {scores.max():.3g}"
+    return None
+
+
+RANK_REPLY = Schema(
+    "singulate/rank_reply",
+    (1, 0),
+    struct(
+        optional=("implementation", "weights_sha256"),
+        frame_id=Str(max_len=256),
+        implementation=Str(max_len=128),
+        weights_sha256=Str(max_len=64),
+        scores=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),  # one per proposal
+        elapsed=Float(lo=0.0),
+    ),
+    rule=check_scores,
+)
+
+TRIAL_REQUEST = Schema(
+    "singulate/trial_request",
+    (1, 0),
+    struct(
+        optional=("max_pushes", "step"),
+        trial_id=Str(max_len=256),
+        experiment=Str(max_len=64),
+        method=Str(max_len=128),          # label of the ranker under test, for the record
+        scene=Map(),
+        referee_stop=Bool(),              # end at the first successful check
+        max_pushes=Int(lo=0, hi=1000),    # default: floor(1.3 n) + 1
+        step=Int(lo=0, hi=10**9),         # first value of the run's ``push`` timeline for this trial
+    ),
+)
+
+PROGRESS = Schema(
+    "singulate/trial_progress",
+    (1, 0),
+    struct(
+        optional=("min_distance", "step"),
+        trial_id=Str(max_len=256),
+        push=Int(lo=0, hi=10_000),
+        budget=Int(lo=0, hi=10_000),
+        step=Int(lo=0, hi=10**9),
+        event=Str(max_len=64),            # reset, pushed, ended
+        min_distance=Float(),
+        text=Str(max_len=4096),
+    ),
+)
+
+# A trial record (one line of results.jsonl) is plain JSON; docs/protocol.md lists its fields.
+TRIAL_RECORD = Schema("singulate/trial_record", (1, 0), Map())

@@ -52,6 +52,11 @@ class Viz:
             except Exception as exc:
                 log.warning("rerun log of %s failed: %s", entity, exc)
 
+    def set_context(self, context: dict | None) -> None:
+        """The shared ``push`` timeline of a trial: the context's run-wide step."""
+        if self.rec is not None and context is not None:
+            self.rec.set_time("push", sequence=int(context["step"]))
+
     def set_time(self, sequence: int | None = None, sim_time: float | None = None) -> None:
         if self.rec is None:
             return
@@ -59,3 +64,32 @@ class Viz:
             self.rec.set_time("frame", sequence=sequence)
         if sim_time is not None:
             self.rec.set_time("sim_time", duration=sim_time)
+
+
+def blueprint() -> Any:
+    """The layout for a person watching a trial: the camera with segments and scored proposals,
+    depth, the 3D scene with the planned motion, and the minimum pairwise distance per push."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(name="segments and scored proposals", origin="/",
+                                  contents=["/perception/image/rgb", "/perception/image/segments",
+                                            "/ranker/image/**", "/orchestrator/image/**"]),
+                rrb.Spatial2DView(name="depth", origin="/simrobot/world/camera", contents=["$origin/depth"]),
+            ),
+            rrb.Vertical(
+                rrb.Spatial3DView(name="robot, objects and plan", origin="/",
+                                  contents=["/simrobot/world/**", "/perception/world/**", "/ranker/world/**",
+                                            "/planner/world/**", "/orchestrator/world/**",
+                                            "- /simrobot/world/camera/rgb", "- /simrobot/world/camera/depth"]),
+                rrb.Horizontal(
+                    rrb.TimeSeriesView(name="min pairwise distance (m)", origin="/orchestrator/min_distance"),
+                    rrb.TextLogView(name="trial", origin="/orchestrator/log"),
+                ),
+                row_shares=[3, 1],
+            ),
+            column_shares=[1, 1],
+        ),
+    )

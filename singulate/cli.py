@@ -1,4 +1,4 @@
-"""The ``singulate`` command: up, snapshot, proposals, push, scenes."""
+"""The ``singulate`` command: up, snapshot, proposals, push, trial, bench, report, scenes."""
 
 from __future__ import annotations
 
@@ -25,9 +25,12 @@ def cmd_up(args: argparse.Namespace) -> int:
     from singulate.launcher import Stack, StackOptions
 
     scene = load_scene(args.scene) if args.scene else None
+    from singulate.bench import ranker_env
+
     options = StackOptions(namespace=args.namespace, router_port=args.router_port, rerun_port=args.rerun_port,
                            web_viewer_port=args.web_viewer_port, viewer=args.viewer, skip=tuple(args.skip),
-                           run_dir=Path(args.run_dir) if args.run_dir else None)
+                           run_dir=Path(args.run_dir) if args.run_dir else None,
+                           extra_env=ranker_env(args.ranker, args.weights))
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -120,6 +123,57 @@ def cmd_push(args: argparse.Namespace) -> int:
     return 0 if report["executed"] else 1
 
 
+def _print_record(record: dict) -> None:
+    import json
+
+    print(json.dumps(record, indent=1))
+    distances = ", ".join("-" if d is None else f"{100 * d:.1f}" for d in record.get("min_distance_after_push", []))
+    print(f"{record['trial_id']}: {record['termination']} after {record['pushes']} of {record.get('budget')} pushes, "
+          f"success {record['success']}; min pairwise distance after each push (cm): {distances or '-'}")
+
+
+def cmd_trial(args: argparse.Namespace) -> int:
+    from singulate.bench import trial_once
+
+    code, result = _run_tool(lambda: trial_once(session_config_from_args(args), Path(args.scene), args.ranker,
+                                                args.weights, not args.no_referee_stop,
+                                                Path(args.out) if args.out else None))
+    if result is None:
+        return code
+    run_dir, record = result
+    _print_record(record)
+    print(f"run directory: {run_dir}\nwatch the recording with:  rerun {run_dir / 'recording.rrd'}")
+    return 0 if record["termination"] != "aborted" else 1
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from singulate.bench import BenchOptions, bench, experiment_scenes
+
+    try:
+        options = BenchOptions(experiment=args.experiment, scenes=experiment_scenes(args.experiment, args.trials),
+                               ranker=args.ranker, weights=args.weights, out=Path(args.out) if args.out else None,
+                               referee_stop=not args.no_referee_stop, record=not args.no_recording)
+        code, result = _run_tool(lambda: bench(session_config_from_args(args), options))
+    except ValueError as exc:
+        log.error("%s", exc)
+        return 2
+    if result is None:
+        return code
+    run_dir, records = result
+    print((run_dir / "table.md").read_text(), end="")
+    print(f"run directory: {run_dir} (results.jsonl, table.md, success_vs_pushes.png, recording.rrd)")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from singulate.runs import write_report
+
+    table, figure = write_report([Path(d) for d in args.runs], Path(args.out))
+    print(table.read_text(), end="")
+    print(f"wrote {table} and {figure}")
+    return 0
+
+
 def cmd_scenes_generate(args: argparse.Namespace) -> int:
     from services.simrobot.scenegen import generate_set
 
@@ -152,6 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--viewer", action="store_true", help="also serve a web viewer and print how to watch live")
     up.add_argument("--skip", action="append", default=[], metavar="NAME",
                     help="leave this service out (an outside implementation takes its place)")
+    up.add_argument("--ranker", default="baseline", help="ranker implementation (baseline, random, ...)")
+    up.add_argument("--weights", help="weights of a learned ranker")
     up.add_argument("--namespace", default="singulate")
     up.add_argument("--router-port", type=int, default=7447)
     up.add_argument("--rerun-port", type=int, default=9876)
@@ -180,6 +236,25 @@ def build_parser() -> argparse.ArgumentParser:
     add_session_args(push)
     push.set_defaults(func=cmd_push)
 
+    trial = sub.add_parser("trial", help="run one singulation trial on a scene and print its record")
+    trial.add_argument("--scene", required=True)
+    _trial_args(trial)
+    add_session_args(trial)
+    trial.set_defaults(func=cmd_trial)
+
+    bench = sub.add_parser("bench", help="run an experiment's scene set; results.jsonl, table.md, a plot")
+    bench.add_argument("--experiment", type=int, choices=(1, 2, 3, 4), required=True)
+    bench.add_argument("--trials", type=int, help="only the first N scenes")
+    bench.add_argument("--no-recording", action="store_true", help="no recording.rrd")
+    _trial_args(bench)
+    add_session_args(bench)
+    bench.set_defaults(func=cmd_bench)
+
+    report = sub.add_parser("report", help="table.md and success_vs_pushes.png of one or more run directories")
+    report.add_argument("runs", nargs="+", help="run directories (several methods share one plot)")
+    report.add_argument("--out", required=True)
+    report.set_defaults(func=cmd_report)
+
     scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command", required=True)
     gen = scenes.add_parser("generate", help="settled cluttered scenes from a seed")
     gen.add_argument("--set", required=True, help="name of the set, e.g. exp1")
@@ -193,6 +268,14 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("files", nargs="+")
     val.set_defaults(func=cmd_scenes_validate)
     return parser
+
+
+def _trial_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--ranker", default="baseline", help="ranker implementation (baseline, random, ...)")
+    parser.add_argument("--weights", help="weights of a learned ranker")
+    parser.add_argument("--out", help="run directory (default runs/<run id>); the same one again resumes")
+    parser.add_argument("--no-referee-stop", action="store_true",
+                        help="do not end a trial at its first successful check: the robot decides when to stop")
 
 
 def main(argv: list[str] | None = None) -> int:

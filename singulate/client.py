@@ -20,20 +20,27 @@ from singulate.launcher import Stack, StackOptions, port_open
 log = logging.getLogger("singulate")
 
 
-def roles_alive(session: zenoh.Session, keys: Keys, timeout: float = 2.0) -> set[str]:
-    roles = set()
+def implementations_alive(session: zenoh.Session, keys: Keys, timeout: float = 2.0) -> set[tuple[str, str]]:
+    """(role, implementation) of every service whose liveliness token is up."""
+    alive = set()
     for reply in session.liveliness().get(keys.all_alive, timeout=timeout):
         if reply.ok is not None:
             parsed = keys.parse_alive(str(reply.ok.key_expr))
             if parsed:
-                roles.add(parsed[0])
-    return roles
+                alive.add(parsed)
+    return alive
+
+
+def roles_alive(session: zenoh.Session, keys: Keys, timeout: float = 2.0) -> set[str]:
+    return {role for role, _ in implementations_alive(session, keys, timeout)}
 
 
 @contextmanager
-def connect(config: SessionConfig, need: tuple[str, ...], record_dir: Path | None = None) -> Iterator[zenoh.Session]:
+def connect(config: SessionConfig, need: tuple[str, ...], record_dir: Path | None = None,
+            env: dict[str, str] | None = None, recording: str | None = None) -> Iterator[zenoh.Session]:
     """A session to a stack serving the roles in ``need``; starts a private stack if none runs
-    (recording to ``record_dir/recording.rrd`` when given; a running stack records on its own)."""
+    (with ``env`` for its services, recording to ``record_dir/recording`` when given; a running
+    stack records on its own)."""
     router_port = _local_router_port(config)
     if router_port is None or port_open(router_port):
         session = open_session(config)
@@ -50,7 +57,8 @@ def connect(config: SessionConfig, need: tuple[str, ...], record_dir: Path | Non
             raise RuntimeError(f"no {sorted(missing)} reachable on {config.connect}")
     log.info("no stack running: starting %s", ", ".join(need))
     options = StackOptions(namespace=config.namespace, router_port=0, rerun=record_dir is not None, rerun_port=0,
-                           only=need, run_dir=record_dir)
+                           only=need, run_dir=record_dir, extra_env=dict(env or {}),
+                           recording=recording or "recording.rrd")
     with Stack(options) as stack:
         stack.wait_ready()
         session = open_session(stack.session_config)

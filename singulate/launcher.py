@@ -69,6 +69,7 @@ class StackOptions:
     only: tuple[str, ...] | None = None   # start just these services (tools that need a part)
     run_id: str = field(default_factory=new_run_id)
     run_dir: Path | None = None
+    recording: str = "recording.rrd"       # file name in the run directory
     extra_env: dict[str, str] = field(default_factory=dict)
 
 
@@ -148,7 +149,7 @@ class Stack:
         env = self._env()
         if o.rerun:
             self.rerun_port = o.rerun_port or free_port()
-            recording = self.run_dir / "recording.rrd"
+            recording = self.run_dir / o.recording
             self.children.append(_Child("rerun", [rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1",
                                                   "--port", str(self.rerun_port), "--save", str(recording)], env))
             _wait_port(self.rerun_port, 30, "the Rerun sink")

@@ -175,7 +175,7 @@ def test_up_leaves_a_recording_with_images_and_robot(tmp_path):
 def test_an_outside_service_takes_the_place_of_a_skipped_one(tmp_path):
     options = StackOptions(namespace="swap", router_port=0, rerun=False, skip=("simrobot",), run_dir=tmp_path)
     with Stack(options) as stack:
-        assert [spec.role for spec in stack.specs] == ["perception", "planner"]
+        assert [spec.role for spec in stack.specs] == ["perception", "planner", "ranker", "orchestrator"]
         stack.wait_ready(timeout=60)
         env = {**os.environ, **stack.session_config.env(), "PYTHONPATH": str(REPO_ROOT)}
         outside = subprocess.Popen([sys.executable, "-m", "services.simrobot", "--width", "320", "--height", "180"],

@@ -36,7 +36,7 @@ def test_arrays_are_little_endian_c_order_bytes():
     env = _envelope(FRAME.encode(_frame()))
     depth = env["body"]["depth"]
     assert depth["dtype"] == "<f4" and depth["shape"] == [4, 6] and len(depth["data"]) == 4 * 6 * 4
-    assert env["schema"] == "singulate/frame" and env["version"] == [1, 0]
+    assert env["schema"] == "singulate/frame" and env["version"] == [1, 1]
 
 
 def test_big_endian_input_is_sent_little_endian():

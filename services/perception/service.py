@@ -54,7 +54,7 @@ class PerceptionService(Service):
             "proposals": {"pixel": proposals.pixel, "angle": proposals.angle, "start": proposals.start,
                           "direction": proposals.direction, "length": proposals.length,
                           "segment": proposals.segment},
-            "elapsed": elapsed, "error": error,
+            "elapsed": elapsed, "error": error, "context": frame.get("context"),
         }
         if result is not None:
             t = result.table

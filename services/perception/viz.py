@@ -23,6 +23,7 @@ class PerceptionViz:
 
         v = self.viz
         v.set_time(sequence=frame_sequence(frame["frame_id"]), sim_time=frame["stamp"])
+        v.set_context(frame.get("context"))
         v.log("image/rgb", rr.Image(frame["rgb"]).compress(jpeg_quality=80))
         v.log("image/segments", rr.SegmentationImage(result.segments, opacity=0.5))
         p = result.proposals

@@ -30,6 +30,7 @@ class SensedFrame:
     K: np.ndarray
     T_base_camera: np.ndarray
     joints: dict[str, float]
+    context: dict | None = None   # the orchestrator's, for the push timeline
 
 
 class PlannerService(Service):
@@ -51,7 +52,7 @@ class PlannerService(Service):
     def handle_frame(self, frame: Body, key: str) -> None:
         joints = dict(zip(frame["joint_names"], frame["joint_positions"].tolist()))
         sensed = SensedFrame(frame["frame_id"], frame["stamp"], frame["depth"], frame["K"],
-                             frame["T_base_camera"], joints)
+                             frame["T_base_camera"], joints, frame.get("context"))
         with self._frames_changed:
             self._frames[sensed.frame_id] = sensed
             while len(self._frames) > FRAMES_KEPT:
@@ -79,7 +80,7 @@ class PlannerService(Service):
         except PlanningError as exc:
             raise Rejected(f"frame {frame.frame_id}: {exc}") from None
         self._log_result(frame, result)
-        self.viz.log(frame.frame_id, frame.stamp, p["start"], p["direction"], p["length"], result)
+        self.viz.log(frame.frame_id, frame.stamp, p["start"], p["direction"], p["length"], result, frame.context)
         return PLAN_REPLY, reply_body(frame.frame_id, result)
 
     def _world_of(self, frame: SensedFrame, table: Body) -> World:

@@ -15,13 +15,14 @@ class PlannerViz:
         self.viz = Viz("planner")
 
     def log(self, frame_id: str, stamp: float, starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
-            result: PlanResult) -> None:
+            result: PlanResult, context: dict | None = None) -> None:
         if not self.viz.enabled:
             return
         import rerun as rr
 
         v = self.viz
         v.set_time(sequence=frame_sequence(frame_id), sim_time=stamp)
+        v.set_context(context)
         rejected = [a.index for a in result.attempts if not a.ok]
         v.log("world/rejected", rr.Points3D(starts[rejected] if rejected else np.zeros((0, 3)), radii=0.006,
                                             colors=[[220, 60, 60]]))

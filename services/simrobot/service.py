@@ -7,6 +7,7 @@ own so that it is answered while an execution runs.
 from __future__ import annotations
 
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,7 @@ class SimRobotService(Service):
         self.settle_time = settle_time
         self.ids = FrameIds()
         self.abort = threading.Event()
+        self.context: Body | None = None   # the orchestrator's, stamped on the frames that follow
         self.viz = SimViz(self.sim)
         self._publish_frame = self.publisher(self.keys.frame, FRAME)
         self._publish_truth = self.publisher(self.keys.ground_truth_frame, GROUND_TRUTH)
@@ -51,6 +53,7 @@ class SimRobotService(Service):
             scene = validate_scene(dict(body["scene"]), "reset request scene")
         except SceneError as exc:
             raise Rejected(str(exc)) from None
+        self.context = body.get("context")
         self.sim.load(scene)
         self.sim.settle(self.settle_time)
         self.log.info("reset to scene %s (%d objects)", scene["name"], len(scene["objects"]))
@@ -58,6 +61,7 @@ class SimRobotService(Service):
 
     def handle_capture(self, body: Body, key: str) -> tuple[Schema, Body]:
         self._require_scene()
+        self.context = body.get("context") or self.context
         return ACK, {"ok": True, "frame_id": self.emit_frame()}
 
     def handle_ground_truth(self, body: Body, key: str) -> tuple[Schema, Body]:
@@ -75,7 +79,10 @@ class SimRobotService(Service):
         if sorted(body["joint_names"]) != sorted(expected):
             raise Rejected(f"joint_names must be the 7 joints of the {arm} arm: {expected}")
         order = [body["joint_names"].index(n) for n in expected]
+        self.context = body.get("context") or self.context
+        self.viz.set_context(self.context)
         self.abort.clear()
+        began = time.perf_counter()
         reply: Body = {"ok": True, "max_tracking_error": 0.0}
         touched: set[str] = set()
         for part in body["parts"]:
@@ -95,8 +102,12 @@ class SimRobotService(Service):
         reply["table_contacts"] = sorted(touched)
         if touched:
             self.log.warning("the arm touched the table with %s", ", ".join(sorted(touched)))
+        settle_began = time.perf_counter()
         self.sim.settle(self.settle_time)
+        render_began = time.perf_counter()
         reply["frame_id"] = self.emit_frame()
+        reply["timing"] = {"motion": settle_began - began, "settle": render_began - settle_began,
+                           "render": time.perf_counter() - render_began}
         return EXECUTE_REPLY, reply
 
     # ------------------------------------------------------------ frames
@@ -110,6 +121,7 @@ class SimRobotService(Service):
         frame_id = self.ids.next()
         self._publish_frame(self._frame_body(frame, frame_id))
         self._publish_truth(self._truth(frame_id, frame.labels))
+        self.viz.set_context(self.context)
         self.viz.log_frame(frame_sequence(frame_id), frame)
         return frame_id
 
@@ -118,7 +130,7 @@ class SimRobotService(Service):
             "frame_id": frame_id, "scene": self.sim.scene_doc["name"], "stamp": frame.stamp,
             "width": frame.rgb.shape[1], "height": frame.rgb.shape[0],
             "rgb": frame.rgb, "depth": frame.depth, "K": frame.K, "T_base_camera": frame.T_base_camera,
-            "joint_names": frame.joint_names, "joint_positions": frame.joint_positions,
+            "joint_names": frame.joint_names, "joint_positions": frame.joint_positions, "context": self.context,
         }
 
     def _truth(self, frame_id: str | None, labels: np.ndarray | None) -> Body:

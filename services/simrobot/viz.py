@@ -27,6 +27,9 @@ class SimViz:
         self._shapes_logged: set[str] = set()
         self._scene_generation = 0
 
+    def set_context(self, context: dict | None) -> None:
+        self.viz.set_context(context)
+
     def log_frame(self, sequence: int | None, frame: Frame) -> None:
         if not self.viz.enabled:
             return

@@ -1,0 +1,144 @@
+"""The trial's ports over Zenoh: requests to simrobot, ranker and planner, frames and proposals
+read off their keys, ground truth from the referee's prefix. Any failure is a ``PortError``."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import OrderedDict
+from typing import Any, Callable
+
+import numpy as np
+import zenoh
+
+from services.orchestrator.trial import Observation, PortError
+from shared.client import RequestError, request
+from shared.keys import Keys
+from shared.messages import (
+    EXECUTE_REPLY, EXECUTE_REQUEST, FRAME, GROUND_TRUTH, GROUND_TRUTH_REQUEST, PLAN_REPLY, PLAN_REQUEST, PROGRESS,
+    PROPOSALS, RANK_REPLY, RANK_REQUEST, RESET_REQUEST, ACK,
+)
+from shared.wire import Schema, WireError
+
+log = logging.getLogger("orchestrator")
+
+Body = dict[str, Any]
+KEPT = 8
+
+
+class Latest:
+    """Messages of one key kept by frame id (the last few), decoded on arrival."""
+
+    def __init__(self, session: zenoh.Session, key: str, schema: Schema):
+        self.key, self.schema = key, schema
+        self._items: OrderedDict[str, Body] = OrderedDict()
+        self._changed = threading.Condition()
+        self._sub = session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            body = self.schema.decode(sample.payload.to_bytes(), self.key)
+        except WireError as exc:
+            log.warning("%s", exc)
+            return
+        with self._changed:
+            self._items[body["frame_id"]] = body
+            while len(self._items) > KEPT:
+                self._items.popitem(last=False)
+            self._changed.notify_all()
+
+    def wait(self, frame_id: str, timeout: float) -> Body:
+        with self._changed:
+            if not self._changed.wait_for(lambda: frame_id in self._items, timeout):
+                raise PortError(f"no {self.schema.name} for frame {frame_id} on {self.key} within {timeout:.0f} s")
+            return self._items[frame_id]
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+class ZenohPorts:
+    def __init__(self, session: zenoh.Session, keys: Keys, timeouts: dict[str, float] | None = None,
+                 on_progress: Callable[[Body], None] | None = None):
+        self.session, self.keys = session, keys
+        self.timeouts = {"reset": 180.0, "rank": 60.0, "plan": 120.0, "execute": 600.0, "perceive": 60.0,
+                         "ground_truth": 30.0} | (timeouts or {})
+        self.frames = Latest(session, keys.frame, FRAME)
+        self.proposals = Latest(session, keys.proposals, PROPOSALS)
+        self._progress = session.declare_publisher(keys.progress)
+        self.on_progress = on_progress
+        self.ranker: dict[str, str | None] = {}   # who answered the last rank request
+
+    def close(self) -> None:
+        self.frames.close()
+        self.proposals.close()
+        self._progress.undeclare()
+
+    def _call(self, what: str, key: str, schema: Schema, body: Body, reply: Schema) -> tuple[Body, float]:
+        began = time.perf_counter()
+        try:
+            answer = request(self.session, key, schema, body, reply, timeout=self.timeouts[what])
+        except (RequestError, WireError) as exc:
+            raise PortError(f"{what}: {exc}") from None
+        return answer, time.perf_counter() - began
+
+    def _observe(self, frame_id: str) -> Observation:
+        began = time.perf_counter()
+        frame = self.frames.wait(frame_id, self.timeouts["perceive"])
+        proposals = self.proposals.wait(frame_id, self.timeouts["perceive"])
+        wall = time.perf_counter() - began
+        perception = float(proposals.get("elapsed") or 0.0)
+        return Observation(frame, proposals, {"perception": perception, "transport": max(0.0, wall - perception)})
+
+    def reset(self, scene: Body, context: Body) -> Observation:
+        ack, wall = self._call("reset", self.keys.reset, RESET_REQUEST, {"scene": scene, "context": context}, ACK)
+        if not ack["ok"]:
+            raise PortError(f"reset: {ack.get('error')}")
+        observation = self._observe(ack["frame_id"])
+        observation.timing["reset"] = wall
+        return observation
+
+    def rank(self, observation: Observation, trial: Body) -> tuple[np.ndarray, dict[str, float]]:
+        f, p = observation.frame, observation.proposals
+        body = {"frame_id": f["frame_id"], "trial": trial, "width": f["width"], "height": f["height"],
+                "rgb": f["rgb"], "depth": f["depth"], "K": f["K"], "T_base_camera": f["T_base_camera"],
+                "table": p["table"], "segments": p["segments"], "proposals": p["proposals"]}
+        reply, wall = self._call("rank", self.keys.rank, RANK_REQUEST, body, RANK_REPLY)
+        scores = reply["scores"]
+        if reply["frame_id"] != f["frame_id"] or scores.shape != (len(p["proposals"]["angle"]),):
+            raise PortError(f"rank: the reply is for frame {reply['frame_id']} with {len(scores)} scores; asked for "
+                            f"frame {f['frame_id']} with {len(p['proposals']['angle'])} proposals")
+        self.ranker = {"implementation": reply.get("implementation"), "weights_sha256": reply.get("weights_sha256")}
+        return scores, {"ranking": reply["elapsed"], "transport": max(0.0, wall - reply["elapsed"])}
+
+    def plan(self, observation: Observation, scores: np.ndarray) -> tuple[Body, dict[str, float]]:
+        p = observation.proposals
+        body = {"frame_id": p["frame_id"], "table": p["table"], "scores": scores,
+                "proposals": {name: p["proposals"][name] for name in ("start", "direction", "length")}}
+        reply, wall = self._call("plan", self.keys.plan, PLAN_REQUEST, body, PLAN_REPLY)
+        return reply, {"planning": reply["elapsed"], "transport": max(0.0, wall - reply["elapsed"])}
+
+    def execute(self, trajectory: Body, context: Body) -> tuple[Body, Observation, dict[str, float]]:
+        reply, wall = self._call("execute", self.keys.execute, EXECUTE_REQUEST, trajectory | {"context": context},
+                                 EXECUTE_REPLY)
+        if not reply.get("frame_id"):
+            raise PortError(f"execute: the reply names no new frame ({reply.get('error')})")
+        timing = reply.get("timing") or {}
+        spent = {"execution": timing.get("motion", wall) + timing.get("settle", 0.0),
+                 "render": timing.get("render", 0.0)}
+        spent["transport"] = max(0.0, wall - sum(spent.values()))
+        return reply, self._observe(reply["frame_id"]), spent
+
+    def ground_truth(self) -> tuple[list[Body], dict[str, float]]:
+        truth, wall = self._call("ground_truth", self.keys.ground_truth_query, GROUND_TRUTH_REQUEST, {},
+                                 GROUND_TRUTH)
+        return truth["objects"], {"referee": wall}
+
+    def progress(self, event: Body) -> None:
+        try:
+            self._progress.put(PROGRESS.encode(event))
+        except WireError as exc:
+            log.warning("progress not sent: %s", exc)
+        if self.on_progress is not None:
+            self.on_progress(event)

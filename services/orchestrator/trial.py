@@ -1,0 +1,172 @@
+"""The trial protocol (the paper's "Experimental Setup") over an abstract set of ports.
+
+``run_trial`` holds every rule and does no I/O itself: the ports reach the robot, perception,
+ranker, planner and the referee's ground truth, over Zenoh in the service (``ports.py``) or in
+one process for the benchmark. Per push: rank the frame's proposals, stop when none is positive,
+plan, end when no positive proposal has a plan, execute, check. At most ``push_budget(n)``
+pushes; by default the referee ends the trial at the first successful check.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from services.orchestrator.referee import Check, check_singulation, push_budget
+from shared.protocol import is_positive
+from shared.scene import table_top_height
+
+Body = dict[str, Any]
+
+RECORD_VERSION = "1.0"
+TERMINATIONS = ("success", "budget", "no_positive_proposal", "no_plan", "aborted")
+
+
+class PortError(RuntimeError):
+    """A service failed (no answer, an error reply, an unusable message): the trial is aborted."""
+
+
+@dataclass
+class Observation:
+    frame: Body        # singulate/frame body
+    proposals: Body    # singulate/proposals body of that frame
+    timing: dict[str, float] = field(default_factory=dict)   # s per stage spent getting it
+
+
+class Ports(Protocol):
+    def reset(self, scene: Body, context: Body) -> Observation: ...
+    def rank(self, observation: Observation, trial: Body) -> tuple[np.ndarray, dict[str, float]]: ...
+    def plan(self, observation: Observation, scores: np.ndarray) -> tuple[Body, dict[str, float]]: ...
+    def execute(self, trajectory: Body, context: Body) -> tuple[Body, Observation, dict[str, float]]: ...
+    def ground_truth(self) -> tuple[list[Body], dict[str, float]]: ...
+    def progress(self, event: Body) -> None: ...
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    trial_id: str
+    scene: Body
+    experiment: str = ""
+    method: str = ""
+    referee_stop: bool = True
+    max_pushes: int | None = None
+    step: int = 0           # first value of the run's push timeline for this trial
+
+
+def _add(total: dict[str, float], part: dict[str, float]) -> None:
+    for name, seconds in part.items():
+        total[name] = total.get(name, 0.0) + seconds
+
+
+def _poses(objects: list[Body]) -> dict[str, Body]:
+    return {o["name"]: {"position": np.asarray(o["position"]).round(5).tolist(),
+                        "quaternion": np.asarray(o["quaternion"]).round(5).tolist()} for o in objects}
+
+
+def _distance(d: float) -> float | None:
+    return None if not np.isfinite(d) else round(d, 5)
+
+
+def run_trial(ports: Ports, spec: TrialSpec) -> Body:
+    """Run one trial to its end; returns its record (docs/protocol.md, "Trial records")."""
+    began, started = time.perf_counter(), time.time()
+    scene = spec.scene
+    specs = {o["name"]: o for o in scene["objects"]}
+    table_top = table_top_height(scene)
+    n = len(scene["objects"])
+    budget = spec.max_pushes if spec.max_pushes is not None else push_budget(n)
+    record: Body = {
+        "format": "singulate/trial_record", "version": RECORD_VERSION, "trial_id": spec.trial_id,
+        "scene": scene["name"], "experiment": spec.experiment, "method": spec.method, "n_objects": n,
+        "budget": budget, "stopping_rule": "referee" if spec.referee_stop else "robot",
+        "success": False, "pushes": 0, "termination": None, "reason": "", "initial_min_distance": None, "initial_success": False,
+        "after_push": [], "success_after_push": [], "min_distance_after_push": [],
+        "time": {}, "final_poses": {}, "started": started,
+    }
+    stage_time: dict[str, float] = {}
+    step = spec.step
+
+    def context(push: int) -> Body:
+        return {"trial_id": spec.trial_id, "push": push, "step": step}
+
+    def referee() -> tuple[Check, list[Body]]:
+        objects, timing = ports.ground_truth()
+        t = time.perf_counter()
+        result = check_singulation(objects, specs, table_top)
+        _add(stage_time, timing | {"referee": time.perf_counter() - t})
+        return result, objects
+
+    def report(event: str, text: str, check: Check | None = None) -> None:
+        # "chosen" is for the local hook only (not part of singulate/trial_progress)
+        ports.progress({"trial_id": spec.trial_id, "push": record["pushes"], "budget": budget, "event": event,
+                        "text": text, "min_distance": None if check is None else _distance(check.min_distance),
+                        "step": step, "chosen": record["after_push"][-1] if event == "pushed" else None})
+
+    try:
+        observation = ports.reset(scene, context(0))
+        _add(stage_time, observation.timing)
+        check, objects = referee()
+        record["initial_min_distance"] = _distance(check.min_distance)
+        record["initial_success"] = check.success
+        report("reset", f"{scene['name']}: {n} objects, budget {budget}", check)
+        previous: Body | None = None
+        while True:
+            if spec.referee_stop and check.success:
+                record["termination"] = "success"
+                break
+            if record["pushes"] >= budget:
+                record["termination"] = "budget"
+                break
+            proposals = observation.proposals
+            if proposals.get("error"):
+                raise PortError(f"perception could not use frame {proposals['frame_id']}: {proposals['error']}")
+            trial = {"trial_id": spec.trial_id, "push": record["pushes"], "step": step}
+            if previous is not None:
+                trial["previous"] = previous
+            scores, timing = ports.rank(observation, trial)
+            _add(stage_time, timing)
+            if not any(is_positive(float(s)) for s in scores):
+                record["termination"] = "no_positive_proposal"
+                break
+            plan, timing = ports.plan(observation, scores)
+            _add(stage_time, timing)
+            if not plan["ok"]:
+                record["termination"] = "no_plan"
+                record["reason"] = plan.get("reason") or ""
+                break
+            k = int(plan["proposal"])
+            step += 1
+            executed, next_observation, timing = ports.execute(plan["trajectory"], context(record["pushes"] + 1))
+            _add(stage_time, timing)
+            _add(stage_time, next_observation.timing)
+            record["pushes"] += 1
+            check, objects = referee()
+            p = proposals["proposals"]
+            record["after_push"].append({
+                "push": record["pushes"], "frame_id": observation.frame["frame_id"], "proposal": k,
+                "score": round(float(scores[k]), 5), "segment": int(p["segment"][k]),
+                "start": np.round(p["start"][k], 4).tolist(), "direction": np.round(p["direction"][k], 4).tolist(),
+                "length": round(float(p["length"][k]), 4), "arm": plan["trajectory"]["arm"],
+                "plan_attempts": len(plan["attempts"]), "executed": bool(executed["ok"]),
+                "error": executed.get("error") or "", "table_contacts": executed.get("table_contacts") or [],
+                "success": check.success, "min_distance": _distance(check.min_distance),
+                "closest": list(check.closest) if check.closest else None, "off_table": list(check.off_table),
+            })
+            record["success_after_push"].append(check.success)
+            record["min_distance_after_push"].append(_distance(check.min_distance))
+            previous = {"frame_id": observation.frame["frame_id"], "proposal": k}
+            observation = next_observation
+            report("pushed", f"push {record['pushes']}/{budget}: proposal {k} (score {scores[k]:.2f}), "
+                             f"min distance {100 * check.min_distance:.1f} cm", check)
+        record["success"] = check.success
+        record["final_poses"] = _poses(objects)
+    except PortError as exc:
+        record["termination"], record["reason"], record["success"] = "aborted", str(exc), False
+    record["time"] = {name: round(seconds, 4) for name, seconds in stage_time.items()} | \
+        {"total": round(time.perf_counter() - began, 3)}
+    record["finished"] = time.time()
+    report("ended", f"{record['termination']}: success {record['success']} after {record['pushes']} pushes")
+    return record

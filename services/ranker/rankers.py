@@ -1,0 +1,130 @@
+"""Ranker implementations behind one contract, in a registry (ManiSkill-style: a name, a class).
+
+A ranker gets a decoded ``singulate/rank_request`` body and returns one score in [0, 1] per
+proposal. It may keep state per trial (the baseline's push history); the request's ``trial``
+field says which trial and which push it is. Add an implementation with ``@register("name")``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from services.ranker import baseline as bl
+
+log = logging.getLogger("ranker")
+
+Body = dict[str, Any]
+
+
+@dataclass(frozen=True)
+class RankerOptions:
+    weights: str | None = None   # a learned ranker's weight file
+    seed: int = 0
+
+
+class Ranker:
+    name = "ranker"
+    weights_sha256: str | None = None
+
+    def __init__(self, options: RankerOptions):
+        self.options = options
+
+    def rank(self, request: Body) -> np.ndarray:
+        raise NotImplementedError
+
+
+RANKERS: dict[str, Callable[[RankerOptions], Ranker]] = {}
+
+
+def register(name: str) -> Callable[[type[Ranker]], type[Ranker]]:
+    def add(cls: type[Ranker]) -> type[Ranker]:
+        cls.name = name
+        RANKERS[name] = cls
+        return cls
+    return add
+
+
+def make_ranker(name: str, options: RankerOptions | None = None) -> Ranker:
+    if name not in RANKERS:
+        raise ValueError(f"unknown ranker {name!r}: choose one of {sorted(RANKERS)}")
+    return RANKERS[name](options or RankerOptions())
+
+
+@register("random")
+class RandomRanker(Ranker):
+    """Uniform scores: the floor every method should beat. Seeded by (seed, trial, push), so a
+    trial's scores repeat."""
+
+    def rank(self, request: Body) -> np.ndarray:
+        trial = request["trial"]
+        tag = f"{self.options.seed}/{trial['trial_id']}/{trial['push']}".encode()
+        rng = np.random.default_rng(int.from_bytes(hashlib.sha256(tag).digest()[:8], "little"))
+        return rng.random(len(request["proposals"]["angle"]))
+
+
+@dataclass
+class _Seen:
+    """What the baseline remembers of one frame of a trial."""
+    segments: dict[int, bl.Segment]
+    counts: dict[int, int]
+    proposal_segment: np.ndarray
+    proposal_shift: np.ndarray     # (m, 3) direction * length
+
+
+TRIALS_KEPT = 16
+
+
+@register("baseline")
+class BaselineRanker(Ranker):
+    """The paper's "free space + tracking" (services/ranker/baseline.py)."""
+
+    def __init__(self, options: RankerOptions):
+        super().__init__(options)
+        self._trials: OrderedDict[str, dict[str, _Seen]] = OrderedDict()  # trial id -> frame id -> seen
+
+    def features(self, request: Body) -> tuple[np.ndarray, np.ndarray]:
+        """(f_s, f_h) per proposal; remembers the frame for the trial's next push."""
+        table, p = request["table"], request["proposals"]
+        plane = bl.plane_frame(table["normal"], table["offset"])
+        current = bl.describe_segments(request["depth"], request["K"], request["T_base_camera"],
+                                       request["segments"], plane)
+        counts = self._history(request, current, plane)
+        shift = p["direction"] * p["length"][:, None]
+        f_s = bl.free_space(current, p["segment"], p["direction"], p["length"], plane)
+        f_h = bl.history_feature(p["segment"], counts)
+        frames = self._trials.setdefault(request["trial"]["trial_id"], OrderedDict())
+        self._trials.move_to_end(request["trial"]["trial_id"])
+        frames[request["frame_id"]] = _Seen(current, counts, p["segment"].copy(), shift)
+        while len(frames) > 4:
+            frames.popitem(last=False)
+        while len(self._trials) > TRIALS_KEPT:
+            self._trials.popitem(last=False)
+        return f_s, f_h
+
+    def rank(self, request: Body) -> np.ndarray:
+        return bl.baseline_scores(*self.features(request))
+
+    def _history(self, request: Body, current: dict[int, bl.Segment], plane: bl.PlaneFrame) -> dict[int, int]:
+        trial = request["trial"]
+        previous = trial.get("previous")
+        if trial["push"] == 0 or previous is None:
+            return {}
+        seen = self._trials.get(trial["trial_id"], {}).get(previous["frame_id"])
+        if seen is None:
+            log.warning("trial %s push %d: frame %s of the previous push was never ranked here: "
+                        "push history starts afresh", trial["trial_id"], trial["push"], previous["frame_id"])
+            return {}
+        k = previous["proposal"]
+        if k >= len(seen.proposal_segment):
+            log.warning("trial %s: previous proposal %d is not among the %d of frame %s: history kept, "
+                        "last push not counted", trial["trial_id"], k, len(seen.proposal_segment),
+                        previous["frame_id"])
+            return bl.carry_history(seen.segments, seen.counts, None, None, current, plane)
+        return bl.carry_history(seen.segments, seen.counts, int(seen.proposal_segment[k]), seen.proposal_shift[k],
+                                current, plane)

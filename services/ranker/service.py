@@ -1,0 +1,60 @@
+"""ranker's Zenoh adapter: rank requests in, one score per proposal out."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from services.ranker.rankers import Ranker
+from shared.messages import RANK_REPLY, RANK_REQUEST
+from shared.service import Body, Rejected, Service
+from shared.session import SessionConfig
+from shared.viz import Viz
+
+
+class RankerService(Service):
+    role = "ranker"
+
+    def __init__(self, config: SessionConfig, ranker: Ranker):
+        super().__init__(config, implementation=ranker.name)
+        self.ranker = ranker
+        self.viz = Viz("ranker")
+        self.on_query(self.keys.rank, RANK_REQUEST, self.handle_rank)
+
+    def handle_rank(self, body: Body, key: str) -> tuple:
+        began = time.perf_counter()
+        scores = np.asarray(self.ranker.rank(body), dtype=np.float64)
+        m = len(body["proposals"]["angle"])
+        if scores.shape != (m,) or not np.isfinite(scores).all():
+            raise Rejected(f"{self.ranker.name} gave {scores.shape} scores for {m} proposals (or non-finite ones)")
+        scores = np.clip(scores, 0.0, 1.0)
+        elapsed = time.perf_counter() - began
+        trial = body["trial"]
+        self.log.info("trial %s push %d, frame %s: %d proposals, best %.2f, %d positive, %.0f ms", trial["trial_id"],
+                      trial["push"], body["frame_id"], m, scores.max(initial=0.0), int((scores >= 0.5).sum()),
+                      1000 * elapsed)
+        self._log(body, scores)
+        return RANK_REPLY, {"frame_id": body["frame_id"], "scores": scores, "elapsed": elapsed,
+                            "implementation": self.ranker.name, "weights_sha256": self.ranker.weights_sha256}
+
+    def _log(self, body: Body, scores: np.ndarray) -> None:
+        if not self.viz.enabled:
+            return
+        import rerun as rr
+
+        p = body["proposals"]
+        if body["trial"].get("step") is not None:
+            self.viz.set_context(body["trial"])
+        colors = score_colors(scores)
+        vectors = 28.0 * np.column_stack([np.cos(p["angle"]), np.sin(p["angle"])])
+        self.viz.log("image/scores", rr.Arrows2D(origins=p["pixel"].astype(np.float32), vectors=vectors,
+                                                 colors=colors))
+        self.viz.log("world/scores", rr.Arrows3D(origins=p["start"], vectors=p["direction"] * p["length"][:, None],
+                                                 colors=colors))
+
+
+def score_colors(scores: np.ndarray) -> np.ndarray:
+    """Red (0) through yellow to green (1)."""
+    s = np.clip(scores, 0.0, 1.0)[:, None]
+    return (np.hstack([np.minimum(1.0, 2 - 2 * s), np.minimum(1.0, 2 * s), np.zeros_like(s)]) * 255).astype(np.uint8)

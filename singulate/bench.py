@@ -1,0 +1,192 @@
+"""``singulate trial`` and ``singulate bench``: trials sent to the orchestrator service, records kept
+in a run directory (results.jsonl, manifest.json, table.md, success_vs_pushes.png, recording.rrd)."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import zenoh
+
+from shared.client import RequestError, request
+from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
+from shared.protocol import new_run_id
+from shared.scene import load_scene
+from shared.session import SessionConfig
+from shared.wire import WireError
+from singulate.client import connect, implementations_alive
+from singulate.compose import REPO_ROOT
+from singulate import runs
+
+log = logging.getLogger("singulate")
+
+ROLES = ("simrobot", "perception", "ranker", "planner", "orchestrator")
+TRIAL_TIMEOUT = 1800.0   # s: one trial, every push included
+
+
+@dataclass
+class BenchOptions:
+    experiment: int | None
+    scenes: list[Path]
+    ranker: str
+    weights: str | None = None
+    out: Path | None = None
+    referee_stop: bool = True
+    retries: int = 2          # an aborted trial runs again this many times
+    record: bool = True       # recording.rrd in the run directory
+
+
+def experiment_scenes(experiment: int, trials: int | None = None) -> list[Path]:
+    scenes = sorted((REPO_ROOT / "scenes" / f"exp{experiment}").glob("*.json"))
+    if not scenes:
+        raise ValueError(f"experiment {experiment} has no scenes under scenes/exp{experiment}/")
+    return scenes[:trials] if trials else scenes
+
+
+def ranker_env(ranker: str, weights: str | None) -> dict[str, str]:
+    return {"SINGULATE_RANKER": ranker, "SINGULATE_RANKER_WEIGHTS": weights or ""}
+
+
+def _check_ranker(session: zenoh.Session, config: SessionConfig, ranker: str) -> None:
+    answering = {impl for role, impl in implementations_alive(session, config.keys) if role == "ranker"}
+    if answering and ranker not in answering:
+        raise RuntimeError(f"the running stack's ranker is {sorted(answering)}, not {ranker!r}: stop it, or "
+                           f"pass --ranker {sorted(answering)[0]}")
+
+
+class Progress:
+    """One line per trial, and a live bar on a terminal."""
+
+    def __init__(self, total: int, label: str):
+        self.total, self.label, self.done, self.success = total, label, 0, 0
+        self.tty = sys.stderr.isatty()
+        self.now = ""
+
+    def event(self, event: dict[str, Any]) -> None:
+        self.now = f"{event['trial_id']} push {event['push']}/{event['budget']}"
+        self._draw()
+
+    def finished(self, record: dict[str, Any]) -> None:
+        self.done += 1
+        self.success += bool(record["success"])
+        if self.tty:
+            sys.stderr.write("\r\033[K")
+        sys.stderr.write(f"[{self.done}/{self.total}] {record['trial_id']}: {record['termination']} after "
+                         f"{record['pushes']} pushes, success {record['success']} ({record['time']['total']:.0f} s)\n")
+        self._draw()
+
+    def _draw(self) -> None:
+        if not self.tty:
+            return
+        filled = int(30 * self.done / max(self.total, 1))
+        sys.stderr.write(f"\r\033[K{self.label} [{'#' * filled}{'.' * (30 - filled)}] {self.done}/{self.total} "
+                         f"success {self.success}  {self.now}")
+        sys.stderr.flush()
+
+
+def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOptions, run_dir: Path,
+               on_record: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Run every scene not finished yet in ``run_dir``; returns all finished records."""
+    keys = config.keys
+    results = runs.ResultsLog(run_dir / runs.RESULTS)
+    aborted = runs.ResultsLog(run_dir / runs.ABORTED)
+    done = runs.finished_trials(run_dir)
+    todo = [(path, load_scene(path)) for path in options.scenes]
+    todo = [(path, scene) for path, scene in todo if scene["name"] not in done]
+    if done:
+        print(f"resuming {run_dir}: {len(done)} trials done, {len(todo)} to run", flush=True)
+    progress = Progress(len(todo), f"{options.experiment and f'exp{options.experiment} '}{options.ranker}")
+
+    def on_progress(sample: zenoh.Sample) -> None:
+        try:
+            progress.event(PROGRESS.decode(sample.payload.to_bytes(), keys.progress))
+        except WireError as exc:
+            log.warning("%s", exc)
+
+    sub = session.declare_subscriber(keys.progress, on_progress)
+    step = 1000 * len(done)
+    try:
+        for path, scene in todo:
+            for attempt in range(options.retries + 1):
+                record = _trial(session, keys, options, scene, step)
+                record["scene_file"] = str(path.relative_to(REPO_ROOT) if path.is_relative_to(REPO_ROOT) else path)
+                record["attempt"] = attempt + 1
+                if record["termination"] != "aborted":
+                    break
+                aborted.append(record)
+                log.error("trial %s aborted (attempt %d of %d): %s", scene["name"], attempt + 1,
+                          options.retries + 1, record["reason"])
+            results.append(record)
+            step += 1000
+            progress.finished(record)
+            if on_record is not None:
+                on_record(record)
+    finally:
+        sub.undeclare()
+    return list(runs.finished_trials(run_dir).values())
+
+
+def _trial(session: zenoh.Session, keys: Any, options: BenchOptions, scene: dict[str, Any], step: int) -> dict:
+    body = {"trial_id": scene["name"], "experiment": f"exp{options.experiment}" if options.experiment else "",
+            "method": options.ranker, "scene": scene, "referee_stop": options.referee_stop, "step": step}
+    try:
+        return request(session, keys.trial, TRIAL_REQUEST, body, TRIAL_RECORD, timeout=TRIAL_TIMEOUT)
+    except (RequestError, WireError) as exc:  # the orchestrator itself failed: the trial runs again
+        return {"format": "singulate/trial_record", "trial_id": scene["name"], "scene": scene["name"],
+                "experiment": body["experiment"], "method": options.ranker, "n_objects": len(scene["objects"]),
+                "termination": "aborted", "reason": str(exc), "success": False, "pushes": 0, "time": {"total": 0.0}}
+
+
+def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict[str, Any]]]:
+    run_dir = options.out or REPO_ROOT / "runs" / f"{time.strftime('%Y%m%d-%H%M%S')}-exp{options.experiment}-" \
+        f"{options.ranker}"
+    run_config = {"experiment": options.experiment, "ranker": options.ranker, "weights": options.weights,
+                  "referee_stop": options.referee_stop, "scenes": [str(p) for p in options.scenes],
+                  "retries": options.retries, "namespace": config.namespace}
+    runs.write_manifest(run_dir, run_config)
+    recording = _recording_name(run_dir) if options.record else None
+    with connect(config, ROLES, run_dir if recording else None, env=ranker_env(options.ranker, options.weights),
+                 recording=recording) as session:
+        _check_ranker(session, config, options.ranker)
+        seen: dict[str, Any] = {}
+
+        def remember(record: dict[str, Any]) -> None:
+            if record.get("ranker") and not seen:
+                seen.update(record["ranker"])
+                runs.set_manifest_ranker(run_dir, dict(seen))
+
+        records = run_trials(session, config, options, run_dir, on_record=remember)
+    runs.write_report([run_dir], run_dir)
+    return run_dir, records
+
+
+def _recording_name(run_dir: Path) -> str:
+    """recording.rrd; a resumed run records its next session beside it, never over it."""
+    if not (run_dir / "recording.rrd").exists():
+        return "recording.rrd"
+    k = 2
+    while (run_dir / f"recording-{k}.rrd").exists():
+        k += 1
+    return f"recording-{k}.rrd"
+
+
+def trial_once(config: SessionConfig, scene_path: Path, ranker: str, weights: str | None, referee_stop: bool,
+               out: Path | None) -> tuple[Path, dict[str, Any]]:
+    """One trial of one scene file into a run directory (default runs/<run id>)."""
+    run_dir = out or REPO_ROOT / "runs" / new_run_id()
+    options = BenchOptions(experiment=None, scenes=[scene_path], ranker=ranker, weights=weights, out=run_dir,
+                           referee_stop=referee_stop)
+    scene = load_scene(scene_path)
+    runs.write_manifest(run_dir, {"experiment": None, "ranker": ranker, "weights": weights,
+                                  "referee_stop": referee_stop, "scenes": [str(scene_path)]})
+    with connect(config, ROLES, run_dir, env=ranker_env(ranker, weights), recording=_recording_name(run_dir)) as s:
+        _check_ranker(s, config, ranker)
+        done = runs.finished_trials(run_dir)
+        if scene["name"] in done:
+            return run_dir, done[scene["name"]]
+        run_trials(s, config, options, run_dir)
+    return run_dir, runs.finished_trials(run_dir).get(scene["name"]) or runs.ResultsLog(run_dir / runs.RESULTS).records()[-1]

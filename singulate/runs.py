@@ -1,0 +1,213 @@
+"""A run directory: results.jsonl (one fsynced line per finished trial), manifest.json, and the
+report made from them (table.md like the paper's Table 1, success_vs_pushes.png)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Iterable
+
+from singulate.compose import REPO_ROOT
+
+log = logging.getLogger("singulate")
+
+RESULTS = "results.jsonl"
+ABORTED = "aborted.jsonl"
+MANIFEST = "manifest.json"
+PACKAGES = ("numpy", "scipy", "sapien", "eclipse-zenoh", "rerun-sdk", "ompl", "pr2-ikfast", "msgpack", "torch",
+            "opencv-python")
+Record = dict[str, Any]
+
+
+class ResultsLog:
+    """Append-only JSON lines. A line cut short by a crash is reported and skipped, never lost
+    silently: it was a trial that had not finished, so it runs again."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def records(self) -> list[Record]:
+        if not self.path.exists():
+            return []
+        out = []
+        with open(self.path) as fh:
+            for number, line in enumerate(fh, 1):
+                if not line.strip():
+                    continue
+                try:
+                    out.append(json.loads(line))
+                except json.JSONDecodeError as exc:
+                    log.warning("%s line %d is not a whole record (%s): skipped", self.path, number, exc)
+        return out
+
+    def append(self, record: Record) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        line = json.dumps(record, separators=(",", ":"), allow_nan=False) + "\n"
+        with open(self.path, "a+b") as fh:
+            fh.seek(0, os.SEEK_END)
+            if fh.tell():  # a crash may have left a partial last line: start a fresh one
+                fh.seek(-1, os.SEEK_END)
+                if fh.read(1) != b"\n":
+                    fh.write(b"\n")
+            fh.write(line.encode())
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def finished_trials(run_dir: Path) -> dict[str, Record]:
+    """Trials of the run that ended (any termination but aborted), by trial id."""
+    return {r["trial_id"]: r for r in ResultsLog(run_dir / RESULTS).records() if r.get("termination") != "aborted"}
+
+
+def git_commit() -> str:
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
+                               capture_output=True, text=True).stdout.strip()
+        return head + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return versions
+
+
+def write_manifest(run_dir: Path, config: dict[str, Any]) -> dict[str, Any]:
+    """Create the manifest, or add this session to it; refuses a run directory of another method."""
+    path = run_dir / MANIFEST
+    session = {"started": time.time(), "commit": git_commit(), "argv": sys.argv, "host": platform.node()}
+    if path.exists():
+        manifest = json.loads(path.read_text())
+        for name in ("experiment", "ranker", "weights", "referee_stop"):
+            if manifest["config"].get(name) != config.get(name):
+                raise ValueError(f"{run_dir} holds a run with {name}={manifest['config'].get(name)!r}, not "
+                                 f"{config.get(name)!r}: pass another --out")
+        manifest["sessions"].append(session)
+    else:
+        manifest = {"format": "singulate/run_manifest", "version": "1.0", "commit": session["commit"],
+                    "config": config, "packages": package_versions(), "platform": platform.platform(),
+                    "sessions": [session]}
+    run_dir.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(manifest, indent=1))
+    tmp.replace(path)
+    return manifest
+
+
+def set_manifest_ranker(run_dir: Path, ranker: dict[str, Any]) -> None:
+    """Record which ranker implementation answered (and its weights' sha256), as the trials saw it."""
+    path = run_dir / MANIFEST
+    manifest = json.loads(path.read_text())
+    manifest["ranker"] = ranker
+    path.write_text(json.dumps(manifest, indent=1))
+
+
+# ---------------------------------------------------------------- the report
+
+
+def wilson(successes: int, total: int, z: float = 1.959964) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate."""
+    if total == 0:
+        return 0.0, 1.0
+    p = successes / total
+    centre = (p + z * z / (2 * total)) / (1 + z * z / total)
+    half = z * math.sqrt(p * (1 - p) / total + z * z / (4 * total * total)) / (1 + z * z / total)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def summary(records: Iterable[Record]) -> dict[str, Any]:
+    records = [r for r in records if r.get("termination") != "aborted"]
+    pushes = [r["pushes"] for r in records]
+    ok = sum(bool(r["success"]) for r in records)
+    mean = sum(pushes) / len(pushes) if pushes else 0.0
+    std = math.sqrt(sum((p - mean) ** 2 for p in pushes) / (len(pushes) - 1)) if len(pushes) > 1 else 0.0
+    ends: dict[str, int] = {}
+    for r in records:
+        ends[r["termination"]] = ends.get(r["termination"], 0) + 1
+    return {"trials": len(records), "success": ok, "rate": ok / len(records) if records else 0.0,
+            "wilson": wilson(ok, len(records)), "pushes_mean": mean, "pushes_std": std, "terminations": ends,
+            "n_objects": sorted({r["n_objects"] for r in records}),
+            "experiment": sorted({r["experiment"] for r in records}), "method": sorted({r["method"] for r in records})}
+
+
+def success_curve(records: Iterable[Record], budget: int) -> list[float]:
+    """Share of trials singulated after at most k pushes, k = 0 .. budget (the paper's figures)."""
+    records = [r for r in records if r.get("termination") != "aborted"]
+    if not records:
+        return [0.0] * (budget + 1)
+    first = []
+    for r in records:
+        done = [0] if r.get("initial_success") else []
+        done += [i + 1 for i, ok in enumerate(r["success_after_push"]) if ok]
+        first.append(min(done) if done else math.inf)
+    return [sum(f <= k for f in first) / len(records) for k in range(budget + 1)]
+
+
+def table_markdown(runs: list[tuple[str, list[Record]]]) -> str:
+    lines = ["| Experiment | Number of objects | Method | Success/total | Success rate (95 % Wilson) | "
+             "Mean number of pushes | Terminations |",
+             "|---|---|---|---|---|---|---|"]
+    for method, records in runs:
+        s = summary(records)
+        lo, hi = s["wilson"]
+        ends = ", ".join(f"{k} {v}" for k, v in sorted(s["terminations"].items()))
+        lines.append(f"| {','.join(s['experiment'])} | {','.join(map(str, s['n_objects']))} | {method} | "
+                     f"{s['success']}/{s['trials']} | {100 * s['rate']:.0f} % ({100 * lo:.0f}-{100 * hi:.0f} %) | "
+                     f"{s['pushes_mean']:.2f} ± {s['pushes_std']:.2f} | {ends} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_success_vs_pushes(runs: list[tuple[str, list[Record]]], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    budget = max((r["budget"] for _, records in runs for r in records), default=1)
+    fig, ax = plt.subplots(figsize=(5, 3.4), dpi=120)
+    for method, records in runs:
+        curve = success_curve(records, budget)
+        ax.plot(range(budget + 1), [100 * c for c in curve], marker="o", label=f"{method} (n={len(records)})")
+    ax.set_xlabel("number of pushes")
+    ax.set_ylabel("success rate (%)")
+    ax.set_xlim(0, budget)
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+
+
+def method_label(run_dir: Path, records: list[Record]) -> str:
+    methods = sorted({r["method"] for r in records})
+    return ",".join(methods) if methods else run_dir.name
+
+
+def write_report(run_dirs: list[Path], out_dir: Path) -> tuple[Path, Path]:
+    """table.md and success_vs_pushes.png of one or several run directories, into ``out_dir``."""
+    runs = []
+    for run_dir in run_dirs:
+        records = list(finished_trials(run_dir).values())
+        runs.append((method_label(run_dir, records), records))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table, figure = out_dir / "table.md", out_dir / "success_vs_pushes.png"
+    table.write_text(table_markdown(runs))
+    plot_success_vs_pushes(runs, figure)
+    return table, figure
