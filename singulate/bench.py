@@ -119,7 +119,7 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
                     break
                 aborted.append(record)
                 log.error("trial %s aborted (attempt %d of %d): %s", scene["name"], attempt + 1,
-                          options.retries + 1, record["reason"])
+                          options.retries + 1, record.get("reason"))
             results.append(record)
             step += 1000
             progress.finished(record)

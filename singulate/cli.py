@@ -174,6 +174,17 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_conformance(args: argparse.Namespace) -> int:
+    from shared.session import open_session
+    from singulate.conformance import check_ranker, report
+
+    config = session_config_from_args(args)
+    with open_session(config) as session:
+        checks = check_ranker(session, config.keys)
+    print(report(checks))
+    return 0 if all(c.ok for c in checks) else 1
+
+
 def cmd_scenes_generate(args: argparse.Namespace) -> int:
     from services.simrobot.scenegen import generate_set
 
@@ -254,6 +265,11 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("runs", nargs="+", help="run directories (several methods share one plot)")
     report.add_argument("--out", required=True)
     report.set_defaults(func=cmd_report)
+
+    conf = sub.add_parser("conformance", help="check the running stack's ranker against the protocol")
+    conf.add_argument("--role", choices=("ranker",), default="ranker")
+    add_session_args(conf)
+    conf.set_defaults(func=cmd_conformance)
 
     scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command", required=True)
     gen = scenes.add_parser("generate", help="settled cluttered scenes from a seed")

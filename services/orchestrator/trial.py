@@ -70,6 +70,32 @@ def _distance(d: float) -> float | None:
     return None if not np.isfinite(d) else round(d, 5)
 
 
+MAX_PLAN_ROUNDS = 20
+
+
+def plan_positives(ports: Ports, observation: Observation, scores: np.ndarray, stage_time: dict[str, float]) -> Body:
+    """Ask for plans until one comes back or every positive proposal was tried: the planner tries
+    a bounded number per request, so each new request leaves out the ones already tried."""
+    left = np.array(scores, dtype=np.float64)
+    attempts: list[Body] = []
+    for _ in range(MAX_PLAN_ROUNDS):
+        plan, timing = ports.plan(observation, left)
+        _add(stage_time, timing)
+        attempts += plan["attempts"]
+        tried = [a["proposal"] for a in plan["attempts"]]
+        if plan["ok"] or not tried:
+            break
+        left[tried] = 0.0
+        if not any(is_positive(float(s)) for s in left):
+            break
+    plan["attempts"] = attempts
+    if not plan["ok"]:
+        positives = sum(is_positive(float(s)) for s in scores)
+        plan["reason"] = f"none of the {positives} positive proposals has a plan ({len(attempts)} tried; " \
+                         f"last: {plan.get('reason')})"
+    return plan
+
+
 def run_trial(ports: Ports, spec: TrialSpec) -> Body:
     """Run one trial to its end; returns its record (docs/protocol.md, "Trial records")."""
     began, started = time.perf_counter(), time.time()
@@ -131,8 +157,7 @@ def run_trial(ports: Ports, spec: TrialSpec) -> Body:
             if not any(is_positive(float(s)) for s in scores):
                 record["termination"] = "no_positive_proposal"
                 break
-            plan, timing = ports.plan(observation, scores)
-            _add(stage_time, timing)
+            plan = plan_positives(ports, observation, scores, stage_time)
             if not plan["ok"]:
                 record["termination"] = "no_plan"
                 record["reason"] = plan.get("reason") or ""

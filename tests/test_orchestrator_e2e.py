@@ -1,0 +1,109 @@
+"""Trials end to end over Zenoh on loopback: the real services, a 2-object scene, an outside
+ranker from examples/ in place of the stack's, bad requests, and the recording of a trial."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from services.orchestrator.trial import TERMINATIONS
+from shared.client import RequestError, request
+from shared.messages import ACK, TRIAL_RECORD, TRIAL_REQUEST
+from shared.scene import load_scene
+from singulate.conformance import check_ranker, report
+
+pytestmark = pytest.mark.e2e
+
+ROOT = Path(__file__).resolve().parent.parent
+STAGES = {"reset", "perception", "ranking", "planning", "execution", "render", "transport", "referee", "total"}
+
+
+def two_boxes(name="test/two_boxes"):
+    """Two boxes side by side, 1 mm apart, in front of the robot."""
+    scene = load_scene(ROOT / "scenes/exp1/000.json")
+    top = scene["table"]["height"]
+    scene["name"] = name
+    scene["objects"] = [
+        {"name": f"box_{i}", "shape": "box", "size": [0.08, 0.05, 0.09], "mass": 0.3, "color": color,
+         "pose": {"position": [0.62, y, top + 0.045], "quaternion": [1, 0, 0, 0]}}
+        for i, (y, color) in enumerate([(-0.0255, [0.8, 0.2, 0.2]), (0.0255, [0.2, 0.3, 0.8])])]
+    return scene
+
+
+def run(session, keys, scene, **fields):
+    body = {"trial_id": scene["name"], "experiment": "test", "method": "m", "scene": scene, "referee_stop": True}
+    return request(session, keys.trial, TRIAL_REQUEST, body | fields, TRIAL_RECORD, timeout=600)
+
+
+def assert_valid_record(record, scene):
+    assert record["termination"] in TERMINATIONS and record["termination"] != "aborted", record["reason"]
+    assert record["n_objects"] == 2 and record["budget"] == 3 and 0 <= record["pushes"] <= 3
+    assert len(record["after_push"]) == len(record["success_after_push"]) == record["pushes"]
+    if record["pushes"]:
+        assert record["success"] == record["success_after_push"][-1]
+    assert record["initial_min_distance"] == pytest.approx(0.001, abs=0.002)
+    assert set(record["final_poses"]) == {o["name"] for o in scene["objects"]}
+    assert STAGES - {"execution", "render", "planning"} <= set(record["time"])
+    json.dumps(record, allow_nan=False)   # a results.jsonl line as it is
+
+
+def test_a_trial_on_two_objects_ends_in_a_valid_record(session, keys):
+    scene = two_boxes()
+    record = run(session, keys, scene)
+    assert_valid_record(record, scene)
+    assert record["ranker"]["implementation"] == "baseline" and record["stopping_rule"] == "referee"
+    assert record["pushes"] >= 1   # the boxes start 1 mm apart
+    push = record["after_push"][0]
+    assert push["arm"] in ("left", "right") and 0.5 <= push["score"] <= 1.0 and not push["table_contacts"]
+
+
+def test_bad_trial_requests_are_refused_and_the_orchestrator_goes_on(session, keys):
+    broken = two_boxes("test/broken")
+    broken["objects"][0]["shape"] = "sphere"
+    with pytest.raises(RequestError, match="refused.*shape"):
+        run(session, keys, broken)
+    with pytest.raises(RequestError, match="refused"):
+        request(session, keys.trial, ACK, {"ok": True}, TRIAL_RECORD, timeout=30)   # not a trial request
+    record = run(session, keys, two_boxes("test/after_bad"), max_pushes=1)
+    assert record["termination"] in ("success", "budget") and record["pushes"] <= 1
+
+
+def test_the_stack_ranker_passes_the_conformance_checks(session, keys):
+    checks = check_ranker(session, keys)
+    assert all(c.ok for c in checks), report(checks)
+
+
+def test_an_outside_ranker_takes_the_place_of_the_stack_one(tmp_path):
+    from shared.session import open_session
+    from singulate.launcher import Stack, StackOptions
+
+    options = StackOptions(namespace="outside", router_port=0, rerun=False, skip=("ranker",), run_dir=tmp_path)
+    with Stack(options) as stack:
+        stack.wait_ready(timeout=180)
+        keys = stack.session_config.keys
+        with open_session(stack.session_config) as session:
+            # no ranker yet: the trial is aborted, and the record says why
+            record = run(session, keys, two_boxes("test/no_ranker"), max_pushes=1)
+            assert record["termination"] == "aborted" and "rank" in record["reason"]
+            outside = subprocess.Popen([sys.executable, str(ROOT / "examples/outside_ranker.py"),
+                                        "--connect", stack.session_config.connect[0], "--namespace", "outside"],
+                                       env=os.environ | {"PYTHONPATH": ""}, stdout=subprocess.PIPE,
+                                       stderr=subprocess.STDOUT, text=True)
+            try:
+                deadline = time.monotonic() + 30
+                while "ranker" not in stack.roles_alive():
+                    assert time.monotonic() < deadline and outside.poll() is None, outside.stdout.read()
+                    time.sleep(0.2)
+                checks = check_ranker(session, keys)
+                assert all(c.ok for c in checks), report(checks)
+                scene = two_boxes()
+                record = run(session, keys, scene)
+                assert_valid_record(record, scene)
+                assert record["ranker"]["implementation"] == "outside-example"
+            finally:
+                outside.terminate()
+                outside.wait(timeout=10)

@@ -1,0 +1,95 @@
+"""Run directories: records are never lost, an interrupted run resumes, the report's figures."""
+
+import json
+
+import pytest
+
+from shared.session import SessionConfig
+from singulate import bench, runs
+
+
+def _record(trial_id, success=True, pushes=3, termination="success", after=(False, False, True)):
+    return {"trial_id": trial_id, "scene": trial_id, "experiment": "exp1", "method": "m", "n_objects": 4,
+            "budget": 6, "success": success, "pushes": pushes, "termination": termination,
+            "success_after_push": list(after), "initial_success": False, "time": {"total": 1.0}}
+
+
+def test_results_survive_a_line_cut_short_by_a_crash(tmp_path):
+    log = runs.ResultsLog(tmp_path / "results.jsonl")
+    log.append(_record("exp1/000"))
+    with open(log.path, "a") as fh:
+        fh.write('{"trial_id": "exp1/001", "succ')        # the process died mid-write
+    log.append(_record("exp1/002"))
+    assert [r["trial_id"] for r in log.records()] == ["exp1/000", "exp1/002"]
+    log.append(_record("exp1/003", termination="aborted", success=False))
+    assert sorted(runs.finished_trials(tmp_path)) == ["exp1/000", "exp1/002"]
+
+
+class _Session:
+    def declare_subscriber(self, key, handler):
+        return type("Sub", (), {"undeclare": lambda self: None})()
+
+
+def test_an_interrupted_run_resumes_and_skips_finished_trials(tmp_path, monkeypatch):
+    scenes = bench.experiment_scenes(1, 4)
+    ran = []
+
+    def fake_trial(session, keys, options, scene, step):
+        ran.append(scene["name"])
+        if scene["name"] == "exp1/002" and len(ran) == 3:
+            raise KeyboardInterrupt  # the run is stopped during its third trial
+        return _record(scene["name"])
+
+    monkeypatch.setattr(bench, "_trial", fake_trial)
+    options = bench.BenchOptions(experiment=1, scenes=scenes, ranker="m", out=tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        bench.run_trials(_Session(), SessionConfig(), options, tmp_path)
+    assert sorted(runs.finished_trials(tmp_path)) == ["exp1/000", "exp1/001"]
+    records = bench.run_trials(_Session(), SessionConfig(), options, tmp_path)
+    assert ran == ["exp1/000", "exp1/001", "exp1/002", "exp1/002", "exp1/003"]
+    assert sorted(r["trial_id"] for r in records) == ["exp1/000", "exp1/001", "exp1/002", "exp1/003"]
+
+
+def test_an_aborted_trial_runs_again_and_each_attempt_is_kept(tmp_path, monkeypatch):
+    attempts = []
+
+    def flaky(session, keys, options, scene, step):
+        attempts.append(step)
+        return _record(scene["name"], termination="aborted", success=False) if len(attempts) == 1 \
+            else _record(scene["name"])
+
+    monkeypatch.setattr(bench, "_trial", flaky)
+    options = bench.BenchOptions(experiment=1, scenes=bench.experiment_scenes(1, 1), ranker="m", out=tmp_path)
+    records = bench.run_trials(_Session(), SessionConfig(), options, tmp_path)
+    assert len(attempts) == 2 and records[0]["attempt"] == 2 and records[0]["termination"] == "success"
+    assert len(runs.ResultsLog(tmp_path / runs.ABORTED).records()) == 1
+
+
+def test_manifest_records_the_run_and_refuses_another_method(tmp_path):
+    config = {"experiment": 1, "ranker": "baseline", "weights": None, "referee_stop": True}
+    manifest = runs.write_manifest(tmp_path, config)
+    assert manifest["config"] == config and "numpy" in manifest["packages"] and manifest["commit"]
+    assert len(runs.write_manifest(tmp_path, config)["sessions"]) == 2
+    with pytest.raises(ValueError, match="ranker='baseline'"):
+        runs.write_manifest(tmp_path, config | {"ranker": "random"})
+    runs.set_manifest_ranker(tmp_path, {"implementation": "baseline", "weights_sha256": None})
+    assert json.loads((tmp_path / "manifest.json").read_text())["ranker"]["implementation"] == "baseline"
+
+
+def test_wilson_interval_and_the_table_row():
+    lo, hi = runs.wilson(14, 25)   # the paper's baseline, 14/25
+    assert lo == pytest.approx(0.3707, abs=1e-4) and hi == pytest.approx(0.7333, abs=1e-4)
+    records = [_record("a", pushes=2, after=(False, True)), _record("b", success=False, pushes=6,
+                                                                 termination="budget", after=(False,) * 6)]
+    table = runs.table_markdown([("baseline", records)])
+    assert "| exp1 | 4 | baseline | 1/2 | 50 % (9-91 %) | 4.00 ± 2.83 | budget 1, success 1 |" in table
+    assert runs.success_curve(records, 6) == [0.0, 0.0, 0.5, 0.5, 0.5, 0.5, 0.5]
+
+
+def test_report_of_several_runs_draws_one_plot(tmp_path):
+    for name, ok in (("baseline", True), ("random", False)):
+        log = runs.ResultsLog(tmp_path / name / "results.jsonl")
+        log.append(_record("exp1/000", success=ok) | {"method": name})
+    table, figure = runs.write_report([tmp_path / "baseline", tmp_path / "random"], tmp_path / "report")
+    assert "baseline" in table.read_text() and "random" in table.read_text()
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
