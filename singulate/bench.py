@@ -8,7 +8,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import zenoh
 
@@ -88,9 +88,10 @@ class Progress:
         sys.stderr.flush()
 
 
-def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOptions, run_dir: Path,
-               on_record: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """Run every scene not finished yet in ``run_dir``; returns all finished records."""
+def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOptions,
+               run_dir: Path) -> list[dict[str, Any]]:
+    """Run every scene not finished yet in ``run_dir``; returns all finished records. The first
+    record that names the ranker which answered puts it in the manifest."""
     keys = config.keys
     results = runs.ResultsLog(run_dir / runs.RESULTS)
     aborted = runs.ResultsLog(run_dir / runs.ABORTED)
@@ -109,6 +110,7 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
 
     sub = session.declare_subscriber(keys.progress, on_progress)
     step = 1000 * len(done)
+    ranker_seen = None
     try:
         for path, scene in todo:
             for attempt in range(options.retries + 1):
@@ -123,8 +125,9 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
             results.append(record)
             step += 1000
             progress.finished(record)
-            if on_record is not None:
-                on_record(record)
+            if record.get("ranker") and record["ranker"] != ranker_seen:
+                ranker_seen = record["ranker"]
+                runs.set_manifest_ranker(run_dir, ranker_seen)
     finally:
         sub.undeclare()
     return list(runs.finished_trials(run_dir).values())
@@ -152,14 +155,7 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
     with connect(config, ROLES, run_dir if recording else None, env=ranker_env(options.ranker, options.weights),
                  recording=recording) as session:
         _check_ranker(session, config, options.ranker)
-        seen: dict[str, Any] = {}
-
-        def remember(record: dict[str, Any]) -> None:
-            if record.get("ranker") and not seen:
-                seen.update(record["ranker"])
-                runs.set_manifest_ranker(run_dir, dict(seen))
-
-        records = run_trials(session, config, options, run_dir, on_record=remember)
+        records = run_trials(session, config, options, run_dir)
     runs.write_report([run_dir], run_dir)
     return run_dir, records
 
