@@ -12,7 +12,7 @@ from typing import Any, Callable
 import numpy as np
 import zenoh
 
-from services.orchestrator.trial import Observation, PortError
+from services.orchestrator.trial import Observation, PortError, plan_request, rank_request
 from shared.client import RequestError, request
 from shared.keys import Keys
 from shared.messages import (
@@ -101,10 +101,7 @@ class ZenohPorts:
 
     def rank(self, observation: Observation, trial: Body) -> tuple[np.ndarray, dict[str, float]]:
         f, p = observation.frame, observation.proposals
-        body = {"frame_id": f["frame_id"], "trial": trial, "width": f["width"], "height": f["height"],
-                "rgb": f["rgb"], "depth": f["depth"], "K": f["K"], "T_base_camera": f["T_base_camera"],
-                "table": p["table"], "segments": p["segments"], "proposals": p["proposals"]}
-        reply, wall = self._call("rank", self.keys.rank, RANK_REQUEST, body, RANK_REPLY)
+        reply, wall = self._call("rank", self.keys.rank, RANK_REQUEST, rank_request(observation, trial), RANK_REPLY)
         scores = reply["scores"]
         if reply["frame_id"] != f["frame_id"] or scores.shape != (len(p["proposals"]["angle"]),):
             raise PortError(f"rank: the reply is for frame {reply['frame_id']} with {len(scores)} scores; asked for "
@@ -113,10 +110,7 @@ class ZenohPorts:
         return scores, {"ranking": reply["elapsed"], "transport": max(0.0, wall - reply["elapsed"])}
 
     def plan(self, observation: Observation, scores: np.ndarray) -> tuple[Body, dict[str, float]]:
-        p = observation.proposals
-        body = {"frame_id": p["frame_id"], "table": p["table"], "scores": scores,
-                "proposals": {name: p["proposals"][name] for name in ("start", "direction", "length")}}
-        reply, wall = self._call("plan", self.keys.plan, PLAN_REQUEST, body, PLAN_REPLY)
+        reply, wall = self._call("plan", self.keys.plan, PLAN_REQUEST, plan_request(observation, scores), PLAN_REPLY)
         return reply, {"planning": reply["elapsed"], "transport": max(0.0, wall - reply["elapsed"])}
 
     def execute(self, trajectory: Body, context: Body) -> tuple[Body, Observation, dict[str, float]]:

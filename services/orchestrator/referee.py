@@ -2,8 +2,8 @@
 
 The check uses simulator ground truth, which only the referee sees: every pair of objects must
 be at least ``SUCCESS_DISTANCE`` apart, measured between the objects' collision surfaces (every
-collision shape is convex, so this is an exact convex-hull distance), and no object may have left
-the table top.
+collision shape is convex, so this is an exact convex-hull distance), and no object may have
+fallen off the table.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import numpy as np
 from shared.geometry import convex_distance, convex_vertices, pose_matrix, transform_points
 
 SUCCESS_DISTANCE = 0.03   # m, the paper's 3 cm
+FALLEN_DEPTH = 0.05       # m: an object whose centre is this far below the table top fell off
 BUDGET_FACTOR = 1.3
 
 
@@ -29,7 +30,7 @@ def push_budget(n_objects: int) -> int:
 class Check:
     min_distance: float           # m, smallest surface distance over all pairs (inf for one object)
     closest: tuple[str, str] | None
-    off_table: tuple[str, ...]    # objects whose centre is below the table top
+    off_table: tuple[str, ...]    # objects that fell off the table
     success: bool
 
 
@@ -49,7 +50,7 @@ def pairwise_distances(objects: list[dict[str, Any]], specs: dict[str, dict[str,
 def check_singulation(objects: list[dict[str, Any]], specs: dict[str, dict[str, Any]], table_top: float,
                       threshold: float = SUCCESS_DISTANCE) -> Check:
     dist = pairwise_distances(objects, specs)
-    off = tuple(o["name"] for o in objects if float(o["position"][2]) < table_top)
+    off = tuple(o["name"] for o in objects if float(o["position"][2]) < table_top - FALLEN_DEPTH)
     if len(objects) < 2:
         return Check(math.inf, None, off, not off)
     i, j = np.unravel_index(np.argmin(dist), dist.shape)

@@ -70,6 +70,21 @@ def _distance(d: float) -> float | None:
     return None if not np.isfinite(d) else round(d, 5)
 
 
+def rank_request(observation: Observation, trial: Body) -> Body:
+    """The singulate/rank_request body for a frame's proposals."""
+    f, p = observation.frame, observation.proposals
+    return {"frame_id": f["frame_id"], "trial": trial, "width": f["width"], "height": f["height"],
+            "rgb": f["rgb"], "depth": f["depth"], "K": f["K"], "T_base_camera": f["T_base_camera"],
+            "table": p["table"], "segments": p["segments"], "proposals": p["proposals"]}
+
+
+def plan_request(observation: Observation, scores: np.ndarray) -> Body:
+    """The singulate/plan_request body: the frame's proposals with their scores."""
+    p = observation.proposals
+    return {"frame_id": p["frame_id"], "table": p["table"], "scores": scores,
+            "proposals": {name: p["proposals"][name] for name in ("start", "direction", "length")}}
+
+
 MAX_PLAN_ROUNDS = 20
 
 

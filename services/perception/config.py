@@ -39,7 +39,8 @@ class PerceptionConfig:
     min_handle_height: float = 0.01     # m above the plane
     push_length: float = 0.2            # m (l_a)
     max_proposals: int = 200
-    hull_margin: float = 0.0            # m the end point must stay inside the table hull
+    hull_margin: float = 0.08           # m the end point must stay inside the table hull: the pushed
+    #                                     object lies beyond it and may slide on (0 pushed objects off)
     angle_step: float = 0.05            # m along the push used to measure the image angle
 
     def __post_init__(self) -> None:

@@ -36,28 +36,29 @@ class PerceptionService(Service):
             result = perceive(frame["rgb"], frame["depth"], frame["K"], frame["T_base_camera"],
                               self.settings, robot)
         except PerceptionError as exc:
-            self._publish(self._message(frame, None, time.perf_counter() - began, str(exc)))
+            self._publish(proposals_body(frame, None, time.perf_counter() - began, str(exc)))
             raise Rejected(f"frame {frame['frame_id']}: {exc}") from None
         elapsed = time.perf_counter() - began
-        self._publish(self._message(frame, result, elapsed))
+        self._publish(proposals_body(frame, result, elapsed))
         self.log.info("frame %s: %d segments, %d proposals in %.0f ms", frame["frame_id"],
                       len(result.segment_ids), len(result.proposals), 1000 * elapsed)
         self.viz.log(frame, result)
 
-    @staticmethod
-    def _message(frame: Body, result: Perception | None, elapsed: float, error: str | None = None) -> Body:
-        proposals = result.proposals if result is not None else Proposals.empty()
-        body: Body = {
-            "frame_id": frame["frame_id"], "stamp": frame["stamp"],
-            "width": frame["width"], "height": frame["height"],
-            "K": frame["K"], "T_base_camera": frame["T_base_camera"],
-            "proposals": {"pixel": proposals.pixel, "angle": proposals.angle, "start": proposals.start,
-                          "direction": proposals.direction, "length": proposals.length,
-                          "segment": proposals.segment},
-            "elapsed": elapsed, "error": error, "context": frame.get("context"),
-        }
-        if result is not None:
-            t = result.table
-            body["table"] = {"normal": t.normal, "offset": t.offset, "hull": t.hull}
-            body["segments"] = result.segments.astype(np.int32, copy=False)
-        return body
+
+def proposals_body(frame: Body, result: Perception | None, elapsed: float, error: str | None = None) -> Body:
+    """The singulate/proposals body of a frame: perception's result, or the error that stopped it."""
+    proposals = result.proposals if result is not None else Proposals.empty()
+    body: Body = {
+        "frame_id": frame["frame_id"], "stamp": frame["stamp"],
+        "width": frame["width"], "height": frame["height"],
+        "K": frame["K"], "T_base_camera": frame["T_base_camera"],
+        "proposals": {"pixel": proposals.pixel, "angle": proposals.angle, "start": proposals.start,
+                      "direction": proposals.direction, "length": proposals.length,
+                      "segment": proposals.segment},
+        "elapsed": elapsed, "error": error, "context": frame.get("context"),
+    }
+    if result is not None:
+        t = result.table
+        body["table"] = {"normal": t.normal, "offset": t.offset, "hull": t.hull}
+        body["segments"] = result.segments.astype(np.int32, copy=False)
+    return body

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -78,28 +78,14 @@ class SimRobotService(Service):
         expected = pr2.arm_joints(arm)
         if sorted(body["joint_names"]) != sorted(expected):
             raise Rejected(f"joint_names must be the 7 joints of the {arm} arm: {expected}")
-        order = [body["joint_names"].index(n) for n in expected]
         self.context = body.get("context") or self.context
         self.viz.set_context(self.context)
         self.abort.clear()
         began = time.perf_counter()
-        reply: Body = {"ok": True, "max_tracking_error": 0.0}
-        touched: set[str] = set()
-        for part in body["parts"]:
-            result = self.sim.track(expected, part["times"], part["positions"][:, order], self.abort,
-                                    observe=self.viz.log_motion)
-            reply["max_tracking_error"] = max(reply["max_tracking_error"], result.max_tracking_error)
-            touched.update(result.table_contacts)
-            if not result.ok:
-                reply.update(ok=False, failed_part=part["name"], error=result.error)
-                self.log.warning("execution stopped in part %s: %s", part["name"], result.error)
-                break
-        if reply.get("error") != "aborted":  # an aborted arm stays where it stopped
-            home = self.sim.go_home(arm, observe=self.viz.log_motion)
-            touched.update(home.table_contacts)
-            if not home.ok and reply["ok"]:
-                reply.update(ok=False, failed_part="home", error=home.error)
-        reply["table_contacts"] = sorted(touched)
+        reply = run_motion(self.sim, body, self.abort, observe=self.viz.log_motion)
+        if not reply["ok"]:
+            self.log.warning("execution stopped in part %s: %s", reply["failed_part"], reply["error"])
+        touched = reply["table_contacts"]
         if touched:
             self.log.warning("the arm touched the table with %s", ", ".join(sorted(touched)))
         settle_began = time.perf_counter()
@@ -126,12 +112,7 @@ class SimRobotService(Service):
         return frame_id
 
     def _frame_body(self, frame: Frame, frame_id: str) -> Body:
-        return {
-            "frame_id": frame_id, "scene": self.sim.scene_doc["name"], "stamp": frame.stamp,
-            "width": frame.rgb.shape[1], "height": frame.rgb.shape[0],
-            "rgb": frame.rgb, "depth": frame.depth, "K": frame.K, "T_base_camera": frame.T_base_camera,
-            "joint_names": frame.joint_names, "joint_positions": frame.joint_positions, "context": self.context,
-        }
+        return frame_body(frame, frame_id, self.sim.scene_doc["name"], self.context)
 
     def _truth(self, frame_id: str | None, labels: np.ndarray | None) -> Body:
         objects: list[dict[str, Any]] = []
@@ -144,3 +125,38 @@ class SimRobotService(Service):
             })
         return {"frame_id": frame_id, "scene": self.sim.scene_doc["name"], "stamp": self.sim.time,
                 "objects": objects, "labels": labels}
+
+
+def frame_body(frame: Frame, frame_id: str, scene: str, context: Body | None) -> Body:
+    """The singulate/frame body of a rendered frame."""
+    return {
+        "frame_id": frame_id, "scene": scene, "stamp": frame.stamp,
+        "width": frame.rgb.shape[1], "height": frame.rgb.shape[0],
+        "rgb": frame.rgb, "depth": frame.depth, "K": frame.K, "T_base_camera": frame.T_base_camera,
+        "joint_names": frame.joint_names, "joint_positions": frame.joint_positions, "context": context,
+    }
+
+
+def run_motion(sim: Simulation, body: Body, abort: threading.Event | None = None,
+               observe: Callable[[], None] | None = None) -> Body:
+    """Track an execute request's parts in order, then go home (unless aborted): the reply's
+    ok, failed_part, error, max_tracking_error and table_contacts. The joints are already checked."""
+    arm = body["arm"]
+    expected = pr2.arm_joints(arm)
+    order = [body["joint_names"].index(n) for n in expected]
+    reply: Body = {"ok": True, "max_tracking_error": 0.0}
+    touched: set[str] = set()
+    for part in body["parts"]:
+        result = sim.track(expected, part["times"], part["positions"][:, order], abort, observe=observe)
+        reply["max_tracking_error"] = max(reply["max_tracking_error"], result.max_tracking_error)
+        touched.update(result.table_contacts)
+        if not result.ok:
+            reply.update(ok=False, failed_part=part["name"], error=result.error)
+            break
+    if reply.get("error") != "aborted":  # an aborted arm stays where it stopped
+        home = sim.go_home(arm, observe=observe)
+        touched.update(home.table_contacts)
+        if not home.ok and reply["ok"]:
+            reply.update(ok=False, failed_part="home", error=home.error)
+    reply["table_contacts"] = sorted(touched)
+    return reply

@@ -1,0 +1,95 @@
+"""The trial's ports in one process, without Zenoh: the services' own cores called directly, for
+the benchmark that measures what the service split costs. Same messages, same rules, no wire."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from services.orchestrator.trial import Observation, plan_request, rank_request
+from services.perception.core import perceive
+from services.perception.service import proposals_body
+from services.planner import motion
+from services.planner.config import PlannerConfig
+from services.planner.core import plan_ranked
+from services.planner.service import reply_body
+from services.planner.world import build_world
+from services.ranker.rankers import Ranker
+from services.simrobot.service import frame_body, run_motion
+from services.simrobot.sim import Simulation
+from shared.protocol import FrameIds
+from shared.robot import pr2
+
+Body = dict[str, Any]
+
+
+class InProcessPorts:
+    def __init__(self, ranker: Ranker, sim: Simulation | None = None, planner: PlannerConfig | None = None,
+                 settle_time: float = 3.0):
+        self.sim = sim or Simulation()
+        self.ranker = ranker
+        self.planner = planner or PlannerConfig()
+        self.settle_time = settle_time
+        self.ids = FrameIds()
+        self._world: tuple[str, Any] | None = None
+        motion.seed(self.planner.seed)
+
+    def _observe(self, context: Body) -> Observation:
+        began = time.perf_counter()
+        frame = self.sim.render()
+        body = frame_body(frame, self.ids.next(), self.sim.scene_doc["name"], context)
+        rendered = time.perf_counter()
+        joints = dict(zip(frame.joint_names, frame.joint_positions.tolist()))
+        seen = perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera, robot=pr2.arm_capsules(joints))
+        perceived = time.perf_counter()
+        body["joints"] = joints
+        return Observation(body, proposals_body(body, seen, perceived - rendered),
+                           {"render": rendered - began, "perception": perceived - rendered})
+
+    def reset(self, scene: Body, context: Body) -> Observation:
+        began = time.perf_counter()
+        self.sim.load(scene)
+        self.sim.settle(self.settle_time)
+        observation = self._observe(context)
+        observation.timing["reset"] = time.perf_counter() - began - sum(observation.timing.values())
+        return observation
+
+    def rank(self, observation: Observation, trial: Body) -> tuple[np.ndarray, dict[str, float]]:
+        began = time.perf_counter()
+        scores = np.clip(np.asarray(self.ranker.rank(rank_request(observation, trial)), dtype=np.float64), 0, 1)
+        return scores, {"ranking": time.perf_counter() - began}
+
+    def plan(self, observation: Observation, scores: np.ndarray) -> tuple[Body, dict[str, float]]:
+        began = time.perf_counter()
+        request = plan_request(observation, scores)
+        f, table = observation.frame, request["table"]
+        if self._world is None or self._world[0] != f["frame_id"]:
+            world = build_world(f["depth"], f["K"], f["T_base_camera"], table["normal"], float(table["offset"]),
+                                table["hull"], pr2.arm_capsules(f["joints"]), self.planner)
+            self._world = (f["frame_id"], world)
+        p = request["proposals"]
+        result = plan_ranked(p["start"], p["direction"], p["length"], scores, self._world[1], f["joints"],
+                             self.planner)
+        return reply_body(f["frame_id"], result), {"planning": time.perf_counter() - began}
+
+    def execute(self, trajectory: Body, context: Body) -> tuple[Body, Observation, dict[str, float]]:
+        began = time.perf_counter()
+        reply = run_motion(self.sim, trajectory)
+        moved = time.perf_counter()
+        self.sim.settle(self.settle_time)
+        spent = {"execution": time.perf_counter() - began}
+        observation = self._observe(context)
+        reply["frame_id"] = observation.frame["frame_id"]
+        reply["timing"] = {"motion": moved - began, "settle": spent["execution"] - (moved - began),
+                           "render": observation.timing["render"]}
+        return reply, observation, spent
+
+    def ground_truth(self) -> tuple[list[Body], dict[str, float]]:
+        objects = [{"name": s["spec"]["name"], "position": s["position"], "quaternion": s["quaternion"]}
+                   for s in self.sim.object_states()]
+        return objects, {}
+
+    def progress(self, event: Body) -> None:
+        pass
