@@ -3,7 +3,8 @@
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-SCENE ?= scenes/exp1/000.json
+SCENE ?= scenes/exp1/002.json
+RANKER ?= baseline
 DEMO_ARGS ?= --viewer
 
 .PHONY: setup demo test snapshot bench clean
@@ -15,11 +16,12 @@ $(STAMP): pyproject.toml scripts/ensure_vulkan.sh
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
-	$(PY) -c "import cv2, sapien, zenoh, rerun, ompl, pr2_ikfast, scipy"
+	$(PY) -c "import cv2, sapien, zenoh, rerun, ompl, pr2_ikfast, scipy, matplotlib"
 	touch $(STAMP)
 
+# one 4-object trial with the best ranker available; prints the record and how to open the recording
 demo: $(STAMP)
-	$(VENV)/bin/singulate up --scene $(SCENE) $(DEMO_ARGS)
+	$(VENV)/bin/singulate trial --scene $(SCENE) --ranker $(RANKER) $(DEMO_ARGS)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
@@ -31,6 +33,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_frames.py
 	$(PY) benchmarks/bench_perception.py
 	$(PY) benchmarks/bench_planner.py
+	$(PY) benchmarks/bench_trial.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache

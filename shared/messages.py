@@ -245,12 +245,13 @@ PLAN_REQUEST = Schema(
 
 PLAN_REPLY = Schema(
     "singulate/plan_reply",
-    (1, 0),
+    (1, 1),  # 1.1: push_length
     struct(
-        optional=("proposal", "trajectory", "reason"),
+        optional=("proposal", "trajectory", "reason", "push_length"),
         ok=Bool(),
         frame_id=Str(max_len=256),
         proposal=Int(lo=0, hi=MAX_PROPOSALS),
+        push_length=Float(lo=0.0),   # m the planned push goes past its start (<= the proposal's length)
         trajectory=TRAJECTORY,
         attempts=ListOf(
             struct(

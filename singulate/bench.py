@@ -38,6 +38,7 @@ class BenchOptions:
     referee_stop: bool = True
     retries: int = 2          # an aborted trial runs again this many times
     record: bool = True       # recording.rrd in the run directory
+    viewer: bool = False      # serve a web viewer on the private stack's recording
 
 
 def experiment_scenes(experiment: int, trials: int | None = None) -> list[Path]:
@@ -151,13 +152,17 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
                   "referee_stop": options.referee_stop, "scenes": [str(p) for p in options.scenes],
                   "retries": options.retries, "namespace": config.namespace}
     runs.write_manifest(run_dir, run_config)
-    recording = _recording_name(run_dir) if options.record else None
-    with connect(config, ROLES, run_dir if recording else None, env=ranker_env(options.ranker, options.weights),
-                 recording=recording) as session:
-        _check_ranker(session, config, options.ranker)
-        records = run_trials(session, config, options, run_dir)
+    done = runs.finished_trials(run_dir)
+    if all(load_scene(path)["name"] in done for path in options.scenes):
+        print(f"resuming {run_dir}: {len(done)} trials done, 0 to run", flush=True)
+    else:
+        recording = _recording_name(run_dir) if options.record else None
+        with connect(config, ROLES, run_dir if recording else None, env=ranker_env(options.ranker, options.weights),
+                     recording=recording, viewer=options.viewer) as session:
+            _check_ranker(session, config, options.ranker)
+            run_trials(session, config, options, run_dir)
     runs.write_report([run_dir], run_dir)
-    return run_dir, records
+    return run_dir, list(runs.finished_trials(run_dir).values())
 
 
 def _recording_name(run_dir: Path) -> str:
@@ -171,18 +176,11 @@ def _recording_name(run_dir: Path) -> str:
 
 
 def trial_once(config: SessionConfig, scene_path: Path, ranker: str, weights: str | None, referee_stop: bool,
-               out: Path | None) -> tuple[Path, dict[str, Any]]:
-    """One trial of one scene file into a run directory (default runs/<run id>)."""
-    run_dir = out or REPO_ROOT / "runs" / new_run_id()
-    options = BenchOptions(experiment=None, scenes=[scene_path], ranker=ranker, weights=weights, out=run_dir,
-                           referee_stop=referee_stop)
-    scene = load_scene(scene_path)
-    runs.write_manifest(run_dir, {"experiment": None, "ranker": ranker, "weights": weights,
-                                  "referee_stop": referee_stop, "scenes": [str(scene_path)]})
-    with connect(config, ROLES, run_dir, env=ranker_env(ranker, weights), recording=_recording_name(run_dir)) as s:
-        _check_ranker(s, config, ranker)
-        done = runs.finished_trials(run_dir)
-        if scene["name"] in done:
-            return run_dir, done[scene["name"]]
-        run_trials(s, config, options, run_dir)
-    return run_dir, runs.finished_trials(run_dir).get(scene["name"]) or runs.ResultsLog(run_dir / runs.RESULTS).records()[-1]
+               out: Path | None, viewer: bool = False) -> tuple[Path, dict[str, Any]]:
+    """One trial of one scene file: a run of one scene (default directory runs/<run id>)."""
+    options = BenchOptions(experiment=None, scenes=[scene_path], ranker=ranker, weights=weights,
+                           out=out or REPO_ROOT / "runs" / new_run_id(), referee_stop=referee_stop, viewer=viewer)
+    run_dir, records = bench(config, options)
+    name = load_scene(scene_path)["name"]
+    found = [r for r in records if r["trial_id"] == name]
+    return run_dir, found[0] if found else runs.ResultsLog(run_dir / runs.RESULTS).records()[-1]

@@ -137,7 +137,7 @@ def cmd_trial(args: argparse.Namespace) -> int:
 
     code, result = _run_tool(lambda: trial_once(session_config_from_args(args), Path(args.scene), args.ranker,
                                                 args.weights, not args.no_referee_stop,
-                                                Path(args.out) if args.out else None))
+                                                Path(args.out) if args.out else None, args.viewer))
     if result is None:
         return code
     run_dir, record = result
@@ -152,7 +152,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     try:
         options = BenchOptions(experiment=args.experiment, scenes=experiment_scenes(args.experiment, args.trials),
                                ranker=args.ranker, weights=args.weights, out=Path(args.out) if args.out else None,
-                               referee_stop=not args.no_referee_stop, record=not args.no_recording)
+                               referee_stop=not args.no_referee_stop, record=not args.no_recording,
+                               viewer=args.viewer)
         code, result = _run_tool(lambda: bench(session_config_from_args(args), options))
     except ValueError as exc:
         log.error("%s", exc)
@@ -292,6 +293,8 @@ def _trial_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="run directory (default runs/<run id>); the same one again resumes")
     parser.add_argument("--no-referee-stop", action="store_true",
                         help="do not end a trial at its first successful check: the robot decides when to stop")
+    parser.add_argument("--viewer", action="store_true",
+                        help="when no stack runs: serve a web viewer on the private stack's recording")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,6 +7,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
+from urllib.parse import quote
 
 import zenoh
 
@@ -37,7 +38,8 @@ def roles_alive(session: zenoh.Session, keys: Keys, timeout: float = 2.0) -> set
 
 @contextmanager
 def connect(config: SessionConfig, need: tuple[str, ...], record_dir: Path | None = None,
-            env: dict[str, str] | None = None, recording: str | None = None) -> Iterator[zenoh.Session]:
+            env: dict[str, str] | None = None, recording: str | None = None,
+            viewer: bool = False) -> Iterator[zenoh.Session]:
     """A session to a stack serving the roles in ``need``; starts a private stack if none runs
     (with ``env`` for its services, recording to ``record_dir/recording`` when given; a running
     stack records on its own)."""
@@ -58,8 +60,11 @@ def connect(config: SessionConfig, need: tuple[str, ...], record_dir: Path | Non
     log.info("no stack running: starting %s", ", ".join(need))
     options = StackOptions(namespace=config.namespace, router_port=0, rerun=record_dir is not None, rerun_port=0,
                            only=need, run_dir=record_dir, extra_env=dict(env or {}),
-                           recording=recording or "recording.rrd")
+                           recording=recording or "recording.rrd", viewer=viewer and record_dir is not None)
     with Stack(options) as stack:
+        if options.viewer:
+            print(f"singulate: watch live at http://127.0.0.1:{options.web_viewer_port}"
+                  f"?url={quote(stack.rerun_url, safe='')}  (or: rerun --connect {stack.rerun_url})", flush=True)
         stack.wait_ready()
         session = open_session(stack.session_config)
         try:

@@ -142,3 +142,20 @@ def test_singulate_trial_records_every_service_on_the_push_timeline(tmp_path):
         assert entities.get(wanted), f"{wanted} is not on the push timeline: {sorted(entities)}"
     assert any(path.startswith("/simrobot/world/objects/") for path in entities)
     assert any(path.startswith("/view/") for path in entities)   # the blueprint
+
+
+def test_singulate_bench_short_run_writes_the_run_directory_and_resumes(tmp_path):
+    out = tmp_path / "bench"
+    argv = [str(ROOT / ".venv" / "bin" / "singulate"), "bench", "--experiment", "1", "--ranker", "random",
+            "--trials", "1", "--no-recording", "--out", str(out)]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    (record,) = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert record["trial_id"] == "exp1/000" and record["termination"] != "aborted" and record["method"] == "random"
+    assert record["budget"] == 6 and record["ranker"]["implementation"] == "random"
+    assert "| exp1 | 4 | random | " in (out / "table.md").read_text() and "| exp1 | 4 | random | " in done.stdout
+    assert (out / "success_vs_pushes.png").stat().st_size > 1000
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=900)   # all done: nothing runs
+    assert again.returncode == 0 and "1 trials done, 0 to run" in again.stdout
+    assert len((out / "results.jsonl").read_text().splitlines()) == 1
+    assert len(json.loads((out / "manifest.json").read_text())["sessions"]) == 2

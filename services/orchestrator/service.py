@@ -59,5 +59,5 @@ class OrchestratorService(Service):
         chosen = event.get("chosen")
         if chosen:
             start, direction = np.asarray(chosen["start"]), np.asarray(chosen["direction"])
-            self.viz.log("world/chosen_push", rr.Arrows3D(origins=[start], vectors=[direction * chosen["length"]],
+            self.viz.log("world/chosen_push", rr.Arrows3D(origins=[start], vectors=[direction * (chosen.get("push_length") or chosen["length"])],
                                                           colors=[[255, 255, 255]], radii=0.006))

@@ -190,6 +190,7 @@ def run_trial(ports: Ports, spec: TrialSpec) -> Body:
                 "score": round(float(scores[k]), 5), "segment": int(p["segment"][k]),
                 "start": np.round(p["start"][k], 4).tolist(), "direction": np.round(p["direction"][k], 4).tolist(),
                 "length": round(float(p["length"][k]), 4), "arm": plan["trajectory"]["arm"],
+                "push_length": None if plan.get("push_length") is None else round(float(plan["push_length"]), 4),
                 "plan_attempts": len(plan["attempts"]), "executed": bool(executed["ok"]),
                 "error": executed.get("error") or "", "table_contacts": executed.get("table_contacts") or [],
                 "success": check.success, "min_distance": _distance(check.min_distance),

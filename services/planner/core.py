@@ -48,6 +48,7 @@ class PushPlan:
     parts: list[Part]
     tool_path: np.ndarray   # (m, 3) tool frame positions along push and retract lift (for display)
     pitch: float
+    length: float           # m the push goes past its start (less than asked where reach cuts it short)
 
     @property
     def joint_names(self) -> list[str]:
@@ -194,16 +195,20 @@ class _Planner:
     def _plan_from(self, q_pre: np.ndarray, R: np.ndarray, pre: np.ndarray, end: np.ndarray,
                    pitch: float) -> tuple[PushPlan | None, str]:
         cfg = self.config
-        push, why = self._cartesian(q_pre, R, pre, end)
+        # the arm's reach may end the push early: a push still at least min_push_length long is kept
+        line = float(np.linalg.norm(end - pre))
+        shortest = min(1.0, (cfg.pre_push + cfg.min_push_length) / line)
+        push, why, reached = self._cartesian(q_pre, R, pre, end, keep_from=shortest)
         if push is None:
             return None, f"push: {why}"
+        end = pre + (end - pre) * reached
         # back away from the pushed object, rise above it, then go home clear of where it went
         up, direction = self.world.normal, (end - pre) / np.linalg.norm(end - pre)
         backed = end - cfg.back_off * direction
         rise = max(cfg.retract_lift, self.worlds.top + cfg.lift_clearance - float(self.world.height(end[None])[0]))
-        lift, why = self._cartesian(push[-1], R, end, backed)
+        lift, why, _ = self._cartesian(push[-1], R, end, backed)
         if lift is not None:
-            more, why = self._cartesian(lift[-1], R, backed, backed + rise * up)
+            more, why, _ = self._cartesian(lift[-1], R, backed, backed + rise * up)
             lift = None if more is None else np.vstack([lift, more[1:]])
         if lift is None:
             return None, f"retract: {why}"
@@ -226,13 +231,15 @@ class _Planner:
         parts = [Part("reach", time_path(reach, self.speeds, cfg.min_segment_time), reach),
                  Part("push", push_times, push), Part("retract", retract_times, retract)]
         tool = np.array([pr2.tool_pose(self.arm, q, self.torso)[:3, 3] for q in np.vstack([push, lift[1:]])])
-        return PushPlan(self.arm, parts, tool, pitch), ""
+        return PushPlan(self.arm, parts, tool, pitch, reached * line - cfg.pre_push), ""
 
-    def _cartesian(self, q_from: np.ndarray, R: np.ndarray, p_from: np.ndarray,
-                   p_to: np.ndarray) -> tuple[np.ndarray | None, str]:
-        """Joint waypoints moving the tool on the line p_from -> p_to (orientation R); the first is
-        ``q_from``, which must already put the tool at ``p_from``. A step whose joints change by
-        more than ``max_joint_step`` is halved (up to 3 times) before it counts as a discontinuity."""
+    def _cartesian(self, q_from: np.ndarray, R: np.ndarray, p_from: np.ndarray, p_to: np.ndarray,
+                   keep_from: float = 1.0) -> tuple[np.ndarray | None, str, float]:
+        """Joint waypoints moving the tool on the line p_from -> p_to (orientation R), and the
+        fraction of the line they cover; the first is ``q_from``, which must already put the tool at
+        ``p_from``. A step whose joints change by more than ``max_joint_step`` is halved (up to 3
+        times) before it counts as a discontinuity. Where the line leaves the arm's reach (or its
+        IK jumps) past the fraction ``keep_from``, the path ends there; a collision always fails."""
         cfg = self.config
         count = max(1, math.ceil(float(np.linalg.norm(p_to - p_from)) / cfg.waypoint_step))
         path, q = [q_from], q_from
@@ -243,21 +250,25 @@ class _Planner:
             nxt = ik.nearest(self.arm, _pose(R, p_from + (p_to - p_from) * f), self.torso, q)
             where = f"at {100 * f:.0f} % of the line"
             if nxt is None:
-                return None, f"{where} out of reach"
+                if done >= keep_from:
+                    break
+                return None, f"{where} out of reach", done
             jump = float(np.abs(nxt - q).max())
             if jump > cfg.max_joint_step:
                 if halvings >= 3:
-                    return None, f"{where}: joints jump {jump:.2f} rad (no continuous IK)"
+                    if done >= keep_from:
+                        break
+                    return None, f"{where}: joints jump {jump:.2f} rad (no continuous IK)", done
                 fractions.append((done + f) / 2)
                 halvings += 1
                 continue
             problem = self.push_checker.problem(nxt, tool_in_cloud=False)
             if problem:
-                return None, f"{where}: {problem}"
+                return None, f"{where}: {problem}", done
             fractions.pop()
             path.append(nxt)
             q, done, halvings = nxt, f, 0
-        return np.array(path), ""
+        return np.array(path), "", done
 
     def _joint_motion(self, checker: ArmChecker, a: np.ndarray, b: np.ndarray, seconds: float,
                       tool_in_cloud: bool) -> tuple[np.ndarray | None, str]:

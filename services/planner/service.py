@@ -115,6 +115,7 @@ def reply_body(frame_id: str, result: PlanResult) -> Body:
         return body
     plan = result.plan
     body["proposal"] = result.index
+    body["push_length"] = plan.length
     body["trajectory"] = {
         "arm": plan.arm, "joint_names": plan.joint_names,
         "parts": [{"name": part.name, "times": part.times, "positions": part.positions} for part in plan.parts],
