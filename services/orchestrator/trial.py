@@ -88,6 +88,22 @@ def plan_request(observation: Observation, scores: np.ndarray) -> Body:
 MAX_PLAN_ROUNDS = 20
 
 
+def _push_entry(push: int, observation: Observation, k: int, score: float, plan: Body, executed: Body,
+                check: Check) -> Body:
+    """One push of the record: what was chosen, planned and executed, and the check after it."""
+    p = observation.proposals["proposals"]
+    return {
+        "push": push, "frame_id": observation.frame["frame_id"], "proposal": k, "score": round(float(score), 5),
+        "segment": int(p["segment"][k]), "start": np.round(p["start"][k], 4).tolist(),
+        "direction": np.round(p["direction"][k], 4).tolist(), "length": round(float(p["length"][k]), 4),
+        "push_length": None if plan.get("push_length") is None else round(float(plan["push_length"]), 4),
+        "arm": plan["trajectory"]["arm"], "plan_attempts": len(plan["attempts"]), "executed": bool(executed["ok"]),
+        "error": executed.get("error") or "", "table_contacts": executed.get("table_contacts") or [],
+        "success": check.success, "min_distance": _distance(check.min_distance),
+        "closest": list(check.closest) if check.closest else None, "off_table": list(check.off_table),
+    }
+
+
 def plan_positives(ports: Ports, observation: Observation, scores: np.ndarray, stage_time: dict[str, float]) -> Body:
     """Ask for plans until one comes back or every positive proposal was tried: the planner tries
     a bounded number per request, so each new request leaves out the ones already tried."""
@@ -123,8 +139,8 @@ def run_trial(ports: Ports, spec: TrialSpec) -> Body:
         "format": "singulate/trial_record", "version": RECORD_VERSION, "trial_id": spec.trial_id,
         "scene": scene["name"], "experiment": spec.experiment, "method": spec.method, "n_objects": n,
         "budget": budget, "stopping_rule": "referee" if spec.referee_stop else "robot",
-        "success": False, "pushes": 0, "termination": None, "reason": "", "initial_min_distance": None, "initial_success": False,
-        "after_push": [], "success_after_push": [], "min_distance_after_push": [],
+        "success": False, "pushes": 0, "termination": None, "reason": "",
+        "initial_min_distance": None, "initial_success": False, "after_push": [], "success_after_push": [], "min_distance_after_push": [],
         "time": {}, "final_poses": {}, "started": started,
     }
     stage_time: dict[str, float] = {}
@@ -137,7 +153,8 @@ def run_trial(ports: Ports, spec: TrialSpec) -> Body:
         objects, timing = ports.ground_truth()
         t = time.perf_counter()
         result = check_singulation(objects, specs, table_top)
-        _add(stage_time, timing | {"referee": time.perf_counter() - t})
+        _add(stage_time, timing)
+        _add(stage_time, {"referee": time.perf_counter() - t})
         return result, objects
 
     def report(event: str, text: str, check: Check | None = None) -> None:
@@ -184,18 +201,8 @@ def run_trial(ports: Ports, spec: TrialSpec) -> Body:
             _add(stage_time, next_observation.timing)
             record["pushes"] += 1
             check, objects = referee()
-            p = proposals["proposals"]
-            record["after_push"].append({
-                "push": record["pushes"], "frame_id": observation.frame["frame_id"], "proposal": k,
-                "score": round(float(scores[k]), 5), "segment": int(p["segment"][k]),
-                "start": np.round(p["start"][k], 4).tolist(), "direction": np.round(p["direction"][k], 4).tolist(),
-                "length": round(float(p["length"][k]), 4), "arm": plan["trajectory"]["arm"],
-                "push_length": None if plan.get("push_length") is None else round(float(plan["push_length"]), 4),
-                "plan_attempts": len(plan["attempts"]), "executed": bool(executed["ok"]),
-                "error": executed.get("error") or "", "table_contacts": executed.get("table_contacts") or [],
-                "success": check.success, "min_distance": _distance(check.min_distance),
-                "closest": list(check.closest) if check.closest else None, "off_table": list(check.off_table),
-            })
+            record["after_push"].append(_push_entry(record["pushes"], observation, k, scores[k], plan, executed,
+                                                    check))
             record["success_after_push"].append(check.success)
             record["min_distance_after_push"].append(_distance(check.min_distance))
             previous = {"frame_id": observation.frame["frame_id"], "proposal": k}
