@@ -150,7 +150,7 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
         f"{options.ranker}"
     run_config = {"experiment": options.experiment, "ranker": options.ranker, "weights": options.weights,
                   "referee_stop": options.referee_stop, "scenes": [str(p) for p in options.scenes],
-                  "retries": options.retries, "namespace": config.namespace}
+                  "retries": options.retries, "namespace": config.namespace, "settings": default_settings()}
     runs.write_manifest(run_dir, run_config)
     done = runs.finished_trials(run_dir)
     if all(load_scene(path)["name"] in done for path in options.scenes):
@@ -163,6 +163,25 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
             run_trials(session, config, options, run_dir)
     runs.write_report([run_dir], run_dir)
     return run_dir, list(runs.finished_trials(run_dir).values())
+
+
+def default_settings() -> dict[str, Any]:
+    """The protocol's constants and the services' default configurations in this checkout (a
+    service started with its own --config file logs that it overrides them)."""
+    from dataclasses import asdict
+
+    from services.orchestrator import referee
+    from services.perception.config import PerceptionConfig
+    from services.planner.config import PlannerConfig
+    from services.ranker import baseline
+    from shared.protocol import positive_threshold
+
+    return {
+        "protocol": {"success_distance": referee.SUCCESS_DISTANCE, "budget_factor": referee.BUDGET_FACTOR,
+                     "fallen_depth": referee.FALLEN_DEPTH, "positive_threshold": positive_threshold()},
+        "perception": asdict(PerceptionConfig()), "planner": asdict(PlannerConfig()),
+        "baseline": {"free_space_scale": baseline.FREE_SPACE_SCALE, "match_distance": baseline.MATCH_DISTANCE},
+    }
 
 
 def _recording_name(run_dir: Path) -> str:

@@ -82,7 +82,8 @@ class FakePorts:
         order = [int(i) for i in np.argsort(-scores) if scores[i] >= 0.5]
         tried = order[:1]  # one proposal per request, to exercise the re-requests
         ok = [i for i in tried if i in self.plannable]
-        attempts = [{"proposal": i, "score": float(scores[i]), "ok": i in ok, "reason": "", "elapsed": 0.0}
+        attempts = [{"proposal": i, "score": float(scores[i]), "ok": i in ok, "elapsed": 0.0,
+                     "reason": "" if i in ok else "in collision"}
                     for i in tried]
         if ok:
             return {"ok": True, "proposal": ok[0], "attempts": attempts,
@@ -145,6 +146,7 @@ def test_every_positive_proposal_is_tried_before_no_plan():
     ports = FakePorts(scores=(0.9, 0.8, 0.1), plannable=())
     record = run_trial(ports, TrialSpec("t6", SCENE))
     assert record["termination"] == "no_plan" and "none of the 2 positive proposals" in record["reason"]
+    assert record["reason"].endswith("2 x in collision")
     assert len(ports.plan_requests) == 2
 
 

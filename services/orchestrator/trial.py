@@ -9,7 +9,9 @@ pushes; by default the referee ends the trial at the first successful check.
 
 from __future__ import annotations
 
+import re
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -122,9 +124,16 @@ def plan_positives(ports: Ports, observation: Observation, scores: np.ndarray, s
     plan["attempts"] = attempts
     if not plan["ok"]:
         positives = sum(is_positive(float(s)) for s in scores)
-        plan["reason"] = f"none of the {positives} positive proposals has a plan ({len(attempts)} tried; " \
-                         f"last: {plan.get('reason')})"
+        plan["reason"] = f"none of the {positives} positive proposals has a plan ({len(attempts)} tried): " \
+                         + reason_summary(attempts)
     return plan
+
+
+def reason_summary(attempts: list[Body], most: int = 5) -> str:
+    """The commonest reasons the planner gave, per arm, numbers left out: "12 x left: ..."."""
+    counts = Counter(re.sub(r"\d+(\.\d+)?", "#", part.split(" (")[0]).strip()
+                     for a in attempts for part in (a.get("reason") or "").split("; ") if part)
+    return "; ".join(f"{n} x {why}" for why, n in counts.most_common(most))
 
 
 def run_trial(ports: Ports, spec: TrialSpec) -> Body:
