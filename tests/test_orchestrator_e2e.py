@@ -29,7 +29,7 @@ def two_boxes(name="test/two_boxes"):
     scene["name"] = name
     scene["objects"] = [
         {"name": f"box_{i}", "shape": "box", "size": [0.08, 0.05, 0.09], "mass": 0.3, "color": color,
-         "pose": {"position": [0.62, y, top + 0.045], "quaternion": [1, 0, 0, 0]}}
+         "pose": {"position": [0.5, y, top + 0.045], "quaternion": [1, 0, 0, 0]}}
         for i, (y, color) in enumerate([(-0.0255, [0.8, 0.2, 0.2]), (0.0255, [0.2, 0.3, 0.8])])]
     return scene
 

@@ -148,7 +148,7 @@ def test_lbkpiece1_finds_a_way_around_a_joint_space_obstacle():
         assert all(valid(a + (b - a) * k / n) for k in range(n + 1))
 
 
-REACHABLE = (np.array([0.62, 0.12, TABLE_Z + 0.04]), np.array([1.0, 0.0, 0.0]), 0.15)
+REACHABLE = (np.array([0.45, 0.12, TABLE_Z + 0.04]), np.array([1.0, 0.0, 0.0]), 0.15)
 
 
 def test_a_reachable_push_gets_reach_push_and_retract():
@@ -178,7 +178,7 @@ def test_a_reachable_push_gets_reach_push_and_retract():
 
 def test_ranked_planning_tries_positives_in_order_and_says_why_not():
     start, direction, length = REACHABLE
-    starts = np.array([[1.7, 0.0, TABLE_Z + 0.04], start, start, [0.6, 0.0, TABLE_Z + 0.04]])
+    starts = np.array([[1.7, 0.0, TABLE_Z + 0.04], start, start, [0.44, 0.0, TABLE_Z + 0.04]])
     directions = np.tile(direction, (4, 1))
     lengths = np.full(4, length)
     result = plan_ranked(starts, directions, lengths, np.array([0.9, 0.3, 0.6, 0.8]), world_of(), JOINTS)
@@ -201,3 +201,16 @@ def test_the_total_time_cap_stops_the_search():
                          PlannerConfig(total_time=1e-9))
     assert result.plan is None and result.attempts == []
     assert result.reason.startswith("total planning time")
+
+
+def test_a_push_ends_inside_the_workspace_or_is_cut_short_or_refused():
+    from services.planner.core import workspace_length
+
+    config = PlannerConfig(max_end_x=0.85)   # x <= 0.85, |y| <= 0.45
+    def allowed(start, direction):
+        return workspace_length(np.array(start), np.array(direction, dtype=float), 0.2, config)
+    assert allowed([0.6, 0.0, 0.75], [1, 0, 0]) == pytest.approx(0.2)          # ends at 0.8: inside
+    assert allowed([0.7, 0.0, 0.75], [1, 0, 0]) == pytest.approx(0.15)         # cut at x = 0.85
+    assert allowed([0.7, 0.35, 0.75], [0, 1, 0]) == pytest.approx(0.10)        # cut at y = 0.45
+    assert allowed([0.9, 0.0, 0.75], [-1, 0, 0]) == pytest.approx(0.2)         # back into reach: fine
+    assert allowed([0.9, 0.0, 0.75], [0, 1, 0]) == 0.0                         # along, out of reach

@@ -17,6 +17,10 @@ class PlannerConfig:
     # the push: tool frame (closed fingertips) path in base_footprint
     pre_push: float = 0.06             # m behind the start where the reach ends
     min_push_length: float = 0.08      # m past the start a push cut short by the arm's reach keeps
+    # the push's end stays where the arms reach again (base_footprint x <= max_end_x, |y| <= max_end_y):
+    # pushed farther, an object is out of reach for every later push
+    max_end_x: float = 0.90
+    max_end_y: float = 0.45
     min_tool_height: float = 0.03      # m above the table for the tool frame (fingers clear it)
     tool_pitch: float = 0.45           # rad the fingers point down from the push direction ...
     pitch_spread: float = 0.25         # ... then steps of this, nearest first ...
@@ -50,7 +54,7 @@ class PlannerConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        non_negative = ("pre_push", "min_push_length", "back_off", "lift_clearance", "min_tool_height", "pitch_spread", "tool_pitch", "retract_lift", "robot_margin",
+        non_negative = ("pre_push", "min_push_length", "max_end_x", "max_end_y", "back_off", "lift_clearance", "min_tool_height", "pitch_spread", "tool_pitch", "retract_lift", "robot_margin",
                         "cloud_margin", "table_margin", "hull_margin", "body_margin", "min_obstacle_height", "seed")
         bad = [f.name for f in fields(self) if f.name not in non_negative and not getattr(self, f.name) > 0]
         bad += [name for name in non_negative if getattr(self, name) < 0]

@@ -306,6 +306,23 @@ def push_geometry(start: np.ndarray, direction: np.ndarray, world: World,
     return start + lift * world.normal, direction / norm
 
 
+def workspace_length(start: np.ndarray, direction: np.ndarray, length: float, config: PlannerConfig) -> float:
+    """How long the push may be and still end inside the workspace (x <= max_end_x,
+    |y| <= max_end_y): ``length`` if it ends inside, else where it leaves the workspace (0 for a
+    start outside it: pushing an object back in is fine, pushing it along outside is not)."""
+    def inside(p: np.ndarray) -> bool:
+        return float(p[0]) <= config.max_end_x and abs(float(p[1])) <= config.max_end_y
+
+    if inside(start + length * direction):
+        return length
+    if not inside(start):
+        return 0.0
+    exits = [(config.max_end_x - start[0]) / direction[0]] if direction[0] > 1e-9 else []
+    if abs(direction[1]) > 1e-9:
+        exits.append((np.sign(direction[1]) * config.max_end_y - start[1]) / direction[1])
+    return float(min(exits))
+
+
 def arm_order(start: np.ndarray) -> list[str]:
     """The arm on the start's side first."""
     return ["left", "right"] if start[1] >= 0 else ["right", "left"]
@@ -320,6 +337,11 @@ def plan_proposal(start: np.ndarray, direction: np.ndarray, length: float, world
     if geometry is None:
         return None, "the push direction is perpendicular to the table"
     start, direction = geometry
+    allowed = workspace_length(start, direction, length, config)
+    if allowed < min(length, config.min_push_length):
+        return None, f"the push would leave its object out of reach (its end beyond x {config.max_end_x} m " \
+                     f"or |y| {config.max_end_y} m after {100 * allowed:.0f} cm)"
+    length = allowed
     worlds = PushWorlds(world, start, direction, length, config)
     reasons = []
     for arm in arm_order(start):

@@ -22,11 +22,11 @@ from shared.scene import SCENE_FORMAT, mesh_path, save_scene
 
 TABLE = {
     "size": [0.8, 1.2], "height": 0.72, "thickness": 0.04,
-    "pose": {"position": [0.8, 0.0, 0.0], "quaternion": [1.0, 0.0, 0.0, 0.0]},
+    "pose": {"position": [0.68, 0.0, 0.0], "quaternion": [1.0, 0.0, 0.0, 0.0]},
     "friction": 0.5, "color": [0.62, 0.47, 0.32],
 }
-PILE_CENTRE = (0.64, 0.0)
-REACH_X = (0.42, 0.92)
+PILE_CENTRE = (0.52, 0.0)
+REACH_X = (0.30, 0.80)
 REACH_Y = 0.38
 TOUCH = 0.005          # m: surfaces closer than this touch
 SINGULATED = 0.03      # m: the success distance of a trial
@@ -222,7 +222,7 @@ def generate_set(set_name: str, count: int, out: str | Path, seed: int, n_object
 
 
 def single_object_scene(name: str, seed: int, family: str = "test",
-                        x_range: tuple[float, float] = (0.5, 0.75), y_half: float = 0.25) -> dict[str, Any]:
+                        x_range: tuple[float, float] = (0.38, 0.63), y_half: float = 0.25) -> dict[str, Any]:
     """One object of the family at a seeded random position and yaw on the table (not settled)."""
     rng = np.random.default_rng(seed)
     obj = draw_objects(family, 1, rng)[0]
