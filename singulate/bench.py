@@ -101,7 +101,7 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
     todo = [(path, scene) for path, scene in todo if scene["name"] not in done]
     if done:
         print(f"resuming {run_dir}: {len(done)} trials done, {len(todo)} to run", flush=True)
-    progress = Progress(len(todo), f"{options.experiment and f'exp{options.experiment} '}{options.ranker}")
+    progress = Progress(len(todo), (f"exp{options.experiment} " if options.experiment else "") + options.ranker)
 
     def on_progress(sample: zenoh.Sample) -> None:
         try:
@@ -147,7 +147,7 @@ def _trial(session: zenoh.Session, keys: Any, options: BenchOptions, scene: dict
 
 def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict[str, Any]]]:
     run_dir = options.out or REPO_ROOT / "runs" / f"{time.strftime('%Y%m%d-%H%M%S')}-exp{options.experiment}-" \
-        f"{options.ranker}"
+        f"{options.ranker}"   # trial_once always names its own
     run_config = {"experiment": options.experiment, "ranker": options.ranker, "weights": options.weights,
                   "referee_stop": options.referee_stop, "scenes": [str(p) for p in options.scenes],
                   "retries": options.retries, "namespace": config.namespace, "settings": default_settings()}

@@ -142,7 +142,10 @@ def cmd_trial(args: argparse.Namespace) -> int:
         return code
     run_dir, record = result
     _print_record(record)
-    print(f"run directory: {run_dir}\nwatch the recording with:  rerun {run_dir / 'recording.rrd'}")
+    recordings = sorted(run_dir.glob("recording*.rrd"), key=lambda p: p.stat().st_mtime)
+    print(f"run directory: {run_dir}")
+    print(f"watch the recording with:  .venv/bin/rerun {recordings[-1]}" if recordings else
+          "the running stack you joined records into its own run directory")
     return 0 if record["termination"] != "aborted" else 1
 
 

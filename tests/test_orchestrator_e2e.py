@@ -130,7 +130,7 @@ def test_singulate_trial_records_every_service_on_the_push_timeline(tmp_path):
     done = subprocess.run([str(ROOT / ".venv" / "bin" / "singulate"), "trial", "--scene", str(scene_file),
                            "--ranker", "baseline", "--out", str(out)], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    assert "test/two_boxes: " in done.stdout and "rerun " in done.stdout
+    assert "test/two_boxes: " in done.stdout and "rerun " in done.stdout and "recording.rrd" in done.stdout
     (record,) = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
     assert_valid_record(record, two_boxes())
     manifest = json.loads((out / "manifest.json").read_text())

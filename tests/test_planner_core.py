@@ -214,3 +214,15 @@ def test_a_push_ends_inside_the_workspace_or_is_cut_short_or_refused():
     assert allowed([0.7, 0.35, 0.75], [0, 1, 0]) == pytest.approx(0.10)        # cut at y = 0.45
     assert allowed([0.9, 0.0, 0.75], [-1, 0, 0]) == pytest.approx(0.2)         # back into reach: fine
     assert allowed([0.9, 0.0, 0.75], [0, 1, 0]) == 0.0                         # along, out of reach
+
+
+def test_a_push_the_arm_cannot_finish_is_cut_short_where_its_reach_ends():
+    start, direction = np.array([0.5, 0.12, TABLE_Z + 0.04]), np.array([1.0, 0.0, 0.0])
+    plan, why = plan_proposal(start, direction, 0.6, world_of(), JOINTS, PlannerConfig(), math.inf)
+    assert plan is not None, why
+    # the workspace ends at x 0.90 (0.40 m of push); the arm's reach ends sooner
+    assert PlannerConfig().min_push_length <= plan.length < 0.40
+    push = plan.parts[1]
+    tool = pr2.tool_pose(plan.arm, push.positions[-1], JOINTS["torso_lift_joint"])[:3, 3]
+    np.testing.assert_allclose(tool, start + plan.length * direction, atol=0.011)
+    assert np.linalg.norm(tool - start) == pytest.approx(plan.length, abs=0.011)
