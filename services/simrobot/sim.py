@@ -48,6 +48,9 @@ class ExecutionConfig:
     tracking_patience: float = 0.6     # s
     settle_time: float = 0.3           # s holding the last point of each part
     velocity_margin: float = 1.05      # allowed factor over the PR2 velocity limits
+    # 1/s on every object's spin: stands in for rolling resistance, which PhysX does not model (a
+    # tipped bottle or can otherwise rolls on at constant speed until it falls off the table)
+    object_angular_damping: float = 2.0
 
 
 @dataclass
@@ -215,6 +218,7 @@ class Simulation:
         ratio = spec["mass"] / body.get_mass()
         body.set_mass(spec["mass"])
         body.set_inertia(np.asarray(body.get_inertia()) * ratio)
+        body.set_angular_damping(self.exec_config.object_angular_damping)
         entity.set_pose(sapien.Pose(spec["pose"]["position"], spec["pose"]["quaternion"]))
         return entity
 
