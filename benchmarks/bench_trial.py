@@ -9,7 +9,8 @@ without a Rerun sink (visualisation is not part of the comparison). Per push mea
 times of a trial (its reset left out) over its pushes: each push gets its frame rendered and
 perceived, ranked, planned, executed and settled, and checked by the referee. ``transport`` is
 what the wall time of each request has beyond the work its service reports: encoding, routing,
-decoding. The paths of the two runs differ a little (OMPL is randomised), so per push times are
+decoding. ``wall`` is each trial's wall time less its reset, over its pushes; the overhead ratio
+is the Zenoh wall time per push over the in-process one. The paths of the two runs differ a little (OMPL is randomised), so per push times are
 compared, not trial totals. Prints the figures, then one line of JSON.
 """
 
@@ -36,10 +37,12 @@ STAGES = ("render", "perception", "ranking", "planning", "execution", "transport
 TARGET_S = 5.0
 
 
-def per_push(records: list[dict]) -> tuple[dict[str, float], int]:
+def per_push(records: list[dict]) -> tuple[dict[str, float], int, float]:
+    """(stage seconds per push, pushes, wall seconds per push: each trial's total less its reset)."""
     pushes = sum(r["pushes"] for r in records)
     totals = {stage: sum(r["time"].get(stage, 0.0) for r in records) for stage in STAGES}
-    return {stage: t / max(pushes, 1) for stage, t in totals.items()}, pushes
+    wall = sum(r["time"]["total"] - r["time"].get("reset", 0.0) for r in records)
+    return {stage: t / max(pushes, 1) for stage, t in totals.items()}, pushes, wall / max(pushes, 1)
 
 
 def over_zenoh(scenes: list[dict], ranker: str) -> list[dict]:
@@ -78,22 +81,25 @@ def main() -> None:
     zenoh_records = over_zenoh(scenes, args.ranker)
     local_records = in_process(scenes, args.ranker)
     aborted = [r["trial_id"] for r in zenoh_records + local_records if r["termination"] == "aborted"]
-    z, z_pushes = per_push(zenoh_records)
-    local, local_pushes = per_push(local_records)
+    z, z_pushes, z_wall = per_push(zenoh_records)
+    local, local_pushes, local_wall = per_push(local_records)
     z_total, local_total = sum(z.values()), sum(local.values())
-    ratio = z_total / local_total if local_total else float("nan")
+    ratio = z_wall / local_wall if local_wall else float("nan")
 
     print(f"\nper push over Zenoh ({z_pushes} pushes in {len(scenes)} trials) vs in one process ({local_pushes}):")
     for stage in STAGES:
         print(f"  {stage:<11} {z[stage]:6.3f} s   {local[stage]:6.3f} s")
-    print(f"  {'total':<11} {z_total:6.3f} s   {local_total:6.3f} s   (target <= {TARGET_S:.0f} s per push over Zenoh)")
-    print(f"service split overhead: {ratio:.3f} x the in-process time per push"
+    print(f"  {'sum':<11} {z_total:6.3f} s   {local_total:6.3f} s")
+    print(f"  {'wall':<11} {z_wall:6.3f} s   {local_wall:6.3f} s   (target <= {TARGET_S:.0f} s per push over Zenoh)")
+    print(f"service split overhead: {ratio:.3f} x the in-process wall time per push"
           + (f"; aborted: {aborted}" if aborted else ""))
     print(json.dumps({
         "benchmark": "trial", "set": "exp1", "ranker": args.ranker, "trials": len(scenes),
         "pushes": {"zenoh": z_pushes, "in_process": local_pushes},
-        "per_push_s": {"zenoh": {k: round(v, 4) for k, v in z.items()} | {"total": round(z_total, 3)},
-                       "in_process": {k: round(v, 4) for k, v in local.items()} | {"total": round(local_total, 3)}},
+        "per_push_s": {"zenoh": {k: round(v, 4) for k, v in z.items()} | {"sum": round(z_total, 3),
+                                                                           "wall": round(z_wall, 3)},
+                       "in_process": {k: round(v, 4) for k, v in local.items()} | {"sum": round(local_total, 3),
+                                                                                   "wall": round(local_wall, 3)}},
         "overhead_ratio": round(ratio, 4), "target_per_push_s": TARGET_S, "aborted": aborted,
     }))
 
