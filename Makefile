@@ -3,7 +3,7 @@
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-SCENE ?= scenes/exp1/002.json
+SCENE ?= scenes/exp1/023.json
 RANKER ?= baseline
 DEMO_ARGS ?= --viewer
 

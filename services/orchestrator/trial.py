@@ -137,7 +137,7 @@ def reason_summary(attempts: list[Body], most: int = 5) -> str:
 
 
 def run_trial(ports: Ports, spec: TrialSpec) -> Body:
-    """Run one trial to its end; returns its record (docs/protocol.md, "Trial records")."""
+    """Run one trial to its end; returns its record (docs/protocol.md, singulate/trial_record)."""
     began, started = time.perf_counter(), time.time()
     scene = spec.scene
     specs = {o["name"]: o for o in scene["objects"]}
