@@ -157,19 +157,23 @@ ERROR_REPORT = Schema(
 )
 
 
-def check_proposals(body: dict[str, Any]) -> str | None:
-    """Cross-field rules of a proposals message; returns what is wrong, or None."""
-    if body.get("error") is None and (body.get("table") is None or body.get("segments") is None):
-        return "table and segments are required unless error says why there are none"
-    if body.get("segments") is not None and body["segments"].shape != (body["height"], body["width"]):
-        return f"segments {list(body['segments'].shape)} do not match {body['width']} x {body['height']}"
-    p = body["proposals"]
+def check_proposal_columns(p: dict[str, Any]) -> str | None:
+    """Every proposal column has one row per proposal; returns what is wrong, or None."""
     m = len(p["angle"])
     shapes = {"pixel": (m, 2), "start": (m, 3), "direction": (m, 3), "length": (m,), "segment": (m,)}
     for name, shape in shapes.items():
         if p[name].shape != shape:
             return f"proposals.{name} has shape {list(p[name].shape)}, expected {list(shape)} ({m} proposals)"
     return None
+
+
+def check_proposals(body: dict[str, Any]) -> str | None:
+    """Cross-field rules of a proposals message; returns what is wrong, or None."""
+    if body.get("error") is None and (body.get("table") is None or body.get("segments") is None):
+        return "table and segments are required unless error says why there are none"
+    if body.get("segments") is not None and body["segments"].shape != (body["height"], body["width"]):
+        return f"segments {list(body['segments'].shape)} do not match {body['width']} x {body['height']}"
+    return check_proposal_columns(body["proposals"])
 
 
 MAX_PROPOSALS = 4096
@@ -277,13 +281,7 @@ def check_rank_request(body: dict[str, Any]) -> str | None:
     for name in ("rgb", "depth", "segments"):
         if body[name].shape[:2] != (h, w):
             return f"{name} {list(body[name].shape)} does not match {w} x {h}"
-    p = body["proposals"]
-    m = len(p["angle"])
-    shapes = {"pixel": (m, 2), "start": (m, 3), "direction": (m, 3), "length": (m,), "segment": (m,)}
-    for name, shape in shapes.items():
-        if p[name].shape != shape:
-            return f"proposals.{name} has shape {list(p[name].shape)}, expected {list(shape)} ({m} proposals)"
-    return None
+    return check_proposal_columns(body["proposals"])
 
 
 RANK_REQUEST = Schema(

@@ -111,6 +111,9 @@ class ZenohPorts:
 
     def plan(self, observation: Observation, scores: np.ndarray) -> tuple[Body, dict[str, float]]:
         reply, wall = self._call("plan", self.keys.plan, PLAN_REQUEST, plan_request(observation, scores), PLAN_REPLY)
+        m, k = len(scores), reply.get("proposal")
+        if reply["ok"] and (reply.get("trajectory") is None or k is None or not 0 <= k < m):
+            raise PortError(f"plan: a plan without a trajectory, or for proposal {reply.get('proposal')} of {m}")
         return reply, {"planning": reply["elapsed"], "transport": max(0.0, wall - reply["elapsed"])}
 
     def execute(self, trajectory: Body, context: Body) -> tuple[Body, Observation, dict[str, float]]:

@@ -8,6 +8,7 @@ import numpy as np
 
 from services.ranker.rankers import Ranker
 from shared.messages import RANK_REPLY, RANK_REQUEST
+from shared.protocol import positive_threshold
 from shared.service import Body, Rejected, Service
 from shared.session import SessionConfig
 from shared.viz import Viz
@@ -32,7 +33,7 @@ class RankerService(Service):
         elapsed = time.perf_counter() - began
         trial = body["trial"]
         self.log.info("trial %s push %d, frame %s: %d proposals, best %.2f, %d positive, %.0f ms", trial["trial_id"],
-                      trial["push"], body["frame_id"], m, scores.max(initial=0.0), int((scores >= 0.5).sum()),
+                      trial["push"], body["frame_id"], m, scores.max(initial=0.0), int((scores >= positive_threshold()).sum()),
                       1000 * elapsed)
         self._log(body, scores)
         return RANK_REPLY, {"frame_id": body["frame_id"], "scores": scores, "elapsed": elapsed,
