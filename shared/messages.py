@@ -47,6 +47,15 @@ CONTEXT = struct(  # where a frame sits in a run: for the shared ``push`` timeli
     step=Int(lo=0, hi=10**9),         # run-wide counter: Rerun's ``push`` timeline
 )
 
+IMAGE_FIELDS = dict(  # a frame's images and camera, in frames and rank requests
+    width=Int(lo=1, hi=8192),
+    height=Int(lo=1, hi=8192),
+    rgb=Array("uint8", (None, None, 3)),
+    depth=Array("float32", (None, None)),
+    K=Array("float64", (3, 3), finite=True),
+    T_base_camera=Array("float64", (4, 4), finite=True),
+)
+
 FRAME = Schema(
     "singulate/frame",
     (1, 1),  # 1.1: optional context
@@ -55,12 +64,7 @@ FRAME = Schema(
         frame_id=Str(max_len=256),
         scene=Str(max_len=256),
         stamp=Float(lo=0.0),
-        width=Int(lo=1, hi=8192),
-        height=Int(lo=1, hi=8192),
-        rgb=Array("uint8", (None, None, 3)),
-        depth=Array("float32", (None, None)),
-        K=Array("float64", (3, 3), finite=True),
-        T_base_camera=Array("float64", (4, 4), finite=True),
+        **IMAGE_FIELDS,
         joint_names=_JOINT_NAMES,
         joint_positions=Array("float64", (None,), finite=True, max_elements=128),
         context=CONTEXT,
@@ -299,12 +303,7 @@ RANK_REQUEST = Schema(
                 proposal=Int(lo=0, hi=MAX_PROPOSALS),  # its index among that frame's proposals
             ),
         ),
-        width=Int(lo=1, hi=8192),
-        height=Int(lo=1, hi=8192),
-        rgb=Array("uint8", (None, None, 3)),
-        depth=Array("float32", (None, None)),
-        K=Array("float64", (3, 3), finite=True),
-        T_base_camera=Array("float64", (4, 4), finite=True),
+        **IMAGE_FIELDS,
         table=TABLE,
         segments=Array("int32", (None, None)),
         proposals=PROPOSAL_COLUMNS,

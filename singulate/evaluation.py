@@ -1,6 +1,6 @@
 """Scoring perception and pushes against simulator ground truth (tests and benchmarks only: a
 service never sees ground truth), and a stand-in ranking that needs none, for the planner's
-tests, its benchmark and ``singulate push`` until a ranker service exists."""
+tests, its benchmark and ``singulate push`` (trials use the ranker service)."""
 
 from __future__ import annotations
 
@@ -65,7 +65,7 @@ def push_effect(before: np.ndarray, after: np.ndarray, direction: np.ndarray) ->
 
 def centred_push_scores(proposals: dict[str, np.ndarray], segments: np.ndarray, depth: np.ndarray,
                         K: np.ndarray, T_base_camera: np.ndarray, scale: float = 0.1) -> np.ndarray:
-    """A stand-in ranking until a ranker exists: scores in [0.5, 1] (all positive), highest for
+    """A stand-in ranking (no ranker service needed): scores in [0.5, 1] (all positive), highest for
     pushes whose line passes through their segment's centroid (less spin, a straighter push)."""
     points = back_project(depth, K, T_base_camera)
     start, direction, seg = proposals["start"], proposals["direction"], proposals["segment"]

@@ -23,8 +23,6 @@ def test_manhattan_distance_of_boxes_is_the_sum_of_the_gaps_and_zero_on_overlap(
     assert bl.manhattan(a, box(0.13, 0.2, 0.0, 0.1)) == pytest.approx(0.03)
     assert bl.manhattan(a, box(0.13, 0.2, 0.15, 0.3)) == pytest.approx(0.08)
     assert bl.manhattan(a, box(0.05, 0.2, 0.05, 0.3)) == 0.0
-    ids, graph = bl.segment_graph({1: a, 2: box(0.13, 0.2, 0.0, 0.1)})
-    assert ids == [1, 2] and graph[0, 1] == graph[1, 0] == pytest.approx(0.03) and graph[0, 0] == 0.0
 
 
 def test_free_space_of_hand_made_boxes():

@@ -84,16 +84,6 @@ def manhattan(a: Segment, b: Segment) -> float:
     return float(gap.sum())
 
 
-def segment_graph(described: dict[int, Segment]) -> tuple[list[int], np.ndarray]:
-    """(segment ids, matrix of Manhattan distances between their boxes)."""
-    ids = sorted(described)
-    dist = np.zeros((len(ids), len(ids)))
-    for i, a in enumerate(ids):
-        for j in range(i + 1, len(ids)):
-            dist[i, j] = dist[j, i] = manhattan(described[a], described[ids[j]])
-    return ids, dist
-
-
 def free_space(described: dict[int, Segment], segment: np.ndarray, direction: np.ndarray, length: np.ndarray,
                plane: PlaneFrame, scale: float = FREE_SPACE_SCALE) -> np.ndarray:
     """f_s per proposal: the pushed box moved by the push, its minimum Manhattan distance to every
