@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml scripts/ensure_vulkan.sh
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
-	$(PY) -c "import cv2, sapien, zenoh, rerun, ompl, pr2_ikfast, scipy, matplotlib"
+	$(PY) -c "import cv2, sapien, zenoh, rerun, ompl, pr2_ikfast, scipy, matplotlib, torch"
 	touch $(STAMP)
 
 # one 4-object trial with the best ranker available; prints the record and how to open the recording

@@ -1,8 +1,10 @@
-"""The ``singulate`` command: up, snapshot, proposals, push, trial, bench, report, scenes."""
+"""The ``singulate`` command: up, snapshot, proposals, push, trial, bench, collect, train, report,
+scenes."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import signal
 import sys
@@ -169,6 +171,38 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_collect(args: argparse.Namespace) -> int:
+    from singulate.collect import CollectOptions, collect
+
+    if args.policy == "cnn" and not args.weights:
+        log.error("--policy cnn needs --weights (vanilla, aggregated or a file)")
+        return 2
+    options = CollectOptions(policy=args.policy, interactions=args.interactions, out=Path(args.out),
+                             weights=args.weights, seed=args.seed)
+    try:
+        code, figures = _run_tool(lambda: collect(session_config_from_args(args), options))
+    except ValueError as exc:
+        log.error("%s", exc)
+        return 2
+    if figures is not None:
+        print(json.dumps(figures))
+    return code
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from singulate.train import TrainOptions, train
+
+    options = TrainOptions(data=[Path(d) for d in args.data], out=Path(args.out), epochs=args.epochs,
+                           seed=args.seed, limit=args.limit)
+    try:
+        result = train(options)
+    except (ValueError, OSError) as exc:
+        log.error("%s", exc)
+        return 2
+    print(json.dumps(result["summary"]))
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from singulate.runs import write_report
 
@@ -264,6 +298,23 @@ def build_parser() -> argparse.ArgumentParser:
     _trial_args(bench)
     add_session_args(bench)
     bench.set_defaults(func=cmd_bench)
+
+    coll = sub.add_parser("collect", help="labelled push interactions for the Push-CNN (training scenes only)")
+    coll.add_argument("--policy", choices=("random", "cnn"), required=True)
+    coll.add_argument("--interactions", type=int, required=True, help="stop once DIR holds this many")
+    coll.add_argument("--out", required=True, help="data directory; the same one again continues")
+    coll.add_argument("--weights", help="the cnn policy's weights (vanilla, aggregated or a file)")
+    coll.add_argument("--seed", type=int, default=0, help="scene generation seed")
+    add_session_args(coll)
+    coll.set_defaults(func=cmd_collect)
+
+    tr = sub.add_parser("train", help="train the Push-CNN on collected data (the paper's settings)")
+    tr.add_argument("--data", nargs="+", required=True, help="data directories of singulate collect")
+    tr.add_argument("--out", required=True, help="weights file (.pt); its manifest goes beside it (.json)")
+    tr.add_argument("--epochs", type=int, default=25)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--limit", type=int, help="use only the first N interactions of each directory")
+    tr.set_defaults(func=cmd_train)
 
     report = sub.add_parser("report", help="table.md and success_vs_pushes.png of one or more run directories")
     report.add_argument("runs", nargs="+", help="run directories (several methods share one plot)")

@@ -49,8 +49,12 @@ class ResultsLog:
         return out
 
     def append(self, record: Record) -> None:
+        self.extend([record])
+
+    def extend(self, records: list[Record]) -> None:
+        """Append lines in one write and one fsync."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        line = json.dumps(record, separators=(",", ":"), allow_nan=False) + "\n"
+        line = "".join(json.dumps(r, separators=(",", ":"), allow_nan=False) + "\n" for r in records)
         with open(self.path, "a+b") as fh:
             fh.seek(0, os.SEEK_END)
             if fh.tell():  # a crash may have left a partial last line: start a fresh one

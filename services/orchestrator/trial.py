@@ -13,7 +13,7 @@ import re
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
@@ -56,6 +56,18 @@ class TrialSpec:
     referee_stop: bool = True
     max_pushes: int | None = None
     step: int = 0           # first value of the run's push timeline for this trial
+
+
+@dataclass(frozen=True)
+class PushOutcome:
+    """What one executed push did, for a hook (the data collector's labeller)."""
+    push: int                  # 1 for the trial's first push
+    observation: Observation   # the frame the push was chosen on
+    proposal: int              # its index in that frame's proposals
+    scores: np.ndarray         # the ranker's scores of all of them
+    before: list[Body]         # ground-truth objects before the push ...
+    after: list[Body]          # ... and after it, in the same order
+    executed: Body             # the robot's execute reply
 
 
 def _add(total: dict[str, float], part: dict[str, float]) -> None:
@@ -136,8 +148,9 @@ def reason_summary(attempts: list[Body], most: int = 5) -> str:
     return "; ".join(f"{n} x {why}" for why, n in counts.most_common(most))
 
 
-def run_trial(ports: Ports, spec: TrialSpec) -> Body:
-    """Run one trial to its end; returns its record (docs/protocol.md, singulate/trial_record)."""
+def run_trial(ports: Ports, spec: TrialSpec, on_push: Callable[[PushOutcome], None] | None = None) -> Body:
+    """Run one trial to its end; returns its record (docs/protocol.md, singulate/trial_record).
+    ``on_push`` sees each executed push with the ground truth around it."""
     began, started = time.perf_counter(), time.time()
     scene = spec.scene
     specs = {o["name"]: o for o in scene["objects"]}
@@ -209,7 +222,10 @@ def run_trial(ports: Ports, spec: TrialSpec) -> Body:
             _add(stage_time, timing)
             _add(stage_time, next_observation.timing)
             record["pushes"] += 1
+            before = objects
             check, objects = referee()
+            if on_push is not None:
+                on_push(PushOutcome(record["pushes"], observation, k, scores, before, objects, executed))
             record["after_push"].append(_push_entry(record["pushes"], observation, k, scores[k], plan, executed,
                                                     check))
             record["success_after_push"].append(check.success)

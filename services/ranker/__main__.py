@@ -26,7 +26,7 @@ def main() -> int:
     setup_logging()
     try:
         ranker = make_ranker(args.impl, RankerOptions(weights=args.weights, seed=args.seed))
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, RuntimeError) as exc:  # RuntimeError: unusable weights
         logging.getLogger("ranker").error("%s", exc)
         return 2
     from services.ranker.service import RankerService

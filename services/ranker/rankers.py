@@ -128,3 +128,31 @@ class BaselineRanker(Ranker):
             return bl.carry_history(seen.segments, seen.counts, None, None, current, plane)
         return bl.carry_history(seen.segments, seen.counts, int(seen.proposal_segment[k]), seen.proposal_shift[k],
                                 current, plane)
+
+
+@register("cnn")
+class CnnRanker(Ranker):
+    """The Push-CNN (shared/push_net.py): every proposal's push-centric input (shared/push_input.py)
+    built in one step, all scored in one forward pass. ``--weights vanilla|aggregated|PATH``."""
+
+    TOP_LOGGED = 8
+
+    def __init__(self, options: RankerOptions):
+        super().__init__(options)
+        from shared.push_net import load_network  # torch is only needed by this ranker
+
+        self.net, self.weights_sha256, self.manifest = load_network(options.weights or "aggregated")
+        self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None   # (top inputs, their scores)
+        log.info("cnn weights %s (sha256 %s…, trained on %s interactions)", options.weights or "aggregated",
+                 self.weights_sha256[:12], self.manifest.get("dataset", {}).get("interactions", "?"))
+
+    def rank(self, request: Body) -> np.ndarray:
+        from shared.push_input import encode_frame
+        from shared.push_net import probabilities
+
+        images = encode_frame(request["segments"], request["depth"], request["K"], request["T_base_camera"],
+                              request["table"], request["proposals"])
+        scores = probabilities(self.net, images)
+        top = np.argsort(-scores)[:self.TOP_LOGGED]
+        self.last_inputs = (images[top], scores[top])
+        return scores

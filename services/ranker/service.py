@@ -53,6 +53,11 @@ class RankerService(Service):
                                                  colors=colors))
         self.viz.log("world/scores", rr.Arrows3D(origins=p["start"], vectors=p["direction"] * p["length"][:, None],
                                                  colors=colors))
+        inputs = getattr(self.ranker, "last_inputs", None)
+        if inputs is not None:   # a learned ranker's best inputs, push pointing right
+            for rank, (image, score) in enumerate(zip(*inputs)):
+                self.viz.log(f"inputs/top{rank}", rr.Image(image))
+                self.viz.log(f"inputs/top{rank}/score", rr.TextDocument(f"{score:.3f}"))
 
 
 def score_colors(scores: np.ndarray) -> np.ndarray:

@@ -1,0 +1,120 @@
+"""The Push-CNN's input: one push-centric 64 x 64 grayscale image per push proposal.
+
+o_res = T_r(alpha) T_t(c) o (the paper's "Push Proposal Network and Input"): the frame's
+over-segmented image is translated so that the push's start pixel c sits at the centre, and
+rotated by the push's image angle alpha so that the push points right (+u of the input). The
+encoding, in full in docs/push_cnn.md:
+
+- a scene image is made once per frame at half resolution: 0 where there is no table (beyond
+  the table's hull, or no depth), ``TABLE`` on the bare table and on segment borders (so that two
+  touching segments stay apart), and ``OTHER_LOW .. OTHER_HIGH`` on segments, brighter the higher
+  the pixel stands above the table (up to ``HEIGHT_RANGE``);
+- every proposal samples it on a 64 x 64 grid of ``CELL`` full-resolution pixels (256 x 256
+  pixels of the frame), nearest neighbour, and pixels of the pushed segment get
+  ``PUSHED_LOW .. PUSHED_HIGH`` instead, by the same height scale.
+
+All of a frame's proposals are built in one vectorised gather (``encode_frame``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from shared.geometry import back_project
+
+INPUT_SIZE = 64          # px, the network's input is INPUT_SIZE x INPUT_SIZE
+STRIDE = 2               # the scene image keeps every STRIDE-th frame pixel
+CELL = 4                 # frame pixels per input pixel: the input covers 256 x 256 frame pixels
+HEIGHT_RANGE = 0.20      # m above the table mapped onto each segment class's grey levels
+OFF_TABLE = 0
+TABLE = 40
+OTHER_LOW, OTHER_HIGH = 80, 160
+PUSHED_LOW, PUSHED_HIGH = 176, 255
+ENCODING_VERSION = "1.0"  # stored with data sets and weights: inputs of another version do not mix
+
+
+@dataclass(frozen=True)
+class SceneImage:
+    """A frame reduced for encoding: segment ids and grey levels at half resolution."""
+    segments: np.ndarray    # (h, w) int32, 0 = no segment; borders are 0 too
+    grey: np.ndarray        # (h, w) uint8, the scene's levels (segments as "other")
+    pushed_grey: np.ndarray  # (h, w) uint8, the level of each segment pixel were its segment pushed
+
+
+def _levels(low: int, high: int, height: np.ndarray) -> np.ndarray:
+    return (low + (high - low) * np.clip(height / HEIGHT_RANGE, 0.0, 1.0)).round().astype(np.uint8)
+
+
+def scene_image(segments: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,
+                table_normal: np.ndarray, table_offset: float, table_hull: np.ndarray) -> SceneImage:
+    """The per-frame part of the encoding (segments (H, W) ids as perception's, depth in m)."""
+    seg = np.asarray(segments)[::STRIDE, ::STRIDE].astype(np.int32)
+    points = back_project(np.asarray(depth, dtype=np.float32), np.asarray(K, np.float64),
+                          np.asarray(T_base_camera, np.float64), stride=STRIDE)
+    valid = np.isfinite(points[..., 0])
+    border = ndimage.maximum_filter(seg, size=3) != ndimage.minimum_filter(seg, size=3)
+    seg = np.where(border | ~valid, 0, seg)
+    on = seg > 0
+    height = points[on] @ np.asarray(table_normal, np.float64) + float(table_offset)
+    grey = np.where(_table_mask(seg.shape, K, T_base_camera, table_hull) & valid, TABLE, OFF_TABLE).astype(np.uint8)
+    grey[on] = _levels(OTHER_LOW, OTHER_HIGH, height)
+    pushed_grey = np.zeros_like(grey)
+    pushed_grey[on] = _levels(PUSHED_LOW, PUSHED_HIGH, height)
+    return SceneImage(seg, grey, pushed_grey)
+
+
+def _table_mask(shape: tuple[int, int], K: np.ndarray, T_base_camera: np.ndarray, hull: np.ndarray) -> np.ndarray:
+    """Pixels (of the reduced image) that see the inside of the table's hull: the hull's
+    corners projected into the image and filled (a plane's convex polygon stays convex)."""
+    hull = np.asarray(hull, np.float64)
+    T_camera_base = np.linalg.inv(np.asarray(T_base_camera, np.float64))
+    cam = hull @ T_camera_base[:3, :3].T + T_camera_base[:3, 3]
+    mask = np.zeros(shape, np.uint8)
+    cam = cam[cam[:, 2] > 1e-3]
+    if len(cam) >= 3:
+        uv = (cam @ np.asarray(K, np.float64).T)[:, :2] / cam[:, 2:3] / STRIDE
+        cv2.fillConvexPoly(mask, np.rint(uv * 16).astype(np.int32), 1, shift=4)
+    return mask.astype(bool)
+
+
+def _grid(pixels: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frame (u, v) of every input cell of every proposal: (M, S, S) each, float."""
+    offsets = (np.arange(INPUT_SIZE) - (INPUT_SIZE - 1) / 2.0) * CELL
+    a, b = np.meshgrid(offsets, offsets)          # a along the push (columns), b across (rows)
+    cos, sin = np.cos(angles)[:, None, None], np.sin(angles)[:, None, None]
+    u = pixels[:, 0, None, None] + cos * a - sin * b
+    v = pixels[:, 1, None, None] + sin * a + cos * b
+    return u, v
+
+
+def encode(scene: SceneImage, pixels: np.ndarray, angles: np.ndarray, pushed: np.ndarray) -> np.ndarray:
+    """(M, 64, 64) uint8 inputs for M proposals: start pixels (M, 2) as (u, v) of the full frame,
+    image angles (M,) (perception's alpha = atan2(dv, du)) and pushed segment ids (M,)."""
+    pixels = np.asarray(pixels, np.float64).reshape(-1, 2)
+    angles = np.asarray(angles, np.float64).reshape(-1)
+    pushed = np.asarray(pushed, np.int32).reshape(-1)
+    h, w = scene.grey.shape
+    u, v = _grid(pixels, angles)
+    cols = np.rint(u / STRIDE).astype(np.int64)
+    rows = np.rint(v / STRIDE).astype(np.int64)
+    inside = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
+    flat = np.where(inside, rows * w + np.clip(cols, 0, w - 1), 0)
+    grey = np.where(inside, scene.grey.ravel()[flat], OFF_TABLE).astype(np.uint8)
+    is_pushed = inside & (scene.segments.ravel()[flat] == pushed[:, None, None]) & (pushed[:, None, None] > 0)
+    return np.where(is_pushed, scene.pushed_grey.ravel()[flat], grey)
+
+
+def encode_frame(segments: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,
+                 table: dict, proposals: dict) -> np.ndarray:
+    """Every proposal of a frame (perception's ``segments``, ``table`` and proposal columns)."""
+    scene = scene_image(segments, depth, K, T_base_camera, table["normal"], table["offset"], table["hull"])
+    return encode(scene, proposals["pixel"], proposals["angle"], proposals["segment"])
+
+
+def as_network_input(images: np.ndarray) -> np.ndarray:
+    """uint8 inputs (M, 64, 64) -> float32 (M, 1, 64, 64) in [0, 1], the network's input."""
+    return (np.asarray(images, np.float32) / 255.0)[:, None]

@@ -1,0 +1,127 @@
+"""The Push-CNN (the paper's "Push Proposal Network"): 5 convolutions and 2 fully connected
+layers, ReLU, max pooling, one sigmoid output, the probability that a push singulates.
+
+Weights are a ``state_dict`` saved with ``torch.save`` and loaded with ``weights_only=True``
+(never unpickled), next to a manifest whose sha256 for the file is checked before loading.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from shared.push_input import ENCODING_VERSION, INPUT_SIZE, as_network_input
+
+ARCHITECTURE = "push-cnn-1"   # bump when the layers change: old weights then refuse to load
+WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
+NAMED_WEIGHTS = ("vanilla", "aggregated")
+MANIFEST = "manifest.json"
+
+
+class PushNet(nn.Module):
+    """(B, 1, 64, 64) float in [0, 1] -> (B,) logits; ``probabilities`` applies the sigmoid."""
+
+    CHANNELS = (16, 32, 32, 64, 64)
+
+    def __init__(self) -> None:
+        super().__init__()
+        # the first convolution has stride 2: at full input resolution it alone took 100 ms per
+        # 200 proposals on two cores, 5 times the whole network's time now
+        layers: list[nn.Module] = [nn.Conv2d(1, self.CHANNELS[0], 5, stride=2, padding=2), nn.ReLU()]
+        size = INPUT_SIZE // 2
+        for k, c_out in enumerate(self.CHANNELS[1:]):
+            if k < 3:       # pool before the next three convolutions: 32 -> 4
+                layers.append(nn.MaxPool2d(2))
+                size //= 2
+            layers += [nn.Conv2d(self.CHANNELS[k], c_out, 3, padding=1), nn.ReLU()]
+        c_in = self.CHANNELS[-1]
+        self.features = nn.Sequential(*layers)
+        self.classifier = nn.Sequential(nn.Flatten(), nn.Linear(c_in * size * size, 128), nn.ReLU(),
+                                        nn.Linear(128, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.classifier(self.features(x)).squeeze(1)
+
+
+def init_uniform(net: nn.Module, generator: torch.Generator) -> None:
+    """The paper's random uniform initialisation: U(-b, b) with b = sqrt(6 / fan_in) for weights
+    (He's bound for ReLU layers) and b = 1 / sqrt(fan_in) for biases."""
+    for module in net.modules():
+        if isinstance(module, (nn.Conv2d, nn.Linear)):
+            fan_in = module.weight[0].numel()
+            with torch.no_grad():
+                bound = math.sqrt(6.0 / fan_in)
+                module.weight.uniform_(-bound, bound, generator=generator)
+                module.bias.uniform_(-1 / math.sqrt(fan_in), 1 / math.sqrt(fan_in), generator=generator)
+
+
+def new_network(seed: int) -> PushNet:
+    net = PushNet()
+    init_uniform(net, torch.Generator().manual_seed(seed))
+    return net
+
+
+def probabilities(net: PushNet, images: np.ndarray, batch: int = 512) -> np.ndarray:
+    """(M,) success probabilities of uint8 inputs (M, 64, 64), in one pass per ``batch``."""
+    if len(images) == 0:
+        return np.zeros(0)
+    net.eval()
+    out = []
+    with torch.inference_mode():
+        for i in range(0, len(images), batch):
+            out.append(torch.sigmoid(net(torch.from_numpy(as_network_input(images[i:i + batch])))).numpy())
+    return np.concatenate(out).astype(np.float64)
+
+
+def sha256_of(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+class WeightsError(RuntimeError):
+    """Weights that cannot be used: missing, tampered with, or of another architecture."""
+
+
+def resolve_weights(name_or_path: str) -> Path:
+    """``vanilla`` / ``aggregated`` (the shipped files under weights/) or a path to a .pt file."""
+    if name_or_path in NAMED_WEIGHTS:
+        return WEIGHTS_DIR / f"{name_or_path}.pt"
+    return Path(name_or_path)
+
+
+def read_manifest(weights: Path) -> dict[str, Any]:
+    """The manifest entry of a weights file: weights/manifest.json for the shipped ones, else
+    ``<file>.json`` beside it (written by ``singulate train``)."""
+    for manifest in (weights.parent / MANIFEST, weights.with_suffix(".json")):
+        if manifest.exists():
+            document = json.loads(manifest.read_text())
+            entry = document.get("weights", {}).get(weights.name) if manifest.name == MANIFEST else document
+            if entry:
+                return entry
+    raise WeightsError(f"{weights}: no manifest entry (looked for {weights.parent / MANIFEST} and "
+                       f"{weights.with_suffix('.json')})")
+
+
+def load_network(name_or_path: str) -> tuple[PushNet, str, dict[str, Any]]:
+    """The network, the file's sha256 and its manifest entry; refuses a file whose sha256 or
+    architecture does not match its manifest."""
+    path = resolve_weights(name_or_path)
+    if not path.is_file():
+        raise WeightsError(f"no weights file {path}")
+    entry = read_manifest(path)
+    digest = sha256_of(path)
+    if entry.get("sha256") != digest:
+        raise WeightsError(f"{path}: sha256 {digest} does not match its manifest's {entry.get('sha256')}")
+    for field, expected in (("architecture", ARCHITECTURE), ("encoding", ENCODING_VERSION)):
+        if entry.get(field) != expected:
+            raise WeightsError(f"{path}: {field} {entry.get(field)!r}, this code needs {expected!r}")
+    net = PushNet()
+    net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    net.eval()
+    return net, digest, entry

@@ -1,0 +1,206 @@
+"""``singulate collect``: labelled push interactions for the Push-CNN, from trials in simulation
+through the running stack (simrobot, perception, ranker, planner), on generated scenes of the
+training object family only.
+
+The collector runs the trial protocol itself (services/orchestrator/trial.py, referee stop on):
+the ranker is ``random`` or ``cnn`` (the policy), every executed push is labelled from ground
+truth (singulate/labels.py) and stored with its push-centric input. Layout (docs/push_cnn.md):
+
+  DIR/collection.json    policy, seed, encoding, label rules, one entry per sitting
+  DIR/trials.jsonl       one trial record per generated scene (appended, fsynced)
+  DIR/interactions.jsonl one line per labelled push (appended, fsynced, after its trial's arrays)
+  DIR/inputs/NNNNN.npz   a trial's inputs, uint8 (P, 64, 64), and the scene images they came from
+  DIR/scenes/NNNNN.json  the generated scene
+
+Running it again with the same DIR continues with the next scene until N interactions are in.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from services.orchestrator.ports import Latest, ZenohPorts
+from services.orchestrator.trial import PushOutcome, TrialSpec, run_trial
+from shared.messages import GROUND_TRUTH
+from shared.push_input import ENCODING_VERSION, encode, scene_image
+from shared.scene import table_top_height
+from shared.session import SessionConfig
+from singulate import runs
+from singulate.bench import ranker_env
+from singulate.client import connect
+from singulate.labels import LabelRules, label_push, pushed_object, rules_document
+
+log = logging.getLogger("singulate")
+
+Body = dict[str, Any]
+FORMAT = "singulate/collection"
+VERSION = "1.0"
+OBJECTS = (3, 8)          # objects per generated scene, uniform
+FAMILY = "train"
+VALIDATION_SHARE = 0.2    # of the scenes (not of the pushes): held out by scene
+NEED = ("simrobot", "perception", "ranker", "planner")
+INTERACTIONS, TRIALS, COLLECTION = "interactions.jsonl", "trials.jsonl", "collection.json"
+
+
+@dataclass
+class CollectOptions:
+    policy: str               # random | cnn
+    interactions: int
+    out: Path
+    weights: str | None = None
+    seed: int = 0
+
+
+def split_of(trial_id: str, split_seed: int = 0) -> str:
+    """"val" for a fixed fifth of the scenes, by a hash of the trial id: the same scene is in the
+    same split whatever else was collected."""
+    digest = hashlib.sha256(f"{split_seed}:{trial_id}".encode()).digest()
+    return "val" if int.from_bytes(digest[:4], "little") / 2**32 < VALIDATION_SHARE else "train"
+
+
+def scene_for(index: int, seed: int) -> Body:
+    from services.simrobot.scenegen import generate_scene
+
+    rng = np.random.default_rng([seed, index])
+    n = int(rng.integers(OBJECTS[0], OBJECTS[1] + 1))
+    return generate_scene(f"train-{seed}/{index:05d}", n, FAMILY, seed=1_000_000 * (seed + 1) + index)
+
+
+def _check_collection(out: Path, options: CollectOptions) -> Body:
+    path = out / COLLECTION
+    wanted = {"format": FORMAT, "version": VERSION, "policy": options.policy, "weights": options.weights,
+              "seed": options.seed, "encoding": ENCODING_VERSION, "object_family": FAMILY,
+              "objects": list(OBJECTS), "label_rules": rules_document()}
+    if path.exists():
+        document = json.loads(path.read_text())
+        for key in ("policy", "weights", "seed", "encoding", "label_rules"):
+            if document.get(key) != wanted[key]:
+                raise ValueError(f"{out} was collected with {key} {document.get(key)!r}, not {wanted[key]!r}: "
+                                 f"use another --out")
+        return document
+    return wanted | {"sittings": []}
+
+
+class Labeller:
+    """Turns each executed push of a trial into a stored interaction."""
+
+    def __init__(self, truth: Latest, specs: dict[str, Body], table_top: float, trial_id: str, index: int,
+                 policy: str, first: int):
+        self.truth, self.specs, self.table_top = truth, specs, table_top
+        self.trial_id, self.index, self.policy, self.next = trial_id, index, policy, first
+        self.lines: list[Body] = []
+        self.inputs: list[np.ndarray] = []
+        self.scenes: dict[str, list[np.ndarray]] = {"segments": [], "grey": [], "pushed_grey": []}
+
+    def __call__(self, outcome: PushOutcome) -> None:
+        f, p = outcome.observation.frame, outcome.observation.proposals
+        props, k = p["proposals"], outcome.proposal
+        labels = self.truth.wait(f["frame_id"], 30.0)["labels"]
+        target, share = pushed_object(p["segments"], labels, int(props["segment"][k]), LabelRules().min_share)
+        label = label_push(outcome.before, outcome.after, self.specs, self.table_top, target, props["start"][k],
+                           props["direction"][k])
+        table = p["table"]
+        scene = scene_image(p["segments"], f["depth"], f["K"], f["T_base_camera"], table["normal"], table["offset"],
+                            table["hull"])
+        self.inputs.append(encode(scene, props["pixel"][k:k + 1], props["angle"][k:k + 1],
+                                  props["segment"][k:k + 1])[0])
+        self.scenes["segments"].append(scene.segments.astype(np.int16))
+        self.scenes["grey"].append(scene.grey)
+        self.scenes["pushed_grey"].append(scene.pushed_grey)
+        self.lines.append({
+            "index": self.next, "trial_id": self.trial_id, "scene_index": self.index, "push": outcome.push,
+            "split": split_of(self.trial_id), "policy": self.policy, "frame_id": f["frame_id"],
+            "input": {"file": f"inputs/{self.index:05d}.npz", "row": len(self.inputs) - 1},
+            "proposal": {"index": k, "pixel": props["pixel"][k].tolist(), "angle": round(float(props["angle"][k]), 5),
+                         "start": np.round(props["start"][k], 5).tolist(),
+                         "direction": np.round(props["direction"][k], 5).tolist(),
+                         "length": round(float(props["length"][k]), 4), "segment": int(props["segment"][k])},
+            "score": round(float(outcome.scores[k]), 5), "proposals": len(props["angle"]),
+            "executed": bool(outcome.executed.get("ok")), "segment_share": share, **label,
+        })
+        self.next += 1
+
+    def write(self, out: Path) -> None:
+        """The trial's arrays first (atomically), then its lines: a line never names a missing file."""
+        if not self.lines:
+            return
+        target = out / "inputs" / f"{self.index:05d}.npz"
+        partial = target.with_name(target.stem + ".partial.npz")
+        np.savez_compressed(partial, inputs=np.stack(self.inputs),
+                            **{name: np.stack(arrays) for name, arrays in self.scenes.items()})
+        os.replace(partial, target)
+        runs.ResultsLog(out / INTERACTIONS).extend(self.lines)
+
+
+def collect(config: SessionConfig, options: CollectOptions) -> Body:
+    """Collect until ``options.interactions`` interactions are stored; returns the sitting's figures."""
+    out = options.out
+    (out / "inputs").mkdir(parents=True, exist_ok=True)
+    (out / "scenes").mkdir(exist_ok=True)
+    document = _check_collection(out, options)
+    interactions = runs.ResultsLog(out / INTERACTIONS).records()
+    trials = runs.ResultsLog(out / TRIALS)
+    have = len(interactions)
+    if have >= options.interactions:
+        print(f"{out}: {have} interactions already, nothing to collect", flush=True)
+        return {"interactions": have, "collected": 0}
+    # the next scene: after every scene with a record or with stored pushes (a crash may come
+    # between the two), so that no scene's pushes are stored twice
+    index = max([len(trials.records())] + [line["scene_index"] + 1 for line in interactions])
+    print(f"{out}: {have} interactions from {index} scenes; collecting {options.interactions - have} more",
+          flush=True)
+    sitting = {"started": time.time(), "commit": runs.git_commit(), "interactions_before": have}
+    document["sittings"].append(sitting)
+    (out / COLLECTION).write_text(json.dumps(document, indent=1) + "\n")
+    began = time.perf_counter()
+    collected = positives = 0
+    ranker = "random" if options.policy == "random" else "cnn"
+    with connect(config, NEED, env=ranker_env(ranker, options.weights)) as session:
+        ports = ZenohPorts(session, config.keys)
+        truth = Latest(session, config.keys.ground_truth_frame, GROUND_TRUTH)
+        try:
+            while have + collected < options.interactions:
+                scene = scene_for(index, options.seed)
+                (out / "scenes" / f"{index:05d}.json").write_text(json.dumps(scene) + "\n")
+                labeller = Labeller(truth, {o["name"]: o for o in scene["objects"]}, table_top_height(scene),
+                                    scene["name"], index, options.policy, have + collected)
+                record = run_trial(ports, TrialSpec(trial_id=scene["name"], scene=scene, experiment="collect",
+                                                    method=options.policy, step=1000 * index), on_push=labeller)
+                if record["termination"] == "aborted":
+                    log.error("scene %s aborted: %s (its pushes are dropped; the next scene follows)",
+                              scene["name"], record["reason"])
+                    labeller.lines.clear()
+                labeller.write(out)
+                record["interactions"] = len(labeller.lines)
+                trials.append(record)
+                collected += len(labeller.lines)
+                positives += sum(line["label"] for line in labeller.lines)
+                minutes = (time.perf_counter() - began) / 60.0
+                sys.stderr.write(f"{scene['name']}: {record['termination']} after {record['pushes']} pushes, "
+                                 f"{sum(line['label'] for line in labeller.lines)} positive; {have + collected}/"
+                                 f"{options.interactions} interactions, {collected / minutes:.1f} per minute\n")
+                index += 1
+                sitting.update(_figures(collected, positives, began, have))
+                (out / COLLECTION).write_text(json.dumps(document, indent=1) + "\n")
+        finally:
+            truth.close()
+            ports.close()
+    sitting.update(_figures(collected, positives, began, have) | {"finished": time.time()})
+    (out / COLLECTION).write_text(json.dumps(document, indent=1) + "\n")
+    return sitting
+
+
+def _figures(collected: int, positives: int, began: float, have: int) -> Body:
+    minutes = (time.perf_counter() - began) / 60.0
+    return {"collected": collected, "positives": positives, "minutes": round(minutes, 2),
+            "interactions_per_minute": round(collected / max(minutes, 1e-9), 2), "interactions": have + collected}
