@@ -9,7 +9,8 @@ truth (singulate/labels.py) and stored with its push-centric input. Layout (docs
   DIR/collection.json    policy, seed, encoding, label rules, one entry per sitting
   DIR/trials.jsonl       one trial record per generated scene (appended, fsynced)
   DIR/interactions.jsonl one line per labelled push (appended, fsynced, after its trial's arrays)
-  DIR/inputs/NNNNN.npz   a trial's inputs, uint8 (P, 64, 64), and the scene images they came from
+  DIR/inputs/NNNNN.npz   a trial's inputs: ``inputs`` uint8 (P, 64, 64), row p for its push p + 1
+  DIR/frames/NNNNN.npz   the scene images they came from (shared/push_input.SceneImage), to re-encode
   DIR/scenes/NNNNN.json  the generated scene
 
 Running it again with the same DIR continues with the next scene until N interactions are in.
@@ -134,12 +135,15 @@ class Labeller:
         """The trial's arrays first (atomically), then its lines: a line never names a missing file."""
         if not self.lines:
             return
-        target = out / "inputs" / f"{self.index:05d}.npz"
-        partial = target.with_name(target.stem + ".partial.npz")
-        np.savez_compressed(partial, inputs=np.stack(self.inputs),
-                            **{name: np.stack(arrays) for name, arrays in self.scenes.items()})
-        os.replace(partial, target)
+        _save(out / "frames" / f"{self.index:05d}.npz", {name: np.stack(a) for name, a in self.scenes.items()})
+        _save(out / "inputs" / f"{self.index:05d}.npz", {"inputs": np.stack(self.inputs)})
         runs.ResultsLog(out / INTERACTIONS).extend(self.lines)
+
+
+def _save(target: Path, arrays: dict[str, np.ndarray]) -> None:
+    partial = target.with_name(target.stem + ".partial.npz")
+    np.savez_compressed(partial, **arrays)
+    os.replace(partial, target)
 
 
 def collect(config: SessionConfig, options: CollectOptions) -> Body:
@@ -147,6 +151,7 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
     out = options.out
     (out / "inputs").mkdir(parents=True, exist_ok=True)
     (out / "scenes").mkdir(exist_ok=True)
+    (out / "frames").mkdir(exist_ok=True)
     document = _check_collection(out, options)
     interactions = runs.ResultsLog(out / INTERACTIONS).records()
     trials = runs.ResultsLog(out / TRIALS)
