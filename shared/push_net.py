@@ -2,7 +2,8 @@
 layers, ReLU, max pooling, one sigmoid output, the probability that a push singulates.
 
 Weights are a ``state_dict`` saved with ``torch.save`` and loaded with ``weights_only=True``
-(never unpickled), next to a manifest whose sha256 for the file is checked before loading.
+(never unpickled), next to a manifest ``<file>.json`` whose sha256 for the file is checked
+before loading.
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ from shared.push_input import ENCODING_VERSION, INPUT_SIZE, as_network_input
 ARCHITECTURE = "push-cnn-1"   # bump when the layers change: old weights then refuse to load
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 NAMED_WEIGHTS = ("vanilla", "aggregated")
-MANIFEST = "manifest.json"
 
 
 class PushNet(nn.Module):
@@ -96,16 +96,12 @@ def resolve_weights(name_or_path: str) -> Path:
 
 
 def read_manifest(weights: Path) -> dict[str, Any]:
-    """The manifest entry of a weights file: weights/manifest.json for the shipped ones, else
-    ``<file>.json`` beside it (written by ``singulate train``)."""
-    for manifest in (weights.parent / MANIFEST, weights.with_suffix(".json")):
-        if manifest.exists():
-            document = json.loads(manifest.read_text())
-            entry = document.get("weights", {}).get(weights.name) if manifest.name == MANIFEST else document
-            if entry:
-                return entry
-    raise WeightsError(f"{weights}: no manifest entry (looked for {weights.parent / MANIFEST} and "
-                       f"{weights.with_suffix('.json')})")
+    """A weights file's manifest: ``<file>.json`` beside it (written by ``singulate train``)."""
+    manifest = weights.with_suffix(".json")
+    try:
+        return json.loads(manifest.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise WeightsError(f"{weights}: its manifest {manifest} cannot be read ({exc})") from None
 
 
 def load_network(name_or_path: str) -> tuple[PushNet, str, dict[str, Any]]:

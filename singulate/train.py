@@ -1,0 +1,197 @@
+"""``singulate train --data DIR... --out FILE``: the Push-CNN trained on collected interactions,
+with the paper's settings (Adam, lr 0.001, betas (0.9, 0.999), eps 1e-8, 25 epochs, batch 64,
+binary cross-entropy on the sigmoid output, random uniform initialisation).
+
+Writes FILE (a state_dict), FILE's manifest ``<FILE>.json`` (sha256, data set hash, counts,
+positive rates, command, commit, curves and figures) and ``<FILE>.curves.png``.
+The validation split is by scene (singulate/collect.split_of); pushes the robot could not finish
+(``executed`` false: the arm stopped before the push) teach nothing about the push and are left out.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from shared.push_input import ENCODING_VERSION, as_network_input
+from shared.push_net import ARCHITECTURE, new_network, probabilities, sha256_of
+from singulate import runs
+from singulate.collect import INTERACTIONS
+
+Body = dict[str, Any]
+
+
+@dataclass
+class TrainOptions:
+    data: list[Path]
+    out: Path
+    epochs: int = 25
+    batch: int = 64
+    lr: float = 1e-3
+    seed: int = 0
+    flip: bool = True        # mirror inputs across the push line at random (the physics is symmetric)
+    limit: int | None = None  # only the first N interactions of each directory
+
+
+@dataclass
+class Dataset:
+    inputs: np.ndarray       # (N, 64, 64) uint8
+    labels: np.ndarray       # (N,) float32
+    split: np.ndarray        # (N,) str, "train" | "val"
+    lines: list[Body]
+    digest: str              # sha256 of every input and label, in order
+    per_directory: list[Body]
+
+
+def load_data(directories: list[Path], limit: int | None = None) -> Dataset:
+    inputs, lines, per_directory = [], [], []
+    for directory in directories:
+        found = runs.ResultsLog(directory / INTERACTIONS).records()
+        if not found:
+            raise ValueError(f"{directory} holds no interactions ({directory / INTERACTIONS})")
+        found = found[:limit] if limit else found
+        cache: dict[str, np.ndarray] = {}
+        kept = []
+        for line in found:
+            if not line.get("executed", True):
+                continue
+            name = line["input"]["file"]
+            if name not in cache:
+                with np.load(directory / name) as npz:
+                    cache[name] = npz["inputs"]
+            inputs.append(cache[name][line["input"]["row"]])
+            kept.append(line)
+        positives = sum(bool(line["label"]) for line in kept)
+        per_directory.append({"directory": str(directory), "interactions": len(found), "used": len(kept),
+                              "not_executed": len(found) - len(kept), "positives": positives,
+                              "positive_rate": round(positives / max(len(kept), 1), 4),
+                              "policy": kept[0]["policy"] if kept else None})
+        lines += kept
+    images = np.stack(inputs).astype(np.uint8)
+    labels = np.array([bool(line["label"]) for line in lines], np.float32)
+    digest = hashlib.sha256()
+    digest.update(images.tobytes())
+    digest.update(labels.tobytes())
+    return Dataset(images, labels, np.array([line["split"] for line in lines]), lines, digest.hexdigest(),
+                   per_directory)
+
+
+def average_precision(scores: np.ndarray, labels: np.ndarray) -> float:
+    """Area under the precision-recall curve, as the mean precision at each positive's rank."""
+    positives = labels.sum()
+    if positives == 0:
+        return float("nan")
+    order = np.argsort(-scores, kind="stable")
+    hits = labels[order] > 0
+    precision = np.cumsum(hits) / np.arange(1, len(hits) + 1)
+    return float(precision[hits].sum() / positives)
+
+
+def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray) -> Body:
+    p = probabilities(net, images)
+    eps = 1e-7
+    loss = -np.mean(labels * np.log(p + eps) + (1 - labels) * np.log(1 - p + eps)) if len(p) else float("nan")
+    predicted = p >= 0.5
+    truth = labels > 0
+    return {"loss": round(float(loss), 5), "accuracy": round(float((predicted == truth).mean()), 5),
+            "average_precision": round(average_precision(p, labels), 5),
+            "precision": round(float((predicted & truth).sum() / max(predicted.sum(), 1)), 5),
+            "recall": round(float((predicted & truth).sum() / max(truth.sum(), 1)), 5),
+            "predicted_positive": int(predicted.sum()), "n": int(len(p))}
+
+
+def train(options: TrainOptions) -> Body:
+    began = time.perf_counter()
+    torch.manual_seed(options.seed)
+    data = load_data(options.data, options.limit)
+    train_idx = np.flatnonzero(data.split == "train")
+    val_idx = np.flatnonzero(data.split == "val")
+    if len(train_idx) == 0:
+        raise ValueError("no training interactions (every scene fell in the validation split)")
+    net = new_network(options.seed)
+    optimiser = torch.optim.Adam(net.parameters(), lr=options.lr, betas=(0.9, 0.999), eps=1e-8, weight_decay=0.0)
+    loss_fn = nn.BCEWithLogitsLoss()
+    rng = np.random.default_rng(options.seed)
+    x_all = torch.from_numpy(as_network_input(data.inputs))
+    y_all = torch.from_numpy(data.labels)
+    history: list[Body] = []
+    for epoch in range(1, options.epochs + 1):
+        net.train()
+        order = rng.permutation(train_idx)
+        for start in range(0, len(order), options.batch):
+            batch = order[start:start + options.batch]
+            x = x_all[batch]
+            if options.flip:   # rows are across the push: flipping them mirrors the scene about its line
+                flip = torch.from_numpy(rng.random(len(batch)) < 0.5)
+                x = torch.where(flip[:, None, None, None], x.flip(2), x)
+            optimiser.zero_grad()
+            loss = loss_fn(net(x), y_all[batch])
+            loss.backward()
+            optimiser.step()
+        entry = {"epoch": epoch, "train": evaluate(net, data.inputs[train_idx], data.labels[train_idx]),
+                 "val": evaluate(net, data.inputs[val_idx], data.labels[val_idx]) if len(val_idx) else None}
+        history.append(entry)
+        val = entry["val"] or {}
+        sys.stderr.write(f"epoch {epoch:2d}: train loss {entry['train']['loss']:.4f} acc {entry['train']['accuracy']:.3f}"
+                         f" | val loss {val.get('loss', float('nan')):.4f} acc {val.get('accuracy', float('nan')):.3f}"
+                         f" AP {val.get('average_precision', float('nan')):.3f}\n")
+    options.out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(net.state_dict(), options.out)
+    final = history[-1]
+    summary = {"weights": str(options.out), "sha256": sha256_of(options.out), "interactions": len(data.labels),
+               "positives": int(data.labels.sum()), "train": final["train"], "val": final["val"],
+               "seconds": round(time.perf_counter() - began, 1)}
+    manifest = {
+        "format": "singulate/weights_manifest", "version": "1.0", "file": options.out.name,
+        "sha256": summary["sha256"], "architecture": ARCHITECTURE, "encoding": ENCODING_VERSION,
+        "dataset": {
+            "sha256": data.digest, "interactions": len(data.labels), "positives": int(data.labels.sum()),
+            "positive_rate": round(float(data.labels.mean()), 4),
+            "train": {"n": int(len(train_idx)), "positives": int(data.labels[train_idx].sum())},
+            "val": {"n": int(len(val_idx)), "positives": int(data.labels[val_idx].sum()),
+                    "scenes": sorted({data.lines[i]["trial_id"] for i in val_idx})},
+            "directories": data.per_directory,
+        },
+        "training": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()
+                     if k not in ("data", "out")} | {"optimiser": "Adam(betas=(0.9, 0.999), eps=1e-8)",
+                                                     "loss": "binary cross-entropy", "init": "uniform"},
+        "command": "singulate train --data " + " ".join(str(d) for d in options.data) + f" --out {options.out}"
+                   + (f" --epochs {options.epochs}" if options.epochs != 25 else "")
+                   + (f" --seed {options.seed}" if options.seed else ""),
+        "commit": runs.git_commit(), "torch": torch.__version__, "created": time.time(),
+        "history": history, "summary": summary,
+    }
+    options.out.with_suffix(".json").write_text(json.dumps(manifest, indent=1) + "\n")
+    plot_curves(history, options.out.with_suffix(".curves.png"), options.out.stem)
+    return manifest
+
+
+def plot_curves(history: list[Body], out: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    epochs = [h["epoch"] for h in history]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for ax, metric in zip(axes, ("loss", "accuracy")):
+        ax.plot(epochs, [h["train"][metric] for h in history], label="train")
+        if history[0]["val"] is not None:
+            ax.plot(epochs, [h["val"][metric] for h in history], label="validation (held-out scenes)")
+        ax.set_xlabel("epoch")
+        ax.set_ylabel(metric)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle(f"Push-CNN {title}")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)

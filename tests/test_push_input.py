@@ -1,0 +1,95 @@
+"""The Push-CNN's input encoding (shared/push_input.py) on a synthetic top-down frame."""
+
+import numpy as np
+import pytest
+
+from shared import push_input as pi
+
+H, W = 200, 320
+K = np.array([[200.0, 0, W / 2], [0, 200.0, H / 2], [0, 0, 1]])
+# camera 1 m above the table looking straight down: u right = base +x, v down = base -y
+T = np.array([[1.0, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 1.0], [0, 0, 0, 1]])
+HULL = np.array([[-1.0, -1.0, 0], [1.0, -1.0, 0], [1.0, 1.0, 0], [-1.0, 1.0, 0]])  # all of the view
+
+
+def frame(height: float = 0.1):
+    """A 10 cm tall block (segment 1) right of the centre, a second block (2) below it."""
+    depth = np.ones((H, W), np.float32)
+    segments = np.zeros((H, W), np.int32)
+    segments[90:110, 170:200] = 1
+    segments[130:150, 170:200] = 2
+    depth[segments > 0] = 1.0 - height
+    return segments, depth
+
+
+def scene(**kw):
+    segments, depth = frame(**kw)
+    return pi.scene_image(segments, depth, K, T, np.array([0, 0, 1.0]), 0.0, HULL)
+
+
+def mean_column_of(image: np.ndarray, low: int, high: int) -> float:
+    rows, cols = np.nonzero((image >= low) & (image <= high))
+    assert len(cols), "no pixels in that range"
+    return float(cols.mean()), float(rows.mean())
+
+
+def test_pushed_segment_lies_ahead_whatever_the_angle():
+    s = scene()
+    # segment 1 is right of (160, 100); segment 2 is below-right of (185, 120)
+    images = pi.encode(s, np.array([[160, 100], [185, 120]]), np.array([0.0, np.pi / 2]), np.array([1, 2]))
+    assert images.shape == (2, pi.INPUT_SIZE, pi.INPUT_SIZE) and images.dtype == np.uint8
+    c = (pi.INPUT_SIZE - 1) / 2
+    for image in images:
+        col, row = mean_column_of(image, pi.PUSHED_LOW, pi.PUSHED_HIGH)
+        assert col > c + 2 and abs(row - c) < 3   # ahead of the start, on the push line
+
+
+def test_levels_encode_segment_class_and_height():
+    s = scene(height=0.1)
+    image = pi.encode(s, np.array([[160, 100]]), np.array([0.0]), np.array([1]))[0]
+    values = set(np.unique(image).tolist())
+    pushed = pi._levels(pi.PUSHED_LOW, pi.PUSHED_HIGH, np.array([0.1]))[0]
+    other = pi._levels(pi.OTHER_LOW, pi.OTHER_HIGH, np.array([0.1]))[0]
+    assert pushed in values and other in values and pi.TABLE in values
+    taller = pi.encode(scene(height=0.15), np.array([[160, 100]]), np.array([0.0]), np.array([1]))[0]
+    assert taller.max() > image.max()
+
+
+def test_touching_segments_keep_a_border():
+    segments, depth = frame()
+    segments[110:130, 170:200] = 3      # fills the gap: 1, 3 and 2 now touch
+    depth[segments > 0] = 0.9
+    s = pi.scene_image(segments, depth, K, T, np.array([0, 0, 1.0]), 0.0, HULL)
+    column = s.grey[:, 185 // pi.STRIDE]
+    inside = column[90 // pi.STRIDE:150 // pi.STRIDE]
+    assert (inside == pi.TABLE).sum() >= 2   # the two borders between 1|3 and 3|2
+
+
+def test_outside_the_table_and_the_image_is_dark():
+    segments, depth = frame()
+    hull = np.array([[0.0, -1.0, 0], [1.0, -1.0, 0], [1.0, 1.0, 0], [0.0, 1.0, 0]])  # right half only
+    s = pi.scene_image(segments, depth, K, T, np.array([0, 0, 1.0]), 0.0, hull)
+    assert (s.grey[:, : W // pi.STRIDE // 2 - 2] == pi.OFF_TABLE).all()
+    assert (s.grey[:, W // pi.STRIDE // 2 + 2:] != pi.OFF_TABLE).all()
+    image = pi.encode(s, np.array([[5, 5]]), np.array([np.pi]), np.array([1]))[0]   # mostly beyond the frame
+    assert (image == pi.OFF_TABLE).mean() > 0.7
+
+
+def test_encode_frame_matches_per_proposal_encoding_and_handles_none():
+    segments, depth = frame()
+    table = {"normal": np.array([0, 0, 1.0]), "offset": 0.0, "hull": HULL}
+    rng = np.random.default_rng(0)
+    proposals = {"pixel": rng.integers(0, [W, H], size=(30, 2)), "angle": rng.uniform(-np.pi, np.pi, 30),
+                 "segment": rng.integers(1, 3, 30).astype(np.int32)}
+    together = pi.encode_frame(segments, depth, K, T, table, proposals)
+    s = scene()
+    for i in (0, 7, 29):
+        alone = pi.encode(s, proposals["pixel"][i:i + 1], proposals["angle"][i:i + 1], proposals["segment"][i:i + 1])
+        assert np.array_equal(alone[0], together[i])
+    empty = {"pixel": np.zeros((0, 2), np.int32), "angle": np.zeros(0), "segment": np.zeros(0, np.int32)}
+    assert pi.encode_frame(segments, depth, K, T, table, empty).shape == (0, 64, 64)
+
+
+def test_network_input_is_scaled():
+    x = pi.as_network_input(np.full((3, 64, 64), 255, np.uint8))
+    assert x.shape == (3, 1, 64, 64) and x.dtype == np.float32 and x.max() == pytest.approx(1.0)

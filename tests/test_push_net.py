@@ -1,0 +1,69 @@
+"""The Push-CNN's shape, initialisation and guarded loading (shared/push_net.py)."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from shared import push_net
+from shared.push_input import ENCODING_VERSION
+
+
+def test_one_probability_per_input_and_seeded_init():
+    net = push_net.new_network(3)
+    p = push_net.probabilities(net, np.random.default_rng(0).integers(0, 256, (5, 64, 64), dtype=np.uint8))
+    assert p.shape == (5,) and ((p > 0) & (p < 1)).all()
+    assert push_net.probabilities(net, np.zeros((0, 64, 64), np.uint8)).shape == (0,)
+    again = push_net.new_network(3)
+    assert all(torch.equal(a, b) for a, b in zip(net.state_dict().values(), again.state_dict().values()))
+    convs = [m for m in net.modules() if isinstance(m, torch.nn.Conv2d)]
+    linears = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    assert len(convs) == 5 and len(linears) == 2
+
+
+def save(tmp_path, net, **manifest):
+    path = tmp_path / "w.pt"
+    torch.save(net.state_dict(), path)
+    entry = {"sha256": push_net.sha256_of(path), "architecture": push_net.ARCHITECTURE,
+             "encoding": ENCODING_VERSION} | manifest
+    path.with_suffix(".json").write_text(json.dumps(entry))
+    return path
+
+
+def test_load_checks_sha256_architecture_and_manifest(tmp_path):
+    net = push_net.new_network(0)
+    path = save(tmp_path, net)
+    loaded, digest, _ = push_net.load_network(str(path))
+    x = np.full((2, 64, 64), 100, np.uint8)
+    assert np.allclose(push_net.probabilities(loaded, x), push_net.probabilities(net, x))
+    with open(path, "ab") as f:
+        f.write(b"tampered")
+    with pytest.raises(push_net.WeightsError, match="sha256"):
+        push_net.load_network(str(path))
+    path = save(tmp_path, net, architecture="other")
+    with pytest.raises(push_net.WeightsError, match="architecture"):
+        push_net.load_network(str(path))
+    path.with_suffix(".json").unlink()
+    with pytest.raises(push_net.WeightsError, match="manifest"):
+        push_net.load_network(str(path))
+    with pytest.raises(push_net.WeightsError, match="no weights file"):
+        push_net.load_network(str(tmp_path / "missing.pt"))
+
+
+def test_a_pickled_object_is_refused(tmp_path):
+    path = tmp_path / "evil.pt"
+    torch.save({"x": object()}, path)     # not a plain state_dict: weights_only refuses it
+    path.with_suffix(".json").write_text(json.dumps({"sha256": push_net.sha256_of(path), "encoding": ENCODING_VERSION,
+                                                     "architecture": push_net.ARCHITECTURE}))
+    with pytest.raises(Exception, match="(?i)weights_only|unsupported|global"):
+        push_net.load_network(str(path))
+
+
+def test_shipped_weights_load():
+    for name in push_net.NAMED_WEIGHTS:
+        path = push_net.resolve_weights(name)
+        if not path.exists():
+            pytest.skip(f"{path} not trained yet")
+        net, digest, manifest = push_net.load_network(name)
+        assert manifest["dataset"]["interactions"] > 0 and len(digest) == 64

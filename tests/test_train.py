@@ -1,0 +1,75 @@
+"""``singulate train``'s pieces on a tiny generated data set (no simulator): loading, the split,
+left-out pushes, learning a separable rule, the manifest, and average precision."""
+
+import json
+
+import numpy as np
+import pytest
+
+from shared.push_net import load_network, probabilities
+from singulate.collect import split_of
+from singulate.train import TrainOptions, average_precision, load_data, train
+
+
+def fake_collection(directory, n_scenes=40, pushes=6, seed=0):
+    """Inputs whose label is visible: positives have a bright block ahead of the centre."""
+    rng = np.random.default_rng(seed)
+    (directory / "inputs").mkdir(parents=True)
+    lines, index = [], 0
+    for scene in range(n_scenes):
+        trial_id = f"train-{seed}/{scene:05d}"
+        images = rng.integers(0, 60, (pushes, 64, 64)).astype(np.uint8)
+        for p in range(pushes):
+            label = bool(rng.random() < 0.3)
+            if label:
+                images[p, 24:40, 34:50] = 220
+            lines.append({"index": index, "trial_id": trial_id, "scene_index": scene, "push": p + 1,
+                          "split": split_of(trial_id), "policy": "random", "label": label,
+                          "executed": not (scene == 0 and p == 0),
+                          "input": {"file": f"inputs/{scene:05d}.npz", "row": p}})
+            index += 1
+        np.savez_compressed(directory / "inputs" / f"{scene:05d}.npz", inputs=images)
+    (directory / "interactions.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
+    return lines
+
+
+def test_load_data_splits_by_scene_and_leaves_out_unfinished_pushes(tmp_path):
+    lines = fake_collection(tmp_path / "d")
+    data = load_data([tmp_path / "d"])
+    assert len(data.labels) == len(lines) - 1 and data.per_directory[0]["not_executed"] == 1
+    for split in ("train", "val"):
+        scenes = {line["trial_id"] for line, s in zip(data.lines, data.split) if s == split}
+        assert scenes and all(split_of(t) == split for t in scenes)
+    assert load_data([tmp_path / "d"]).digest == data.digest
+    assert len(load_data([tmp_path / "d"], limit=10).labels) == 9
+    with pytest.raises(ValueError, match="no interactions"):
+        load_data([tmp_path / "empty"])
+
+
+def test_one_epoch_writes_weights_manifest_and_curves(tmp_path):
+    fake_collection(tmp_path / "d")
+    out = tmp_path / "w.pt"
+    manifest = train(TrainOptions(data=[tmp_path / "d"], out=out, epochs=1))
+    assert len(manifest["history"]) == 1 and manifest["dataset"]["val"]["n"] > 0
+    assert manifest["dataset"]["positives"] == manifest["dataset"]["directories"][0]["positives"]
+    assert "singulate train --data" in manifest["command"] and "--epochs 1" in manifest["command"]
+    assert out.with_suffix(".curves.png").stat().st_size > 1000
+    net, digest, entry = load_network(str(out))
+    assert digest == manifest["sha256"] == entry["sha256"]
+
+
+def test_a_separable_rule_is_learned(tmp_path):
+    fake_collection(tmp_path / "d", n_scenes=60)
+    manifest = train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "w.pt", epochs=6))
+    assert manifest["history"][-1]["val"]["average_precision"] > 0.95
+    net, _, _ = load_network(str(tmp_path / "w.pt"))
+    blank = np.zeros((2, 64, 64), np.uint8)
+    blank[1, 24:40, 34:50] = 220
+    low, high = probabilities(net, blank)
+    assert high > 0.5 > low
+
+
+def test_average_precision():
+    assert average_precision(np.array([0.9, 0.8, 0.1]), np.array([1.0, 1.0, 0.0])) == 1.0
+    assert average_precision(np.array([0.9, 0.8, 0.1]), np.array([0.0, 1.0, 1.0])) == pytest.approx((1 / 2 + 2 / 3) / 2)
+    assert np.isnan(average_precision(np.array([0.5]), np.array([0.0])))
