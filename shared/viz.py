@@ -68,7 +68,8 @@ class Viz:
 
 def blueprint() -> Any:
     """The layout for a person watching a trial: the camera with segments and scored proposals,
-    depth, the 3D scene with the planned motion, and the minimum pairwise distance per push."""
+    depth, a learned ranker's best four inputs, the 3D scene with the planned motion, and the
+    minimum pairwise distance per push."""
     import rerun.blueprint as rrb
 
     return rrb.Blueprint(
@@ -77,7 +78,13 @@ def blueprint() -> Any:
                 rrb.Spatial2DView(name="segments and scored proposals", origin="/",
                                   contents=["/perception/image/rgb", "/perception/image/segments",
                                             "/ranker/image/**", "/orchestrator/image/**"]),
-                rrb.Spatial2DView(name="depth", origin="/simrobot/world/camera", contents=["$origin/depth"]),
+                rrb.Horizontal(
+                    rrb.Spatial2DView(name="depth", origin="/simrobot/world/camera", contents=["$origin/depth"]),
+                    rrb.Grid(*[rrb.Spatial2DView(name=f"cnn input {k + 1}", origin=f"/ranker/inputs/top{k}")
+                               for k in range(4)]),
+                    column_shares=[2, 1],
+                ),
+                row_shares=[2, 1],
             ),
             rrb.Vertical(
                 rrb.Spatial3DView(name="robot, objects and plan", origin="/",

@@ -40,6 +40,15 @@ class BenchOptions:
     record: bool = True       # recording.rrd in the run directory
     viewer: bool = False      # serve a web viewer on the private stack's recording
 
+    def __post_init__(self) -> None:
+        if self.ranker == "cnn" and not self.weights:
+            self.weights = "aggregated"
+
+    @property
+    def method(self) -> str:
+        """The record's method: the ranker, and a learned ranker's weights ("cnn-vanilla")."""
+        return f"{self.ranker}-{Path(self.weights).stem}" if self.weights else self.ranker
+
 
 def experiment_scenes(experiment: int, trials: int | None = None) -> list[Path]:
     scenes = sorted((REPO_ROOT / "scenes" / f"exp{experiment}").glob("*.json"))
@@ -101,7 +110,7 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
     todo = [(path, scene) for path, scene in todo if scene["name"] not in done]
     if done:
         print(f"resuming {run_dir}: {len(done)} trials done, {len(todo)} to run", flush=True)
-    progress = Progress(len(todo), (f"exp{options.experiment} " if options.experiment else "") + options.ranker)
+    progress = Progress(len(todo), (f"exp{options.experiment} " if options.experiment else "") + options.method)
 
     def on_progress(sample: zenoh.Sample) -> None:
         try:
@@ -136,18 +145,18 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
 
 def _trial(session: zenoh.Session, keys: Any, options: BenchOptions, scene: dict[str, Any], step: int) -> dict:
     body = {"trial_id": scene["name"], "experiment": f"exp{options.experiment}" if options.experiment else "",
-            "method": options.ranker, "scene": scene, "referee_stop": options.referee_stop, "step": step}
+            "method": options.method, "scene": scene, "referee_stop": options.referee_stop, "step": step}
     try:
         return request(session, keys.trial, TRIAL_REQUEST, body, TRIAL_RECORD, timeout=TRIAL_TIMEOUT)
     except (RequestError, WireError) as exc:  # the orchestrator itself failed: the trial runs again
         return {"format": "singulate/trial_record", "trial_id": scene["name"], "scene": scene["name"],
-                "experiment": body["experiment"], "method": options.ranker, "n_objects": len(scene["objects"]),
+                "experiment": body["experiment"], "method": options.method, "n_objects": len(scene["objects"]),
                 "termination": "aborted", "reason": str(exc), "success": False, "pushes": 0, "time": {"total": 0.0}}
 
 
 def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict[str, Any]]]:
     run_dir = options.out or REPO_ROOT / "runs" / f"{time.strftime('%Y%m%d-%H%M%S')}-exp{options.experiment}-" \
-        f"{options.ranker}"   # trial_once always names its own
+        f"{options.method}"   # trial_once always names its own
     run_config = {"experiment": options.experiment, "ranker": options.ranker, "weights": options.weights,
                   "referee_stop": options.referee_stop, "scenes": [str(p) for p in options.scenes],
                   "retries": options.retries, "namespace": config.namespace, "settings": default_settings()}

@@ -206,9 +206,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from singulate.runs import write_report
 
-    table, figure = write_report([Path(d) for d in args.runs], Path(args.out))
+    table, figures = write_report([Path(d) for d in args.runs], Path(args.out))
     print(table.read_text(), end="")
-    print(f"wrote {table} and {figure}")
+    print(f"wrote {table} and {', '.join(map(str, figures))}")
     return 0
 
 
@@ -316,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--limit", type=int, help="use only the first N interactions of each directory")
     tr.set_defaults(func=cmd_train)
 
-    report = sub.add_parser("report", help="table.md and success_vs_pushes.png of one or more run directories")
+    report = sub.add_parser("report", help="table.md (all rows) and a success-vs-pushes plot per experiment of run directories")
     report.add_argument("runs", nargs="+", help="run directories (several methods share one plot)")
     report.add_argument("--out", required=True)
     report.set_defaults(func=cmd_report)

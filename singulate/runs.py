@@ -179,7 +179,7 @@ def table_markdown(runs: list[tuple[str, list[Record]]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_success_vs_pushes(runs: list[tuple[str, list[Record]]], out: Path) -> None:
+def plot_success_vs_pushes(runs: list[tuple[str, list[Record]]], out: Path, title: str | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -195,7 +195,9 @@ def plot_success_vs_pushes(runs: list[tuple[str, list[Record]]], out: Path) -> N
     ax.set_xlim(0, budget)
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left")
+    ax.legend(loc="upper left", fontsize=7)
+    if title:
+        ax.set_title(title)
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)
@@ -206,14 +208,25 @@ def method_label(run_dir: Path, records: list[Record]) -> str:
     return ",".join(methods) if methods else run_dir.name
 
 
-def write_report(run_dirs: list[Path], out_dir: Path) -> tuple[Path, Path]:
-    """table.md and success_vs_pushes.png of one or several run directories, into ``out_dir``."""
-    runs = []
+def write_report(run_dirs: list[Path], out_dir: Path) -> tuple[Path, list[Path]]:
+    """table.md of one or several run directories (rows by experiment, then in the order given)
+    and one success-vs-pushes plot per experiment, into ``out_dir``: ``success_vs_pushes.png``
+    when the runs are of one experiment, else ``success_vs_pushes_<experiment>.png`` each."""
+    found = []
     for run_dir in run_dirs:
         records = list(finished_trials(run_dir).values())
-        runs.append((method_label(run_dir, records), records))
+        found.append((method_label(run_dir, records), records))
+    experiments: dict[str, list[tuple[str, list[Record]]]] = {}
+    for method, records in found:
+        key = ",".join(sorted({r.get("experiment") or "" for r in records})) or "none"
+        experiments.setdefault(key, []).append((method, records))
+    order = sorted(experiments)
     out_dir.mkdir(parents=True, exist_ok=True)
-    table, figure = out_dir / "table.md", out_dir / "success_vs_pushes.png"
-    table.write_text(table_markdown(runs))
-    plot_success_vs_pushes(runs, figure)
-    return table, figure
+    table = out_dir / "table.md"
+    table.write_text(table_markdown([run for key in order for run in experiments[key]]))
+    figures = []
+    for key in order:
+        figure = out_dir / ("success_vs_pushes.png" if len(order) == 1 else f"success_vs_pushes_{key}.png")
+        plot_success_vs_pushes(experiments[key], figure, title=key if len(order) > 1 else None)
+        figures.append(figure)
+    return table, figures

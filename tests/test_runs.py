@@ -90,6 +90,16 @@ def test_report_of_several_runs_draws_one_plot(tmp_path):
     for name, ok in (("baseline", True), ("random", False)):
         log = runs.ResultsLog(tmp_path / name / "results.jsonl")
         log.append(_record("exp1/000", success=ok) | {"method": name})
-    table, figure = runs.write_report([tmp_path / "baseline", tmp_path / "random"], tmp_path / "report")
+    table, (figure,) = runs.write_report([tmp_path / "baseline", tmp_path / "random"], tmp_path / "report")
     assert "baseline" in table.read_text() and "random" in table.read_text()
-    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert figure.name == "success_vs_pushes.png" and figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_of_several_experiments_has_one_table_and_a_plot_each(tmp_path):
+    for name, experiment in (("b2", "exp2"), ("b1", "exp1"), ("r1", "exp1")):
+        log = runs.ResultsLog(tmp_path / name / "results.jsonl")
+        log.append(_record(f"{experiment}/000", success=True) | {"method": name, "experiment": experiment})
+    table, figures = runs.write_report([tmp_path / n for n in ("b2", "b1", "r1")], tmp_path / "report")
+    rows = [line for line in table.read_text().splitlines() if line.startswith("| exp")]
+    assert [row.split(" | ")[2] for row in rows] == ["b1", "r1", "b2"]
+    assert [f.name for f in figures] == ["success_vs_pushes_exp1.png", "success_vs_pushes_exp2.png"]

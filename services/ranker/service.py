@@ -57,7 +57,8 @@ class RankerService(Service):
         if inputs is not None:   # a learned ranker's best inputs, push pointing right
             for rank, (image, score) in enumerate(zip(*inputs)):
                 self.viz.log(f"inputs/top{rank}", rr.Image(image))
-                self.viz.log(f"inputs/top{rank}/score", rr.TextDocument(f"{score:.3f}"))
+                self.viz.log(f"inputs/top{rank}/score", rr.Points2D([[4.0, 4.0]], radii=0.5,
+                                                                    labels=[f"p = {score:.3f}"]))
 
 
 def score_colors(scores: np.ndarray) -> np.ndarray:
