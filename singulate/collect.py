@@ -102,6 +102,7 @@ class Labeller:
         self.lines: list[Body] = []
         self.inputs: list[np.ndarray] = []
         self.scenes: dict[str, list[np.ndarray]] = {"segments": [], "grey": [], "pushed_grey": []}
+        self.proposals: dict[str, list[np.ndarray]] = {"pixel": [], "angle": [], "segment": [], "score": []}
 
     def __call__(self, outcome: PushOutcome) -> None:
         f, p = outcome.observation.frame, outcome.observation.proposals
@@ -118,6 +119,9 @@ class Labeller:
         self.scenes["segments"].append(scene.segments.astype(np.int16))
         self.scenes["grey"].append(scene.grey)
         self.scenes["pushed_grey"].append(scene.pushed_grey)
+        for name in ("pixel", "angle", "segment"):   # all of the frame's, to study its ranking later
+            self.proposals[name].append(np.asarray(props[name]))
+        self.proposals["score"].append(np.asarray(outcome.scores, np.float32))
         self.lines.append({
             "index": self.next, "trial_id": self.trial_id, "scene_index": self.index, "push": outcome.push,
             "split": split_of(self.trial_id), "policy": self.policy, "frame_id": f["frame_id"],
@@ -135,7 +139,10 @@ class Labeller:
         """The trial's arrays first (atomically), then its lines: a line never names a missing file."""
         if not self.lines:
             return
-        _save(out / "frames" / f"{self.index:05d}.npz", {name: np.stack(a) for name, a in self.scenes.items()})
+        counts = [len(a) for a in self.proposals["angle"]]
+        _save(out / "frames" / f"{self.index:05d}.npz", {name: np.stack(a) for name, a in self.scenes.items()}
+              | {f"proposal_{name}": np.concatenate(a) for name, a in self.proposals.items()}
+              | {"proposal_offsets": np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)})
         _save(out / "inputs" / f"{self.index:05d}.npz", {"inputs": np.stack(self.inputs)})
         runs.ResultsLog(out / INTERACTIONS).extend(self.lines)
 

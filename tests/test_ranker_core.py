@@ -113,3 +113,13 @@ def test_registry_names_both_rankers_and_refuses_unknown_ones():
     assert {"baseline", "random"} <= set(RANKERS)
     with pytest.raises(ValueError, match="unknown ranker"):
         make_ranker("nosuch")
+
+
+def test_cnn_scores_are_balanced_by_the_training_prior():
+    from services.ranker.rankers import balanced
+
+    p = np.array([0.0, 0.05, 0.1, 0.3, 1.0])
+    s = balanced(p, 0.1)
+    assert s[2] == pytest.approx(0.5) and s[0] == 0.0 and s[-1] == 1.0
+    assert (np.diff(s) > 0).all() and s[1] < 0.5 < s[3]
+    assert np.allclose(balanced(p, 0.5), p)

@@ -133,7 +133,12 @@ class BaselineRanker(Ranker):
 @register("cnn")
 class CnnRanker(Ranker):
     """The Push-CNN (shared/push_net.py): every proposal's push-centric input (shared/push_input.py)
-    built in one step, all scored in one forward pass. ``--weights vanilla|aggregated|PATH``."""
+    built in one step, all scored in one forward pass. ``--weights vanilla|aggregated|PATH``.
+
+    The score is the network's probability p corrected for its training set's positive rate
+    pi (a tenth of random pushes singulate): s = p (1 - pi) / (p (1 - pi) + (1 - p) pi), the
+    probability had positives and negatives been equally common. The order is p's; a proposal
+    is positive (s >= 0.5) when p >= pi, a push likelier to singulate than a random one."""
 
     TOP_LOGGED = 8
 
@@ -142,9 +147,12 @@ class CnnRanker(Ranker):
         from shared.push_net import load_network  # torch is only needed by this ranker
 
         self.net, self.weights_sha256, self.manifest = load_network(options.weights or "aggregated")
+        self.prior = float(self.manifest["dataset"]["positive_rate"])
+        if not 0.0 < self.prior < 1.0:
+            raise ValueError(f"weights {options.weights}: training positive rate {self.prior} must lie in (0, 1)")
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None   # (top inputs, their scores)
-        log.info("cnn weights %s (sha256 %s…, trained on %s interactions)", options.weights or "aggregated",
-                 self.weights_sha256[:12], self.manifest.get("dataset", {}).get("interactions", "?"))
+        log.info("cnn weights %s (sha256 %s..., %d interactions, positive rate %.3f)", options.weights or "aggregated",
+                 self.weights_sha256[:12], self.manifest["dataset"]["interactions"], self.prior)
 
     def rank(self, request: Body) -> np.ndarray:
         from shared.push_input import encode_frame
@@ -152,7 +160,13 @@ class CnnRanker(Ranker):
 
         images = encode_frame(request["segments"], request["depth"], request["K"], request["T_base_camera"],
                               request["table"], request["proposals"])
-        scores = probabilities(self.net, images)
+        scores = balanced(probabilities(self.net, images), self.prior)
         top = np.argsort(-scores)[:self.TOP_LOGGED]
         self.last_inputs = (images[top], scores[top])
         return scores
+
+
+def balanced(p: np.ndarray, prior: float) -> np.ndarray:
+    """p re-weighted from a positive rate ``prior`` to equal classes (monotone in p)."""
+    up, down = p * (1.0 - prior), (1.0 - p) * prior
+    return up / np.maximum(up + down, 1e-300)
