@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from shared.geometry import back_project
+from shared.geometry import back_project_pixels
 
 INPUT_SIZE = 64          # px, the network's input is INPUT_SIZE x INPUT_SIZE
 STRIDE = 2               # the scene image keeps every STRIDE-th frame pixel
@@ -53,17 +53,19 @@ def scene_image(segments: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_c
                 table_normal: np.ndarray, table_offset: float, table_hull: np.ndarray) -> SceneImage:
     """The per-frame part of the encoding (segments (H, W) ids as perception's, depth in m)."""
     seg = np.asarray(segments)[::STRIDE, ::STRIDE].astype(np.int32)
-    points = back_project(np.asarray(depth, dtype=np.float32), np.asarray(K, np.float64),
-                          np.asarray(T_base_camera, np.float64), stride=STRIDE)
-    valid = np.isfinite(points[..., 0])
+    reduced = np.asarray(depth, dtype=np.float32)[::STRIDE, ::STRIDE]
+    valid = reduced > 0          # NaN compares false: invalid too
     border = ndimage.maximum_filter(seg, size=3) != ndimage.minimum_filter(seg, size=3)
     seg = np.where(border | ~valid, 0, seg)
     on = seg > 0
-    height = points[on] @ np.asarray(table_normal, np.float64) + float(table_offset)
+    rows, cols = np.nonzero(on)  # only segment pixels need a height
+    points = back_project_pixels(np.asarray(depth, dtype=np.float32), np.asarray(K, np.float64),
+                                 np.asarray(T_base_camera, np.float64), rows * STRIDE, cols * STRIDE)
+    height = points @ np.asarray(table_normal, np.float64) + float(table_offset)
     grey = np.where(_table_mask(seg.shape, K, T_base_camera, table_hull) & valid, TABLE, OFF_TABLE).astype(np.uint8)
-    grey[on] = _levels(OTHER_LOW, OTHER_HIGH, height)
+    grey[rows, cols] = _levels(OTHER_LOW, OTHER_HIGH, height)
     pushed_grey = np.zeros_like(grey)
-    pushed_grey[on] = _levels(PUSHED_LOW, PUSHED_HIGH, height)
+    pushed_grey[rows, cols] = _levels(PUSHED_LOW, PUSHED_HIGH, height)
     return SceneImage(seg, grey, pushed_grey)
 
 
@@ -81,14 +83,12 @@ def _table_mask(shape: tuple[int, int], K: np.ndarray, T_base_camera: np.ndarray
     return mask.astype(bool)
 
 
-def _grid(pixels: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Frame (u, v) of every input cell of every proposal: (M, S, S) each, float."""
+def _offsets() -> tuple[np.ndarray, np.ndarray]:
     offsets = (np.arange(INPUT_SIZE) - (INPUT_SIZE - 1) / 2.0) * CELL
-    a, b = np.meshgrid(offsets, offsets)          # a along the push (columns), b across (rows)
-    cos, sin = np.cos(angles)[:, None, None], np.sin(angles)[:, None, None]
-    u = pixels[:, 0, None, None] + cos * a - sin * b
-    v = pixels[:, 1, None, None] + sin * a + cos * b
-    return u, v
+    return np.meshgrid(offsets, offsets)   # a along the push (columns), b across it (rows)
+
+
+_A, _B = _offsets()
 
 
 def encode(scene: SceneImage, pixels: np.ndarray, angles: np.ndarray, pushed: np.ndarray) -> np.ndarray:
@@ -96,16 +96,22 @@ def encode(scene: SceneImage, pixels: np.ndarray, angles: np.ndarray, pushed: np
     image angles (M,) (perception's alpha = atan2(dv, du)) and pushed segment ids (M,)."""
     pixels = np.asarray(pixels, np.float64).reshape(-1, 2)
     angles = np.asarray(angles, np.float64).reshape(-1)
-    pushed = np.asarray(pushed, np.int32).reshape(-1)
+    pushed = np.asarray(pushed, np.int64).reshape(-1)
     h, w = scene.grey.shape
-    u, v = _grid(pixels, angles)
-    cols = np.rint(u / STRIDE).astype(np.int64)
-    rows = np.rint(v / STRIDE).astype(np.int64)
+    cos = np.cos(angles)[:, None, None]
+    sin = np.sin(angles)[:, None, None]
+    # the same float64 arithmetic as the data sets were encoded with: a cell on a .5 boundary
+    # rounds the same way
+    cols = np.rint((pixels[:, 0, None, None] + cos * _A - sin * _B) / STRIDE).astype(np.int32)
+    rows = np.rint((pixels[:, 1, None, None] + sin * _A + cos * _B) / STRIDE).astype(np.int32)
     inside = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
-    flat = np.where(inside, rows * w + np.clip(cols, 0, w - 1), 0)
-    grey = np.where(inside, scene.grey.ravel()[flat], OFF_TABLE).astype(np.uint8)
-    is_pushed = inside & (scene.segments.ravel()[flat] == pushed[:, None, None]) & (pushed[:, None, None] > 0)
-    return np.where(is_pushed, scene.pushed_grey.ravel()[flat], grey)
+    # one gather of a packed table: segment id << 16 | pushed level << 8 | level, and a last
+    # entry (0: off the table, no segment) for every cell beyond the frame
+    packed = (scene.segments.astype(np.uint32) << 16) | (scene.pushed_grey.astype(np.uint32) << 8) | scene.grey
+    lut = np.append(packed.ravel(), np.uint32(OFF_TABLE))
+    g = lut[np.where(inside, rows * w + cols, h * w)]
+    is_pushed = ((g >> 16) == pushed[:, None, None]) & (pushed[:, None, None] > 0)
+    return np.where(is_pushed, g >> 8, g).astype(np.uint8)
 
 
 def encode_frame(segments: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,
