@@ -7,5 +7,7 @@ RUN echo "deb http://deb.debian.org/debian bookworm-backports main" > /etc/apt/s
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
 COPY . /app
-RUN pip install --no-cache-dir -e .
+# torch==2.13.0 from PyTorch's CPU index: PyPI's build of it brings several GB of CUDA. For a
+# GPU image, drop the index (the ranker runs on the CPU either way).
+RUN pip install --no-cache-dir --extra-index-url https://download.pytorch.org/whl/cpu -e .
 ENV PYTHONUNBUFFERED=1
