@@ -188,10 +188,9 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
                                     scene["name"], index, options.policy, have + collected)
                 record = run_trial(ports, TrialSpec(trial_id=scene["name"], scene=scene, experiment="collect",
                                                     method=options.policy, step=1000 * index), on_push=labeller)
-                if record["termination"] == "aborted":
-                    log.error("scene %s aborted: %s (its pushes are dropped; the next scene follows)",
-                              scene["name"], record["reason"])
-                    labeller.lines.clear()
+                if record["termination"] == "aborted":   # the pushes before it are whole: kept
+                    log.error("scene %s aborted after %d pushes: %s (the next scene follows)", scene["name"],
+                              record["pushes"], record["reason"])
                 labeller.write(out)
                 record["interactions"] = len(labeller.lines)
                 trials.append(record)
