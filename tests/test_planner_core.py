@@ -226,3 +226,27 @@ def test_a_push_the_arm_cannot_finish_is_cut_short_where_its_reach_ends():
     tool = pr2.tool_pose(plan.arm, push.positions[-1], JOINTS["torso_lift_joint"])[:3, 3]
     np.testing.assert_allclose(tool, start + plan.length * direction, atol=0.011)
     assert np.linalg.norm(tool - start) == pytest.approx(plan.length, abs=0.011)
+
+
+def test_ik_that_jumps_at_one_point_of_the_line_ends_the_push_there(monkeypatch):
+    """Halving towards a point where IK jumps however close one gets must stop (it once looped
+    for ever, at two adjacent floats), with the push cut short before the point."""
+    from services.planner import core
+
+    real, calls = ik.nearest, []
+    start, direction = np.array([0.5, 0.12, TABLE_Z + 0.04]), np.array([1.0, 0.0, 0.0])
+    jump_x = 0.5 + 0.15
+
+    def jumping(arm, T, torso, q):
+        calls.append(1)
+        assert len(calls) < 20_000, "the straight-line search does not end"
+        found = real(arm, T, torso, q)
+        if found is not None and T[0, 3] >= jump_x:
+            found = found.copy()
+            found[0] += 1.0
+        return found
+
+    monkeypatch.setattr(core.ik, "nearest", jumping)
+    plan, why = plan_proposal(start, direction, 0.3, world_of(), JOINTS, PlannerConfig(), math.inf)
+    assert plan is not None, why
+    assert PlannerConfig().min_push_length <= plan.length <= jump_x - 0.5 + 1e-3

@@ -121,6 +121,9 @@ def tool_rotation(direction: np.ndarray, up: np.ndarray, pitch: float) -> np.nda
     return np.column_stack([x, np.cross(z, x), z])
 
 
+MIN_HALVED_STEP = 1e-4   # m: the shortest step a halving may make along a straight line
+
+
 def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, p
@@ -241,7 +244,8 @@ class _Planner:
         times) before it counts as a discontinuity. Where the line leaves the arm's reach (or its
         IK jumps) past the fraction ``keep_from``, the path ends there; a collision always fails."""
         cfg = self.config
-        count = max(1, math.ceil(float(np.linalg.norm(p_to - p_from)) / cfg.waypoint_step))
+        line = float(np.linalg.norm(p_to - p_from))
+        count = max(1, math.ceil(line / cfg.waypoint_step))
         path, q = [q_from], q_from
         fractions = [k / count for k in range(count, 0, -1)]  # a stack: next target on top
         done, halvings = 0.0, 0
@@ -255,7 +259,9 @@ class _Planner:
                 return None, f"{where} out of reach", done
             jump = float(np.abs(nxt - q).max())
             if jump > cfg.max_joint_step:
-                if halvings >= 3:
+                # a gap too short to halve (floating point, or IK that jumps at one point of the
+                # line however close one gets) is a discontinuity too, not an endless loop
+                if halvings >= 3 or (f - done) * line < MIN_HALVED_STEP:
                     if done >= keep_from:
                         break
                     return None, f"{where}: joints jump {jump:.2f} rad (no continuous IK)", done
