@@ -192,6 +192,7 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
                     log.error("scene %s aborted after %d pushes: %s (the next scene follows)", scene["name"],
                               record["pushes"], record["reason"])
                 labeller.write(out)
+                record["ranker"] = dict(ports.ranker)   # the policy that answered, with its weights' sha256
                 record["interactions"] = len(labeller.lines)
                 trials.append(record)
                 collected += len(labeller.lines)
@@ -201,7 +202,7 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
                                  f"{sum(line['label'] for line in labeller.lines)} positive; {have + collected}/"
                                  f"{options.interactions} interactions, {collected / minutes:.1f} per minute\n")
                 index += 1
-                sitting.update(_figures(collected, positives, began, have))
+                sitting.update(_figures(collected, positives, began, have) | {"ranker": record["ranker"]})
                 (out / COLLECTION).write_text(json.dumps(document, indent=1) + "\n")
         finally:
             truth.close()
