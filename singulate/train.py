@@ -39,6 +39,7 @@ class TrainOptions:
     lr: float = 1e-3
     seed: int = 0
     flip: bool = True        # mirror inputs across the push line at random (the physics is symmetric)
+    balanced: bool = False   # weigh positives by negatives / positives in the loss
     limit: int | None = None  # only the first N interactions of each directory
 
 
@@ -119,7 +120,9 @@ def train(options: TrainOptions) -> Body:
         raise ValueError("no training interactions (every scene fell in the validation split)")
     net = new_network(options.seed)
     optimiser = torch.optim.Adam(net.parameters(), lr=options.lr, betas=(0.9, 0.999), eps=1e-8, weight_decay=0.0)
-    loss_fn = nn.BCEWithLogitsLoss()
+    positives = float(data.labels[train_idx].sum())
+    weight = (len(train_idx) - positives) / max(positives, 1.0) if options.balanced else 1.0
+    loss_fn = nn.BCEWithLogitsLoss(pos_weight=torch.tensor(weight))
     rng = np.random.default_rng(options.seed)
     x_all = torch.from_numpy(as_network_input(data.inputs))
     y_all = torch.from_numpy(data.labels)
@@ -163,10 +166,12 @@ def train(options: TrainOptions) -> Body:
         },
         "training": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()
                      if k not in ("data", "out")} | {"optimiser": "Adam(betas=(0.9, 0.999), eps=1e-8)",
-                                                     "loss": "binary cross-entropy", "init": "uniform"},
+                                                     "loss": "binary cross-entropy", "init": "uniform",
+                                                     "positive_weight": weight},
         "command": "singulate train --data " + " ".join(str(d) for d in options.data) + f" --out {options.out}"
                    + (f" --epochs {options.epochs}" if options.epochs != 25 else "")
-                   + (f" --seed {options.seed}" if options.seed else ""),
+                   + (f" --seed {options.seed}" if options.seed else "")
+                   + (" --no-flip" if not options.flip else "") + (" --balanced" if options.balanced else ""),
         "commit": runs.git_commit(), "torch": torch.__version__, "created": time.time(),
         "history": history, "summary": summary,
     }
