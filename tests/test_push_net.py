@@ -60,10 +60,11 @@ def test_a_pickled_object_is_refused(tmp_path):
         push_net.load_network(str(path))
 
 
-def test_shipped_weights_load():
+def test_shipped_weights_load_and_name_their_data():
     for name in push_net.NAMED_WEIGHTS:
-        path = push_net.resolve_weights(name)
-        if not path.exists():
-            pytest.skip(f"{path} not trained yet")
         net, digest, manifest = push_net.load_network(name)
-        assert manifest["dataset"]["interactions"] > 0 and len(digest) == 64
+        assert len(digest) == 64 and manifest["file"] == f"{name}.pt"
+        data = manifest["dataset"]
+        assert data["interactions"] > 1000 and 0 < data["positive_rate"] < 0.5 and data["val"]["n"] > 0
+        assert manifest["command"].startswith("singulate train --data ")
+        assert push_net.resolve_weights(name).with_suffix(".curves.png").stat().st_size > 1000

@@ -58,7 +58,7 @@ class RankerService(Service):
             for rank, (image, score) in enumerate(zip(*inputs)):
                 self.viz.log(f"inputs/top{rank}", rr.Image(image))
                 self.viz.log(f"inputs/top{rank}/score", rr.Points2D([[4.0, 4.0]], radii=0.5,
-                                                                    labels=[f"p = {score:.3f}"]))
+                                                                    labels=[f"score {score:.3f}"]))
 
 
 def score_colors(scores: np.ndarray) -> np.ndarray:
