@@ -11,7 +11,7 @@ OUT=${1:-runs/experiments}
 LANES=${2:-2}
 EXPERIMENTS=${EXPERIMENTS:-1 2 3 4}
 METHODS=${METHODS:-cnn:aggregated cnn:vanilla baseline random}
-SINGULATE=.venv/bin/singulate
+SINGULATE=".venv/bin/python -m singulate.cli"   # this checkout's code, even beside an editable install
 jobs=()
 for exp in $EXPERIMENTS; do for method in $METHODS; do jobs+=("$exp:$method"); done; done
 
