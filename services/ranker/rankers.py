@@ -130,6 +130,9 @@ class BaselineRanker(Ranker):
                                 current, plane)
 
 
+PRIOR_LIMITS = (0.001, 0.999)
+
+
 @register("cnn")
 class CnnRanker(Ranker):
     """The Push-CNN (shared/push_net.py): every proposal's push-centric input (shared/push_input.py)
@@ -147,9 +150,11 @@ class CnnRanker(Ranker):
         from shared.push_net import load_network  # torch is only needed by this ranker
 
         self.net, self.weights_sha256, self.manifest = load_network(options.weights or "aggregated")
-        self.prior = float(self.manifest["dataset"]["positive_rate"])
-        if not 0.0 < self.prior < 1.0:
-            raise ValueError(f"weights {options.weights}: training positive rate {self.prior} must lie in (0, 1)")
+        rate = float(self.manifest["dataset"]["positive_rate"])
+        self.prior = min(max(rate, PRIOR_LIMITS[0]), PRIOR_LIMITS[1])
+        if self.prior != rate:   # a data set of one class: the scores are of little use
+            log.warning("weights %s were trained on a positive rate of %.3f: scores corrected as for %.3f",
+                        options.weights, rate, self.prior)
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None   # (top inputs, their scores)
         log.info("cnn weights %s (sha256 %s..., %d interactions, positive rate %.3f)", options.weights or "aggregated",
                  self.weights_sha256[:12], self.manifest["dataset"]["interactions"], self.prior)
