@@ -193,7 +193,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from singulate.train import TrainOptions, train
 
     options = TrainOptions(data=[Path(d) for d in args.data], out=Path(args.out), epochs=args.epochs,
-                           seed=args.seed, limit=args.limit, flip=not args.no_flip, balanced=args.balanced)
+                           seed=args.seed, limit=args.limit, flip=not args.no_flip, balanced=args.balanced,
+                           weight_decay=args.weight_decay, keep=args.keep)
     try:
         result = train(options)
     except (ValueError, OSError) as exc:
@@ -316,6 +317,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--limit", type=int, help="use only the first N interactions of each directory")
     tr.add_argument("--no-flip", action="store_true", help="no mirroring of inputs about the push line")
     tr.add_argument("--balanced", action="store_true", help="weigh positives by negatives / positives")
+    tr.add_argument("--weight-decay", type=float, default=0.0, help="Adam's L2 penalty")
+    tr.add_argument("--keep", choices=("last", "best"), default="last",
+                    help="the last epoch's weights, or the epoch of least validation loss")
     tr.set_defaults(func=cmd_train)
 
     report = sub.add_parser("report", help="table.md (all rows) and a success-vs-pushes plot per experiment of run directories")

@@ -40,6 +40,8 @@ class TrainOptions:
     seed: int = 0
     flip: bool = True        # mirror inputs across the push line at random (the physics is symmetric)
     balanced: bool = False   # weigh positives by negatives / positives in the loss
+    weight_decay: float = 0.0  # Adam's L2 penalty
+    keep: str = "last"       # "last" epoch's weights, or the "best" by validation loss
     limit: int | None = None  # only the first N interactions of each directory
 
 
@@ -119,7 +121,8 @@ def train(options: TrainOptions) -> Body:
     if len(train_idx) == 0:
         raise ValueError("no training interactions (every scene fell in the validation split)")
     net = new_network(options.seed)
-    optimiser = torch.optim.Adam(net.parameters(), lr=options.lr, betas=(0.9, 0.999), eps=1e-8, weight_decay=0.0)
+    optimiser = torch.optim.Adam(net.parameters(), lr=options.lr, betas=(0.9, 0.999), eps=1e-8,
+                                 weight_decay=options.weight_decay)
     positives = float(data.labels[train_idx].sum())
     weight = (len(train_idx) - positives) / max(positives, 1.0) if options.balanced else 1.0
     loss_fn = nn.BCEWithLogitsLoss(pos_weight=torch.tensor(weight))
@@ -144,13 +147,20 @@ def train(options: TrainOptions) -> Body:
                  "val": evaluate(net, data.inputs[val_idx], data.labels[val_idx]) if len(val_idx) else None}
         history.append(entry)
         val = entry["val"] or {}
+        if options.keep == "best" and val and val["loss"] <= min(h["val"]["loss"] for h in history):
+            best = {name: t.clone() for name, t in net.state_dict().items()}
+            entry["kept"] = True
         sys.stderr.write(f"epoch {epoch:2d}: train loss {entry['train']['loss']:.4f} acc {entry['train']['accuracy']:.3f}"
                          f" | val loss {val.get('loss', float('nan')):.4f} acc {val.get('accuracy', float('nan')):.3f}"
                          f" AP {val.get('average_precision', float('nan')):.3f}\n")
     options.out.parent.mkdir(parents=True, exist_ok=True)
+    if options.keep == "best" and len(val_idx):
+        net.load_state_dict(best)
     torch.save(net.state_dict(), options.out)
-    final = history[-1]
-    summary = {"weights": str(options.out), "sha256": sha256_of(options.out), "interactions": len(data.labels),
+    final = next((h for h in reversed(history) if h.get("kept")), history[-1]) if options.keep == "best" \
+        else history[-1]
+    summary = {"weights": str(options.out), "sha256": sha256_of(options.out), "epoch": final["epoch"],
+               "interactions": len(data.labels),
                "positives": int(data.labels.sum()), "train": final["train"], "val": final["val"],
                "seconds": round(time.perf_counter() - began, 1)}
     manifest = {
@@ -171,7 +181,9 @@ def train(options: TrainOptions) -> Body:
         "command": "singulate train --data " + " ".join(str(d) for d in options.data) + f" --out {options.out}"
                    + (f" --epochs {options.epochs}" if options.epochs != 25 else "")
                    + (f" --seed {options.seed}" if options.seed else "")
-                   + (" --no-flip" if not options.flip else "") + (" --balanced" if options.balanced else ""),
+                   + (" --no-flip" if not options.flip else "") + (" --balanced" if options.balanced else "")
+                   + (f" --weight-decay {options.weight_decay}" if options.weight_decay else "")
+                   + (" --keep best" if options.keep == "best" else ""),
         "commit": runs.git_commit(), "torch": torch.__version__, "created": time.time(),
         "history": history, "summary": summary,
     }

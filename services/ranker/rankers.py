@@ -16,6 +16,7 @@ from typing import Any, Callable
 import numpy as np
 
 from services.ranker import baseline as bl
+from services.ranker.clearance import blocked
 
 log = logging.getLogger("ranker")
 
@@ -141,7 +142,9 @@ class CnnRanker(Ranker):
     The score is the network's probability p corrected for its training set's positive rate
     pi (a tenth of random pushes singulate): s = p (1 - pi) / (p (1 - pi) + (1 - p) pi), the
     probability had positives and negatives been equally common. The order is p's; a proposal
-    is positive (s >= 0.5) when p >= pi, a push likelier to singulate than a random one."""
+    is positive (s >= 0.5) when p >= pi, a push likelier to singulate than a random one. A
+    proposal whose gripper would have to stand inside another object (services/ranker/clearance.py)
+    scores 0: the network only ever saw pushes the robot could execute."""
 
     TOP_LOGGED = 8
 
@@ -166,6 +169,10 @@ class CnnRanker(Ranker):
         images = encode_frame(request["segments"], request["depth"], request["K"], request["T_base_camera"],
                               request["table"], request["proposals"])
         scores = balanced(probabilities(self.net, images), self.prior)
+        # the network learnt from executed pushes only: p(singulate | executed). A push whose
+        # pre-push point is inside another object cannot be executed, so it scores 0
+        scores[blocked(request["depth"], request["K"], request["T_base_camera"], request["segments"],
+                       request["table"], request["proposals"])] = 0.0
         top = np.argsort(-scores)[:self.TOP_LOGGED]
         self.last_inputs = (images[top], scores[top])
         return scores

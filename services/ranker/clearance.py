@@ -1,0 +1,53 @@
+"""Where the gripper must stand before a push: is it free? A geometric estimate, for rankers.
+
+The planner's reach ends with the closed fingertips ``STANDOFF`` behind the push start. When
+another object's surface is seen there (within ``RADIUS``, seen from above), the planner will find
+no pre-push pose, and the push cannot be executed. A learned ranker trained only on executed
+pushes estimates p(singulate | executed); multiplied by this 0/1 estimate of being executable it
+ranks what the robot can do. Pure numpy, from the rank request's own fields.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from shared.geometry import back_project_pixels
+
+STANDOFF = 0.06       # m behind the start: the planner's default pre-push distance
+RADIUS = 0.04         # m around that point, in the table plane: fingers, palm and margins
+MIN_HEIGHT = 0.012    # m above the table: lower points are the table itself
+STRIDE = 2            # every n-th pixel of the frame
+
+
+def blocked(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, segments: np.ndarray,
+            table: dict, proposals: dict) -> np.ndarray:
+    """(M,) bool: proposals whose pre-push point has another segment's surface within RADIUS."""
+    m = len(proposals["angle"])
+    out = np.zeros(m, bool)
+    if m == 0:
+        return out
+    seg = np.asarray(segments)[::STRIDE, ::STRIDE]
+    rows, cols = np.nonzero(seg > 0)
+    if len(rows) == 0:
+        return out
+    z = np.asarray(depth, np.float32)[rows * STRIDE, cols * STRIDE]
+    keep = z > 0
+    rows, cols = rows[keep], cols[keep]
+    points = back_project_pixels(np.asarray(depth, np.float32), np.asarray(K, np.float64),
+                                 np.asarray(T_base_camera, np.float64), rows * STRIDE, cols * STRIDE)
+    normal = np.asarray(table["normal"], np.float64)
+    high = points @ normal + float(table["offset"]) > MIN_HEIGHT
+    points, owner = points[high], seg[rows, cols][high]
+    if len(points) == 0:
+        return out
+    flat = points - np.outer(points @ normal, normal)       # onto the plane through the origin
+    start = np.asarray(proposals["start"], np.float64)
+    direction = np.asarray(proposals["direction"], np.float64)
+    where = start - STANDOFF * direction
+    where = where - np.outer(where @ normal, normal)
+    near = cKDTree(flat).query_ball_point(where, RADIUS)
+    pushed = np.asarray(proposals["segment"])
+    for i, found in enumerate(near):
+        out[i] = bool(found) and bool((owner[found] != pushed[i]).any())
+    return out
