@@ -73,3 +73,23 @@ def test_average_precision():
     assert average_precision(np.array([0.9, 0.8, 0.1]), np.array([1.0, 1.0, 0.0])) == 1.0
     assert average_precision(np.array([0.9, 0.8, 0.1]), np.array([0.0, 1.0, 1.0])) == pytest.approx((1 / 2 + 2 / 3) / 2)
     assert np.isnan(average_precision(np.array([0.5]), np.array([0.0])))
+
+
+def test_keep_best_keeps_the_epoch_of_least_validation_loss(tmp_path):
+    fake_collection(tmp_path / "d", n_scenes=30)
+    manifest = train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "w.pt", epochs=4, keep="best"))
+    losses = [h["val"]["loss"] for h in manifest["history"]]
+    best = max(i for i, loss in enumerate(losses) if loss == min(losses)) + 1
+    assert manifest["summary"]["epoch"] == best and manifest["summary"]["val"]["loss"] == min(losses)
+    assert "--keep best" in manifest["command"]
+    net, _, _ = load_network(str(tmp_path / "w.pt"))
+    again = evaluate_weights(net, tmp_path / "d")
+    assert again == pytest.approx(min(losses), abs=1e-4)
+
+
+def evaluate_weights(net, directory):
+    from singulate.train import evaluate
+
+    data = load_data([directory])
+    val = data.split == "val"
+    return evaluate(net, data.inputs[val], data.labels[val])["loss"]
