@@ -360,6 +360,9 @@ def _trial_args(parser: argparse.ArgumentParser) -> None:
 def main(argv: list[str] | None = None) -> int:
     setup_logging()
     args = build_parser().parse_args(argv)
+    # a tool stopped with SIGTERM (kill, pkill) unwinds as on Ctrl-C, so the private stack it
+    # started stops with it instead of living on (``up`` sets its own handler)
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     return args.func(args)
 
 
