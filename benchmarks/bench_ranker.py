@@ -88,12 +88,13 @@ def main() -> None:
           f"{torch.get_num_threads()} threads: p50 {ms['p50']:.1f} ms, p95 {ms['p95']:.1f} ms "
           f"(inputs alone {ms['inputs_p50']:.1f} ms; target <= {TARGET_MS:.0f} ms)")
 
-    data_dirs = [Path(d) for d in args.data] if args.data else None
+    if args.data:
+        dirs = [Path(d) for d in args.data]
+    else:   # the last weights' own data directories (relative ones are the repository's)
+        dirs = [ROOT / d["directory"] for d in ranker.manifest["dataset"]["directories"]]
     validation = {}
     for name in args.weights:
-        net, digest, manifest = load_network(name)
-        dirs = data_dirs or [ROOT / d["directory"] if not Path(d["directory"]).is_absolute() else Path(d["directory"])
-                             for d in load_network(args.weights[-1])[2]["dataset"]["directories"]]
+        net, digest, _ = load_network(name)
         present = [d for d in dirs if (d / "interactions.jsonl").exists()]
         if not present:
             print(f"{name}: none of its data directories is here ({[str(d) for d in dirs]}): no validation figures")

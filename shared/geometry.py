@@ -116,6 +116,16 @@ def back_project_pixels(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndar
     return cam @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
 
 
+def project(points: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) float pixel coordinates (integers at pixel centres) and (N,) camera depth of base points."""
+    T_camera_base = np.linalg.inv(T_base_camera)
+    cam = points @ T_camera_base[:3, :3].T + T_camera_base[:3, 3]
+    z = cam[:, 2]
+    safe = np.where(np.abs(z) < 1e-9, 1e-9, z)
+    uv = np.column_stack([K[0, 0] * cam[:, 0] / safe + K[0, 2], K[1, 1] * cam[:, 1] / safe + K[1, 2]])
+    return uv, z
+
+
 Capsule = tuple[np.ndarray, np.ndarray, float]  # segment end points (base_footprint) and radius
 
 

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from shared.geometry import back_project_pixels
+from shared.geometry import back_project_pixels, project
 
 INPUT_SIZE = 64          # px, the network's input is INPUT_SIZE x INPUT_SIZE
 STRIDE = 2               # the scene image keeps every STRIDE-th frame pixel
@@ -72,13 +72,10 @@ def scene_image(segments: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_c
 def _table_mask(shape: tuple[int, int], K: np.ndarray, T_base_camera: np.ndarray, hull: np.ndarray) -> np.ndarray:
     """Pixels (of the reduced image) that see the inside of the table's hull: the hull's
     corners projected into the image and filled (a plane's convex polygon stays convex)."""
-    hull = np.asarray(hull, np.float64)
-    T_camera_base = np.linalg.inv(np.asarray(T_base_camera, np.float64))
-    cam = hull @ T_camera_base[:3, :3].T + T_camera_base[:3, 3]
+    uv, z = project(np.asarray(hull, np.float64), np.asarray(K, np.float64), np.asarray(T_base_camera, np.float64))
     mask = np.zeros(shape, np.uint8)
-    cam = cam[cam[:, 2] > 1e-3]
-    if len(cam) >= 3:
-        uv = (cam @ np.asarray(K, np.float64).T)[:, :2] / cam[:, 2:3] / STRIDE
+    uv = uv[z > 1e-3] / STRIDE
+    if len(uv) >= 3:
         cv2.fillConvexPoly(mask, np.rint(uv * 16).astype(np.int32), 1, shift=4)
     return mask.astype(bool)
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from services.perception.core import perceive
-from services.perception.proposals import project
+from shared.geometry import project
 from services.simrobot.sim import Simulation
 from shared.messages import ROBOT_LABEL
 from shared.geometry import back_project

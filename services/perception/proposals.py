@@ -15,7 +15,7 @@ import numpy as np
 
 from services.perception.config import PerceptionConfig
 from services.perception.table import Table, convex_hull_ccw
-from shared.geometry import inside_convex
+from shared.geometry import inside_convex, project
 
 FOOTPRINT_GROW = 0.01  # m: points this close outside a segment's footprint count as under it
 LOCAL_RADIUS = 0.02    # m around a handle (seen from above) whose surface sets its height
@@ -142,13 +142,3 @@ def make_proposals(segment_points: dict[int, np.ndarray], table: Table, K: np.nd
     angle = np.where(angle <= -np.pi, np.pi, angle)
     return Proposals(pixel=pixel[idx].astype(np.int32), angle=angle, start=start[idx], direction=direction[idx],
                      length=np.full(len(idx), config.push_length), segment=seg[idx])
-
-
-def project(points: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 2) float pixel coordinates (integers at pixel centres) and (N,) camera depth of base points."""
-    T_camera_base = np.linalg.inv(T_base_camera)
-    cam = points @ T_camera_base[:3, :3].T + T_camera_base[:3, 3]
-    z = cam[:, 2]
-    safe = np.where(np.abs(z) < 1e-9, 1e-9, z)
-    uv = np.column_stack([K[0, 0] * cam[:, 0] / safe + K[0, 2], K[1, 1] * cam[:, 1] / safe + K[1, 2]])
-    return uv, z

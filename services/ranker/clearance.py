@@ -46,8 +46,13 @@ def blocked(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, segment
     direction = np.asarray(proposals["direction"], np.float64)
     where = start - STANDOFF * direction
     where = where - np.outer(where @ normal, normal)
-    near = cKDTree(flat).query_ball_point(where, RADIUS)
+    # another segment is near when more points are near than the pushed segment's own: counts
+    # from one tree of all points and one tree per pushed segment (no per-point lists)
+    total = cKDTree(flat).query_ball_point(where, RADIUS, return_length=True)
+    own = np.zeros(m, np.int64)
     pushed = np.asarray(proposals["segment"])
-    for i, found in enumerate(near):
-        out[i] = bool(found) and bool((owner[found] != pushed[i]).any())
-    return out
+    for segment in np.unique(pushed):
+        mine, theirs = pushed == segment, owner == segment
+        if theirs.any():
+            own[mine] = cKDTree(flat[theirs]).query_ball_point(where[mine], RADIUS, return_length=True)
+    return total > own
