@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any
+import queue
+from typing import Any, Callable
 
 import zenoh
 
@@ -10,20 +11,50 @@ from shared.messages import ERROR_REPORT
 from shared.wire import Schema, WireError
 
 DEFAULT_TIMEOUT_S = 10.0
+POLL_S = 0.05          # how often a waiting request looks at its abort check
+_DONE = object()
+
+# The role that serves each request key (the key's second-to-last part names its service).
+_SERVICE_OF_PART = {"robot": "simrobot", "groundtruth": "simrobot"}
+
+
+def service_of(key: str) -> str:
+    """The role that serves a request key: ``<ns>/planner/plan`` -> planner."""
+    parts = key.split("/")
+    part = parts[-2] if len(parts) >= 2 else key
+    return _SERVICE_OF_PART.get(part, part)
 
 
 class RequestError(RuntimeError):
     """No usable answer: nobody serves the key, it timed out, or the service refused."""
 
     def __init__(self, key: str, reason: str):
-        self.key, self.reason = key, reason
-        super().__init__(f"request to '{key}' failed: {reason}")
+        self.key, self.reason, self.service = key, reason, service_of(key)
+        super().__init__(f"request to {self.service} ('{key}') failed: {reason}")
+
+
+class RequestAborted(RequestError):
+    """The caller's abort check fired while the request was waiting (a service was lost)."""
 
 
 def request(session: zenoh.Session, key: str, schema: Schema, body: dict[str, Any],
-            reply_schema: Schema, timeout: float = DEFAULT_TIMEOUT_S) -> dict[str, Any]:
-    replies = session.get(key, payload=schema.encode(body), timeout=timeout)
-    for reply in replies:
+            reply_schema: Schema, timeout: float = DEFAULT_TIMEOUT_S,
+            abort: Callable[[], str | None] | None = None) -> dict[str, Any]:
+    """Send one query and return the first reply's decoded body. ``abort``, polled while waiting,
+    returns a reason to give up early (raised as ``RequestAborted``)."""
+    replies: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    session.get(key, zenoh.handlers.Callback(replies.put, drop=lambda: replies.put(_DONE)),
+                payload=schema.encode(body), timeout=timeout)
+    while True:
+        try:
+            reply = replies.get(timeout=POLL_S if abort is not None else timeout + 5.0)
+        except queue.Empty:
+            why = abort() if abort is not None else "the query never ended"
+            if why:
+                raise RequestAborted(key, why) from None
+            continue
+        if reply is _DONE:
+            break
         if reply.ok is not None:
             return reply_schema.decode(reply.ok.payload.to_bytes(), key)
         payload = reply.err.payload.to_bytes()
@@ -31,6 +62,7 @@ def request(session: zenoh.Session, key: str, schema: Schema, body: dict[str, An
             report = ERROR_REPORT.decode(payload, key)
             reason = f"{report['role']} ({report['implementation']}) refused: {report['reason']}"
         except WireError:
-            reason = f"error reply: {payload[:500]!r}"
+            reason = f"no answer within {timeout:.1f} s (zenoh timeout)" if payload == b"Timeout" \
+                else f"error reply: {payload[:500]!r}"
         raise RequestError(key, reason)
     raise RequestError(key, f"no reply: nothing serves this key, or it did not answer within {timeout:.1f} s")

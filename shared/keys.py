@@ -90,6 +90,10 @@ class Keys:
     def progress(self) -> str:
         return self._k("orchestrator", "progress")
 
+    @property
+    def attempt(self) -> str:
+        return self._k("orchestrator", "attempt")
+
     # every service
     def errors(self, role: str) -> str:
         return self._k("errors", role)

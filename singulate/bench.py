@@ -8,11 +8,13 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import zenoh
 
 from shared.client import RequestError, request
+from shared.keys import Keys
+from shared.liveliness import AliveWatch
 from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
 from shared.protocol import new_run_id
 from shared.scene import load_scene
@@ -25,7 +27,10 @@ from singulate import runs
 log = logging.getLogger("singulate")
 
 ROLES = ("simrobot", "perception", "ranker", "planner", "orchestrator")
-TRIAL_TIMEOUT = 1800.0   # s: one trial, every push included
+TRIAL_TIMEOUT = 3600.0   # s: one trial, every push and every wait for a lost service included
+ORCHESTRATOR_WAIT_S = 900.0   # how long a trial waits for the orchestrator to come back
+MAX_LOST_RERUNS = 5
+LOSS_GRACE_S = 1.0
 
 
 @dataclass
@@ -98,10 +103,11 @@ class Progress:
         sys.stderr.flush()
 
 
-def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOptions,
-               run_dir: Path) -> list[dict[str, Any]]:
+def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOptions, run_dir: Path,
+               after_trial: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Run every scene not finished yet in ``run_dir``; returns all finished records. The first
-    record that names the ranker which answered puts it in the manifest."""
+    record that names the ranker which answered puts it in the manifest. ``after_trial`` sees
+    each final record before the next trial starts (the soak benchmark's own check)."""
     keys = config.keys
     results = runs.ResultsLog(run_dir / runs.RESULTS)
     aborted = runs.ResultsLog(run_dir / runs.ABORTED)
@@ -111,6 +117,7 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
     if done:
         print(f"resuming {run_dir}: {len(done)} trials done, {len(todo)} to run", flush=True)
     progress = Progress(len(todo), (f"exp{options.experiment} " if options.experiment else "") + options.method)
+    scene_files = {scene["name"]: _scene_file(path) for path, scene in todo}
 
     def on_progress(sample: zenoh.Sample) -> None:
         try:
@@ -118,40 +125,97 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
         except WireError as exc:
             log.warning("%s", exc)
 
-    sub = session.declare_subscriber(keys.progress, on_progress)
+    def on_attempt(sample: zenoh.Sample) -> None:   # an attempt the orchestrator aborts and reruns
+        try:
+            record = TRIAL_RECORD.decode(sample.payload.to_bytes(), keys.attempt)
+        except WireError as exc:
+            log.warning("%s", exc)
+            return
+        if record.get("trial_id") in scene_files:
+            aborted.append(record | {"scene_file": scene_files[record["trial_id"]]})
+
+    watch = AliveWatch(session, keys)
+    subs = [session.declare_subscriber(keys.progress, on_progress), session.declare_subscriber(keys.attempt, on_attempt)]
     step = 1000 * len(done)
     ranker_seen = None
     try:
         for path, scene in todo:
-            for attempt in range(options.retries + 1):
-                record = _trial(session, keys, options, scene, step)
-                record["scene_file"] = str(path.relative_to(REPO_ROOT) if path.is_relative_to(REPO_ROOT) else path)
-                record["attempt"] = attempt + 1
-                if record["termination"] != "aborted":
-                    break
-                aborted.append(record)
-                log.error("trial %s aborted (attempt %d of %d): %s", scene["name"], attempt + 1,
-                          options.retries + 1, record.get("reason"))
+            record = _trial_until_final(session, keys, options, scene, step, watch, aborted, scene_files)
             results.append(record)
             step += 1000
             progress.finished(record)
             if record.get("ranker") and record["ranker"] != ranker_seen:
                 ranker_seen = record["ranker"]
                 runs.set_manifest_ranker(run_dir, ranker_seen)
+            if after_trial is not None:
+                after_trial(record)
     finally:
-        sub.undeclare()
+        for sub in subs:
+            sub.undeclare()
+        watch.close()
     return list(runs.finished_trials(run_dir).values())
 
 
-def _trial(session: zenoh.Session, keys: Any, options: BenchOptions, scene: dict[str, Any], step: int) -> dict:
+def _scene_file(path: Path) -> str:
+    return str(path.relative_to(REPO_ROOT) if path.is_relative_to(REPO_ROOT) else path)
+
+
+def _trial_until_final(session: zenoh.Session, keys: Keys, options: BenchOptions, scene: dict[str, Any], step: int,
+                       watch: AliveWatch, aborted: runs.ResultsLog, scene_files: dict[str, str]) -> dict[str, Any]:
+    """One trial's final record: an attempt lost with the orchestrator runs again once it is back
+    (``MAX_LOST_RERUNS`` at most); any other abort is a try (``options.retries`` more)."""
+    tries = lost = 0
+    while True:
+        if not watch.wait_up(("orchestrator",), ORCHESTRATOR_WAIT_S, who=f"trial {scene['name']}"):
+            record = _aborted(scene, options, f"the orchestrator was not up within {ORCHESTRATOR_WAIT_S:.0f} s")
+            record["missing"] = "orchestrator"
+        else:
+            record = _trial(session, keys, options, scene, step, watch)
+        record["scene_file"] = scene_files[scene["name"]]
+        record["attempt"] = tries + lost + 1
+        if record["termination"] != "aborted":
+            return record
+        aborted.append(record)
+        if record.get("missing") == "orchestrator" and lost < MAX_LOST_RERUNS:
+            lost += 1
+            log.error("trial %s aborted: %s; it runs again when the orchestrator is back", scene["name"],
+                      record["reason"])
+            continue
+        tries += 1
+        log.error("trial %s aborted (try %d of %d): %s", scene["name"], tries, options.retries + 1,
+                  record.get("reason"))
+        if tries > options.retries:
+            return record
+
+
+def _aborted(scene: dict[str, Any], options: BenchOptions, reason: str) -> dict[str, Any]:
+    return {"format": "singulate/trial_record", "trial_id": scene["name"], "scene": scene["name"],
+            "experiment": f"exp{options.experiment}" if options.experiment else "", "method": options.method,
+            "n_objects": len(scene["objects"]), "termination": "aborted", "reason": reason, "success": False,
+            "pushes": 0, "time": {"total": 0.0}}
+
+
+def _trial(session: zenoh.Session, keys: Keys, options: BenchOptions, scene: dict[str, Any], step: int,
+           watch: AliveWatch) -> dict[str, Any]:
     body = {"trial_id": scene["name"], "experiment": f"exp{options.experiment}" if options.experiment else "",
             "method": options.method, "scene": scene, "referee_stop": options.referee_stop, "step": step}
+    began = time.monotonic()
+
+    def orchestrator_lost() -> str | None:
+        loss = watch.lost_since(("orchestrator",), began)
+        return None if loss is None else "the orchestrator went away"
+
     try:
-        return request(session, keys.trial, TRIAL_REQUEST, body, TRIAL_RECORD, timeout=TRIAL_TIMEOUT)
+        return request(session, keys.trial, TRIAL_REQUEST, body, TRIAL_RECORD, timeout=TRIAL_TIMEOUT,
+                       abort=orchestrator_lost)
     except (RequestError, WireError) as exc:  # the orchestrator itself failed: the trial runs again
-        return {"format": "singulate/trial_record", "trial_id": scene["name"], "scene": scene["name"],
-                "experiment": body["experiment"], "method": options.method, "n_objects": len(scene["objects"]),
-                "termination": "aborted", "reason": str(exc), "success": False, "pushes": 0, "time": {"total": 0.0}}
+        record = _aborted(scene, options, str(exc))
+        time.sleep(LOSS_GRACE_S)  # an unanswered query may arrive just before the token's deletion
+        loss = watch.lost_since(("orchestrator",), began)
+        if loss is not None:
+            record |= {"missing": "orchestrator", "lost_at": round(loss.at, 4),
+                       "reason": f"orchestrator ({loss.implementation}) lost during the trial: {exc}"}
+        return record
 
 
 def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict[str, Any]]]:

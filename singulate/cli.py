@@ -59,13 +59,9 @@ def cmd_up(args: argparse.Namespace) -> int:
                               timeout=120.0)
                 print(f"singulate: scene {scene['name']} loaded, frame {ack.get('frame_id')}", flush=True)
         deadline = time.monotonic() + args.duration if args.duration else None
-        while not stop.wait(0.5):
+        while not stop.wait(0.5):   # the stack restarts whatever exits, and logs it
             if deadline and time.monotonic() > deadline:
                 break
-            failed = stack.failed_children()
-            if failed:
-                log.error("stopping: %s exited", ", ".join(failed))
-                return 1
     print("singulate: stopped", flush=True)
     return 0
 

@@ -2,13 +2,17 @@
 
 Starts a Zenoh router (``python -m singulate.router``), a headless Rerun sink that saves
 ``<run dir>/recording.rrd``, and every service of compose.yaml; prefixes each child's log lines
-with its name; waits until every service's liveliness token is seen; on stop, ends every child's
-whole process group, so nothing is left running.
+with its name; waits until every service's liveliness token is seen. A child that exits while
+the stack runs is started again after a backoff (1, 2, 4 ... 30 s; logged), the router on its
+own port and the sink into a new recording file. On stop, every child's whole process group
+ends; a child also gets SIGTERM if the launcher itself dies (even by SIGKILL), so nothing is
+left running.
 """
 
 from __future__ import annotations
 
 import atexit
+import ctypes
 import logging
 import os
 import shutil
@@ -20,6 +24,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import zenoh
 
@@ -73,21 +78,67 @@ class StackOptions:
     extra_env: dict[str, str] = field(default_factory=dict)
 
 
-class _Child:
-    def __init__(self, name: str, argv: list[str], env: dict[str, str]):
-        self.name = name
-        self.proc = subprocess.Popen(
-            argv, env=env, cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL, start_new_session=True, text=True, bufsize=1,
-        )
-        self._pump = threading.Thread(target=self._prefix_lines, daemon=True)
-        self._pump.start()
+BACKOFF_S = (1.0, 2.0, 4.0, 8.0, 16.0, 30.0)
+STABLE_S = 60.0       # a child that ran this long starts its backoff over
+_PR_SET_PDEATHSIG = 1
 
-    def _prefix_lines(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the launcher's thread that started it ends."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):  # not Linux: stop() still ends the group
+        pass
+
+
+class _Child:
+    """One process of the stack; ``argv(k)`` gives the command of its k-th start (0 first)."""
+
+    def __init__(self, name: str, argv: Callable[[int], list[str]], env: dict[str, str], restart: bool = True):
+        self.name, self.argv, self.env, self.restart = name, argv, env, restart
+        self.starts = 0
+        self.failures = 0               # exits in a row that came sooner than STABLE_S
+        self.restart_at: float | None = None
+        self._spawn()
+
+    def _spawn(self) -> None:
+        self.proc = subprocess.Popen(
+            self.argv(self.starts), env=self.env, cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, start_new_session=True, text=True, bufsize=1, preexec_fn=_die_with_parent,
+        )
+        self.started = time.monotonic()
+        self.starts += 1
+        threading.Thread(target=self._prefix_lines, args=(self.proc,), daemon=True).start()
+
+    def _prefix_lines(self, proc: subprocess.Popen) -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
             sys.stdout.write(f"{self.name:>12} | {line}")
             sys.stdout.flush()
+
+    def supervise(self) -> None:
+        """Called now and then while the stack runs: schedule, then do, the restart of an exit."""
+        if not self.restart or self.proc.poll() is None:
+            return
+        now = time.monotonic()
+        if self.restart_at is None:
+            ran = now - self.started
+            self.failures = self.failures + 1 if ran < STABLE_S else 1
+            delay = BACKOFF_S[min(self.failures, len(BACKOFF_S)) - 1]
+            self.restart_at = now + delay
+            log.warning("%s exited with code %s after %.0f s: restarting it in %.0f s (restart %d)", self.name,
+                        self.proc.returncode, ran, delay, self.starts)
+        elif now >= self.restart_at:
+            self.restart_at = None
+            self._kill_group()
+            self._spawn()
+            log.warning("%s restarted (pid %d)", self.name, self.proc.pid)
+
+    def _kill_group(self) -> None:
+        try:  # the whole group, whatever the leader did
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
 
     def stop(self, grace: float) -> None:
         if self.proc.poll() is None:
@@ -99,10 +150,7 @@ class _Child:
             self.proc.wait(timeout=grace)
         except subprocess.TimeoutExpired:
             log.warning("%s did not stop within %.0f s: killing it", self.name, grace)
-        try:  # the whole group, whatever the leader did
-            os.killpg(self.proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
+        self._kill_group()
         self.proc.wait()
 
 
@@ -122,6 +170,7 @@ class Stack:
         self._alive_changed = threading.Condition()
         self._session: zenoh.Session | None = None
         self._stopped = False
+        self._supervisor_done = threading.Event()
         self.router_port: int | None = None
         self.rerun_port: int | None = None
 
@@ -143,27 +192,41 @@ class Stack:
         self.router_port = o.router_port or free_port()
         if port_open(self.router_port):
             raise RuntimeError(f"port {self.router_port} is taken (another stack?): pass --router-port")
-        self.children.append(_Child("router", [sys.executable, "-m", "singulate.router", "--listen",
-                                               f"tcp/127.0.0.1:{self.router_port}"], self._env()))
+        router = [sys.executable, "-m", "singulate.router", "--listen", f"tcp/127.0.0.1:{self.router_port}"]
+        self.children.append(_Child("router", lambda k: router, self._env()))
         _wait_port(self.router_port, 30, "the Zenoh router")
         env = self._env()
         if o.rerun:
             self.rerun_port = o.rerun_port or free_port()
-            recording = self.run_dir / o.recording
-            self.children.append(_Child("rerun", [rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1",
-                                                  "--port", str(self.rerun_port), "--save", str(recording)], env))
+            sink = [rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(self.rerun_port), "--save"]
+            self.children.append(_Child("rerun", lambda k: sink + [str(self.recording_path(k))], env))
             _wait_port(self.rerun_port, 30, "the Rerun sink")
             env = self._env()
             if o.viewer:
-                self.children.append(_Child("viewer", [rerun_executable(), "--serve-web", "--bind", "127.0.0.1",
-                                                       "--web-viewer-port", str(o.web_viewer_port),
-                                                       "--port", str(free_port()), self.rerun_url], env))
+                web = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port",
+                       str(o.web_viewer_port), "--port", str(free_port()), self.rerun_url]
+                self.children.append(_Child("viewer", lambda k: web, env))
         self._session = open_session(self.session_config)
         self._session.liveliness().declare_subscriber(
             self.session_config.keys.all_alive, self._on_alive, history=True)
         for spec in self.specs:
-            self.children.append(_Child(spec.name, spec.local_command(), env))
+            command = spec.local_command()
+            self.children.append(_Child(spec.name, lambda k, command=command: command, env))
+        threading.Thread(target=self._supervise, name="supervisor", daemon=True).start()
         return self
+
+    def recording_path(self, start: int) -> Path:
+        """The sink's file: the recording name, and a new file after each restart (never over one)."""
+        path = self.run_dir / self.options.recording
+        return path if start == 0 else path.with_name(f"{path.stem}.restart{start}{path.suffix}")
+
+    def _supervise(self) -> None:
+        """Restart what exits while the stack runs. This thread started the restarted children, so
+        it lives as long as the stack (their parent-death signal follows the thread)."""
+        while not self._supervisor_done.wait(0.2):
+            for child in list(self.children):
+                if not self._stopped:
+                    child.supervise()
 
     def _env(self) -> dict[str, str]:
         env = dict(os.environ)
@@ -202,25 +265,40 @@ class Stack:
         with self._alive_changed:
             while not wanted <= self.roles_alive():
                 for child in self.children:
-                    if child.proc.poll() is not None:
+                    if child.proc.poll() is not None or child.starts > 1:
                         raise RuntimeError(f"{child.name} exited with code {child.proc.returncode} during start")
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise RuntimeError(f"services not up after {timeout:.0f} s: {sorted(wanted - self.roles_alive())}")
                 self._alive_changed.wait(min(left, 0.5))
 
-    def failed_children(self) -> list[str]:
-        return [f"{c.name} (exit {c.proc.returncode})" for c in self.children if c.proc.poll() is not None]
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> float:
+        """Send ``sig`` to one child (fault injection); returns the time.time() it was sent."""
+        child = next((c for c in self.children if c.name == name), None)
+        if child is None:
+            raise KeyError(f"the stack has no child {name!r}")
+        os.kill(child.proc.pid, sig)
+        return time.time()
+
+    def pids(self) -> dict[str, int]:
+        """The running process of each child."""
+        return {c.name: c.proc.pid for c in self.children if c.proc.poll() is None}
+
+    def restarts(self) -> dict[str, int]:
+        """Children started again since the stack came up, and how often."""
+        return {c.name: c.starts - 1 for c in self.children if c.starts > 1}
 
     def stop(self) -> None:
         if self._stopped:
             return
-        self._stopped = True
+        self._stopped = True   # the supervisor restarts nothing from here on
+        time.sleep(0.25)
         if self._session is not None:
             self._session.close()
         # services first, then the sink (so it saves what they sent), then the router
         for child in reversed(self.children):
             child.stop(grace=10.0 if child.name == "rerun" else 8.0)
+        self._supervisor_done.set()
 
     def __enter__(self) -> "Stack":
         return self.start()

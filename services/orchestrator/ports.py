@@ -1,5 +1,7 @@
 """The trial's ports over Zenoh: requests to simrobot, ranker and planner, frames and proposals
-read off their keys, ground truth from the referee's prefix. Any failure is a ``PortError``."""
+read off their keys, ground truth from the referee's prefix. Any failure is a ``PortError``; the
+loss of a service the trial needs (its liveliness token gone) is a ``ServiceLost`` at once, so a
+killed planner aborts the trial in milliseconds, not at the end of a request's timeout."""
 
 from __future__ import annotations
 
@@ -13,8 +15,9 @@ import numpy as np
 import zenoh
 
 from services.orchestrator.trial import Observation, PortError, plan_request, rank_request
-from shared.client import RequestError, request
+from shared.client import RequestAborted, RequestError, request
 from shared.keys import Keys
+from shared.liveliness import AliveWatch, Loss
 from shared.messages import (
     EXECUTE_REPLY, EXECUTE_REQUEST, FRAME, GROUND_TRUTH, GROUND_TRUTH_REQUEST, PLAN_REPLY, PLAN_REQUEST, PROGRESS,
     PROPOSALS, RANK_REPLY, RANK_REQUEST, RESET_REQUEST, ACK,
@@ -25,13 +28,26 @@ log = logging.getLogger("orchestrator")
 
 Body = dict[str, Any]
 KEPT = 8
+TRIAL_ROLES = ("simrobot", "perception", "ranker", "planner")   # what a trial cannot go on without
+POLL_S = 0.05
+LOSS_GRACE_S = 1.0   # after a failed request: how long to look for the loss that explains it
+
+
+class ServiceLost(PortError):
+    """A service the trial needs went away during it."""
+
+    def __init__(self, loss: Loss, during: str):
+        self.loss = loss
+        super().__init__(f"{loss.role} ({loss.implementation}) lost during {during}: its liveliness token "
+                         f"went away at {time.strftime('%H:%M:%S', time.localtime(loss.at))}")
 
 
 class Latest:
     """Messages of one key kept by frame id (the last few), decoded on arrival."""
 
-    def __init__(self, session: zenoh.Session, key: str, schema: Schema):
-        self.key, self.schema = key, schema
+    def __init__(self, session: zenoh.Session, key: str, schema: Schema,
+                 on_reject: Callable[[WireError], None] | None = None):
+        self.key, self.schema, self.on_reject = key, schema, on_reject
         self._items: OrderedDict[str, Body] = OrderedDict()
         self._changed = threading.Condition()
         self._sub = session.declare_subscriber(key, self._on_sample)
@@ -40,7 +56,10 @@ class Latest:
         try:
             body = self.schema.decode(sample.payload.to_bytes(), self.key)
         except WireError as exc:
-            log.warning("%s", exc)
+            if self.on_reject is not None:
+                self.on_reject(exc)
+            else:
+                log.warning("%s", exc)
             return
         with self._changed:
             self._items[body["frame_id"]] = body
@@ -48,10 +67,16 @@ class Latest:
                 self._items.popitem(last=False)
             self._changed.notify_all()
 
-    def wait(self, frame_id: str, timeout: float) -> Body:
+    def wait(self, frame_id: str, timeout: float, lost: Callable[[str], None] = lambda during: None) -> Body:
+        """The message of ``frame_id``; ``lost`` is called while waiting and raises to give up."""
+        deadline = time.monotonic() + timeout
         with self._changed:
-            if not self._changed.wait_for(lambda: frame_id in self._items, timeout):
-                raise PortError(f"no {self.schema.name} for frame {frame_id} on {self.key} within {timeout:.0f} s")
+            while frame_id not in self._items:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise PortError(f"no {self.schema.name} for frame {frame_id} on {self.key} within {timeout:.0f} s")
+                lost(f"the wait for {self.schema.name} of frame {frame_id}")
+                self._changed.wait(min(POLL_S, left))
             return self._items[frame_id]
 
     def close(self) -> None:
@@ -60,12 +85,15 @@ class Latest:
 
 class ZenohPorts:
     def __init__(self, session: zenoh.Session, keys: Keys, timeouts: dict[str, float] | None = None,
-                 on_progress: Callable[[Body], None] | None = None):
+                 on_progress: Callable[[Body], None] | None = None,
+                 on_reject: Callable[[WireError], None] | None = None, watch: AliveWatch | None = None):
         self.session, self.keys = session, keys
         self.timeouts = {"reset": 180.0, "rank": 60.0, "plan": 120.0, "execute": 600.0, "perceive": 60.0,
                          "ground_truth": 30.0} | (timeouts or {})
-        self.frames = Latest(session, keys.frame, FRAME)
-        self.proposals = Latest(session, keys.proposals, PROPOSALS)
+        self.frames = Latest(session, keys.frame, FRAME, on_reject)
+        self.proposals = Latest(session, keys.proposals, PROPOSALS, on_reject)
+        self.watch = watch
+        self.armed_at = time.monotonic()   # losses after this abort the trial (``arm`` at its start)
         self._progress = session.declare_publisher(keys.progress)
         self.on_progress = on_progress
         self.ranker: dict[str, str | None] = {}   # who answered the last rank request
@@ -75,18 +103,42 @@ class ZenohPorts:
         self.proposals.close()
         self._progress.undeclare()
 
+    def arm(self) -> None:
+        """From now on, the loss of a trial's service aborts what is waiting."""
+        self.armed_at = time.monotonic()
+
+    def loss(self) -> Loss | None:
+        """The first loss of a trial's service since ``arm``."""
+        return None if self.watch is None else self.watch.lost_since(TRIAL_ROLES, self.armed_at)
+
+    def _check_lost(self, during: str) -> None:
+        loss = self.loss()
+        if loss is not None:
+            raise ServiceLost(loss, during)
+
     def _call(self, what: str, key: str, schema: Schema, body: Body, reply: Schema) -> tuple[Body, float]:
         began = time.perf_counter()
+        self._check_lost(what)
         try:
-            answer = request(self.session, key, schema, body, reply, timeout=self.timeouts[what])
+            answer = request(self.session, key, schema, body, reply, timeout=self.timeouts[what],
+                             abort=lambda: "lost" if self.loss() is not None else None)
+        except RequestAborted:
+            self._check_lost(what)
+            raise PortError(f"{what}: aborted") from None
         except (RequestError, WireError) as exc:
-            raise PortError(f"{what}: {exc}") from None
+            # a query can end unanswered a moment before the liveliness token's deletion arrives
+            deadline = time.monotonic() + (LOSS_GRACE_S if isinstance(exc, RequestError) else 0.0)
+            while True:
+                self._check_lost(what)
+                if time.monotonic() >= deadline:
+                    raise PortError(f"{what}: {exc}") from None
+                time.sleep(POLL_S)
         return answer, time.perf_counter() - began
 
     def _observe(self, frame_id: str) -> Observation:
         began = time.perf_counter()
-        frame = self.frames.wait(frame_id, self.timeouts["perceive"])
-        proposals = self.proposals.wait(frame_id, self.timeouts["perceive"])
+        frame = self.frames.wait(frame_id, self.timeouts["perceive"], self._check_lost)
+        proposals = self.proposals.wait(frame_id, self.timeouts["perceive"], self._check_lost)
         wall = time.perf_counter() - began
         perception = float(proposals.get("elapsed") or 0.0)
         return Observation(frame, proposals, {"perception": perception, "transport": max(0.0, wall - perception)})

@@ -1,17 +1,28 @@
 """orchestrator's Zenoh adapter: trial requests in, one trial record out per request (trials run
-one at a time), progress on ``<ns>/orchestrator/progress`` as each push ends."""
+one at a time), progress on ``<ns>/orchestrator/progress`` as each push ends.
+
+A trial whose service is lost (its liveliness token gone) is aborted at once; the aborted
+attempt is published on ``<ns>/orchestrator/attempt``; the orchestrator waits for every service
+to be back and runs the trial again from its starting scene. The reply is the one final record.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from services.orchestrator.ports import ZenohPorts
-from services.orchestrator.trial import TrialSpec, run_trial
-from shared.messages import TRIAL_RECORD, TRIAL_REQUEST
+from services.orchestrator.ports import TRIAL_ROLES, ZenohPorts
+from services.orchestrator.trial import PortError, TrialSpec, run_trial
+from shared.client import RequestError, request
+from shared.liveliness import AliveWatch
+from shared.messages import ABORT_REQUEST, ACK, TRIAL_RECORD, TRIAL_REQUEST
 from shared.scene import SceneError, validate_scene
 from shared.service import Body, Rejected, Service
 from shared.session import SessionConfig
 from shared.viz import Viz, blueprint
+from shared.wire import WireError
+
+SERVICE_WAIT_S = 900.0   # how long a trial waits for a lost service to come back
+MAX_RERUNS = 5           # reruns of one trial after lost services, before it ends aborted
 
 
 class OrchestratorService(Service):
@@ -22,12 +33,21 @@ class OrchestratorService(Service):
         self.viz = Viz("orchestrator")
         if self.viz.enabled:
             self.viz.rec.send_blueprint(blueprint())
-        self.ports = ZenohPorts(self.session, self.keys, on_progress=self._on_progress)
+        self.watch = AliveWatch(self.session, self.keys, on_change=self._on_alive_change)
+        self.ports = ZenohPorts(self.session, self.keys, on_progress=self._on_progress, watch=self.watch,
+                                on_reject=lambda exc: self.report_error(exc.key, exc.schema, exc.reason))
+        self._publish_attempt = self.publisher(self.keys.attempt, TRIAL_RECORD)
         self.on_query(self.keys.trial, TRIAL_REQUEST, self.handle_trial)
 
     def close(self) -> None:
         self.ports.close()
+        self.watch.close()
         super().close()
+
+    def _on_alive_change(self, role: str, implementation: str, up: bool) -> None:
+        if role in TRIAL_ROLES:
+            (self.log.info if up else self.log.warning)("%s (%s) %s", role, implementation,
+                                                        "is up" if up else "went away")
 
     def handle_trial(self, body: Body, key: str) -> tuple:
         try:
@@ -37,15 +57,42 @@ class OrchestratorService(Service):
         spec = TrialSpec(trial_id=body["trial_id"], scene=scene, experiment=body["experiment"],
                          method=body["method"], referee_stop=body["referee_stop"], max_pushes=body.get("max_pushes"),
                          step=body.get("step") or 0)
-        self.ports.ranker = {}
-        record = run_trial(self.ports, spec)
+        reruns: list[Body] = []
+        while True:
+            if not self.watch.wait_up(TRIAL_ROLES, SERVICE_WAIT_S, stop=self.stopping, who=f"trial {spec.trial_id}"):
+                missing = self.watch.missing(TRIAL_ROLES)
+                record = run_trial(_Unavailable(missing), spec)   # an aborted record, in the usual shape
+                record["missing"] = missing[0] if missing else ""
+                break
+            self.ports.ranker = {}
+            self.ports.arm()
+            record = run_trial(self.ports, spec)
+            loss = self.ports.loss() if record["termination"] == "aborted" else None
+            if loss is None:
+                break
+            record |= {"missing": loss.role, "lost_at": round(loss.at, 4)}
+            self.log.error("trial %s attempt %d aborted: %s", spec.trial_id, len(reruns) + 1, record["reason"])
+            self._publish_attempt(record | {"attempt": len(reruns) + 1})
+            reruns.append({"reason": record["reason"], "missing": loss.role, "lost_at": record["lost_at"]})
+            if loss.role != "simrobot":
+                self._abort_robot()
+            if len(reruns) > MAX_RERUNS:
+                break
         record["ranker"] = self.ports.ranker
+        record["reruns"] = reruns
         self.log.info("trial %s (%s, ranker %s): %s after %d pushes, success %s", spec.trial_id, scene["name"],
                       self.ports.ranker.get("implementation"), record["termination"], record["pushes"],
                       record["success"])
         if record["termination"] == "aborted":
             self.log.error("trial %s aborted: %s", spec.trial_id, record["reason"])
         return TRIAL_RECORD, record
+
+    def _abort_robot(self) -> None:
+        """Stop a motion of the aborted attempt now rather than after it ends (best effort)."""
+        try:
+            request(self.session, self.keys.abort, ABORT_REQUEST, {}, ACK, timeout=2.0)
+        except (RequestError, WireError) as exc:
+            self.log.info("abort of the robot's motion not answered: %s", exc)
 
     def _on_progress(self, event: Body) -> None:
         if not self.viz.enabled:
@@ -61,3 +108,16 @@ class OrchestratorService(Service):
             start, direction = np.asarray(chosen["start"]), np.asarray(chosen["direction"])
             self.viz.log("world/chosen_push", rr.Arrows3D(origins=[start], vectors=[direction * (chosen.get("push_length") or chosen["length"])],
                                                           colors=[[255, 255, 255]], radii=0.006))
+
+
+class _Unavailable:
+    """Ports of a trial that cannot start: services missing. ``run_trial`` records it aborted."""
+
+    def __init__(self, missing: list[str]):
+        self.why = f"{', '.join(missing)} did not come back within {SERVICE_WAIT_S:.0f} s"
+
+    def reset(self, scene: Body, context: Body):
+        raise PortError(self.why)
+
+    def progress(self, event: Body) -> None:
+        pass
