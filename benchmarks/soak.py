@@ -4,7 +4,7 @@
 
 A private stack (router and the five services, no Rerun sink) runs the first N scenes of
 scenes/exp1..exp4 through ``singulate bench``'s own trial loop. K trials, drawn with the seed,
-each get one SIGKILL of a service drawn from the five, 0.2 to 3 s after the trial's reset, so it
+each get one SIGKILL of a service (the five in a shuffled turn, so five faults kill each once), 0.2 to 3 s after the trial's reset, so it
 lands in the middle of a push. The stack restarts the killed service; the orchestrator (or, for
 the orchestrator itself, the bench) aborts the attempt, waits and runs the trial again.
 
@@ -68,8 +68,9 @@ class Faults:
 
     def __init__(self, stack: Stack, trial_ids: list[str], count: int, rng: random.Random):
         self.stack, self.rng = stack, rng
-        chosen = rng.sample(range(len(trial_ids)), min(count, len(trial_ids)))
-        self.plan = {trial_ids[i]: rng.choice(ROLES) for i in sorted(chosen)}
+        chosen = sorted(rng.sample(range(len(trial_ids)), min(count, len(trial_ids))))
+        roles = [role for _ in range(0, len(chosen), len(ROLES)) for role in rng.sample(ROLES, len(ROLES))]
+        self.plan = {trial_ids[i]: role for i, role in zip(chosen, roles)}   # every service in turn
         self.done: list[dict[str, Any]] = []
         self._lock = threading.Lock()
 

@@ -13,7 +13,7 @@ import signal
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 import zenoh
@@ -80,6 +80,8 @@ class Service:
     role = "service"
 
     def __init__(self, config: SessionConfig, implementation: str):
+        if config.identity is None:   # a service shows the certificate of its role
+            config = replace(config, identity=self.role)
         self.config = config
         self.implementation = implementation
         self.keys = config.keys

@@ -8,6 +8,10 @@ Flags (environment variable in brackets):
   --namespace key prefix of this stack          [SINGULATE_NAMESPACE, default singulate]
   --zenoh-config  a Zenoh JSON5 config file applied first (TLS, access control)
                                                 [SINGULATE_ZENOH_CONFIG]
+  --tls-dir   certificates of a multi-host run: ca.pem, IDENTITY.pem, IDENTITY.key
+                                                [SINGULATE_ZENOH_TLS_DIR]
+  --identity  whose certificate this session shows [SINGULATE_ZENOH_IDENTITY, default: the
+                                                 service's role; tools "operator"]
 Multicast scouting is always off: a stack only talks to the endpoints it is given. Services are
 clients of one router by default (peers would need listen endpoints of their own to reach each
 other); opening a session waits until a connect endpoint answers, so a service may start before
@@ -41,6 +45,8 @@ class SessionConfig:
     listen: list[str] = field(default_factory=list)
     namespace: str = "singulate"
     config_file: str | None = None
+    tls_dir: str | None = None
+    identity: str | None = None
 
     @classmethod
     def from_env(cls) -> "SessionConfig":
@@ -50,6 +56,8 @@ class SessionConfig:
             listen=_env_list("SINGULATE_ZENOH_LISTEN", []),
             namespace=default_namespace(),
             config_file=os.environ.get("SINGULATE_ZENOH_CONFIG") or None,
+            tls_dir=os.environ.get("SINGULATE_ZENOH_TLS_DIR") or None,
+            identity=os.environ.get("SINGULATE_ZENOH_IDENTITY") or None,
         )
 
     @property
@@ -64,9 +72,10 @@ class SessionConfig:
             "SINGULATE_ZENOH_LISTEN": ",".join(self.listen),
             "SINGULATE_NAMESPACE": self.namespace,
         }
-        if self.config_file:
-            env["SINGULATE_ZENOH_CONFIG"] = self.config_file
-        return env
+        for name, value in (("CONFIG", self.config_file), ("TLS_DIR", self.tls_dir)):
+            if value:
+                env[f"SINGULATE_ZENOH_{name}"] = value
+        return env   # not the identity: each child shows its own
 
     def zenoh_config(self) -> zenoh.Config:
         if self.mode not in MODES:
@@ -79,7 +88,22 @@ class SessionConfig:
         if self.mode != "router":  # wait for (and keep retrying) the connect endpoints
             conf.insert_json5("connect/exit_on_failure", "false")
             conf.insert_json5("connect/timeout_ms", "-1")
+        if self.tls_dir:
+            self._insert_tls(conf)
         return conf
+
+    def _insert_tls(self, conf: zenoh.Config) -> None:
+        """The run's CA and this identity's certificate, for listening and connecting alike."""
+        base = os.path.abspath(self.tls_dir or ".")
+        identity = self.identity or ("router" if self.mode == "router" else "operator")
+        paths = {"root_ca_certificate": "ca.pem"}
+        for side in ("listen", "connect"):
+            paths |= {f"{side}_certificate": f"{identity}.pem", f"{side}_private_key": f"{identity}.key"}
+        for name, file in paths.items():
+            path = os.path.join(base, file)
+            if not os.path.isfile(path):
+                raise FileNotFoundError(f"TLS: {path} is missing (identity {identity!r}, {self.tls_dir})")
+            conf.insert_json5(f"transport/link/tls/{name}", json.dumps(path))
 
 
 def add_session_args(parser: argparse.ArgumentParser) -> None:
@@ -91,6 +115,8 @@ def add_session_args(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--listen", "-l", action="append", metavar="ENDPOINT")
     group.add_argument("--namespace", default=env.namespace)
     group.add_argument("--zenoh-config", default=env.config_file, metavar="FILE")
+    group.add_argument("--tls-dir", default=env.tls_dir, metavar="DIR")
+    group.add_argument("--identity", default=env.identity)
 
 
 def session_config_from_args(args: argparse.Namespace) -> SessionConfig:
@@ -101,6 +127,8 @@ def session_config_from_args(args: argparse.Namespace) -> SessionConfig:
         listen=args.listen or env.listen,
         namespace=args.namespace,
         config_file=args.zenoh_config,
+        tls_dir=args.tls_dir,
+        identity=args.identity,
     )
 
 

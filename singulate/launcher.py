@@ -239,6 +239,7 @@ class Stack:
             "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO_ROOT), env.get("PYTHONPATH")])),
         })
         env.pop("SINGULATE_RERUN_URL", None)
+        env.pop("SINGULATE_ZENOH_IDENTITY", None)   # each service shows its own role
         if self.rerun_port is not None:
             env["SINGULATE_RERUN_URL"] = self.rerun_url
         env.update(self.options.extra_env)

@@ -20,7 +20,9 @@ def main() -> None:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    config = SessionConfig(mode="router", connect=[], listen=args.listen, config_file=args.zenoh_config)
+    env = SessionConfig.from_env()   # TLS directory and identity, for a secure run
+    config = SessionConfig(mode="router", connect=[], listen=args.listen, config_file=args.zenoh_config,
+                           tls_dir=env.tls_dir, identity=env.identity)
     with open_session(config):
         logging.getLogger("router").info("listening on %s", ", ".join(args.listen))
         while not stop.wait(0.5):
