@@ -71,7 +71,10 @@ class _Lane:
                     self.cond.wait(0.2)
                     continue
                 inp, payload, query = self.items.popleft()
-            self.service._dispatch(inp, payload, query)
+            try:
+                self.service._dispatch(inp, payload, query)
+            except Exception:  # never lose the lane: the next input must still be served
+                self.service.log.exception("lane %s: dispatch of %s failed", self.name, inp.key)
 
 
 class Service:
@@ -172,6 +175,12 @@ class Service:
                 body = inp.schema.decode(payload, inp.key)
             except WireError as exc:
                 report = self.report_error(exc.key, exc.schema, exc.reason)
+                if query is not None:
+                    query.reply_err(report)
+                return
+            except Exception as exc:  # a validation bug must still end in a rejection, not a dead lane
+                self.log.exception("decoding on %s failed", inp.key)
+                report = self.report_error(inp.key, inp.schema.name, f"could not be decoded: {type(exc).__name__}: {exc}")
                 if query is not None:
                     query.reply_err(report)
                 return

@@ -147,7 +147,7 @@ class Array(Spec):
         }
 
     def from_wire(self, value: Any, path: str) -> np.ndarray:
-        if not isinstance(value, Mapping) or set(value) < {"dtype", "shape", "data"}:
+        if not isinstance(value, Mapping) or not {"dtype", "shape", "data"} <= set(value):
             raise _Invalid(path, "expected an array map with dtype, shape and data")
         dtype_text, shape, data = value["dtype"], value["shape"], value["data"]
         if not isinstance(dtype_text, str) or not isinstance(data, (bytes, bytearray)):

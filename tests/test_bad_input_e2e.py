@@ -129,8 +129,8 @@ def _set(node, path, value):
 
 
 @pytest.fixture(scope="module")
-def perceived(session, keys):
-    frame, proposals = reset_and_perceive(session, keys, SCENE)
+def perceived(session, stack):
+    frame, proposals = reset_and_perceive(session, stack.session_config.keys, SCENE)
     return Observation(frame, proposals)
 
 
@@ -245,15 +245,19 @@ def test_orchestrator_serves_after_bad_payloads(session, keys):
 
 
 @pytest.fixture(scope="module")
-def reports(session, keys):
-    sub = session.declare_subscriber(keys.all_errors, zenoh.handlers.FifoChannel(4096))
+def reports(session, stack):
+    sub = session.declare_subscriber(stack.session_config.keys.all_errors, zenoh.handlers.FifoChannel(4096))
     time.sleep(0.3)
     yield sub
     sub.undeclare()
 
 
-def _reporters(reports, key: str, timeout: float = 10.0) -> set[str]:
-    return {r["role"] for r in receive(reports, ERROR_REPORT, 4096, timeout=timeout) if r["key"] == key}
+def _reporters(reports, timeout: float = 10.0) -> dict[str, set[str]]:
+    """The roles that reported, by the key of what they rejected."""
+    found: dict[str, set[str]] = {}
+    for report in receive(reports, ERROR_REPORT, 4096, timeout=timeout):
+        found.setdefault(report["key"], set()).add(report["role"])
+    return found
 
 
 @PROPERTY
@@ -271,10 +275,9 @@ def test_the_orchestrator_survives_bad_proposals(session, keys, perceived, repor
 
 
 def test_bad_publications_were_reported_and_everything_still_serves(session, keys, reports):
-    frame_reporters = _reporters(reports, keys.frame)
-    proposal_reporters = _reporters(reports, keys.proposals, timeout=2.0)
-    assert {"perception", "planner", "orchestrator"} <= frame_reporters | proposal_reporters
-    assert {"perception", "planner"} <= frame_reporters and "orchestrator" in proposal_reporters
+    reporters = _reporters(reports)
+    assert {"perception", "planner", "orchestrator"} <= reporters.get(keys.frame, set())
+    assert "orchestrator" in reporters.get(keys.proposals, set())
     test_simrobot_serves_after_bad_payloads(session, keys)
     test_planner_serves_after_bad_payloads(session, keys)
     test_orchestrator_serves_after_bad_payloads(session, keys)

@@ -64,6 +64,7 @@ def test_newer_minor_with_unknown_fields_is_accepted():
     (lambda e: e["body"]["K"].update(data=b"\0" * 5), "5 data bytes"),
     (lambda e: e["body"]["K"].update(dtype=">f8"), "big-endian"),
     (lambda e: e["body"]["K"].update(dtype="nonsense"), "unknown dtype"),
+    (lambda e: e["body"].update(K={"shape": [3, 3], "data": b"", "extra": 1}), "expected an array map"),
     (lambda e: e["body"].update(stamp="soon"), "stamp: expected a number"),
     (lambda e: e["body"].update(width=5), "do not match"),
 ])
