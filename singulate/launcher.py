@@ -56,6 +56,16 @@ def _wait_port(port: int, timeout: float, what: str) -> None:
 
 
 def rerun_executable() -> str:
+    """The rerun binary itself: the ``rerun`` script of the wheel runs it as a grandchild, which
+    the parent-death signal would not reach."""
+    try:
+        import rerun_cli
+
+        binary = Path(rerun_cli.__file__).parent / "rerun"
+        if os.access(binary, os.X_OK):
+            return str(binary)
+    except ImportError:
+        pass
     found = shutil.which("rerun", path=os.path.dirname(sys.executable)) or shutil.which("rerun")
     if not found:
         raise RuntimeError("the rerun command (from rerun-sdk) is not installed")

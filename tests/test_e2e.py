@@ -31,7 +31,7 @@ from singulate.client import MessageWaiter, frame_waiter
 from singulate.compose import REPO_ROOT
 from singulate.launcher import Stack, StackOptions, free_port
 from singulate.snapshot import snapshot
-from zenoh_helpers import receive
+from zenoh_helpers import processes_of, receive
 
 pytestmark = pytest.mark.e2e
 SCENE = load_scene(SCENES_ROOT / "exp1" / "000.json")
@@ -198,20 +198,6 @@ def test_an_outside_service_takes_the_place_of_a_skipped_one(tmp_path):
             outside.wait(timeout=30)
 
 
-def _processes_of(namespace: str) -> list[int]:
-    """Pids whose environment names this namespace (a stack's router and services)."""
-    found = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/environ", "rb") as f:
-                    if f"SINGULATE_NAMESPACE={namespace}".encode() in f.read().split(b"\0"):
-                        found.append(int(entry))
-            except OSError:
-                pass
-    return found
-
-
 def test_a_tool_stopped_with_sigterm_stops_its_private_stack(tmp_path):
     import signal
 
@@ -220,12 +206,12 @@ def test_a_tool_stopped_with_sigterm_stops_its_private_stack(tmp_path):
                              "100", "--seed", "7", "--namespace", namespace, "--out", str(tmp_path / "data")],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
-    while len(_processes_of(namespace)) < 5:   # the router and the four services it needs
+    while len(processes_of(namespace)) < 5:   # the router and the four services it needs
         assert time.monotonic() < deadline and tool.poll() is None, "the stack did not come up"
         time.sleep(0.5)
     tool.send_signal(signal.SIGTERM)
     assert tool.wait(timeout=60) == 128 + signal.SIGTERM
     deadline = time.monotonic() + 20
-    while _processes_of(namespace) and time.monotonic() < deadline:
+    while processes_of(namespace) and time.monotonic() < deadline:
         time.sleep(0.5)
-    assert _processes_of(namespace) == []
+    assert processes_of(namespace) == []
