@@ -46,7 +46,7 @@ class PlannerService(Service):
         self._frames_changed = threading.Condition()
         self._world: tuple[tuple, World] | None = None
         # frames decode on their own lane, so a long plan never delays the next frame
-        self.on_message(self.keys.frame, FRAME, self.handle_frame, newest_only=False, lane="frames")
+        self.on_message(self.keys.frame, FRAME, self.handle_frame, newest_only=True, lane="frames")
         self.on_query(self.keys.plan, PLAN_REQUEST, self.handle_plan)
 
     def handle_frame(self, frame: Body, key: str) -> None:
