@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import queue
+import time
 from typing import Any, Callable
 
 import zenoh
@@ -42,6 +43,7 @@ def request(session: zenoh.Session, key: str, schema: Schema, body: dict[str, An
             abort: Callable[[], str | None] | None = None) -> dict[str, Any]:
     """Send one query and return the first reply's decoded body. ``abort``, polled while waiting,
     returns a reason to give up early (raised as ``RequestAborted``)."""
+    began = time.monotonic()
     replies: queue.SimpleQueue[Any] = queue.SimpleQueue()
     session.get(key, zenoh.handlers.Callback(replies.put, drop=lambda: replies.put(_DONE)),
                 payload=schema.encode(body), timeout=timeout)
@@ -65,4 +67,7 @@ def request(session: zenoh.Session, key: str, schema: Schema, body: dict[str, An
             reason = f"no answer within {timeout:.1f} s (zenoh timeout)" if payload == b"Timeout" \
                 else f"error reply: {payload[:500]!r}"
         raise RequestError(key, reason)
-    raise RequestError(key, f"no reply: nothing serves this key, or it did not answer within {timeout:.1f} s")
+    waited = time.monotonic() - began
+    if waited < timeout - 0.5:   # the query ended early: no queryable, or it went away
+        raise RequestError(key, f"no reply: nothing serves this key (the query ended after {waited:.1f} s)")
+    raise RequestError(key, f"no reply: it did not answer within {timeout:.1f} s")

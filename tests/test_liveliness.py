@@ -1,0 +1,38 @@
+"""AliveWatch on one in-process Zenoh session: roles up, losses kept, waiting for a return."""
+
+import threading
+import time
+
+from shared.keys import Keys
+from shared.liveliness import AliveWatch
+from shared.session import SessionConfig, open_session
+
+KEYS = Keys("t")
+
+
+def _until(predicate, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+
+
+def test_a_lost_token_is_a_loss_even_after_the_service_is_back():
+    with open_session(SessionConfig(mode="peer", connect=[], listen=[])) as session:
+        watch = AliveWatch(session, KEYS)
+        began = time.monotonic()
+        token = session.liveliness().declare_token(KEYS.alive("planner", "ompl"))
+        _until(lambda: "planner" in watch.roles())
+        assert watch.missing(["planner", "ranker"]) == ["ranker"] and watch.lost_since(["planner"], began) is None
+        token.undeclare()
+        _until(lambda: "planner" not in watch.roles())
+        loss = watch.lost_since(["planner"], began)
+        assert loss is not None and loss.role == "planner" and loss.implementation == "ompl"
+        assert watch.lost_since(["ranker"], began) is None
+        assert watch.lost_since(["planner"], time.monotonic()) is None   # only losses after the mark
+        back = threading.Timer(0.2, lambda: session.liveliness().declare_token(KEYS.alive("planner", "ompl")))
+        back.start()
+        assert watch.wait_up(["planner"], timeout=5.0)
+        assert watch.lost_since(["planner"], began) == loss                  # still on record
+        assert not watch.wait_up(["ranker"], timeout=0.2)
+        watch.close()
