@@ -184,9 +184,11 @@ def print_summary(args: argparse.Namespace, out: Path, scenes: dict[str, Any], f
         for pid, mb in samples:
             by_pid.setdefault(pid, []).append(mb)
         longest = max(by_pid.values(), key=len, default=[])
+        half = longest[len(longest) // 2:]   # a plateau grows little in its second half
         growth[role] = {"start_mb": round(longest[0], 1) if longest else None,
                         "end_mb": round(longest[-1], 1) if longest else None,
                         "growth_mb": round(longest[-1] - longest[0], 1) if longest else None,
+                        "second_half_growth_mb": round(half[-1] - half[0], 1) if half else None,
                         "trials_sampled": len(longest), "restarts": restarts.get(role, 0)}
     summary = {
         "benchmark": "soak", "trials": len(scenes), "trials_completed": sum(finals.values()),
@@ -201,8 +203,8 @@ def print_summary(args: argparse.Namespace, out: Path, scenes: dict[str, Any], f
         "wall_s": round(wall, 1), "run_dir": str(out), "seed": args.seed,
     }
     for role, m in growth.items():
-        print(f"{role:>12}: {m['start_mb']} -> {m['end_mb']} MB over {m['trials_sampled']} trials "
-              f"({m['restarts']} restarts)")
+        print(f"{role:>12}: {m['start_mb']} -> {m['end_mb']} MB over {m['trials_sampled']} trials, "
+              f"{m['second_half_growth_mb']} MB of it in the second half ({m['restarts']} restarts)")
     print(json.dumps(summary), flush=True)
 
 

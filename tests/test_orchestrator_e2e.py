@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -86,24 +87,25 @@ def test_an_outside_ranker_takes_the_place_of_the_stack_one(tmp_path):
         stack.wait_ready(timeout=180)
         keys = stack.session_config.keys
         with open_session(stack.session_config) as session:
-            # no ranker yet: the trial is aborted, and the record says why
-            record = run(session, keys, two_boxes("test/no_ranker"), max_pushes=1)
-            assert record["termination"] == "aborted" and "rank" in record["reason"]
+            # no ranker yet: the orchestrator waits for one, and the trial runs once it is up
+            waiting: dict = {}
+            scene = two_boxes("test/waits_for_ranker")
+            trial = threading.Thread(target=lambda: waiting.update(record=run(session, keys, scene)))
+            trial.start()
+            time.sleep(3.0)
+            assert trial.is_alive(), f"the trial did not wait for the ranker: {waiting}"
             outside = subprocess.Popen([sys.executable, str(ROOT / "examples/outside_ranker.py"),
                                         "--connect", stack.session_config.connect[0], "--namespace", "outside"],
                                        env=os.environ | {"PYTHONPATH": ""}, stdout=subprocess.PIPE,
                                        stderr=subprocess.STDOUT, text=True)
             try:
-                deadline = time.monotonic() + 30
-                while "ranker" not in stack.roles_alive():
-                    assert time.monotonic() < deadline and outside.poll() is None, outside.stdout.read()
-                    time.sleep(0.2)
+                trial.join(timeout=300)
+                assert "record" in waiting, outside.stdout.read() if outside.poll() is not None else "no record"
+                assert_valid_record(waiting["record"], scene)
+                assert waiting["record"]["ranker"]["implementation"] == "outside-example"
+                assert waiting["record"]["reruns"] == []
                 checks = check_ranker(session, keys)
                 assert all(c.ok for c in checks), report(checks)
-                scene = two_boxes()
-                record = run(session, keys, scene)
-                assert_valid_record(record, scene)
-                assert record["ranker"]["implementation"] == "outside-example"
             finally:
                 outside.terminate()
                 outside.wait(timeout=10)
