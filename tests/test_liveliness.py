@@ -30,7 +30,8 @@ def test_a_lost_token_is_a_loss_even_after_the_service_is_back():
         assert loss is not None and loss.role == "planner" and loss.implementation == "ompl"
         assert watch.lost_since(["ranker"], began) is None
         assert watch.lost_since(["planner"], time.monotonic()) is None   # only losses after the mark
-        back = threading.Timer(0.2, lambda: session.liveliness().declare_token(KEYS.alive("planner", "ompl")))
+        kept = []   # a token dropped is a token undeclared
+        back = threading.Timer(0.2, lambda: kept.append(session.liveliness().declare_token(KEYS.alive("planner", "ompl"))))
         back.start()
         assert watch.wait_up(["planner"], timeout=5.0)
         assert watch.lost_since(["planner"], began) == loss                  # still on record
