@@ -33,6 +33,26 @@ def setup_logging(level: int = logging.INFO) -> None:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
 
 
+class StopOnSignal:
+    """SIGTERM and SIGINT raise a plain flag. A handler that takes a lock (``Event.set``) can
+    deadlock against itself when a second signal lands while the first holds that lock."""
+
+    def __init__(self) -> None:
+        self.raised = False
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._raise)
+
+    def _raise(self, *_: object) -> None:
+        self.raised = True
+
+    def wait(self, timeout: float) -> bool:
+        """Sleep up to ``timeout`` s, waking early on a signal; True once one came."""
+        deadline = time.monotonic() + timeout
+        while not self.raised and time.monotonic() < deadline:
+            time.sleep(min(0.1, max(0.0, deadline - time.monotonic())))
+        return self.raised
+
+
 class Rejected(Exception):
     """Raised by a handler for a request it cannot serve; becomes an error reply, not a crash."""
 
@@ -133,16 +153,15 @@ class Service:
 
     def run(self) -> None:
         """Serve until SIGTERM / SIGINT (or ``stop()``), then close everything."""
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGTERM, signal.SIGINT):
-                signal.signal(sig, lambda *_: self.stop())
+        signals = StopOnSignal() if threading.current_thread() is threading.main_thread() else None
         token = self.session.liveliness().declare_token(self.keys.alive(self.role, self.implementation))
         for lane in self._lanes.values():
             lane.thread.start()
         self.log.info("%s (%s) up on namespace %s", self.role, self.implementation, self.keys.namespace)
         try:
-            while not self.stopping.wait(0.5):
-                pass
+            while not self.stopping.wait(0.2):
+                if signals is not None and signals.raised:
+                    self.stop()
         finally:
             token.undeclare()
             for lane in self._lanes.values():

@@ -8,7 +8,6 @@ import json
 import logging
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -24,6 +23,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     from shared.client import request
     from shared.messages import ACK, RESET_REQUEST
     from shared.scene import load_scene
+    from shared.service import StopOnSignal
     from singulate.launcher import Stack, StackOptions
 
     scene = load_scene(args.scene) if args.scene else None
@@ -33,9 +33,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                            web_viewer_port=args.web_viewer_port, viewer=args.viewer, skip=tuple(args.skip),
                            run_dir=Path(args.run_dir) if args.run_dir else None,
                            extra_env=ranker_env(args.ranker, args.weights))
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = StopOnSignal()
     with Stack(options) as stack:
         print(f"singulate: run {options.run_id}, recording to {stack.run_dir / 'recording.rrd'}", flush=True)
         if args.viewer:

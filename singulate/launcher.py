@@ -91,14 +91,16 @@ class StackOptions:
 BACKOFF_S = (1.0, 2.0, 4.0, 8.0, 16.0, 30.0)
 STABLE_S = 60.0       # a child that ran this long starts its backoff over
 _PR_SET_PDEATHSIG = 1
+try:  # looked up once here: the child between fork and exec should call, not load, anything
+    _prctl = ctypes.CDLL(None, use_errno=True).prctl
+except (OSError, AttributeError):  # not Linux: stop() still ends the group
+    _prctl = None
 
 
 def _die_with_parent() -> None:
     """In the child before exec: SIGTERM when the launcher's thread that started it ends."""
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    except (OSError, AttributeError):  # not Linux: stop() still ends the group
-        pass
+    if _prctl is not None:
+        _prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
 
 
 class _Child:

@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
-import threading
 
-from shared.service import setup_logging
+from shared.service import StopOnSignal, setup_logging
 from shared.session import SessionConfig, open_session
 
 
@@ -17,9 +15,7 @@ def main() -> None:
     parser.add_argument("--zenoh-config", default=None, metavar="FILE")
     args = parser.parse_args()
     setup_logging()
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = StopOnSignal()
     env = SessionConfig.from_env()   # TLS directory and identity, for a secure run
     config = SessionConfig(mode="router", connect=[], listen=args.listen, config_file=args.zenoh_config,
                            tls_dir=env.tls_dir, identity=env.identity)
