@@ -104,7 +104,8 @@ class Progress:
 
 
 def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOptions, run_dir: Path,
-               after_trial: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+               after_trial: Callable[[dict[str, Any]], None] | None = None,
+               watch: AliveWatch | None = None) -> list[dict[str, Any]]:
     """Run every scene not finished yet in ``run_dir``; returns all finished records. The first
     record that names the ranker which answered puts it in the manifest. ``after_trial`` sees
     each final record before the next trial starts (the soak benchmark's own check)."""
@@ -134,7 +135,7 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
         if record.get("trial_id") in scene_files:
             aborted.append(record | {"scene_file": scene_files[record["trial_id"]]})
 
-    watch = AliveWatch(session, keys)
+    watch = watch or AliveWatch(session, keys)
     subs = [session.declare_subscriber(keys.progress, on_progress), session.declare_subscriber(keys.attempt, on_attempt)]
     step = 1000 * len(done)
     ranker_seen = None

@@ -26,15 +26,26 @@ def test_results_survive_a_line_cut_short_by_a_crash(tmp_path):
 
 
 class _Session:
-    def declare_subscriber(self, key, handler):
+    def declare_subscriber(self, key, handler, **_):
         return type("Sub", (), {"undeclare": lambda self: None})()
+
+
+class _AlwaysUp:
+    def wait_up(self, *_, **__):
+        return True
+
+    def lost_since(self, *_):
+        return None
+
+    def close(self):
+        pass
 
 
 def test_an_interrupted_run_resumes_and_skips_finished_trials(tmp_path, monkeypatch):
     scenes = bench.experiment_scenes(1, 4)
     ran = []
 
-    def fake_trial(session, keys, options, scene, step):
+    def fake_trial(session, keys, options, scene, step, watch):
         ran.append(scene["name"])
         if scene["name"] == "exp1/002" and len(ran) == 3:
             raise KeyboardInterrupt  # the run is stopped during its third trial
@@ -43,9 +54,9 @@ def test_an_interrupted_run_resumes_and_skips_finished_trials(tmp_path, monkeypa
     monkeypatch.setattr(bench, "_trial", fake_trial)
     options = bench.BenchOptions(experiment=1, scenes=scenes, ranker="m", out=tmp_path)
     with pytest.raises(KeyboardInterrupt):
-        bench.run_trials(_Session(), SessionConfig(), options, tmp_path)
+        bench.run_trials(_Session(), SessionConfig(), options, tmp_path, watch=_AlwaysUp())
     assert sorted(runs.finished_trials(tmp_path)) == ["exp1/000", "exp1/001"]
-    records = bench.run_trials(_Session(), SessionConfig(), options, tmp_path)
+    records = bench.run_trials(_Session(), SessionConfig(), options, tmp_path, watch=_AlwaysUp())
     assert ran == ["exp1/000", "exp1/001", "exp1/002", "exp1/002", "exp1/003"]
     assert sorted(r["trial_id"] for r in records) == ["exp1/000", "exp1/001", "exp1/002", "exp1/003"]
 
@@ -53,14 +64,14 @@ def test_an_interrupted_run_resumes_and_skips_finished_trials(tmp_path, monkeypa
 def test_an_aborted_trial_runs_again_and_each_attempt_is_kept(tmp_path, monkeypatch):
     attempts = []
 
-    def flaky(session, keys, options, scene, step):
+    def flaky(session, keys, options, scene, step, watch):
         attempts.append(step)
         return _record(scene["name"], termination="aborted", success=False) if len(attempts) == 1 \
             else _record(scene["name"])
 
     monkeypatch.setattr(bench, "_trial", flaky)
     options = bench.BenchOptions(experiment=1, scenes=bench.experiment_scenes(1, 1), ranker="m", out=tmp_path)
-    records = bench.run_trials(_Session(), SessionConfig(), options, tmp_path)
+    records = bench.run_trials(_Session(), SessionConfig(), options, tmp_path, watch=_AlwaysUp())
     assert len(attempts) == 2 and records[0]["attempt"] == 2 and records[0]["termination"] == "success"
     assert len(runs.ResultsLog(tmp_path / runs.ABORTED).records()) == 1
 
