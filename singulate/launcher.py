@@ -28,6 +28,7 @@ from typing import Callable
 
 import zenoh
 
+from shared.liveliness import AliveWatch
 from shared.protocol import new_run_id
 from shared.session import SessionConfig, open_session
 from singulate.compose import REPO_ROOT, ServiceSpec, services
@@ -178,8 +179,7 @@ class Stack:
         if unknown:
             raise ValueError(f"--skip names no service of compose.yaml: {sorted(unknown)}")
         self.run_dir = options.run_dir or (REPO_ROOT / "runs" / options.run_id)
-        self.alive: set[tuple[str, str]] = set()
-        self._alive_changed = threading.Condition()
+        self.watch: AliveWatch | None = None
         self._session: zenoh.Session | None = None
         self._stopped = False
         self._supervisor_done = threading.Event()
@@ -219,8 +219,7 @@ class Stack:
                        str(o.web_viewer_port), "--port", str(free_port()), self.rerun_url]
                 self.children.append(_Child("viewer", lambda k: web, env))
         self._session = open_session(self.session_config)
-        self._session.liveliness().declare_subscriber(
-            self.session_config.keys.all_alive, self._on_alive, history=True)
+        self.watch = AliveWatch(self._session, self.session_config.keys)
         for spec in self.specs:
             command = spec.local_command()
             self.children.append(_Child(spec.name, lambda k, command=command: command, env))
@@ -257,33 +256,26 @@ class Stack:
         env.update(self.options.extra_env)
         return env
 
-    def _on_alive(self, sample: zenoh.Sample) -> None:
-        parsed = self.session_config.keys.parse_alive(str(sample.key_expr))
-        if parsed is None:
-            return
-        with self._alive_changed:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self.alive.add(parsed)
-            else:
-                self.alive.discard(parsed)
-            self._alive_changed.notify_all()
+    @property
+    def alive(self) -> set[tuple[str, str]]:
+        """(role, implementation) of every service whose token is up."""
+        return self.watch.implementations() if self.watch is not None else set()
 
     def roles_alive(self) -> set[str]:
-        return {role for role, _ in self.alive}
+        return self.watch.roles() if self.watch is not None else set()
 
     def wait_ready(self, timeout: float = 120.0) -> None:
         """Block until every started service's liveliness token is seen."""
         wanted = {s.role for s in self.specs}
         deadline = time.monotonic() + timeout
-        with self._alive_changed:
-            while not wanted <= self.roles_alive():
-                for child in self.children:
-                    if child.proc.poll() is not None or child.starts > 1:
-                        raise RuntimeError(f"{child.name} exited with code {child.proc.returncode} during start")
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise RuntimeError(f"services not up after {timeout:.0f} s: {sorted(wanted - self.roles_alive())}")
-                self._alive_changed.wait(min(left, 0.5))
+        while not wanted <= self.roles_alive():
+            for child in self.children:
+                if child.proc.poll() is not None or child.starts > 1:
+                    raise RuntimeError(f"{child.name} exited with code {child.proc.returncode} during start")
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise RuntimeError(f"services not up after {timeout:.0f} s: {sorted(wanted - self.roles_alive())}")
+            self.watch.wait_change(min(left, 0.5))
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> float:
         """Send ``sig`` to one child (fault injection); returns the time.time() it was sent."""

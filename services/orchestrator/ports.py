@@ -15,7 +15,7 @@ import numpy as np
 import zenoh
 
 from services.orchestrator.trial import Observation, PortError, plan_request, rank_request
-from shared.client import RequestAborted, RequestError, request
+from shared.client import POLL_S, RequestAborted, RequestError, request
 from shared.keys import Keys
 from shared.liveliness import AliveWatch, Loss
 from shared.messages import (
@@ -29,7 +29,6 @@ log = logging.getLogger("orchestrator")
 Body = dict[str, Any]
 KEPT = 8
 TRIAL_ROLES = ("simrobot", "perception", "ranker", "planner")   # what a trial cannot go on without
-POLL_S = 0.05
 LOSS_GRACE_S = 1.0   # after a failed request: how long to look for the loss that explains it
 
 
