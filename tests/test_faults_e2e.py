@@ -80,6 +80,7 @@ def test_killed_parts_are_restarted_and_every_trial_ends_once(tmp_path):
         if a["trial_id"] in ("faults/0", "faults/1"):
             assert 0 <= a["lost_at"] - kills[a["trial_id"]] < 1.0, "detected within a second"
     assert (run_dir / "recording.rrd").stat().st_size > 10_000
+    assert (run_dir / "recording.restart1.rrd").stat().st_size > 10_000, "the services log to the new sink"
 
 
 def test_a_tool_killed_with_sigkill_leaves_no_process(tmp_path):

@@ -30,9 +30,7 @@ class OrchestratorService(Service):
 
     def __init__(self, config: SessionConfig):
         super().__init__(config, implementation="paper-protocol")
-        self.viz = Viz("orchestrator")
-        if self.viz.enabled:
-            self.viz.rec.send_blueprint(blueprint())
+        self.viz = Viz("orchestrator", on_connect=lambda rec: rec.send_blueprint(blueprint()))
         self.watch = AliveWatch(self.session, self.keys, on_change=self._on_alive_change)
         self.ports = ZenohPorts(self.session, self.keys, on_progress=self._on_progress, watch=self.watch,
                                 on_reject=lambda exc: self.report_error(exc.key, exc.schema, exc.reason))

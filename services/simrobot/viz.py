@@ -26,6 +26,7 @@ class SimViz:
         self.viz = Viz("simrobot")
         self._shapes_logged: set[str] = set()
         self._scene_generation = 0
+        self._connection = 0   # the sink the shapes were sent to
 
     def set_context(self, context: dict | None) -> None:
         self.viz.set_context(context)
@@ -37,6 +38,10 @@ class SimViz:
 
         v = self.viz
         v.set_time(sequence=sequence, sim_time=frame.stamp)
+        if self._connection != v.connections:   # a new sink has none of the shapes
+            self._connection = v.connections
+            self._shapes_logged.clear()
+            v.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         if self._scene_generation != self.sim.scene_generation:  # new scene: new table and objects
             self._scene_generation = self.sim.scene_generation
             self._shapes_logged = {p for p in self._shapes_logged if p.startswith("robot/")}
