@@ -22,6 +22,9 @@ from shared.keys import Keys
 log = logging.getLogger("liveliness")
 
 LOSSES_KEPT = 256
+# after a failed request, how long to look for the loss that explains it: a query to a dead
+# service can fail just before its token's deletion arrives
+LOSS_GRACE_S = 1.0
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ import zenoh
 
 from shared.client import RequestError, request
 from shared.keys import Keys
-from shared.liveliness import AliveWatch
+from shared.liveliness import LOSS_GRACE_S, AliveWatch
 from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
 from shared.protocol import new_run_id
 from shared.scene import load_scene
@@ -30,7 +30,6 @@ ROLES = ("simrobot", "perception", "ranker", "planner", "orchestrator")
 TRIAL_TIMEOUT = 3600.0   # s: one trial, every push and every wait for a lost service included
 ORCHESTRATOR_WAIT_S = 900.0   # how long a trial waits for the orchestrator to come back
 MAX_LOST_RERUNS = 5
-LOSS_GRACE_S = 1.0
 
 
 @dataclass
@@ -211,7 +210,7 @@ def _trial(session: zenoh.Session, keys: Keys, options: BenchOptions, scene: dic
                        abort=orchestrator_lost)
     except (RequestError, WireError) as exc:  # the orchestrator itself failed: the trial runs again
         record = _aborted(scene, options, str(exc))
-        time.sleep(LOSS_GRACE_S)  # an unanswered query may arrive just before the token's deletion
+        time.sleep(LOSS_GRACE_S)
         loss = watch.lost_since(("orchestrator",), began)
         if loss is not None:
             record |= {"missing": "orchestrator", "lost_at": round(loss.at, 4),

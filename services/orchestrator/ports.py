@@ -17,7 +17,7 @@ import zenoh
 from services.orchestrator.trial import Observation, PortError, plan_request, rank_request
 from shared.client import POLL_S, RequestAborted, RequestError, request
 from shared.keys import Keys
-from shared.liveliness import AliveWatch, Loss
+from shared.liveliness import LOSS_GRACE_S, AliveWatch, Loss
 from shared.messages import (
     EXECUTE_REPLY, EXECUTE_REQUEST, FRAME, GROUND_TRUTH, GROUND_TRUTH_REQUEST, PLAN_REPLY, PLAN_REQUEST, PROGRESS,
     PROPOSALS, RANK_REPLY, RANK_REQUEST, RESET_REQUEST, ACK,
@@ -29,7 +29,6 @@ log = logging.getLogger("orchestrator")
 Body = dict[str, Any]
 KEPT = 8
 TRIAL_ROLES = ("simrobot", "perception", "ranker", "planner")   # what a trial cannot go on without
-LOSS_GRACE_S = 1.0   # after a failed request: how long to look for the loss that explains it
 
 
 class ServiceLost(PortError):
