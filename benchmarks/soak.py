@@ -10,7 +10,8 @@ the orchestrator itself, the bench) aborts the attempt, waits and runs the trial
 
 After each trial the harness asks simrobot for the ground truth itself (its own query, not the
 orchestrator's) and compares it with the record: every final pose within 1 mm, and the success
-recomputed from those poses. It samples each service's resident memory after every trial (so the start is a warm service).
+recomputed from those poses. It samples each service's resident memory after every trial (so the
+start is a warm service) and writes the samples to ``OUT/memory.json``.
 
 Prints one line per fault, then a final line of JSON: ``trials_completed``, ``faults_injected``,
 ``trials_aborted_and_rerun``, ``results_lost`` (trials without exactly one final, non-aborted
@@ -202,6 +203,9 @@ def print_summary(args: argparse.Namespace, out: Path, scenes: dict[str, Any], f
         "memory": growth, "terminations": dict(Counter(r["termination"] for r in records)),
         "wall_s": round(wall, 1), "run_dir": str(out), "seed": args.seed,
     }
+    # every sample, for a plot of memory against trials: {role: [[pid, MB], ...]} in trial order
+    (out / "memory.json").write_text(json.dumps({role: [[pid, round(mb, 1)] for pid, mb in samples]
+                                                 for role, samples in memory.items()}))
     for role, m in growth.items():
         print(f"{role:>12}: {m['start_mb']} -> {m['end_mb']} MB over {m['trials_sampled']} trials, "
               f"{m['second_half_growth_mb']} MB of it in the second half ({m['restarts']} restarts)")
