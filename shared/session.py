@@ -85,6 +85,13 @@ class SessionConfig:
         conf.insert_json5("connect/endpoints", json.dumps(self.connect))
         conf.insert_json5("listen/endpoints", json.dumps(self.listen))
         conf.insert_json5("scouting/multicast/enabled", "false")
+        # zenoh maps each publisher's shared-memory pool into every subscriber on the host and never
+        # unmaps the pool of a publisher that died: ~19 MB per restarted service in each of its
+        # subscribers. So frames go over TCP, with room for a whole frame's fragments in flight.
+        conf.insert_json5("transport/shared_memory/enabled", "false")
+        conf.insert_json5("transport/link/tx/queue/size/data", "16")
+        conf.insert_json5("transport/link/tcp/so_sndbuf", "4194304")
+        conf.insert_json5("transport/link/tcp/so_rcvbuf", "4194304")
         if self.mode != "router":  # wait for (and keep retrying) the connect endpoints
             conf.insert_json5("connect/exit_on_failure", "false")
             conf.insert_json5("connect/timeout_ms", "-1")

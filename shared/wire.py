@@ -143,14 +143,15 @@ class Array(Spec):
         return {
             "dtype": little.dtype.str,
             "shape": list(little.shape),
-            "data": np.ascontiguousarray(little).tobytes(),
+            # a view of the array's bytes: msgpack copies them once, where tobytes() would copy twice
+            "data": memoryview(np.ascontiguousarray(little).reshape(-1).view(np.uint8)),
         }
 
     def from_wire(self, value: Any, path: str) -> np.ndarray:
         if not isinstance(value, Mapping) or not {"dtype", "shape", "data"} <= set(value):
             raise _Invalid(path, "expected an array map with dtype, shape and data")
         dtype_text, shape, data = value["dtype"], value["shape"], value["data"]
-        if not isinstance(dtype_text, str) or not isinstance(data, (bytes, bytearray)):
+        if not isinstance(dtype_text, str) or not isinstance(data, (bytes, bytearray, memoryview)):
             raise _Invalid(path, "array dtype must be a string and data raw bytes")
         if not isinstance(shape, list) or not all(isinstance(n, int) and n >= 0 for n in shape):
             raise _Invalid(path, "array shape must be a list of non-negative integers")

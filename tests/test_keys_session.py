@@ -35,6 +35,7 @@ def test_defaults_are_loopback_and_multicast_off():
     assert c.connect == ["tcp/127.0.0.1:7447"] and c.listen == []
     conf = c.zenoh_config()
     assert conf.get_json("scouting/multicast/enabled") == "false"
+    assert conf.get_json("transport/shared_memory/enabled") == "false"
 
 
 def test_frame_ids_are_unique_across_instances():
