@@ -21,13 +21,14 @@ from shared.session import open_session
 from singulate import runs
 from singulate.bench import ROLES, BenchOptions, run_trials
 from singulate.compose import REPO_ROOT
-from singulate.launcher import Stack, StackOptions, free_port
+from singulate.launcher import Stack, StackOptions, free_port, rerun_executable
 from zenoh_helpers import processes_of
 
 pytestmark = pytest.mark.e2e
 
 # the child killed a second after each trial's first reset ("" : none)
-KILLS = {"faults/0": "planner", "faults/1": "orchestrator", "faults/2": "router", "faults/3": "rerun",
+# (the sink first, so the trials after it show that simrobot, never restarted, logs to the new sink)
+KILLS = {"faults/0": "rerun", "faults/1": "planner", "faults/2": "orchestrator", "faults/3": "router",
          "faults/4": ""}
 
 
@@ -72,15 +73,23 @@ def test_killed_parts_are_restarted_and_every_trial_ends_once(tmp_path):
     assert all(r["termination"] != "aborted" for r in records) and len(finals) == len(KILLS)
     assert set(restarts) == {"planner", "orchestrator", "router", "rerun"}
     missing = {a["trial_id"]: a.get("missing") for a in aborted}
-    assert missing.get("faults/0") == "planner"
-    assert missing.get("faults/1") == "orchestrator"
-    assert "faults/2" in missing                        # the router: every service went away at once
-    assert "faults/3" not in missing and "faults/4" not in missing   # the sink: only visualisation lost
+    assert missing.get("faults/1") == "planner"
+    assert missing.get("faults/2") == "orchestrator"
+    assert "faults/3" in missing                        # the router: every service went away at once
+    assert "faults/0" not in missing and "faults/4" not in missing   # the sink: only visualisation lost
     for a in aborted:
-        if a["trial_id"] in ("faults/0", "faults/1"):
+        if a["trial_id"] in ("faults/1", "faults/2"):
             assert 0 <= a["lost_at"] - kills[a["trial_id"]] < 1.0, "detected within a second"
     assert (run_dir / "recording.rrd").stat().st_size > 10_000
-    assert (run_dir / "recording.restart1.rrd").stat().st_size > 10_000, "the services log to the new sink"
+    assert "/simrobot/world/camera/rgb" in _entity_paths(run_dir / "recording.restart1.rrd"), \
+        "simrobot logs to the restarted sink"
+
+
+def _entity_paths(recording: Path) -> str:
+    """What ``rerun rrd stats`` says of a recording (its entity paths among it)."""
+    stats = subprocess.run([rerun_executable(), "rrd", "stats", str(recording)], capture_output=True, text=True,
+                           timeout=60)
+    return stats.stdout + stats.stderr
 
 
 def test_a_tool_killed_with_sigkill_leaves_no_process(tmp_path):
