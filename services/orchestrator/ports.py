@@ -27,7 +27,8 @@ from shared.wire import Schema, WireError
 log = logging.getLogger("orchestrator")
 
 Body = dict[str, Any]
-KEPT = 8
+KEPT = 8          # proposals kept by frame id
+FRAMES_KEPT = 2   # 3.6 MB each; a trial only ever waits for the frame its last reset or push made
 TRIAL_ROLES = ("simrobot", "perception", "ranker", "planner")   # what a trial cannot go on without
 
 
@@ -44,8 +45,8 @@ class Latest:
     """Messages of one key kept by frame id (the last few), decoded on arrival."""
 
     def __init__(self, session: zenoh.Session, key: str, schema: Schema,
-                 on_reject: Callable[[WireError], None] | None = None):
-        self.key, self.schema, self.on_reject = key, schema, on_reject
+                 on_reject: Callable[[WireError], None] | None = None, kept: int = KEPT):
+        self.key, self.schema, self.on_reject, self.kept = key, schema, on_reject, kept
         self._items: OrderedDict[str, Body] = OrderedDict()
         self._changed = threading.Condition()
         self._sub = session.declare_subscriber(key, self._on_sample)
@@ -61,7 +62,7 @@ class Latest:
             return
         with self._changed:
             self._items[body["frame_id"]] = body
-            while len(self._items) > KEPT:
+            while len(self._items) > self.kept:
                 self._items.popitem(last=False)
             self._changed.notify_all()
 
@@ -88,7 +89,7 @@ class ZenohPorts:
         self.session, self.keys = session, keys
         self.timeouts = {"reset": 180.0, "rank": 60.0, "plan": 120.0, "execute": 600.0, "perceive": 60.0,
                          "ground_truth": 30.0} | (timeouts or {})
-        self.frames = Latest(session, keys.frame, FRAME, on_reject)
+        self.frames = Latest(session, keys.frame, FRAME, on_reject, kept=FRAMES_KEPT)
         self.proposals = Latest(session, keys.proposals, PROPOSALS, on_reject)
         self.watch = watch
         self.armed_at = time.monotonic()   # losses after this abort the trial (``arm`` at its start)
