@@ -1,0 +1,22 @@
+"""The C allocator's settings for a process that handles frame-sized buffers."""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+
+M_MMAP_THRESHOLD = -3   # glibc's mallopt parameter
+
+
+def pin_mmap_threshold(nbytes: int = 1 << 20) -> bool:
+    """Serve every allocation of ``nbytes`` or more with its own mapping, given back when freed.
+
+    glibc raises its threshold once the first frame-sized buffer is freed, and from then on such
+    buffers come from a heap that fragments: the orchestrator grew in 5 MB steps over 50 trials.
+    The price is fresh pages for each such buffer, a few ms per frame, which the services on the
+    frame path (perception, planner) do not pay. False where the C library is not glibc."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return bool(libc.mallopt(M_MMAP_THRESHOLD, nbytes))
+    except (OSError, AttributeError):
+        return False
