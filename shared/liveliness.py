@@ -78,11 +78,18 @@ class AliveWatch:
         up = self.roles()
         return sorted(set(roles) - up)
 
-    def lost_since(self, roles: Iterable[str], since: float) -> Loss | None:
-        """The first loss of one of ``roles`` after ``since`` (a ``time.monotonic()`` value)."""
+    def lost_since(self, roles: Iterable[str], since: float, wait: float = 0.0) -> Loss | None:
+        """The first loss of one of ``roles`` after ``since`` (a ``time.monotonic()`` value),
+        waiting up to ``wait`` s for one to arrive (``LOSS_GRACE_S`` after a failed request)."""
         wanted = set(roles)
+        deadline = time.monotonic() + wait
         with self._changed:
-            return next((loss for loss in self._losses if loss.monotonic >= since and loss.role in wanted), None)
+            while True:
+                loss = next((x for x in self._losses if x.monotonic >= since and x.role in wanted), None)
+                left = deadline - time.monotonic()
+                if loss is not None or left <= 0:
+                    return loss
+                self._changed.wait(left)
 
     # ------------------------------------------------------------ waiting
 

@@ -210,8 +210,7 @@ def _trial(session: zenoh.Session, keys: Keys, options: BenchOptions, scene: dic
                        abort=orchestrator_lost)
     except (RequestError, WireError) as exc:  # the orchestrator itself failed: the trial runs again
         record = _aborted(scene, options, str(exc))
-        time.sleep(LOSS_GRACE_S)
-        loss = watch.lost_since(("orchestrator",), began)
+        loss = watch.lost_since(("orchestrator",), began, wait=LOSS_GRACE_S)
         if loss is not None:
             record |= {"missing": "orchestrator", "lost_at": round(loss.at, 4),
                        "reason": f"orchestrator ({loss.implementation}) lost during the trial: {exc}"}

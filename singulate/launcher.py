@@ -48,6 +48,11 @@ def port_open(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
+def sink_command(port: int, recording: Path) -> list[str]:
+    """A headless Rerun sink on loopback that saves what it receives into ``recording``."""
+    return [rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(recording)]
+
+
 def _wait_port(port: int, timeout: float, what: str) -> None:
     deadline = time.monotonic() + timeout
     while not port_open(port):
@@ -210,8 +215,7 @@ class Stack:
         env = self._env()
         if o.rerun:
             self.rerun_port = o.rerun_port or free_port()
-            sink = [rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(self.rerun_port), "--save"]
-            self.children.append(_Child("rerun", lambda k: sink + [str(self.recording_path(k))], env))
+            self.children.append(_Child("rerun", lambda k: sink_command(self.rerun_port, self.recording_path(k)), env))
             _wait_port(self.rerun_port, 30, "the Rerun sink")
             env = self._env()
             if o.viewer:

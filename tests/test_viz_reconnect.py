@@ -11,16 +11,15 @@ import numpy as np
 import pytest
 
 from shared import viz
-from singulate.launcher import free_port, rerun_executable
+from singulate.launcher import free_port, port_open, sink_command
 
 rr = pytest.importorskip("rerun")
 
 
 def _sink(port: int, path: Path) -> subprocess.Popen:
-    sink = subprocess.Popen([rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port),
-                             "--save", str(path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sink = subprocess.Popen(sink_command(port, path), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 30
-    while not viz._accepts(f"rerun+http://127.0.0.1:{port}/proxy"):
+    while not port_open(port):
         assert time.monotonic() < deadline and sink.poll() is None, "the sink did not start"
         time.sleep(0.1)
     return sink

@@ -106,9 +106,9 @@ class ZenohPorts:
         """From now on, the loss of a trial's service aborts what is waiting."""
         self.armed_at = time.monotonic()
 
-    def loss(self) -> Loss | None:
-        """The first loss of a trial's service since ``arm``."""
-        return None if self.watch is None else self.watch.lost_since(TRIAL_ROLES, self.armed_at)
+    def loss(self, wait: float = 0.0) -> Loss | None:
+        """The first loss of a trial's service since ``arm`` (waiting up to ``wait`` s for one)."""
+        return None if self.watch is None else self.watch.lost_since(TRIAL_ROLES, self.armed_at, wait)
 
     def _check_lost(self, during: str) -> None:
         loss = self.loss()
@@ -126,12 +126,10 @@ class ZenohPorts:
             raise PortError(f"{what}: aborted") from None
         except (RequestError, WireError) as exc:
             # a query can end unanswered a moment before the liveliness token's deletion arrives
-            deadline = time.monotonic() + (LOSS_GRACE_S if isinstance(exc, RequestError) else 0.0)
-            while True:
-                self._check_lost(what)
-                if time.monotonic() >= deadline:
-                    raise PortError(f"{what}: {exc}") from None
-                time.sleep(POLL_S)
+            loss = self.loss(wait=LOSS_GRACE_S if isinstance(exc, RequestError) else 0.0)
+            if loss is not None:
+                raise ServiceLost(loss, what) from None
+            raise PortError(f"{what}: {exc}") from None
         return answer, time.perf_counter() - began
 
     def _observe(self, frame_id: str) -> Observation:
