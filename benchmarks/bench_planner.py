@@ -1,115 +1,191 @@
-"""Planner benchmark over the exp1 scenes (4 objects each): planning time per proposal, how many
-of the top-ranked reachable proposals get a plan, and what the planned pushes do.
+"""Planner benchmark: how many proposals the arm can push, why the others are refused, what the
+planned pushes do, and whether plans repeat.
 
-    python benchmarks/bench_planner.py [--limit N] [--pushes 2] [--top 5]
+    python benchmarks/bench_planner.py [--sets exp1,exp4] [--limit N] [--pushes 2] [--seed 0]
 
-For every scene, ``--pushes`` pushes in a row, as in a trial. Before each, the ``--top`` best
-proposals of the stand-in ranking (``singulate.evaluation.centred_push_scores``) are planned one
-by one: a proposal is *reachable* when some arm has an IK solution for its pre-push pose within
-the joint limits that keeps the arm off the table and the body (the objects aside); the plan
-success rate is the share of reachable ones that get a full reach-push-retract plan. (The share
-with any IK solution at all is printed too.) Then the service's own rule picks the push (the first
-positive proposal in rank order with a plan), it is executed with physics, and it *has an
-effect* when the object it was aimed at moves at least 5 cm within 30 degrees of the push
-direction. Prints the figures, then one line of JSON with ``plan_success_rate``,
-``median_plan_s`` and ``push_effect_rate``.
+Frames: the start frame of every scene of the sets (all 25 of exp1 and 10 of exp4 by default)
+and the frames after one and after two executed pushes (``--pushes``). On each frame **every**
+proposal is planned alone, one plan request each, with the service's own settings and seeding
+(the request's context is the scene and push). Then one planned proposal drawn at random
+(seeded) is executed with physics from the frame's exact state, which is restored after it, and
+the scene goes on with the push the service's rule picks under the stand-in ranking (the first
+plannable in rank order); both executions count. An executed push is *clean* when it ran to its
+end, no robot link touched the table and no object but the pushed one moved more than 1 cm
+before the push part began; it *has an effect* when its object moved at least 5 cm within 30
+degrees of the push. Last, 20 requests that got a plan are planned again in the reverse order
+beside two busy processes, and must give the same trajectories (to 1e-9).
+
+Prints progress, then one JSON line with ``frames``, ``proposals``, ``proposal_plan_rate``,
+``in_region_refusals`` (share refused for a code other than ``object_collision`` among
+proposals starting within x <= 0.75 m, |y| <= 0.40 m), ``reasons``, ``median_plan_s``,
+``p95_plan_s``, ``executed``, ``executed_clean_rate``, ``push_effect_rate``,
+``table_contact_pushes`` and ``deterministic``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import time
+from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from services.planner import core, motion  # noqa: E402
 from services.planner.config import PlannerConfig  # noqa: E402
+from services.planner.core import PlanResult, plan_ranked, request_seed  # noqa: E402
 from services.simrobot.sim import Simulation  # noqa: E402
 from shared.scene import SCENES_ROOT, load_scene  # noqa: E402
-from singulate.push_check import observe, push_once  # noqa: E402
+from singulate.push_check import Observation, PushOutcome, execute, observe  # noqa: E402
 
-_lbkpiece_calls = [0]
-_plan_joint_path = core.plan_joint_path
-
-
-def _counting_plan_joint_path(*args, **kwargs):  # how often the straight joint motion was blocked
-    _lbkpiece_calls[0] += 1
-    return _plan_joint_path(*args, **kwargs)
+REGION_X, REGION_Y = 0.75, 0.40
 
 
-core.plan_joint_path = _counting_plan_joint_path
+@dataclass
+class Request:
+    """One single-proposal request that got a plan, to plan again."""
+    seen: Observation
+    index: int
+    seed: int
+    result: PlanResult
+
+
+def plan_alone(seen: Observation, i: int, config: PlannerConfig, seed: int) -> PlanResult:
+    p = seen.seen.proposals
+    scores = np.zeros(len(p))
+    scores[i] = 1.0
+    return plan_ranked(p.start, p.direction, p.length, scores, seen.world, seen.joints, config, seed=seed)
+
+
+def same_plan(a: PlanResult, b: PlanResult) -> bool:
+    if (a.plan is None) != (b.plan is None) or a.plan is None:
+        return a.plan is None and b.plan is None
+    return a.plan.arm == b.plan.arm and len(a.plan.parts) == len(b.plan.parts) and all(
+        x.positions.shape == y.positions.shape and np.allclose(x.positions, y.positions, rtol=0, atol=1e-9)
+        and np.allclose(x.times, y.times, rtol=0, atol=1e-9) for x, y in zip(a.plan.parts, b.plan.parts))
+
+
+def run_executed(sim: Simulation, seen: Observation, i: int, result: PlanResult) -> PushOutcome:
+    """Execute a plan from the frame's state, then put the physics back as it was."""
+    state, clock = sim.scene.physx_system.pack(), sim.time
+    outcome = execute(sim, seen, i, result.plan, PushOutcome(True, result, seen.world_s))
+    sim.scene.physx_system.unpack(state)
+    sim.time = clock
+    return outcome
+
+
+class Tally:
+    def __init__(self) -> None:
+        self.plan_s: list[float] = []
+        self.codes: Counter[str] = Counter()
+        self.planned = self.in_region = self.in_region_refused = self.frames = 0
+        self.executed: list[PushOutcome] = []
+        self.requests: list[Request] = []
+
+    def add(self, seen: Observation, i: int, result: PlanResult, seed: int) -> None:
+        attempt = result.attempts[0]
+        self.plan_s.append(attempt.elapsed)
+        start = seen.seen.proposals.start[i]
+        region = start[0] <= REGION_X and abs(start[1]) <= REGION_Y and bool(seen.world.over_table(start[None, :2])[0])
+        self.in_region += region
+        if result.plan is not None:
+            self.planned += 1
+            if len(self.requests) < 20 and len(self.requests) * 25 <= len(self.plan_s):
+                self.requests.append(Request(seen, i, seed, result))
+        else:
+            self.codes[attempt.code] += 1
+            self.in_region_refused += region and attempt.code != "object_collision"
+
+
+def frame_pass(sim: Simulation, seen: Observation, config: PlannerConfig, seed: int, tally: Tally,
+               rng: np.random.Generator) -> dict[int, PlanResult]:
+    """Plan every proposal alone, execute one planned at random; returns the plans."""
+    tally.frames += 1
+    results = {}
+    for i in range(len(seen.seen.proposals)):
+        results[i] = plan_alone(seen, i, config, seed)
+        tally.add(seen, i, results[i], seed)
+    planned = [i for i, r in results.items() if r.plan is not None]
+    if planned:
+        i = planned[int(rng.integers(len(planned)))]
+        tally.executed.append(run_executed(sim, seen, i, results[i]))
+    return results
+
+
+def chain_push(sim: Simulation, seen: Observation, results: dict[int, PlanResult], tally: Tally) -> bool:
+    """The push the service's rule picks under the stand-in ranking, executed for good."""
+    for i in np.argsort(-seen.scores, kind="stable"):
+        if results[int(i)].plan is not None:
+            result = results[int(i)]
+            tally.executed.append(execute(sim, seen, int(i), result.plan, PushOutcome(True, result, seen.world_s)))
+            return True
+    return False
+
+
+def determinism(requests: list[Request], config: PlannerConfig) -> bool:
+    """The saved requests planned again, in reverse order, beside two busy processes."""
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        return all(same_plan(r.result, plan_alone(r.seen, r.index, config, r.seed)) for r in reversed(requests))
+    finally:
+        for b in burners:
+            b.kill()
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--limit", type=int, default=0, help="scenes (0: all 25)")
-    parser.add_argument("--pushes", type=int, default=2, help="pushes per scene")
-    parser.add_argument("--top", type=int, default=5, help="top-ranked proposals planned one by one per push")
+    parser.add_argument("--sets", default="exp1,exp4", help="scene sets (comma-separated)")
+    parser.add_argument("--limit", type=int, default=0, help="scenes per set (0: all)")
+    parser.add_argument("--pushes", type=int, default=2, help="executed pushes per scene (frames: pushes + 1)")
+    parser.add_argument("--seed", type=int, default=0, help="the run's seed (plans and the executed draw)")
     args = parser.parse_args()
 
-    config = PlannerConfig()
-    motion.seed(config.seed)
+    config, tally, began = PlannerConfig(), Tally(), time.perf_counter()
+    rng = np.random.default_rng(args.seed)
     sim = Simulation()
-    plan_s, reachable, planned, world_s, request_s = [], 0, 0, [], []
-    in_ik, planned_in_ik, tried = 0, 0, 0
-    pushes = effective = no_plan = contacts = 0
-    paths = sorted((SCENES_ROOT / "exp1").glob("*.json"))[: args.limit or None]
+    paths = [p for name in args.sets.split(",") for p in sorted((SCENES_ROOT / name).glob("*.json"))[: args.limit or None]]
     for path in paths:
-        sim.load(load_scene(path))
+        scene = load_scene(path)
+        sim.load(scene)
         sim.settle(3.0)
-        for k in range(args.pushes):
+        for k in range(args.pushes + 1):
             seen = observe(sim, config)
-            world_s.append(seen.world_s)
-            p = seen.seen.proposals
-            for i in np.argsort(-seen.scores, kind="stable")[: args.top]:
-                began = time.perf_counter()
-                plan, _ = core.plan_proposal(p.start[i], p.direction[i], float(p.length[i]), seen.world, seen.joints,
-                                             config, began + config.time_per_proposal)
-                plan_s.append(time.perf_counter() - began)
-                tried += 1
-                if core.pre_push_reachable(p.start[i], p.direction[i], seen.world, seen.joints, config, False):
-                    in_ik += 1
-                    planned_in_ik += plan is not None
-                if core.pre_push_reachable(p.start[i], p.direction[i], seen.world, seen.joints, config):
-                    reachable += 1
-                    planned += plan is not None
-            outcome = push_once(sim, config, seen)
-            request_s.append(outcome.plan.elapsed)
-            if not outcome.planned:
-                no_plan += 1
-                print(f"{path.parent.name}/{path.stem} push {k + 1}: no plan ({outcome.plan.reason})", flush=True)
-                continue
-            pushes += 1
-            effective += outcome.effective
-            contacts += bool(outcome.table_contacts)
-            print(f"{path.parent.name}/{path.stem} push {k + 1}: proposal {outcome.plan.index} "
-                  f"({len(outcome.plan.attempts)} tried, {outcome.plan.elapsed:.2f} s), target moved "
-                  f"{100 * outcome.distance:.1f} cm at {outcome.angle:.0f} deg"
-                  + (f", FAILED {outcome.failed}" if outcome.failed else "")
-                  + (f", table contact {outcome.table_contacts}" if outcome.table_contacts else ""), flush=True)
+            seed = request_seed(config.seed, {"trial_id": scene["name"], "push": k, "seed": args.seed})
+            results = frame_pass(sim, seen, config, seed, tally, rng)
+            n_planned = sum(r.plan is not None for r in results.values())
+            print(f"{scene['name']} frame {k}: {n_planned}/{len(results)} planned", flush=True)
+            if k == args.pushes or not chain_push(sim, seen, results, tally):
+                break
+    report(tally, determinism(tally.requests, config), time.perf_counter() - began)
 
-    p50, p95 = np.percentile(plan_s, [50, 95])
-    success = planned / max(reachable, 1)
-    effect = effective / max(pushes + no_plan, 1)  # a request without a plan is a push without effect
-    print(f"planning per proposal: p50 {p50:.3f} s, p95 {p95:.3f} s (target p50 <= 0.5 s), {len(plan_s)} proposals; "
-          f"collision world {1000 * np.median(world_s):.0f} ms per frame; LBKPIECE1 ran {_lbkpiece_calls[0]} times")
-    print(f"plan success of top-{args.top} reachable proposals: {planned} / {reachable} = {success:.3f} "
-          f"(of {tried} top proposals {in_ik} have an IK solution, {planned_in_ik} of those a plan)")
-    print(f"push effect: {effective} / {pushes + no_plan} requests ({no_plan} without a plan) = {effect:.3f}; "
-          f"table contacts in {contacts} pushes; request time p50 {np.median(request_s):.2f} s")
+
+def report(tally: Tally, deterministic: bool, wall: float) -> None:
+    proposals = len(tally.plan_s)
+    p50, p95 = np.percentile(tally.plan_s, [50, 95]) if proposals else (0.0, 0.0)
+    executed = tally.executed
+    for o in executed:
+        if not o.clean or not o.effective:
+            print(f"executed {o.plan.index}: clean {o.clean} ({o.failed or 'ran'}, table {o.table_contacts}, "
+                  f"others moved {100 * o.others_moved_in_reach:.1f} cm), moved {100 * o.distance:.1f} cm at "
+                  f"{o.angle:.0f} deg", flush=True)
     print(json.dumps({
-        "benchmark": "planner", "set": "exp1", "scenes": len(paths), "pushes_per_scene": args.pushes,
-        "proposals_timed": len(plan_s), "plan_s": {"p50": round(float(p50), 3), "p95": round(float(p95), 3)},
-        "median_plan_s": round(float(p50), 3), "top_proposals": tried, "with_ik": in_ik,
-        "reachable": reachable, "planned": planned,
-        "plan_success_rate": round(success, 4), "requests": pushes + no_plan, "no_plan": no_plan,
-        "push_effect_rate": round(effect, 4), "table_contact_pushes": contacts,
-        "world_ms": round(1000 * float(np.median(world_s)), 1), "lbkpiece1_calls": _lbkpiece_calls[0],
+        "benchmark": "planner", "frames": tally.frames, "proposals": proposals,
+        "proposal_plan_rate": round(tally.planned / max(proposals, 1), 4),
+        "in_region_proposals": tally.in_region,
+        "in_region_refusals": round(tally.in_region_refused / max(tally.in_region, 1), 4),
+        "reasons": dict(tally.codes.most_common()),
+        "median_plan_s": round(float(p50), 4), "p95_plan_s": round(float(p95), 4),
+        "executed": len(executed),
+        "executed_clean_rate": round(sum(o.clean for o in executed) / max(len(executed), 1), 4),
+        "push_effect_rate": round(sum(o.effective for o in executed) / max(len(executed), 1), 4),
+        "table_contact_pushes": sum(bool(o.table_contacts) for o in executed),
+        "tracking_failures": sum(not o.executed for o in executed),
+        "deterministic": deterministic, "wall_s": round(wall, 1),
     }))
 
 

@@ -1,4 +1,4 @@
-"""Service settings as frozen dataclasses of numbers, overridable by name from a YAML map."""
+"""Service settings as frozen dataclasses of numbers (and a few strings), overridable by name from a YAML map."""
 
 from __future__ import annotations
 
@@ -23,6 +23,11 @@ def settings_from_mapping(cls: type[T], values: Any, what: str) -> T:
     converted = {}
     for name, value in values.items():
         kind = type(getattr(current, name))
+        if kind is str:
+            if not isinstance(value, str):
+                raise ValueError(f"{what} setting {name} must be str, got {value!r}")
+            converted[name] = value
+            continue
         if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and value != int(value)):
             raise ValueError(f"{what} setting {name} must be {kind.__name__}, got {value!r}")
         converted[name] = kind(value)

@@ -12,11 +12,14 @@ import numpy as np
 
 from services.perception.core import Perception, perceive
 from services.planner.config import PlannerConfig
-from services.planner.core import PlanResult, plan_ranked
+from services.planner.core import PlanResult, PushPlan, plan_ranked
 from services.planner.world import World, build_world
 from services.simrobot.sim import Frame, Simulation
 from shared.robot import pr2
 from singulate.evaluation import EFFECT_ANGLE, EFFECT_DISTANCE, centred_push_scores, push_effect
+
+
+CLEAN_DISTURBANCE = 0.01  # m another object may move before the push part begins
 
 
 @dataclass
@@ -31,6 +34,12 @@ class PushOutcome:
     distance: float = 0.0                 # m it moved
     angle: float = 180.0                  # degrees between its motion and the push
     within_limits: bool = True            # every part inside the joint limits and velocity limits
+    others_moved_in_reach: float = 0.0    # m the most moved object but the target moved before the push began
+
+    @property
+    def clean(self) -> bool:
+        """Ran to its end, touched no table, and disturbed no other object before the push."""
+        return self.executed and not self.table_contacts and self.others_moved_in_reach <= CLEAN_DISTURBANCE
 
     @property
     def effective(self) -> bool:
@@ -64,31 +73,44 @@ def observe(sim: Simulation, config: PlannerConfig) -> Observation:
     return Observation(frame, joints, seen, world, world_s, scores)
 
 
-def push_once(sim: Simulation, config: PlannerConfig | None = None, seen: Observation | None = None) -> PushOutcome:
+def push_once(sim: Simulation, config: PlannerConfig | None = None, seen: Observation | None = None,
+              seed: int = 0) -> PushOutcome:
     """Plan and execute the best-ranked plannable proposal of the current scene."""
     config = config or PlannerConfig()
     seen = seen or observe(sim, config)
     p = seen.seen.proposals
-    result = plan_ranked(p.start, p.direction, p.length, seen.scores, seen.world, seen.joints, config)
+    result = plan_ranked(p.start, p.direction, p.length, seen.scores, seen.world, seen.joints, config, seed=seed)
     outcome = PushOutcome(result.plan is not None, result, seen.world_s)
-    if result.plan is None:
-        return outcome
-    plan, i = result.plan, result.index
-    # the object the push was aimed at: the one most of the pushed segment's pixels see
-    labels = seen.frame.labels[seen.seen.segments == p.segment[i]]
+    if result.plan is not None:
+        execute(sim, seen, result.index, result.plan, outcome)
+    return outcome
+
+
+def target_object(seen: Observation, i: int) -> int | None:
+    """The object proposal ``i`` is aimed at: the one most of its segment's pixels see (ground truth)."""
+    labels = seen.frame.labels[seen.seen.segments == seen.seen.proposals.segment[i]]
     labels = labels[labels > 0]
-    outcome.target = int(np.bincount(labels).argmax()) - 1 if len(labels) else None
+    return int(np.bincount(labels).argmax()) - 1 if len(labels) else None
+
+
+def execute(sim: Simulation, seen: Observation, i: int, plan: PushPlan, outcome: PushOutcome) -> PushOutcome:
+    """Execute a plan of proposal ``i`` with physics and fill in what it did."""
+    outcome.target = target_object(seen, i)
     before = [s["position"].copy() for s in sim.object_states()]
     outcome.executed = True
     for part in plan.parts:
         outcome.within_limits &= sim.check_trajectory(plan.joint_names, part.times, part.positions) is None
         done = sim.track(plan.joint_names, part.times, part.positions)
         outcome.table_contacts += [c for c in done.table_contacts if c not in outcome.table_contacts]
+        if part.name == "reach":
+            moved = [float(np.linalg.norm(s["position"] - b)) for k, (s, b) in
+                     enumerate(zip(sim.object_states(), before)) if k != outcome.target]
+            outcome.others_moved_in_reach = max(moved, default=0.0)
         if not done.ok:
             outcome.executed, outcome.failed = False, f"{part.name}: {done.error}"
             break
     sim.settle(2.0)
     if outcome.target is not None:
         after = sim.object_states()[outcome.target]["position"]
-        outcome.distance, outcome.angle = push_effect(before[outcome.target], after, p.direction[i])
+        outcome.distance, outcome.angle = push_effect(before[outcome.target], after, seen.seen.proposals.direction[i])
     return outcome

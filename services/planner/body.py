@@ -25,7 +25,7 @@ _SPHERES = {
     "forearm": (_along(np.linspace(0.05, 0.27, 5)), 0.058),     # cylinder r 0.05, x 0.05 .. 0.27
     "palm": (np.vstack([_along(np.array([0.025, 0.06, 0.095]), y) for y in (-0.02, 0.02)]),
              0.04),                                              # box 0.10 x 0.08 x 0.06 at x 0.06
-    "fingers": (_along(np.array([0.12, 0.14, 0.16, 0.18])), 0.024),  # box 0.08 x 0.035 x 0.025 at x 0.15
+    "fingers": (_along(np.arange(0.115, 0.19, 0.01)), 0.022),   # box 0.08 x 0.035 x 0.025 at x 0.15
 }
 LINK_OF = {"upper_arm": 0, "forearm": 1, "palm": 2, "fingers": 2}  # index into pr2.arm_frames
 TOOL_PARTS = ("palm", "fingers")

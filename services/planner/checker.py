@@ -22,8 +22,13 @@ _CLEARANCE_SPHERES = [SPHERE_PART == PARTS.index(p) for p in _CLEARANCE_PARTS]
 
 
 class ArmChecker:
-    def __init__(self, arm: str, world: World, joints: dict[str, float], config: PlannerConfig):
+    """``world`` for the arm's links; ``tool_world`` (default: the same) for the gripper, which
+    near the pushed object must keep clear of its neighbours but may touch the object itself."""
+
+    def __init__(self, arm: str, world: World, joints: dict[str, float], config: PlannerConfig,
+                 tool_world: World | None = None):
         self.arm, self.world, self.config = arm, world, config
+        self.tool_world = tool_world or world
         self.torso = pr2.torso_lift(joints)
         self.boxes = body_boxes(arm, joints)
         self.self_mask = self_check_mask(arm, self.boxes)
@@ -31,7 +36,8 @@ class ArmChecker:
         self.body_reach = np.where(self.self_mask, SPHERE_RADII[:, None] + config.body_margin, -np.inf)
 
     def problem(self, q: np.ndarray, tool_in_cloud: bool = True) -> str | None:
-        """What makes ``q`` invalid ("cloud: forearm", "table: palm ...", "self: forearm vs torso"), or None."""
+        """What makes ``q`` invalid ("table: palm ...", "self: forearm vs torso", "cloud: forearm"),
+        or None. The cloud comes last: a "cloud" problem means the table and body are clear."""
         cfg, world = self.config, self.world
         frames = pr2.arm_frames(self.arm, q, self.torso)
         origins = np.array([frames[0][1], frames[1][1], frames[2][1]])
@@ -45,16 +51,25 @@ class ArmChecker:
             for k in low:
                 if over[_CLEARANCE_SPHERES[k]].any():
                     return f"table: {_CLEARANCE_PARTS[k]} {100 * heights[k]:.1f} cm above the plane"
-        short = world.field(centres) < self.cloud_reach
-        if not tool_in_cloud:
-            short &= ~TOOL_MASK
-        if short.any():
-            return f"cloud: {PARTS[SPHERE_PART[np.argmax(short)]]}"
         body = self.boxes.distances(centres) < self.body_reach
         if body.any():
             i, j = np.unravel_index(int(np.argmax(body)), body.shape)
             return f"self: {PARTS[SPHERE_PART[i]]} vs {self.boxes.names[j]}"
+        short = np.zeros(len(centres), bool)
+        short[~TOOL_MASK] = world.field(centres[~TOOL_MASK]) < self.cloud_reach[~TOOL_MASK]
+        if tool_in_cloud:
+            short[TOOL_MASK] = self.tool_world.field(centres[TOOL_MASK]) < self.cloud_reach[TOOL_MASK]
+        if short.any():
+            return f"cloud: {PARTS[SPHERE_PART[np.argmax(short)]]}"
         return None
 
     def valid(self, q: np.ndarray, tool_in_cloud: bool = True) -> bool:
         return self.problem(q, tool_in_cloud) is None
+
+
+CODE_OF_PROBLEM = {"table": "table_collision", "self": "self_collision", "cloud": "object_collision"}
+
+
+def problem_code(problem: str) -> str:
+    """The refusal code of a checker problem."""
+    return CODE_OF_PROBLEM[problem.split(":")[0]]

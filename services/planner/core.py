@@ -1,21 +1,28 @@
 """The planner's pure core: ranked push proposals in, one reach-push-retract trajectory out.
 
-For a proposal (start point, direction, length in base_footprint) and an arm:
-1. pre-push pose: the tool frame ``pre_push`` behind the start, at the start's height (at least
-   ``min_tool_height`` above the table), fingers pointing along the push and pitched down;
-   ikfast solutions within the joint limits, free of the cloud, nearest the current state first;
-2. push: the tool on a straight line through the start to start + length * direction, IK
+For a proposal (start point, direction, length in base_footprint), an arm and a stance (how the
+gripper is held, ``stances.py``):
+1. pre-push pose: the tool frame just behind the start, the fingers' front ``pre_push_gap``
+   short of it; ikfast solutions within the joint limits whose gripper keeps clear of every
+   object but the pushed one and whose links are clear of everything, nearest the current state;
+2. push: the tool on a straight line until the fingers' front is ``length`` past the start, IK
    waypoints ``waypoint_step`` apart, each a small joint change from the last and each checked
    (the gripper may touch the cloud, and what the push moves does not block the arm);
-3. retract: back off, rise above what was pushed (IK waypoints again), then a joint motion home
-   checked against the pushed things where the push leaves them;
-4. reach: a joint motion from the current joints to the pre-push solution (the gripper kept off
+3. descent: the tool straight down onto the pre-push pose from ``approach_rise`` above it (the
+   gap behind the object is entered from above);
+4. retract: back off, rise above what was pushed, then a joint motion home checked against the
+   pushed things where the push leaves them;
+5. reach: a joint motion from the current joints to the top of the descent (the gripper kept off
    the cloud). Joint motions are the straight one when it is free, else LBKPIECE1's.
-A proposal gets a plan only when all of these exist, before anything moves.
+A proposal gets a plan only when all of these exist, before anything moves. The work each may
+take is counted (ikfast solves, configurations checked) and every random draw comes from the
+proposal's seed, so the same request gives the same plan whatever the load and whatever came
+before. Every refusal carries a code (``CODES``).
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections import Counter
@@ -25,14 +32,38 @@ from functools import cached_property
 import numpy as np
 
 from services.planner import ik
-from services.planner.checker import ArmChecker
+from services.planner.checker import ArmChecker, problem_code
 from services.planner.config import PlannerConfig
 from services.planner.motion import plan_joint_path, straight_path_free, time_path
-from services.planner.world import DistanceField, PlanningError, World
+from services.planner.stances import Stance, lead, rotation
+from services.planner.world import PlanningError, World
 from shared.protocol import is_positive
 from shared.robot import pr2
 
 JOINT_WEIGHTS = np.array([2.0, 2.0, 1.5, 1.0, 0.5, 0.5, 0.3])  # proximal joints move more mass
+
+# why a proposal has no plan (docs/protocol.md lists them)
+CODES = ("object_collision", "table_collision", "self_collision", "out_of_reach", "push_blocked",
+         "leaves_workspace", "effort_cap", "time_cap", "arm_not_free", "invalid_proposal")
+STAGES = ("proposal", "pre-push", "push", "descent", "retract", "reach", "home")  # later: got further
+
+
+@dataclass(frozen=True)
+class Refusal:
+    stage: str
+    code: str
+    text: str
+
+    def __str__(self) -> str:
+        return f"{self.stage}: {self.text}"
+
+
+class Exhausted(Exception):
+    """A work budget (``effort_cap``) or the safety clock (``time_cap``) ran out."""
+
+    def __init__(self, code: str, text: str):
+        super().__init__(text)
+        self.code = code
 
 
 @dataclass
@@ -46,8 +77,8 @@ class Part:
 class PushPlan:
     arm: str
     parts: list[Part]
-    tool_path: np.ndarray   # (m, 3) tool frame positions along push and retract lift (for display)
-    pitch: float
+    tool_path: np.ndarray   # (m, 3) tool frame positions along descent, push and retract lift (for display)
+    stance: Stance
     length: float           # m the push goes past its start (less than asked where reach cuts it short)
 
     @property
@@ -67,6 +98,8 @@ class Attempt:
     reason: str             # why not (empty when ok)
     elapsed: float          # s
     arm: str | None = None
+    code: str = ""          # one of CODES (empty when ok)
+    stance: str = ""        # the plan's stance (when ok)
 
 
 @dataclass
@@ -76,6 +109,45 @@ class PlanResult:
     attempts: list[Attempt] = field(default_factory=list)
     elapsed: float = 0.0
     reason: str = ""                     # why no plan, overall
+    safety_stop: bool = False            # the wall-clock safety stop ended the request
+
+
+def stable_hash(*parts: object) -> int:
+    """A 63-bit hash of the parts' text, the same in every process (Python's hash() is not)."""
+    digest = hashlib.blake2b("\x1f".join(str(p) for p in parts).encode(), digest_size=8).digest()
+    return int.from_bytes(digest, "little") >> 1
+
+
+def request_seed(config_seed: int, context: dict | None, content: bytes | None = None) -> int:
+    """The seed of a plan request: the run's ``seed`` and the frame's place in it (``context``:
+    trial id and push), or, for a frame without a context, a hash of its content."""
+    if context and "trial_id" in context:
+        return stable_hash(config_seed, context.get("seed", 0), context["trial_id"], context.get("push", 0))
+    return stable_hash(config_seed, hashlib.blake2b(content or b"", digest_size=16).hexdigest())
+
+
+class Budget:
+    """What one proposal may still spend, and the request's share; the safety clock beside."""
+
+    def __init__(self, config: PlannerConfig, request: list[int], deadline: float):
+        self.ik_left, self.checks_left = config.ik_budget, config.check_budget
+        self.request, self.deadline = request, deadline  # request: [checks left], shared
+
+    def solves(self, n: int) -> None:
+        self.ik_left -= n
+        if self.ik_left < 0:
+            raise Exhausted("effort_cap", "IK budget used up")
+
+    def checks(self, n: int = 1) -> None:
+        self.checks_left -= n
+        self.request[0] -= n
+        if self.checks_left < 0 or self.request[0] < 0:
+            raise Exhausted("effort_cap", "check budget used up" + (" (request)" if self.request[0] < 0 else ""))
+        if self.checks_left % 256 == 0 and self.late():
+            raise Exhausted("time_cap", "safety time stop")
+
+    def late(self) -> bool:
+        return time.perf_counter() > self.deadline
 
 
 def arm_state(joints: dict[str, float], arm: str) -> np.ndarray:
@@ -87,41 +159,13 @@ def arm_state(joints: dict[str, float], arm: str) -> np.ndarray:
 
 class PushWorlds:
     """The world of one push: ``before`` as sensed (the reach); ``during`` less what the push moves
-    (the push, backing off and rising); ``after`` with what was pushed predicted at the push's
-    end (going home); ``top``, the height of what the push moves. The last three cost two
-    distance fields, so they are built only for a proposal that gets that far."""
+    (the pre-push gripper, the push, backing off and rising); ``after`` with what was pushed
+    predicted at the push's end (going home); ``top``, the height of what the push moves."""
 
     def __init__(self, before: World, start: np.ndarray, direction: np.ndarray, length: float,
                  config: PlannerConfig):
         self.before = before
-        self._push = (start, direction, length, config.corridor_half_width, config.voxel)
-
-    @cached_property
-    def _moved(self) -> tuple[World, World, float]:
-        return self.before.push_worlds(*self._push)
-
-    @property
-    def during(self) -> World:
-        return self._moved[0]
-
-    @property
-    def after(self) -> World:
-        return self._moved[1]
-
-    @property
-    def top(self) -> float:
-        return self._moved[2]
-
-
-def tool_rotation(direction: np.ndarray, up: np.ndarray, pitch: float) -> np.ndarray:
-    """Tool frame axes: x along the horizontal push direction pitched down, y horizontal, z up-ish
-    (the closed fingers' thin side is vertical)."""
-    x = math.cos(pitch) * direction - math.sin(pitch) * up
-    z = math.sin(pitch) * direction + math.cos(pitch) * up
-    return np.column_stack([x, np.cross(z, x), z])
-
-
-MIN_HALVED_STEP = 1e-4   # m: the shortest step a halving may make along a straight line
+        self.during, self.after, self.top = before.push_worlds(start, direction, length, config.corridor_half_width)
 
 
 def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -130,29 +174,43 @@ def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return T
 
 
-def pre_push_poses(start: np.ndarray, direction: np.ndarray, up: np.ndarray,
-                   config: PlannerConfig) -> list[tuple[float, np.ndarray, np.ndarray]]:
-    """(pitch, tool rotation, tool pose) of the pre-push pose at each pitch to try, preferred first."""
-    pre = start - config.pre_push * direction
-    out = []
-    for pitch in config.pitches():
-        R = tool_rotation(direction, up, pitch)
-        out.append((pitch, R, _pose(R, pre)))
-    return out
+MIN_HALVED_STEP = 1e-4   # m: the shortest step a halving may make along a straight line
+
+
+@dataclass(frozen=True)
+class Line:
+    """The tool's straight push of one stance: from ``pre`` to ``end`` (tool frame positions)."""
+    stance: Stance
+    R: np.ndarray
+    pre: np.ndarray
+    end: np.ndarray
+    gap: float          # m the tool travels before its front reaches the start
+
+    @staticmethod
+    def of(stance: Stance, start: np.ndarray, direction: np.ndarray, up: np.ndarray, length: float,
+           gap: float) -> "Line":
+        R = rotation(direction, up, stance)
+        front = lead(R, direction)
+        return Line(stance, R, start - (front + gap) * direction, start + (length - front) * direction, gap)
 
 
 class _Planner:
-    """Plans one proposal with one arm; every failure is a reason string."""
+    """Plans one proposal with one arm over the stances; every failure is a Refusal."""
 
     def __init__(self, arm: str, worlds: PushWorlds, joints: dict[str, float], config: PlannerConfig,
-                 deadline: float):
-        self.arm, self.worlds, self.joints, self.config, self.deadline = arm, worlds, joints, config, deadline
+                 budget: Budget, rng: np.random.Generator):
+        self.arm, self.worlds, self.joints, self.config = arm, worlds, joints, config
+        self.budget, self.rng = budget, rng
         self.world = worlds.before
         self.q0 = arm_state(joints, arm)
         self.torso = pr2.torso_lift(joints)
         self.checker = ArmChecker(arm, worlds.before, joints, config)
         self.lower, self.upper, self.continuous = ik.limits(arm)
         self.speeds = ik.velocities(arm) * config.joint_speed_fraction
+
+    @cached_property
+    def approach_checker(self) -> ArmChecker:  # the gripper near the pushed object, the links clear of all
+        return ArmChecker(self.arm, self.worlds.before, self.joints, self.config, tool_world=self.worlds.during)
 
     @cached_property
     def push_checker(self) -> ArmChecker:  # during the push the pushed things stay ahead of the tool
@@ -162,82 +220,92 @@ class _Planner:
     def after_checker(self) -> ArmChecker:  # after it they lie further on
         return ArmChecker(self.arm, self.worlds.after, self.joints, self.config)
 
-    def plan(self, start: np.ndarray, direction: np.ndarray, length: float) -> tuple[PushPlan | None, str]:
-        problem = self.checker.problem(self.q0)
+    def problem(self, checker: ArmChecker, q: np.ndarray, tool_in_cloud: bool = True) -> str | None:
+        self.budget.checks()
+        return checker.problem(q, tool_in_cloud)
+
+    def plan(self, start: np.ndarray, direction: np.ndarray, length: float) -> tuple[PushPlan | None, Refusal]:
+        problem = self.problem(self.checker, self.q0)
         if problem:
-            return None, f"the current arm state is not free ({problem})"
-        pre, end = start - self.config.pre_push * direction, start + length * direction
-        reasons: list[str] = []
-        for pitch, R, T in pre_push_poses(start, direction, self.world.normal, self.config):
-            candidates, why = self._pre_push_solutions(T)
+            return None, Refusal("proposal", "arm_not_free", f"the current arm state is not free ({problem})")
+        refusals: list[Refusal] = []
+        for stance in self.config.stance_list():
+            line = Line.of(stance, start, direction, self.world.normal, length, self.config.pre_push_gap)
+            candidates, refusal = self._pre_push_solutions(line)
             if not candidates:
-                reasons.append(why)
+                refusals.append(refusal)
                 continue
             for q_pre in candidates:
-                if time.perf_counter() > self.deadline:
-                    return None, "planning time used up" + (f" ({reasons[-1]})" if reasons else "")
-                plan, why = self._plan_from(q_pre, R, pre, end, pitch)
+                plan, refusal = self._plan_from(q_pre, line, length)
                 if plan is not None:
-                    return plan, ""
-                reasons.append(why)
-        return None, _most_telling(reasons)
+                    return plan, refusal
+                refusals.append(refusal)
+        return None, most_telling(refusals)
 
-    def _pre_push_solutions(self, T: np.ndarray) -> tuple[list[np.ndarray], str]:
-        found = ik.sample(self.arm, T, self.torso, self.q0, self.config.ik_samples)
+    def _pre_push_solutions(self, line: Line) -> tuple[list[np.ndarray], Refusal | None]:
+        cfg = self.config
+        self.budget.solves(cfg.ik_samples)
+        found = ik.sample(self.arm, _pose(line.R, line.pre), self.torso, self.q0, cfg.ik_samples, self.rng.random())
         if len(found) == 0:
-            return [], "pre-push pose out of reach (no IK solution within the joint limits)"
-        problems = [self.checker.problem(q) for q in found]
+            return [], Refusal("pre-push", "out_of_reach", f"{line.stance.name}: no IK solution within the joint limits")
+        problems = [self.problem(self.approach_checker, q) for q in found]
         free = [q for q, p in zip(found, problems) if p is None]
         if not free:
             kinds = Counter(" ".join(p.split()[:2]) for p in problems if p)  # "table: forearm", "cloud: palm"
+            codes = Counter(problem_code(p) for p in problems if p)
+            code = "object_collision" if codes["object_collision"] else codes.most_common(1)[0][0]
             summary = ", ".join(f"{n} {kind}" for kind, n in kinds.most_common())
-            return [], f"pre-push pose in collision (of {len(found)} IK solutions: {summary})"
+            return [], Refusal("pre-push", code, f"{line.stance.name}: in collision (of {len(found)} IK solutions: {summary})")
         free.sort(key=lambda q: float(JOINT_WEIGHTS @ np.abs(q - self.q0)))
-        return free[: self.config.ik_candidates], ""
+        return free[: cfg.ik_candidates], None
 
-    def _plan_from(self, q_pre: np.ndarray, R: np.ndarray, pre: np.ndarray, end: np.ndarray,
-                   pitch: float) -> tuple[PushPlan | None, str]:
-        cfg = self.config
+    def _plan_from(self, q_pre: np.ndarray, line: Line, length: float) -> tuple[PushPlan | None, Refusal]:
+        cfg, up = self.config, self.world.normal
         # the arm's reach may end the push early: a push still at least min_push_length long is kept
-        line = float(np.linalg.norm(end - pre))
-        shortest = min(1.0, (cfg.pre_push + cfg.min_push_length) / line)
-        push, why, reached = self._cartesian(q_pre, R, pre, end, keep_from=shortest)
+        span = length + line.gap
+        push, refusal, reached = self._cartesian(q_pre, line.R, line.pre, line.end, self.push_checker, False, "push",
+                                                 keep_from=min(1.0, (line.gap + cfg.min_push_length) / span))
         if push is None:
-            return None, f"push: {why}"
-        end = pre + (end - pre) * reached
-        # back away from the pushed object, rise above it, then go home clear of where it went
-        up, direction = self.world.normal, (end - pre) / np.linalg.norm(end - pre)
-        backed = end - cfg.back_off * direction
-        rise = max(cfg.retract_lift, self.worlds.top + cfg.lift_clearance - float(self.world.height(end[None])[0]))
-        lift, why, _ = self._cartesian(push[-1], R, end, backed)
-        if lift is not None:
-            more, why, _ = self._cartesian(lift[-1], R, backed, backed + rise * up)
-            lift = None if more is None else np.vstack([lift, more[1:]])
+            return None, refusal
+        end = line.pre + (line.end - line.pre) * reached
+        pre_height = float(self.world.height(line.pre[None])[0])
+        rise = max(cfg.approach_rise, self.worlds.top + cfg.approach_clearance - pre_height)
+        descent, refusal, _ = self._cartesian(q_pre, line.R, line.pre, line.pre + rise * up, self.approach_checker,
+                                              True, "descent")
+        if descent is None:
+            return None, refusal
+        descent = descent[::-1]
+        lift, refusal = self._lift(push[-1], line.R, end, (line.end - line.pre) / np.linalg.norm(line.end - line.pre))
         if lift is None:
-            return None, f"retract: {why}"
-        remaining = self.deadline - time.perf_counter()
-        reach, why = self._joint_motion(self.checker, self.q0, q_pre, 0.6 * remaining, tool_in_cloud=True)
+            return None, refusal
+        reach, refusal = self._joint_motion(self.checker, self.q0, descent[0], "reach")
         if reach is None:
-            return None, f"reach: {why}"
+            return None, refusal
         home = ik.unwrap(pr2.home_pose(self.arm), lift[-1], self.continuous)
-        back, why = self._joint_motion(self.after_checker, lift[-1], home, self.deadline - time.perf_counter(),
-                                       tool_in_cloud=True)
+        back, refusal = self._joint_motion(self.after_checker, lift[-1], home, "home")
         if back is None:
-            return None, f"retract: {why}"
-        step_time = cfg.waypoint_step / cfg.push_speed
-        push_times = time_path(push, self.speeds / cfg.joint_speed_fraction, cfg.min_segment_time,
-                               np.full(len(push) - 1, step_time))
-        retract = np.vstack([lift, back[1:]])
-        lift_times = np.full(len(lift) - 1, step_time)
-        retract_times = time_path(retract, self.speeds, cfg.min_segment_time,
-                                  np.concatenate([lift_times, np.zeros(len(back) - 1)]))
-        parts = [Part("reach", time_path(reach, self.speeds, cfg.min_segment_time), reach),
-                 Part("push", push_times, push), Part("retract", retract_times, retract)]
-        tool = np.array([pr2.tool_pose(self.arm, q, self.torso)[:3, 3] for q in np.vstack([push, lift[1:]])])
-        return PushPlan(self.arm, parts, tool, pitch, reached * line - cfg.pre_push), ""
+            return None, refusal
+        parts = self._timed(reach, descent, push, lift, back)
+        tool = np.array([pr2.tool_pose(self.arm, q, self.torso)[:3, 3] for q in np.vstack([descent, push[1:], lift[1:]])])
+        return PushPlan(self.arm, parts, tool, line.stance, reached * span - line.gap), None
+
+    def _lift(self, q_end: np.ndarray, R: np.ndarray, end: np.ndarray,
+              direction: np.ndarray) -> tuple[np.ndarray | None, Refusal]:
+        """Back away from the pushed object, then rise above it."""
+        cfg, up = self.config, self.world.normal
+        back = end - cfg.back_off * direction
+        rise = max(cfg.retract_lift, self.worlds.top + cfg.lift_clearance - float(self.world.height(end[None])[0]))
+        lift, refusal, _ = self._cartesian(q_end, R, end, back, self.push_checker, False, "retract")
+        if lift is None:
+            return None, refusal
+        more, refusal, _ = self._cartesian(lift[-1], R, back, back + rise * up, self.push_checker, False, "retract")
+        if more is None:
+            return None, refusal
+        return np.vstack([lift, more[1:]]), None
 
     def _cartesian(self, q_from: np.ndarray, R: np.ndarray, p_from: np.ndarray, p_to: np.ndarray,
-                   keep_from: float = 1.0) -> tuple[np.ndarray | None, str, float]:
+                   checker: ArmChecker, tool_in_cloud: bool, stage: str,
+                   keep_from: float = 1.0) -> tuple[np.ndarray | None, Refusal | None, float]:
         """Joint waypoints moving the tool on the line p_from -> p_to (orientation R), and the
         fraction of the line they cover; the first is ``q_from``, which must already put the tool at
         ``p_from``. A step whose joints change by more than ``max_joint_step`` is halved (up to 3
@@ -251,12 +319,13 @@ class _Planner:
         done, halvings = 0.0, 0
         while fractions:
             f = fractions[-1]
+            self.budget.solves(len(ik.NUDGES))
             nxt = ik.nearest(self.arm, _pose(R, p_from + (p_to - p_from) * f), self.torso, q)
             where = f"at {100 * f:.0f} % of the line"
             if nxt is None:
                 if done >= keep_from:
                     break
-                return None, f"{where} out of reach", done
+                return None, Refusal(stage, "out_of_reach", f"{where} out of reach"), done
             jump = float(np.abs(nxt - q).max())
             if jump > cfg.max_joint_step:
                 # a gap too short to halve (floating point, or IK that jumps at one point of the
@@ -264,40 +333,69 @@ class _Planner:
                 if halvings >= 3 or (f - done) * line < MIN_HALVED_STEP:
                     if done >= keep_from:
                         break
-                    return None, f"{where}: joints jump {jump:.2f} rad (no continuous IK)", done
+                    return None, Refusal(stage, "push_blocked", f"{where}: joints jump {jump:.2f} rad (no continuous IK)"), done
                 fractions.append((done + f) / 2)
                 halvings += 1
                 continue
-            problem = self.push_checker.problem(nxt, tool_in_cloud=False)
+            problem = self.problem(checker, nxt, tool_in_cloud)
             if problem:
-                return None, f"{where}: {problem}", done
+                return None, Refusal(stage, problem_code(problem), f"{where}: {problem}"), done
             fractions.pop()
             path.append(nxt)
             q, done, halvings = nxt, f, 0
-        return np.array(path), "", done
+        return np.array(path), None, done
 
-    def _joint_motion(self, checker: ArmChecker, a: np.ndarray, b: np.ndarray, seconds: float,
-                      tool_in_cloud: bool) -> tuple[np.ndarray | None, str]:
-        """A free joint path a -> b: the straight motion when it is free, else LBKPIECE1's."""
+    def _joint_motion(self, checker: ArmChecker, a: np.ndarray, b: np.ndarray,
+                      stage: str) -> tuple[np.ndarray | None, Refusal | None]:
+        """A free joint path a -> b (the gripper kept off the cloud): the straight motion when it
+        is free, else LBKPIECE1's within its share of the check budget."""
         lower = np.where(self.continuous, np.minimum(a, b) - math.pi, self.lower)
         upper = np.where(self.continuous, np.maximum(a, b) + math.pi, self.upper)
-        problem = checker.problem(b, tool_in_cloud)
+        problem = self.problem(checker, b)
         if problem:
-            return None, f"goal not free ({problem})"
+            return None, Refusal(stage, problem_code(problem), f"goal not free ({problem})")
         step = self.config.check_resolution * float(np.linalg.norm(upper - lower))
-        valid = lambda q: checker.valid(q, tool_in_cloud)  # noqa: E731
+
+        def valid(q: np.ndarray) -> bool:
+            return self.problem(checker, q) is None
+
         if straight_path_free(a, b, valid, step):
-            return np.stack([a, b]), ""
-        return plan_joint_path(a, b, valid, lower, upper, seconds, self.config.check_resolution)
+            return np.stack([a, b]), None
+        checks = min(self.config.motion_checks, self.budget.checks_left)
+        path, why = plan_joint_path(a, b, valid, lower, upper, checks, self.config.check_resolution,
+                                    int(self.rng.integers(2**31 - 1)), stop=self.budget.late)
+        if path is None:
+            if self.budget.late():
+                raise Exhausted("time_cap", "safety time stop")
+            return None, Refusal(stage, "effort_cap", why)
+        return path, None
+
+    def _timed(self, reach: np.ndarray, descent: np.ndarray, push: np.ndarray, lift: np.ndarray,
+               back: np.ndarray) -> list[Part]:
+        """The parts with times: joint motions within the speed limits, Cartesian ones at the
+        tool speeds (the descent is the end of the reach, the lift the start of the retract)."""
+        cfg = self.config
+        approach = np.vstack([reach, descent[1:]])
+        approach_times = time_path(approach, self.speeds, cfg.min_segment_time, np.concatenate(
+            [np.zeros(len(reach) - 1), np.full(len(descent) - 1, cfg.waypoint_step / cfg.approach_speed)]))
+        step_time = cfg.waypoint_step / cfg.push_speed
+        push_times = time_path(push, self.speeds / cfg.joint_speed_fraction, cfg.min_segment_time,
+                               np.full(len(push) - 1, step_time))
+        retract = np.vstack([lift, back[1:]])
+        retract_times = time_path(retract, self.speeds, cfg.min_segment_time,
+                                  np.concatenate([np.full(len(lift) - 1, step_time), np.zeros(len(back) - 1)]))
+        return [Part("reach", approach_times, approach), Part("push", push_times, push),
+                Part("retract", retract_times, retract)]
 
 
-def _most_telling(reasons: list[str]) -> str:
-    """The reason that got furthest (push beats pre-push, reach beats push), else the first."""
-    for stage in ("retract", "reach", "push"):
-        for r in reasons:
-            if r.startswith(stage):
-                return r
-    return reasons[0] if reasons else "no pitch to try"
+def most_telling(refusals: list[Refusal]) -> Refusal:
+    """The refusal that got furthest (the push beats the pre-push pose, the reach beats the push),
+    the first of those; an object collision among the pre-push refusals names objects as the cause."""
+    if not refusals:
+        return Refusal("proposal", "invalid_proposal", "no stance to try")
+    furthest = max(STAGES.index(r.stage) for r in refusals)
+    tied = [r for r in refusals if STAGES.index(r.stage) == furthest]
+    return next((r for r in tied if r.code == "object_collision"), tied[0])
 
 
 def push_geometry(start: np.ndarray, direction: np.ndarray, world: World,
@@ -335,77 +433,72 @@ def arm_order(start: np.ndarray) -> list[str]:
 
 
 def plan_proposal(start: np.ndarray, direction: np.ndarray, length: float, world: World,
-                  joints: dict[str, float], config: PlannerConfig, deadline: float) -> tuple[PushPlan | None, str]:
-    """A plan for one proposal with whichever arm has one (its side's arm first), or why not."""
+                  joints: dict[str, float], config: PlannerConfig, seed: int,
+                  budget: Budget | None = None) -> tuple[PushPlan | None, Refusal | None]:
+    """A plan for one proposal with whichever arm has one (its side's arm first), or why not.
+    Everything random in it is drawn from ``seed``; ``budget`` is what it may spend."""
     if not length > 0:
-        return None, f"push length {length} is not positive"
+        return None, Refusal("proposal", "invalid_proposal", f"push length {length} is not positive")
     geometry = push_geometry(start, direction, world, config)
     if geometry is None:
-        return None, "the push direction is perpendicular to the table"
+        return None, Refusal("proposal", "invalid_proposal", "the push direction is perpendicular to the table")
     start, direction = geometry
     allowed = workspace_length(start, direction, length, config)
     if allowed < min(length, config.min_push_length):
-        return None, f"the push would leave its object out of reach (its end beyond x {config.max_end_x} m " \
-                     f"or |y| {config.max_end_y} m after {100 * allowed:.0f} cm)"
-    length = allowed
-    worlds = PushWorlds(world, start, direction, length, config)
-    reasons = []
-    for arm in arm_order(start):
-        if time.perf_counter() > deadline:
-            reasons.append(f"{arm}: planning time used up")
-            break
-        plan, why = _Planner(arm, worlds, joints, config, deadline).plan(start, direction, length)
-        if plan is not None:
-            return plan, ""
-        reasons.append(f"{arm}: {why}")
-    return None, "; ".join(reasons)
+        return None, Refusal("proposal", "leaves_workspace",
+                             f"the push would leave its object out of reach (its end beyond x {config.max_end_x} m "
+                             f"or |y| {config.max_end_y} m after {100 * allowed:.0f} cm)")
+    budget = budget or Budget(config, [config.request_checks], time.perf_counter() + config.safety_time)
+    worlds = PushWorlds(world, start, direction, allowed, config)
+    rng = np.random.default_rng(seed)
+    refusals: list[tuple[str, Refusal]] = []
+    try:
+        for arm in arm_order(start):
+            plan, refusal = _Planner(arm, worlds, joints, config, budget, rng).plan(start, direction, allowed)
+            if plan is not None:
+                return plan, None
+            refusals.append((arm, refusal))
+    except Exhausted as exc:
+        best = Refusal("proposal", exc.code, str(exc))
+        refusals.append(("stopped", best))
+    else:
+        best = most_telling([r for _, r in refusals])
+    return None, Refusal(best.stage, best.code, "; ".join(f"{arm}: {r}" for arm, r in refusals))
 
 
-def pre_push_reachable(start: np.ndarray, direction: np.ndarray, world: World, joints: dict[str, float],
-                       config: PlannerConfig, clear_of_table: bool = True) -> bool:
-    """Whether some arm can put its tool at the proposal's pre-push pose at some pitch: an IK
-    solution within the joint limits that (with ``clear_of_table``) keeps the arm off the table
-    and the body. The cloud is left out: getting around the objects is the planner's job."""
-    geometry = push_geometry(start, direction, world, config)
-    if geometry is None:
-        return False
-    start, direction = geometry
-    bare = World(world.normal, world.offset, world.hull, np.zeros((0, 3)), DistanceField.empty())
-    for arm in arm_order(start):
-        q0 = arm_state(joints, arm)
-        checker = ArmChecker(arm, bare, joints, config)
-        for _, _, T in pre_push_poses(start, direction, world.normal, config):
-            found = ik.sample(arm, T, pr2.torso_lift(joints), q0, config.ik_samples)
-            if any(not clear_of_table or checker.valid(q) for q in found):
-                return True
-    return False
+def proposal_seed(request: int, index: int) -> int:
+    return stable_hash(request, index)
 
 
 def plan_ranked(starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray, scores: np.ndarray,
                 world: World, joints: dict[str, float], config: PlannerConfig | None = None,
-                threshold: float | None = None) -> PlanResult:
+                threshold: float | None = None, seed: int = 0) -> PlanResult:
     """Try the positive proposals in rank order (highest score first, at most ``max_attempts``);
-    the first with a full plan wins."""
+    the first with a full plan wins. Proposal i draws from ``proposal_seed(seed, i)``."""
     config = config or PlannerConfig()
     began = time.perf_counter()
-    total_deadline = began + config.total_time
+    request, deadline = [config.request_checks], began + config.safety_time
     order = np.argsort(-np.asarray(scores), kind="stable")
     positives = [int(i) for i in order if is_positive(float(scores[i]), threshold)][: config.max_attempts]
     result = PlanResult(None, None)
     if not positives:
         result.reason = "no positive proposal"
     for i in positives:
-        now = time.perf_counter()
-        if now >= total_deadline:
-            result.reason = f"total planning time ({config.total_time} s) used up after {len(result.attempts)} proposals"
+        if request[0] <= 0 or time.perf_counter() > deadline:
+            result.safety_stop = request[0] > 0
+            result.reason = ("the safety time stop" if result.safety_stop else "the request's check budget") + \
+                f" ended the search after {len(result.attempts)} proposals"
             break
-        deadline = min(now + config.time_per_proposal, total_deadline)
-        plan, why = plan_proposal(starts[i], directions[i], float(lengths[i]), world, joints, config, deadline)
-        result.attempts.append(Attempt(i, float(scores[i]), plan is not None, why, time.perf_counter() - now,
-                                       plan.arm if plan else None))
+        now = time.perf_counter()
+        plan, refusal = plan_proposal(starts[i], directions[i], float(lengths[i]), world, joints, config,
+                                      proposal_seed(seed, i), Budget(config, request, deadline))
+        result.attempts.append(Attempt(i, float(scores[i]), plan is not None, refusal.text if refusal else "",
+                                       time.perf_counter() - now, plan.arm if plan else None,
+                                       refusal.code if refusal else "", plan.stance.name if plan else ""))
         if plan is not None:
             result.index, result.plan = i, plan
             break
+        result.safety_stop |= refusal.code == "time_cap"
     else:  # every positive tried, none planned
         if positives:
             result.reason = f"none of the {len(positives)} positive proposals tried has a plan"

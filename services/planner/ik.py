@@ -51,10 +51,13 @@ def solve(arm: str, T_tool: np.ndarray, torso: float, free: float, reference: np
     return q[ok.all(axis=1)]
 
 
-def sample(arm: str, T_tool: np.ndarray, torso: float, reference: np.ndarray, n_free: int) -> np.ndarray:
-    """Solutions over ``n_free`` evenly spread upper-arm roll values (deterministic)."""
+def sample(arm: str, T_tool: np.ndarray, torso: float, reference: np.ndarray, n_free: int,
+           phase: float = 0.5) -> np.ndarray:
+    """Solutions over ``n_free`` evenly spread upper-arm roll values, the grid shifted by
+    ``phase`` (in [0, 1) of a step: the caller's seeded draw)."""
     lower, upper, _ = limits(arm)
-    values = np.linspace(lower[FREE_JOINT], upper[FREE_JOINT], n_free + 2)[1:-1]
+    step = (upper[FREE_JOINT] - lower[FREE_JOINT]) / n_free
+    values = lower[FREE_JOINT] + step * (np.arange(n_free) + phase)
     found = [solve(arm, T_tool, torso, float(v), reference) for v in values]
     return np.concatenate(found) if found else np.zeros((0, 7))
 

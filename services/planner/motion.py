@@ -11,28 +11,38 @@ from ompl import geometric as og
 from ompl import util as ou
 
 ou.setLogLevel(ou.LOG_WARN)
-_seeded = False
 
 
-def seed(value: int) -> None:
-    """OMPL's random seed; it can be set once per process, before the first plan."""
-    global _seeded
-    if not _seeded:
-        ou.RNG.setSeed(int(value) + 1)  # OMPL takes 0 to mean "pick one"
-        _seeded = True
+def _seed_ompl(value: int) -> None:
+    """Reseed OMPL's generator of RNG seeds, so that the planner and sampler made next draw the
+    same numbers for the same value. OMPL logs an error whenever that happens after its first
+    draw ("will not lead to deterministic sampling"); it does reseed, and each plan makes its own
+    planner and samplers after this call, so the message is muted here."""
+    ou.setLogLevel(ou.LOG_NONE)
+    try:
+        ou.RNG.setSeed(int(value) % (2**31 - 1) + 1)  # OMPL takes 0 to mean "pick one"
+    finally:
+        ou.setLogLevel(ou.LOG_WARN)
 
 
 def plan_joint_path(start: np.ndarray, goal: np.ndarray, valid: Callable[[np.ndarray], bool],
-                    lower: np.ndarray, upper: np.ndarray, time_limit: float,
-                    resolution: float) -> tuple[np.ndarray | None, str]:
+                    lower: np.ndarray, upper: np.ndarray, checks: int, resolution: float,
+                    seed: int, stop: Callable[[], bool] = lambda: False) -> tuple[np.ndarray | None, str]:
     """A collision-free (n, 7) path from ``start`` to ``goal`` within [lower, upper], or (None, why).
 
     ``valid`` is called on states along every motion, ``resolution`` (a fraction of the space's
-    extent) apart; the path is shortcut-simplified within the same time budget.
+    extent) apart. The work is counted: LBKPIECE1 may check ``checks`` states and the shortcut
+    simplification a quarter as many more; ``seed`` fixes OMPL's random draws, so the same call
+    gives the same path whatever the load. ``stop`` ends it early (the safety clock).
     """
     n = len(start)
-    if time_limit <= 0:
-        return None, "no planning time left"
+    counted = [0]
+
+    def counting(s) -> bool:
+        counted[0] += 1
+        return valid(np.array([s[i] for i in range(n)]))
+
+    _seed_ompl(seed)
     space = ob.RealVectorStateSpace(n)
     bounds = ob.RealVectorBounds(n)
     for i in range(n):
@@ -40,7 +50,7 @@ def plan_joint_path(start: np.ndarray, goal: np.ndarray, valid: Callable[[np.nda
         bounds.setHigh(i, float(upper[i]))
     space.setBounds(bounds)
     setup = og.SimpleSetup(space)
-    setup.setStateValidityChecker(lambda s: valid(np.array([s[i] for i in range(n)])))
+    setup.setStateValidityChecker(counting)
     info = setup.getSpaceInformation()
     info.setStateValidityCheckingResolution(resolution)
     a, b = space.allocState(), space.allocState()
@@ -48,10 +58,11 @@ def plan_joint_path(start: np.ndarray, goal: np.ndarray, valid: Callable[[np.nda
         a[i], b[i] = float(start[i]), float(goal[i])
     setup.setStartAndGoalStates(a, b)
     setup.setPlanner(og.LBKPIECE1(info))
-    status = setup.solve(time_limit)
+    setup.solve(ob.PlannerTerminationCondition(lambda: counted[0] >= checks or stop()))
     if not setup.haveExactSolutionPath():
-        return None, f"LBKPIECE1: {status} in {time_limit:.2f} s"
-    setup.simplifySolution(max(0.05, 0.3 * time_limit))
+        return None, f"LBKPIECE1 found no path within {counted[0]} state checks"
+    spent = counted[0]
+    setup.simplifySolution(ob.PlannerTerminationCondition(lambda: counted[0] - spent >= checks // 4 or stop()))
     path = setup.getSolutionPath()
     states = np.array([[path.getState(k)[i] for i in range(n)] for k in range(path.getStateCount())])
     return states, ""

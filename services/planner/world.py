@@ -1,4 +1,4 @@
-"""The collision world from sensing: the table plane and a distance field of the frame's cloud.
+"""The collision world from sensing: the table plane and the frame's cloud (a k-d tree of it).
 
 Nothing here reads simulator ground truth: a real robot's depth image, camera pose and joint
 state build the same world.
@@ -9,51 +9,30 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
+from scipy.spatial import cKDTree
 
 from services.planner.config import PlannerConfig
 from shared.geometry import Capsule, back_project, inside_convex, near_capsules
 
-GRID_PAD = 0.12  # m of free space around the cloud's box; farther away counts as free
+FAR = 0.12  # m: a clearance reported for anything farther from the cloud (only nearness matters)
 
 
 class PlanningError(ValueError):
     """The inputs of a plan request cannot be used (bad depth, plane, or joint state)."""
 
 
-@dataclass(frozen=True)
-class DistanceField:
-    origin: np.ndarray   # (3,) corner of voxel (0, 0, 0)
-    voxel: float
-    distance: np.ndarray  # (X, Y, Z) float32: m between the voxel's centre and the nearest occupied
-    #                       voxel's, less a voxel diagonal (a query point and a cloud point each lie
-    #                       up to half a diagonal from their voxel's centre): never an overstatement
+class Clearance:
+    """Exact distance from query points to the nearest cloud point (a k-d tree), capped at FAR.
+    The cloud samples surfaces every few millimetres; the checker's margin covers the gaps."""
+
+    def __init__(self, points: np.ndarray):
+        self._tree = cKDTree(points) if len(points) else None
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        """(n,) clearance of (n, 3) points; outside the grid at least GRID_PAD."""
-        idx = np.floor((points - self.origin) / self.voxel).astype(np.int64)
-        inside = ((idx >= 0) & (idx < self.distance.shape)).all(axis=1)
-        out = np.full(len(points), GRID_PAD, dtype=np.float64)
-        if inside.any():
-            i = idx[inside]
-            out[inside] = self.distance[i[:, 0], i[:, 1], i[:, 2]]
-        return out
-
-    @staticmethod
-    def empty() -> "DistanceField":
-        return DistanceField(np.zeros(3), 1.0, np.full((1, 1, 1), GRID_PAD, np.float32))
-
-    @staticmethod
-    def of_points(points: np.ndarray, voxel: float) -> "DistanceField":
-        if len(points) == 0:
-            return DistanceField.empty()
-        origin = points.min(axis=0) - GRID_PAD
-        shape = np.ceil((points.max(axis=0) + GRID_PAD - origin) / voxel).astype(np.int64) + 1
-        occupied = np.zeros(shape, bool)
-        idx = np.floor((points - origin) / voxel).astype(np.int64)
-        occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-        metres = distance_transform_edt(~occupied) * voxel - voxel * np.sqrt(3.0)
-        return DistanceField(origin, voxel, np.minimum(metres, GRID_PAD).astype(np.float32))
+        if self._tree is None:
+            return np.full(len(points), FAR)
+        distance, _ = self._tree.query(points, distance_upper_bound=FAR)
+        return np.minimum(distance, FAR)
 
 
 @dataclass(frozen=True)
@@ -62,13 +41,13 @@ class World:
     offset: float         # normal . p + offset = 0 on the table
     hull: np.ndarray      # (M, 2) counter-clockwise xy outline of the table (grown by a margin)
     cloud: np.ndarray     # (n, 3) obstacle points: above the table, not the robot
-    field: DistanceField
+    field: Clearance      # distance to the cloud
 
     def height(self, points: np.ndarray) -> np.ndarray:
         return points @ self.normal + self.offset
 
     def push_worlds(self, start: np.ndarray, direction: np.ndarray, length: float,
-                    half_width: float, voxel: float) -> tuple["World", "World", float]:
+                    half_width: float) -> tuple["World", "World", float]:
         """The world during a push and after it, and the top height of what the push moves.
 
         The points the push moves are those ahead of ``start`` (up to ``length`` plus
@@ -86,8 +65,8 @@ class World:
         rest = self.cloud[~moved]
         after = np.vstack([rest, self.cloud[moved] + length * direction])
         top = float(self.height(self.cloud[moved]).max())
-        return (World(self.normal, self.offset, self.hull, rest, DistanceField.of_points(rest, voxel)),
-                World(self.normal, self.offset, self.hull, after, DistanceField.of_points(after, voxel)), top)
+        return (World(self.normal, self.offset, self.hull, rest, Clearance(rest)),
+                World(self.normal, self.offset, self.hull, after, Clearance(after)), top)
 
     def over_table(self, xy: np.ndarray, reach: np.ndarray | float = 0.0) -> np.ndarray:
         """(n,) whether each xy point is within ``reach`` of the table's outline (or inside it)."""
@@ -135,4 +114,4 @@ def build_world(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, nor
     points = points[keep]
     if robot and len(points):
         points = points[~near_capsules(points, robot, config.robot_margin)]
-    return World(normal, offset, hull_xy, points, DistanceField.of_points(points, config.voxel))
+    return World(normal, offset, hull_xy, points, Clearance(points))
