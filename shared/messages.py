@@ -41,7 +41,9 @@ def check_frame(body: dict[str, Any]) -> str | None:
     return None
 
 
-CONTEXT = struct(  # where a frame sits in a run: for the shared ``push`` timeline and the ranker
+CONTEXT = struct(  # where a frame sits in a run: for the shared ``push`` timeline, the ranker and the planner's seed
+    optional=("seed",),
+    seed=Int(lo=0, hi=2**62),         # the run's --seed (0 when absent), mixed into each plan's seed
     trial_id=Str(max_len=256),
     push=Int(lo=0, hi=10_000),        # pushes executed in this trial before this frame
     step=Int(lo=0, hi=10**9),         # run-wide counter: Rerun's ``push`` timeline
@@ -253,9 +255,9 @@ PLAN_REQUEST = Schema(
 
 PLAN_REPLY = Schema(
     "singulate/plan_reply",
-    (1, 1),  # 1.1: push_length
+    (1, 2),  # 1.1: push_length; 1.2: attempts' code and stance, safety_stop
     struct(
-        optional=("proposal", "trajectory", "reason", "push_length"),
+        optional=("proposal", "trajectory", "reason", "push_length", "safety_stop"),
         ok=Bool(),
         frame_id=Str(max_len=256),
         proposal=Int(lo=0, hi=MAX_PROPOSALS),
@@ -263,18 +265,21 @@ PLAN_REPLY = Schema(
         trajectory=TRAJECTORY,
         attempts=ListOf(
             struct(
-                optional=("arm",),
+                optional=("arm", "code", "stance"),
                 proposal=Int(lo=0, hi=MAX_PROPOSALS),
                 score=Float(),
                 ok=Bool(),
                 arm=Str(choices=ARM_CHOICES),
                 reason=Str(max_len=4096),
+                code=Str(max_len=64),      # 1.2: why not, one of REFUSAL_CODES (empty when ok)
+                stance=Str(max_len=64),    # 1.2: how the gripper is held (when ok)
                 elapsed=Float(lo=0.0),
             ),
             max_len=MAX_PROPOSALS,
         ),
         reason=Str(max_len=4096),
         elapsed=Float(lo=0.0),
+        safety_stop=Bool(),            # 1.2: the wall-clock safety stop ended the search
     ),
 )
 

@@ -8,15 +8,20 @@ import pytest
 from services.planner import ik, motion
 from services.planner.checker import ArmChecker
 from services.planner.config import PlannerConfig
-from services.planner.core import plan_proposal, plan_ranked, tool_rotation
-from services.planner.world import DistanceField, PlanningError, World, build_world, check_hull, check_plane
+from services.planner.core import CODES, Line, plan_proposal, plan_ranked, request_seed
+from services.planner.stances import Stance, lead, parse, rotation
+from services.planner.world import Clearance, PlanningError, World, build_world, check_hull, check_plane
 from shared.robot import pr2
 
 TABLE_Z = 0.72
 UP = np.array([0.0, 0.0, 1.0])
 HULL = np.array([[0.4, -0.6, TABLE_Z], [1.2, -0.6, TABLE_Z], [1.2, 0.6, TABLE_Z], [0.4, 0.6, TABLE_Z]])
 JOINTS = pr2.default_joint_positions()
-motion.seed(0)
+DOWN = Stance(0.0, math.pi / 2)
+
+
+def tool_rotation(direction, up, pitch):  # fingertips leading, pitched down
+    return rotation(direction, up, Stance(0.0, pitch))
 
 
 def box_cloud(centre, size, spacing=0.01) -> np.ndarray:
@@ -26,29 +31,47 @@ def box_cloud(centre, size, spacing=0.01) -> np.ndarray:
 
 
 def world_of(cloud=np.zeros((0, 3)), config=PlannerConfig()) -> World:
-    return World(UP, -TABLE_Z, check_hull(HULL, config.hull_margin), cloud, DistanceField.of_points(cloud, config.voxel))
+    return World(UP, -TABLE_Z, check_hull(HULL, config.hull_margin), cloud, Clearance(cloud))
 
 
-def test_settings_are_checked_and_pitches_go_nearest_first():
+def test_settings_are_checked_and_stances_parse_in_order():
     config = PlannerConfig()
-    assert config.pitches() == pytest.approx([0.45, 0.7, 0.2, 0.95, 1.2])
-    assert PlannerConfig.from_mapping({"max_attempts": 5}).max_attempts == 5
+    stances = config.stance_list()
+    assert stances[0] == DOWN and len(stances) == len(config.stances.split())
+    assert parse("-90,40") == Stance(-math.pi / 2, math.radians(40))
+    assert PlannerConfig.from_mapping({"max_attempts": 5, "stances": "0,90"}).stance_list() == [DOWN]
     with pytest.raises(ValueError, match="unknown planner settings"):
         PlannerConfig.from_mapping({"max_attempt": 5})
-    with pytest.raises(ValueError, match="out of range: total_time"):
-        PlannerConfig(total_time=0.0)
+    with pytest.raises(ValueError, match="out of range: check_budget"):
+        PlannerConfig(check_budget=0)
+    with pytest.raises(ValueError, match="stances"):
+        PlannerConfig(stances="0,120")
+    with pytest.raises(ValueError, match="must be str"):
+        PlannerConfig.from_mapping({"stances": 5})
 
 
-def test_the_distance_field_never_overstates_the_clearance():
+def test_stances_hold_the_fingers_as_named_and_the_pre_push_pose_stands_just_behind():
+    d = np.array([0.0, 1.0, 0.0])
+    R = rotation(d, UP, DOWN)
+    np.testing.assert_allclose(R[:, 0], -UP, atol=1e-12)           # fingers straight down
+    np.testing.assert_allclose(R[:, 2], d, atol=1e-12)             # the thin side faces the push
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert lead(R, d) == pytest.approx(0.0125)                      # the fingers' half thickness
+    side = rotation(d, UP, Stance(math.pi / 2, math.radians(40)))   # fingers to the left, their side sweeps
+    assert side[:, 0] @ np.array([-1.0, 0.0, 0.0]) > 0.7
+    line = Line.of(DOWN, np.array([0.5, 0.0, 0.75]), d, UP, 0.2, 0.01)
+    np.testing.assert_allclose(line.pre, [0.5, -0.0225, 0.75])      # the front 1 cm short of the start
+    np.testing.assert_allclose(line.end, [0.5, 0.1875, 0.75])       # the front 0.2 m past it
+
+
+def test_the_clearance_is_the_exact_distance_to_the_nearest_point():
     cloud = box_cloud([0.7, 0.0, 0.8], [0.1, 0.1, 0.1])
-    field = DistanceField.of_points(cloud, 0.01)
+    clearance = Clearance(cloud)
     queries = np.random.default_rng(0).uniform([0.5, -0.2, 0.7], [0.9, 0.2, 0.95], (500, 3))
     exact = np.linalg.norm(queries[:, None] - cloud[None], axis=2).min(axis=1)
-    got = field(queries)
-    assert (got <= exact + 1e-9).all()                      # conservative everywhere
-    near = exact < 0.1                                       # and within two voxel diagonals where it matters
-    assert (exact[near] - got[near] <= 2 * np.sqrt(3) * 0.01 + 1e-9).all()
-    assert field(np.array([[5.0, 5.0, 5.0]]))[0] > 0.1      # far outside the grid: free
+    np.testing.assert_allclose(clearance(queries), np.minimum(exact, 0.12))
+    assert len(clearance.near(np.array([0.7, 0.0, 0.8]), 0.011)) == 7   # the point and its 6 neighbours
+    assert Clearance(np.zeros((0, 3)))(queries[:3]).min() > 0.1          # no cloud: free
 
 
 def test_the_world_is_what_stands_on_the_table_less_the_arms():
@@ -78,7 +101,7 @@ def test_a_push_moves_the_cloud_ahead_of_it_out_of_the_way_and_on():
     cube = box_cloud([0.75, 0.0, 0.76], [0.08, 0.08, 0.08])
     other = box_cloud([0.75, 0.3, 0.76], [0.08, 0.08, 0.08])
     world = world_of(np.vstack([cube, other]))
-    during, after, top = world.push_worlds(np.array([0.71, 0.0, 0.76]), np.array([1.0, 0.0, 0.0]), 0.2, 0.08, 0.01)
+    during, after, top = world.push_worlds(np.array([0.71, 0.0, 0.76]), np.array([1.0, 0.0, 0.0]), 0.2, 0.08)
     assert len(during.cloud) == len(other) and top == pytest.approx(0.08, abs=1e-6)
     assert len(after.cloud) == len(cube) + len(other)
     assert after.cloud[:, 0].max() == pytest.approx(cube[:, 0].max() + 0.2)
@@ -109,7 +132,7 @@ def test_the_checker_names_what_a_configuration_hits():
     low = ik.sample("left", T, JOINTS["torso_lift_joint"], q_home, 12)
     assert len(low) and all(checker.problem(q).startswith("table: ") for q in low)
     # the same over no table (the hull far away) is free of the table
-    beside = World(UP, -TABLE_Z, check_hull(HULL + [3.0, 0.0, 0.0], 0.0), np.zeros((0, 3)), DistanceField.empty())
+    beside = World(UP, -TABLE_Z, check_hull(HULL + [3.0, 0.0, 0.0], 0.0), np.zeros((0, 3)), Clearance(np.zeros((0, 3))))
     assert not any((ArmChecker("left", beside, JOINTS, PlannerConfig()).problem(q) or "").startswith("table") for q in low)
     # a box of cloud around the fingertips: a collision for the reach, not for the push
     T[:3, 3] = [0.6, 0.2, TABLE_Z + 0.06]
@@ -138,8 +161,12 @@ def test_lbkpiece1_finds_a_way_around_a_joint_space_obstacle():
     lower, upper = np.full(7, -1.5), np.full(7, 1.5)
     start, goal = np.array([-1.0] + [0.0] * 6), np.array([1.0] + [0.0] * 6)
     assert not motion.straight_path_free(start, goal, valid, 0.02)
-    path, why = motion.plan_joint_path(start, goal, valid, lower, upper, 2.0, 0.005)
+    path, why = motion.plan_joint_path(start, goal, valid, lower, upper, 20000, 0.005, seed=3)
     assert path is not None, why
+    again, _ = motion.plan_joint_path(start, goal, valid, lower, upper, 20000, 0.005, seed=3)
+    np.testing.assert_array_equal(path, again)                          # the same seed, the same path
+    none, why = motion.plan_joint_path(start, goal, valid, lower, upper, 50, 0.005, seed=3)
+    assert none is None and "state checks" in why                        # the work is counted
     np.testing.assert_allclose(path[0], start)
     np.testing.assert_allclose(path[-1], goal)
     step = 0.005 * float(np.linalg.norm(upper - lower))  # the states OMPL checks along each motion
@@ -153,9 +180,9 @@ REACHABLE = (np.array([0.45, 0.12, TABLE_Z + 0.04]), np.array([1.0, 0.0, 0.0]), 
 
 def test_a_reachable_push_gets_reach_push_and_retract():
     start, direction, length = REACHABLE
-    plan, why = plan_proposal(start, direction, length, world_of(), JOINTS, PlannerConfig(), math.inf)
+    plan, why = plan_proposal(start, direction, length, world_of(), JOINTS, PlannerConfig(), seed=0)
     assert plan is not None, why
-    assert [p.name for p in plan.parts] == ["reach", "push", "retract"]
+    assert [p.name for p in plan.parts] == ["reach", "push", "retract"] and plan.stance == DOWN
     names = plan.joint_names
     reach, push, retract = plan.parts
     np.testing.assert_allclose(reach.positions[0], [JOINTS[n] for n in names])   # from the current state
@@ -163,12 +190,18 @@ def test_a_reachable_push_gets_reach_push_and_retract():
     np.testing.assert_allclose(retract.positions[-1], home, atol=1e-9)  # home (continuous joints: any turn)
     np.testing.assert_allclose(reach.positions[-1], push.positions[0])
     np.testing.assert_allclose(push.positions[-1], retract.positions[0])
-    # the tool runs on the push line, from 6 cm behind the start to its end
+    # the fingers come down into the gap behind the start, then run on the push line until
+    # their front is the push's length past the start
     torso = JOINTS["torso_lift_joint"]
     tool = np.array([pr2.tool_pose(plan.arm, q, torso)[:3, 3] for q in push.positions])
-    np.testing.assert_allclose(tool[0], start - 0.06 * direction, atol=1e-6)
-    np.testing.assert_allclose(tool[-1], start + length * direction, atol=1e-6)
+    np.testing.assert_allclose(tool[0], start - 0.0225 * direction, atol=1e-6)
+    np.testing.assert_allclose(tool[-1], start + (length - 0.0125) * direction, atol=1e-6)
     assert np.abs(tool[:, 1:] - start[1:]).max() < 1e-6
+    approach = np.array([pr2.tool_pose(plan.arm, q, torso)[:3, 3] for q in reach.positions])
+    above = np.linalg.norm(approach[:, :2] - tool[0, :2], axis=1) < 1e-6
+    first = int(np.argmax(above))
+    assert above[first:].all() and len(approach) - first >= 7          # straight down at the end of the reach
+    assert approach[first, 2] == pytest.approx(tool[0, 2] + 0.06, abs=1e-6) and (np.diff(approach[first:, 2]) < 0).all()
     for part in plan.parts:
         speed = np.abs(np.diff(part.positions, axis=0)) / np.diff(part.times)[:, None]
         assert (speed <= ik.velocities(plan.arm) + 1e-9).all()
@@ -183,7 +216,8 @@ def test_ranked_planning_tries_positives_in_order_and_says_why_not():
     lengths = np.full(4, length)
     result = plan_ranked(starts, directions, lengths, np.array([0.9, 0.3, 0.6, 0.8]), world_of(), JOINTS)
     assert [a.index for a in result.attempts] == [0, 3, 2][: len(result.attempts)]
-    assert "out of reach" in result.attempts[0].reason
+    assert result.attempts[0].code == "leaves_workspace" and "out of reach" in result.attempts[0].reason
+    assert all(a.code in CODES for a in result.attempts if not a.ok) and result.attempts[-1].code == ""
     assert result.index in (3, 2) and result.attempts[-1].ok and result.plan is not None
     none = plan_ranked(starts, directions, lengths, np.array([0.1, 0.2, 0.3, 0.4]), world_of(), JOINTS)
     assert none.plan is None and none.attempts == [] and none.reason == "no positive proposal"
@@ -194,13 +228,44 @@ def test_ranked_planning_tries_positives_in_order_and_says_why_not():
     assert len(capped.attempts) == 4
 
 
-def test_the_total_time_cap_stops_the_search():
+def test_work_budgets_and_the_safety_stop_end_the_search_with_their_codes():
     start, direction, length = REACHABLE
     starts, directions = np.tile(start, (5, 1)), np.tile(direction, (5, 1))
-    result = plan_ranked(starts, directions, np.full(5, length), np.ones(5), world_of(), JOINTS,
-                         PlannerConfig(total_time=1e-9))
-    assert result.plan is None and result.attempts == []
-    assert result.reason.startswith("total planning time")
+    capped = plan_ranked(starts, directions, np.full(5, length), np.ones(5), world_of(), JOINTS,
+                         PlannerConfig(check_budget=5, motion_checks=5))
+    assert capped.plan is None and {a.code for a in capped.attempts} == {"effort_cap"}
+    stopped = plan_ranked(starts, directions, np.full(5, length), np.ones(5), world_of(), JOINTS,
+                          PlannerConfig(safety_time=1e-9))
+    assert stopped.plan is None and stopped.safety_stop and stopped.reason.startswith("the safety time stop")
+
+
+def test_a_gripper_inside_a_touching_neighbour_is_refused_as_an_object_collision():
+    start, direction = np.array([0.5, 0.1, TABLE_Z + 0.04]), np.array([1.0, 0.0, 0.0])
+    pushed = box_cloud([0.54, 0.1, TABLE_Z + 0.04], [0.08, 0.08, 0.08], 0.005)
+    behind = box_cloud([0.46, 0.1, TABLE_Z + 0.04], [0.08, 0.2, 0.08], 0.005)   # touching it from behind
+    plan, refusal = plan_proposal(start, direction, 0.15, world_of(np.vstack([pushed, behind])), JOINTS,
+                                  PlannerConfig(), seed=0)
+    assert plan is None and refusal.code == "object_collision", refusal
+    spaced = box_cloud([0.42, 0.1, TABLE_Z + 0.04], [0.04, 0.2, 0.08], 0.005)    # 4 cm behind: room for the fingers
+    plan, refusal = plan_proposal(start, direction, 0.15, world_of(np.vstack([pushed, spaced])), JOINTS,
+                                  PlannerConfig(), seed=0)
+    assert plan is not None, refusal
+
+
+def test_the_same_request_gives_the_same_plan_whatever_came_before():
+    start, direction, length = np.array([0.55, -0.1, TABLE_Z + 0.04]), np.array([0.0, 1.0, 0.0]), 0.15
+    blocker = box_cloud([0.55, 0.0, TABLE_Z + 0.15], [0.3, 0.05, 0.3])  # a wall the reach must go around
+    world = world_of(blocker)
+    first, why = plan_proposal(start, direction, length, world, JOINTS, PlannerConfig(), seed=7)
+    plan_proposal(REACHABLE[0], REACHABLE[1], REACHABLE[2], world_of(), JOINTS, PlannerConfig(), seed=1)
+    again, _ = plan_proposal(start, direction, length, world, JOINTS, PlannerConfig(), seed=7)
+    assert first is not None and again is not None, why
+    for a, b in zip(first.parts, again.parts):
+        np.testing.assert_array_equal(a.positions, b.positions)
+    assert request_seed(0, {"trial_id": "exp1/000", "push": 1}) == request_seed(0, {"trial_id": "exp1/000", "push": 1})
+    assert request_seed(0, {"trial_id": "exp1/000", "push": 1}) != request_seed(0, {"trial_id": "exp1/000", "push": 2})
+    assert request_seed(0, {"trial_id": "a", "push": 0, "seed": 1}) != request_seed(0, {"trial_id": "a", "push": 0})
+    assert request_seed(0, None, b"frame") == request_seed(0, None, b"frame") != request_seed(0, None, b"other")
 
 
 def test_a_push_ends_inside_the_workspace_or_is_cut_short_or_refused():
@@ -218,14 +283,15 @@ def test_a_push_ends_inside_the_workspace_or_is_cut_short_or_refused():
 
 def test_a_push_the_arm_cannot_finish_is_cut_short_where_its_reach_ends():
     start, direction = np.array([0.5, 0.12, TABLE_Z + 0.04]), np.array([1.0, 0.0, 0.0])
-    plan, why = plan_proposal(start, direction, 0.6, world_of(), JOINTS, PlannerConfig(), math.inf)
+    plan, why = plan_proposal(start, direction, 0.6, world_of(), JOINTS, PlannerConfig(), seed=0)
     assert plan is not None, why
     # the workspace ends at x 0.90 (0.40 m of push); the arm's reach ends sooner
     assert PlannerConfig().min_push_length <= plan.length < 0.40
     push = plan.parts[1]
     tool = pr2.tool_pose(plan.arm, push.positions[-1], JOINTS["torso_lift_joint"])[:3, 3]
-    np.testing.assert_allclose(tool, start + plan.length * direction, atol=0.011)
-    assert np.linalg.norm(tool - start) == pytest.approx(plan.length, abs=0.011)
+    front = tool + 0.0125 * direction                                # the fingers' front, fingers down
+    np.testing.assert_allclose(front, start + plan.length * direction, atol=0.011)
+    assert np.linalg.norm(front - start) == pytest.approx(plan.length, abs=0.011)
 
 
 def test_ik_that_jumps_at_one_point_of_the_line_ends_the_push_there(monkeypatch):
@@ -247,6 +313,6 @@ def test_ik_that_jumps_at_one_point_of_the_line_ends_the_push_there(monkeypatch)
         return found
 
     monkeypatch.setattr(core.ik, "nearest", jumping)
-    plan, why = plan_proposal(start, direction, 0.3, world_of(), JOINTS, PlannerConfig(), math.inf)
+    plan, why = plan_proposal(start, direction, 0.3, world_of(), JOINTS, PlannerConfig(), seed=0)
     assert plan is not None, why
-    assert PlannerConfig().min_push_length <= plan.length <= jump_x - 0.5 + 1e-3
+    assert PlannerConfig().min_push_length <= plan.length <= jump_x - 0.5 + 0.0125 + 1e-3  # the front leads by 1.25 cm

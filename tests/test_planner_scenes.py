@@ -4,7 +4,6 @@ case counts (one with no plan counts as a push without effect)."""
 import numpy as np
 import pytest
 
-from services.planner import motion
 from services.simrobot.scenegen import single_object_scene
 from services.simrobot.sim import Simulation
 from singulate.push_check import push_once
@@ -14,7 +13,6 @@ SEEDS = range(24)
 
 @pytest.fixture(scope="module")
 def outcomes():
-    motion.seed(0)
     sim = Simulation()
     out = {}
     for seed in SEEDS:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from services.planner.body import (
-    BOX_PARTS, CYLINDER_PARTS, PARTS, SPHERE_PART, SPHERE_RADII, TOOL_MASK, body_boxes, self_check_mask,
+    BOX_CENTRE_X, BOX_HALVES, BOX_PARTS, CYLINDER_PARTS, PARTS, SPHERE_PART, SPHERE_RADII, TOOL_MASK, body_boxes, self_check_mask,
     sphere_centres, table_clearances,
 )
 from services.planner.config import PlannerConfig
@@ -22,8 +22,9 @@ _CLEARANCE_SPHERES = [SPHERE_PART == PARTS.index(p) for p in _CLEARANCE_PARTS]
 
 
 class ArmChecker:
-    """``world`` for the arm's links; ``tool_world`` (default: the same) for the gripper, which
-    near the pushed object must keep clear of its neighbours but may touch the object itself."""
+    """``world`` for the arm's links (spheres); ``tool_world`` (default: the same) for the gripper
+    (its exact boxes), which near the pushed object must keep clear of its neighbours but may
+    touch the object itself."""
 
     def __init__(self, arm: str, world: World, joints: dict[str, float], config: PlannerConfig,
                  tool_world: World | None = None):
@@ -55,12 +56,26 @@ class ArmChecker:
         if body.any():
             i, j = np.unravel_index(int(np.argmax(body)), body.shape)
             return f"self: {PARTS[SPHERE_PART[i]]} vs {self.boxes.names[j]}"
-        short = np.zeros(len(centres), bool)
-        short[~TOOL_MASK] = world.field(centres[~TOOL_MASK]) < self.cloud_reach[~TOOL_MASK]
-        if tool_in_cloud:
-            short[TOOL_MASK] = self.tool_world.field(centres[TOOL_MASK]) < self.cloud_reach[TOOL_MASK]
+        short = world.field(centres[~TOOL_MASK]) < self.cloud_reach[~TOOL_MASK]
         if short.any():
-            return f"cloud: {PARTS[SPHERE_PART[np.argmax(short)]]}"
+            return f"cloud: {PARTS[SPHERE_PART[~TOOL_MASK][np.argmax(short)]]}"
+        if tool_in_cloud:
+            hit = self._gripper_hit(*frames[2])
+            if hit:
+                return f"cloud: {hit}"
+        return None
+
+    def _gripper_hit(self, R: np.ndarray, wrist: np.ndarray) -> str | None:
+        """The gripper's box (palm or fingers, the simulated shapes) that comes within
+        ``cloud_margin`` of a cloud point: exact, as the gap behind a pushed object is tight."""
+        margin = self.config.cloud_margin
+        for name, cx, halves in zip(BOX_PARTS, BOX_CENTRE_X, BOX_HALVES):
+            centre = wrist + R[:, 0] * cx
+            points = self.tool_world.field.near(centre, float(np.linalg.norm(halves)) + margin)
+            if len(points):
+                outside = np.maximum(np.abs((points - centre) @ R) - halves, 0.0)
+                if (np.einsum("ij,ij->i", outside, outside) < margin * margin).any():
+                    return name
         return None
 
     def valid(self, q: np.ndarray, tool_in_cloud: bool = True) -> bool:

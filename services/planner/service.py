@@ -9,9 +9,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from services.planner import motion
 from services.planner.config import PlannerConfig
-from services.planner.core import PlanResult, plan_ranked
+from services.planner.core import PlanResult, plan_ranked, request_seed
 from services.planner.viz import PlannerViz
 from services.planner.world import PlanningError, World, build_world
 from shared.messages import FRAME, PLAN_REPLY, PLAN_REQUEST
@@ -40,7 +39,6 @@ class PlannerService(Service):
         super().__init__(config, implementation="ompl-lbkpiece1")
         self.settings = settings or PlannerConfig()
         self.frame_wait = frame_wait
-        motion.seed(self.settings.seed)
         self.viz = PlannerViz()
         self._frames: OrderedDict[str, SensedFrame] = OrderedDict()
         self._frames_changed = threading.Condition()
@@ -76,7 +74,7 @@ class PlannerService(Service):
         try:
             world = self._world_of(frame, body["table"])
             result = plan_ranked(p["start"], p["direction"], p["length"], body["scores"], world, frame.joints,
-                                 settings)
+                                 settings, seed=self._seed_of(frame))
         except PlanningError as exc:
             raise Rejected(f"frame {frame.frame_id}: {exc}") from None
         self._log_result(frame, result)
@@ -94,6 +92,14 @@ class PlannerService(Service):
             self._world = (key, world)
         return self._world[1]
 
+    def _seed_of(self, frame: SensedFrame) -> int:
+        """The request's seed: the run's seed and the frame's place in the run, or its content
+        (never the frame id, whose instance part is random)."""
+        if frame.context and "trial_id" in frame.context:
+            return request_seed(self.settings.seed, frame.context)
+        content = frame.depth.tobytes() + repr(sorted(frame.joints.items())).encode()
+        return request_seed(self.settings.seed, None, content)
+
     def _log_result(self, frame: SensedFrame, result: PlanResult) -> None:
         if result.plan is not None:
             self.log.info("frame %s: proposal %d planned for the %s arm (%d tried, %.2f s, %.1f s of motion)",
@@ -108,7 +114,8 @@ def reply_body(frame_id: str, result: PlanResult) -> Body:
     body: Body = {
         "ok": result.plan is not None, "frame_id": frame_id, "elapsed": result.elapsed,
         "attempts": [{"proposal": a.index, "score": a.score, "ok": a.ok, "arm": a.arm, "reason": a.reason[:4000],
-                      "elapsed": a.elapsed} for a in result.attempts],
+                      "code": a.code, "stance": a.stance, "elapsed": a.elapsed} for a in result.attempts],
+        "safety_stop": result.safety_stop,
     }
     if result.plan is None:
         body["reason"] = result.reason[:4000]

@@ -15,9 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# the closed fingers as a box in the tool frame: centre x and half sizes (shared.robot.pr2's URDF)
-FINGER_CENTRE_X = -0.03
-FINGER_HALVES = np.array([0.04, 0.0175, 0.0125])
+from services.planner.body import BOX_CENTRE_X, BOX_HALVES, BOX_PARTS
+from shared.robot import pr2
+
+# the closed fingers as a box in the tool frame: centre x and half sizes
+_FINGERS = BOX_PARTS.index("fingers")
+FINGER_CENTRE_X = float(BOX_CENTRE_X[_FINGERS]) - pr2.TOOL_X
+FINGER_HALVES = BOX_HALVES[_FINGERS]
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,12 @@ class Clearance:
     def __init__(self, points: np.ndarray):
         self._tree = cKDTree(points) if len(points) else None
 
+    def near(self, centre: np.ndarray, radius: float) -> np.ndarray:
+        """(k, 3) the cloud points within ``radius`` of ``centre``."""
+        if self._tree is None:
+            return np.zeros((0, 3))
+        return self._tree.data[self._tree.query_ball_point(centre, radius)]
+
     def __call__(self, points: np.ndarray) -> np.ndarray:
         if self._tree is None:
             return np.full(len(points), FAR)
