@@ -84,14 +84,14 @@ class Tally:
         self.plan_s: list[float] = []
         self.codes: Counter[str] = Counter()
         self.planned = self.in_region = self.in_region_refused = self.frames = 0
-        self.executed: list[PushOutcome] = []
+        self.executed: list[tuple[str, PushOutcome]] = []   # (where, what it did)
         self.requests: list[Request] = []
 
     def add(self, seen: Observation, i: int, result: PlanResult, seed: int) -> None:
         attempt = result.attempts[0]
         self.plan_s.append(attempt.elapsed)
         start = seen.seen.proposals.start[i]
-        region = start[0] <= REGION_X and abs(start[1]) <= REGION_Y and bool(seen.world.over_table(start[None, :2])[0])
+        region = bool(start[0] <= REGION_X and abs(start[1]) <= REGION_Y and seen.world.over_table(start[None, :2])[0])
         self.in_region += region
         if result.plan is not None:
             self.planned += 1
@@ -103,7 +103,7 @@ class Tally:
 
 
 def frame_pass(sim: Simulation, seen: Observation, config: PlannerConfig, seed: int, tally: Tally,
-               rng: np.random.Generator) -> dict[int, PlanResult]:
+               rng: np.random.Generator, where: str) -> dict[int, PlanResult]:
     """Plan every proposal alone, execute one planned at random; returns the plans."""
     tally.frames += 1
     results = {}
@@ -113,16 +113,17 @@ def frame_pass(sim: Simulation, seen: Observation, config: PlannerConfig, seed: 
     planned = [i for i, r in results.items() if r.plan is not None]
     if planned:
         i = planned[int(rng.integers(len(planned)))]
-        tally.executed.append(run_executed(sim, seen, i, results[i]))
+        tally.executed.append((f"{where} proposal {i} (drawn)", run_executed(sim, seen, i, results[i])))
     return results
 
 
-def chain_push(sim: Simulation, seen: Observation, results: dict[int, PlanResult], tally: Tally) -> bool:
+def chain_push(sim: Simulation, seen: Observation, results: dict[int, PlanResult], tally: Tally, where: str) -> bool:
     """The push the service's rule picks under the stand-in ranking, executed for good."""
     for i in np.argsort(-seen.scores, kind="stable"):
         if results[int(i)].plan is not None:
             result = results[int(i)]
-            tally.executed.append(execute(sim, seen, int(i), result.plan, PushOutcome(True, result, seen.world_s)))
+            outcome = execute(sim, seen, int(i), result.plan, PushOutcome(True, result, seen.world_s))
+            tally.executed.append((f"{where} proposal {i} (chain)", outcome))
             return True
     return False
 
@@ -155,11 +156,12 @@ def main() -> None:
         sim.settle(3.0)
         for k in range(args.pushes + 1):
             seen = observe(sim, config)
+            where = f"{scene['name']} frame {k}"
             seed = request_seed(config.seed, {"trial_id": scene["name"], "push": k, "seed": args.seed})
-            results = frame_pass(sim, seen, config, seed, tally, rng)
+            results = frame_pass(sim, seen, config, seed, tally, rng, where)
             n_planned = sum(r.plan is not None for r in results.values())
             print(f"{scene['name']} frame {k}: {n_planned}/{len(results)} planned", flush=True)
-            if k == args.pushes or not chain_push(sim, seen, results, tally):
+            if k == args.pushes or not chain_push(sim, seen, results, tally, where):
                 break
     report(tally, determinism(tally.requests, config), time.perf_counter() - began)
 
@@ -167,12 +169,12 @@ def main() -> None:
 def report(tally: Tally, deterministic: bool, wall: float) -> None:
     proposals = len(tally.plan_s)
     p50, p95 = np.percentile(tally.plan_s, [50, 95]) if proposals else (0.0, 0.0)
-    executed = tally.executed
-    for o in executed:
+    executed = [o for _, o in tally.executed]
+    for where, o in tally.executed:
         if not o.clean or not o.effective:
-            print(f"executed {o.plan.index}: clean {o.clean} ({o.failed or 'ran'}, table {o.table_contacts}, "
-                  f"others moved {100 * o.others_moved_in_reach:.1f} cm), moved {100 * o.distance:.1f} cm at "
-                  f"{o.angle:.0f} deg", flush=True)
+            print(f"{where}, {o.plan.plan.arm} arm, {o.plan.plan.stance.name}: clean {o.clean} ({o.failed or 'ran'}, "
+                  f"table {o.table_contacts}, others moved {100 * o.others_moved_in_reach:.1f} cm), "
+                  f"moved {100 * o.distance:.1f} cm at {o.angle:.0f} deg", flush=True)
     print(json.dumps({
         "benchmark": "planner", "frames": tally.frames, "proposals": proposals,
         "proposal_plan_rate": round(tally.planned / max(proposals, 1), 4),

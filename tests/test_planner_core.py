@@ -100,10 +100,13 @@ def test_the_world_is_what_stands_on_the_table_less_the_arms():
 def test_a_push_moves_the_cloud_ahead_of_it_out_of_the_way_and_on():
     cube = box_cloud([0.75, 0.0, 0.76], [0.08, 0.08, 0.08])
     other = box_cloud([0.75, 0.3, 0.76], [0.08, 0.08, 0.08])
-    world = world_of(np.vstack([cube, other]))
-    during, after, top = world.push_worlds(np.array([0.71, 0.0, 0.76]), np.array([1.0, 0.0, 0.0]), 0.2, 0.08)
+    beside = box_cloud([0.71, 0.05, 0.76], [0.03, 0.04, 0.08])                 # beside the gap behind the start
+    world = world_of(np.vstack([cube, other, beside]))
+    start, during, after, top = world.push_worlds(np.array([0.71, 0.0, 0.76]), np.array([1.0, 0.0, 0.0]), 0.2, 0.08, 0.01)
     assert len(during.cloud) == len(other) and top == pytest.approx(0.08, abs=1e-6)
-    assert len(after.cloud) == len(cube) + len(other)
+    # at the start only what lies ahead of the fingers' front is left out: not the neighbour beside the gap
+    assert len(start.cloud) == len(other) + (beside[:, 0] <= 0.705 + 1e-9).sum() > len(other)
+    assert len(after.cloud) == len(cube) + len(other) + len(beside)
     assert after.cloud[:, 0].max() == pytest.approx(cube[:, 0].max() + 0.2)
 
 

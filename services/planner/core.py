@@ -158,14 +158,16 @@ def arm_state(joints: dict[str, float], arm: str) -> np.ndarray:
 
 
 class PushWorlds:
-    """The world of one push: ``before`` as sensed (the reach); ``during`` less what the push moves
-    (the pre-push gripper, the push, backing off and rising); ``after`` with what was pushed
-    predicted at the push's end (going home); ``top``, the height of what the push moves."""
+    """The world of one push: ``before`` as sensed (the reach); ``start`` less what lies ahead of
+    the fingers' front (the gripper at the pre-push pose and on the descent); ``during`` less what
+    the push moves (the push, backing off and rising); ``after`` with what was pushed predicted at
+    the push's end (going home); ``top``, the height of what the push moves."""
 
     def __init__(self, before: World, start: np.ndarray, direction: np.ndarray, length: float,
                  config: PlannerConfig):
         self.before = before
-        self.during, self.after, self.top = before.push_worlds(start, direction, length, config.corridor_half_width)
+        self.start, self.during, self.after, self.top = before.push_worlds(
+            start, direction, length, config.corridor_half_width, config.pre_push_gap)
 
 
 def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -210,7 +212,7 @@ class _Planner:
 
     @cached_property
     def approach_checker(self) -> ArmChecker:  # the gripper near the pushed object, the links clear of all
-        return ArmChecker(self.arm, self.worlds.before, self.joints, self.config, tool_world=self.worlds.during)
+        return ArmChecker(self.arm, self.worlds.before, self.joints, self.config, tool_world=self.worlds.start)
 
     @cached_property
     def push_checker(self) -> ArmChecker:  # during the push the pushed things stay ahead of the tool

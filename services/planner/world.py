@@ -52,27 +52,33 @@ class World:
     def height(self, points: np.ndarray) -> np.ndarray:
         return points @ self.normal + self.offset
 
-    def push_worlds(self, start: np.ndarray, direction: np.ndarray, length: float,
-                    half_width: float) -> tuple["World", "World", float]:
-        """The world during a push and after it, and the top height of what the push moves.
+    def push_worlds(self, start: np.ndarray, direction: np.ndarray, length: float, half_width: float,
+                    gap: float) -> tuple["World", "World", "World", float]:
+        """The worlds of a push: at its start, during it and after it, and the top height of what
+        the push moves.
 
         The points the push moves are those ahead of ``start`` (up to ``length`` plus
-        ``half_width``) within ``half_width`` of its line, seen from above. During the push they
-        are gone (they stay ahead of the tool); after it they are predicted ``length`` further on.
+        ``half_width``) within ``half_width`` of its line, seen from above. At the start (the
+        gripper in the gap behind the object) only those ahead of the fingers' front, ``gap``
+        behind the start, are left out: a neighbour beside the gap still counts. During the
+        push the points from a quarter of ``half_width`` behind the start are gone (they stay
+        ahead of the tool); after it they are predicted ``length`` further on.
         """
         rel = self.cloud - start
         along = rel @ direction
         lateral = rel - np.outer(along, direction)
         lateral -= np.outer(lateral @ self.normal, self.normal)
-        moved = (along > -half_width / 4) & (along < length + half_width) & \
-            (np.linalg.norm(lateral, axis=1) < half_width)
+        corridor = (along < length + half_width) & (np.linalg.norm(lateral, axis=1) < half_width)
+        moved = corridor & (along > -half_width / 4)
         if not moved.any():
-            return self, self, 0.0
-        rest = self.cloud[~moved]
+            return self, self, self, 0.0
+        rest, ahead = self.cloud[~moved], self.cloud[~(corridor & (along > -gap / 2))]
         after = np.vstack([rest, self.cloud[moved] + length * direction])
         top = float(self.height(self.cloud[moved]).max())
-        return (World(self.normal, self.offset, self.hull, rest, Clearance(rest)),
-                World(self.normal, self.offset, self.hull, after, Clearance(after)), top)
+        return (self._with(ahead), self._with(rest), self._with(after), top)
+
+    def _with(self, cloud: np.ndarray) -> "World":
+        return World(self.normal, self.offset, self.hull, cloud, Clearance(cloud))
 
     def over_table(self, xy: np.ndarray, reach: np.ndarray | float = 0.0) -> np.ndarray:
         """(n,) whether each xy point is within ``reach`` of the table's outline (or inside it)."""
