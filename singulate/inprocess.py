@@ -12,7 +12,7 @@ from services.orchestrator.trial import Observation, plan_request, rank_request
 from services.perception.core import perceive
 from services.perception.service import proposals_body
 from services.planner.config import PlannerConfig
-from services.planner.core import plan_ranked, request_seed
+from services.planner.core import frame_seed, plan_ranked
 from services.planner.service import reply_body
 from services.planner.world import build_world
 from services.ranker.rankers import Ranker
@@ -69,7 +69,7 @@ class InProcessPorts:
             self._world = (f["frame_id"], world)
         p = request["proposals"]
         result = plan_ranked(p["start"], p["direction"], p["length"], scores, self._world[1], f["joints"],
-                             self.planner, seed=request_seed(self.planner.seed, f.get("context")))
+                             self.planner, seed=frame_seed(self.planner.seed, f.get("context"), f["depth"], f["joints"]))
         return reply_body(f["frame_id"], result), {"planning": time.perf_counter() - began}
 
     def execute(self, trajectory: Body, context: Body) -> tuple[Body, Observation, dict[str, float]]:

@@ -19,6 +19,9 @@ from shared.messages import (
     ABORT_REQUEST, ACK, CAPTURE_REQUEST, ERROR_REPORT, EXECUTE_REPLY, EXECUTE_REQUEST, GROUND_TRUTH, GROUND_TRUTH_REQUEST,
     PLAN_REPLY, PLAN_REQUEST,
 )
+from services.planner.config import PlannerConfig
+from services.planner.core import CODES, frame_seed, plan_ranked
+from services.planner.world import build_world
 from shared.robot import pr2
 from shared.scene import save_scene
 from singulate.client import frame_waiter, reset_and_perceive
@@ -77,7 +80,44 @@ def test_an_unreachable_proposal_gets_no_plan_and_its_reason(session, keys):
     assert not reply["ok"] and reply["trajectory"] is None
     assert [a["proposal"] for a in reply["attempts"]] == [0]
     assert "out of reach" in reply["attempts"][0]["reason"], reply
+    assert reply["attempts"][0]["code"] == "leaves_workspace" and reply["safety_stop"] is False
     assert reply["reason"]
+
+
+def test_one_proposal_per_request_over_the_protocol_plans_as_the_core_does_and_repeats(session, keys):
+    """An outside check: every proposal of a pile's frame sent alone; the service's answers equal
+    the pure core's on the same frame (same seed, same work), the same request again gives the same
+    trajectory after other requests, and every refusal has its code."""
+    scene = json.loads((REPO_ROOT / "scenes" / "exp1" / "003.json").read_text())
+    frame, proposals = reset_and_perceive(session, keys, scene)
+    joints = dict(zip(frame["joint_names"], frame["joint_positions"].tolist()))
+    table, p = proposals["table"], proposals["proposals"]
+    config = PlannerConfig()
+    world = build_world(frame["depth"], frame["K"], frame["T_base_camera"], table["normal"], float(table["offset"]),
+                        table["hull"], pr2.arm_capsules(joints), config)
+    seed = frame_seed(config.seed, frame.get("context"), frame["depth"], joints)
+    count = min(12, len(p["length"]))
+    replies = []
+    for i in range(count):
+        scores = np.zeros(len(p["length"]))
+        scores[i] = 1.0
+        reply = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals, scores), PLAN_REPLY,
+                        timeout=PLAN_TIMEOUT)
+        core = plan_ranked(p["start"], p["direction"], p["length"], scores, world, joints, config, seed=seed)
+        assert reply["ok"] == (core.plan is not None), (i, reply["attempts"], core.attempts)
+        assert reply["attempts"][0]["code"] == core.attempts[0].code
+        assert reply["ok"] or reply["attempts"][0]["code"] in CODES
+        if reply["ok"]:
+            for part, mine in zip(reply["trajectory"]["parts"], core.plan.parts):
+                np.testing.assert_allclose(part["positions"], mine.positions, rtol=0, atol=1e-9)
+        replies.append((scores, reply))
+    planned = [(scores, reply) for scores, reply in replies if reply["ok"]]
+    assert planned and len(planned) < count            # a pile: some pushes can be made, some cannot
+    scores, first = planned[0]
+    again = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals, scores), PLAN_REPLY,
+                    timeout=PLAN_TIMEOUT)
+    for a, b in zip(first["trajectory"]["parts"], again["trajectory"]["parts"]):
+        np.testing.assert_array_equal(a["positions"], b["positions"])
 
 
 def test_bad_plan_requests_are_refused_and_the_planner_goes_on(session, keys):

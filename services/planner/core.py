@@ -126,6 +126,14 @@ def request_seed(config_seed: int, context: dict | None, content: bytes | None =
     return stable_hash(config_seed, hashlib.blake2b(content or b"", digest_size=16).hexdigest())
 
 
+def frame_seed(config_seed: int, context: dict | None, depth: np.ndarray, joints: dict[str, float]) -> int:
+    """The seed of a plan request on a frame: from its context, else from its depth and joint
+    state (never from the frame id, whose instance part is random)."""
+    if context and "trial_id" in context:
+        return request_seed(config_seed, context)
+    return request_seed(config_seed, None, np.ascontiguousarray(depth).tobytes() + repr(sorted(joints.items())).encode())
+
+
 class Budget:
     """What one proposal may still spend, and the request's share; the safety clock beside."""
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from services.planner.config import PlannerConfig
-from services.planner.core import PlanResult, plan_ranked, request_seed
+from services.planner.core import PlanResult, frame_seed, plan_ranked
 from services.planner.viz import PlannerViz
 from services.planner.world import PlanningError, World, build_world
 from shared.messages import FRAME, PLAN_REPLY, PLAN_REQUEST
@@ -93,12 +93,7 @@ class PlannerService(Service):
         return self._world[1]
 
     def _seed_of(self, frame: SensedFrame) -> int:
-        """The request's seed: the run's seed and the frame's place in the run, or its content
-        (never the frame id, whose instance part is random)."""
-        if frame.context and "trial_id" in frame.context:
-            return request_seed(self.settings.seed, frame.context)
-        content = frame.depth.tobytes() + repr(sorted(frame.joints.items())).encode()
-        return request_seed(self.settings.seed, None, content)
+        return frame_seed(self.settings.seed, frame.context, frame.depth, frame.joints)
 
     def _log_result(self, frame: SensedFrame, result: PlanResult) -> None:
         if result.plan is not None:
