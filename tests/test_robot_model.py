@@ -113,3 +113,21 @@ def test_forward_kinematics_matches_the_loaded_model(sim, arm):
         for key, link in links.items():
             np.testing.assert_allclose(points[key], sim.link_pose(link)[:3, 3], atol=1e-5)
     _set(sim, pr2.default_joint_positions())
+
+
+def test_a_continuous_joint_tracks_a_path_given_whole_turns_away():
+    """PhysX wraps a continuous joint's position into (-2 pi, 2 pi); a path that starts whole turns
+    from the reading (as unwrapped plans do) must still be tracked the short way, not spun."""
+    sim = Simulation(render=False)
+    names = pr2.arm_joints("right")
+    home = pr2.home_pose("right")
+    start = home.copy()
+    start[6] = -2 * np.pi          # the wrist roll one turn back, as a plan unwrapped near it leaves it
+    sim.track(names, np.array([0.0, 1.0]), np.stack([home, start]))
+    goal = start.copy()
+    goal[6] -= 1.0                  # on towards -7.28 rad
+    goal[0] += 0.3
+    done = sim.track(names, np.array([0.0, 1.5]), np.stack([start, goal]))
+    assert done.ok and done.max_tracking_error < 0.2, done
+    turns = (sim.qpos()[sim.arm_indices("right")] - goal + np.pi) % (2 * np.pi) - np.pi
+    assert np.abs(turns).max() < 0.05

@@ -357,6 +357,7 @@ class Simulation:
         cfg = self.exec_config
         idx = [self.joint_names.index(n) for n in joint_names]
         joints = [self.joints[n] for n in joint_names]
+        continuous = np.array([pr2.JOINT_LIMITS[n].continuous for n in joint_names])
         t0 = self.time
         duration = float(times[-1] - times[0]) if len(times) > 1 else 0.0
         worst, lagging_since = 0.0, None
@@ -367,7 +368,10 @@ class Simulation:
                 self._hold()
                 return ExecutionResult(False, error="aborted", max_tracking_error=worst, table_contacts=sorted(touched))
             target, velocity = _sample(times, positions, times[0] + min(t, duration))
-            for joint, value, speed in zip(joints, target, velocity):
+            # PhysX wraps a continuous joint's position into (-2 pi, 2 pi): aim at the turn of the
+            # target nearest where the joint is, or the drive spins it whole turns to get there
+            aim = np.where(continuous, self.qpos()[idx] + _turn_error(target - self.qpos()[idx], continuous), target)
+            for joint, value, speed in zip(joints, aim, velocity):
                 joint.set_drive_target(float(value))
                 joint.set_drive_velocity_target(float(speed))  # feed-forward: no lag from damping
             self.step()
@@ -376,7 +380,7 @@ class Simulation:
                 observe()
             touched |= self.robot_table_contacts()
             t = self.time - t0
-            err = float(np.abs(self.qpos()[idx] - target).max())
+            err = float(np.abs(_turn_error(self.qpos()[idx] - target, continuous)).max())
             worst = max(worst, err) if t <= duration else worst
             if err > cfg.tracking_tolerance:
                 lagging_since = t if lagging_since is None else lagging_since
@@ -410,6 +414,11 @@ class Simulation:
         gaps = np.abs(np.diff(waypoints, axis=0)).max(axis=1)
         times = np.concatenate([[0.0], np.cumsum(np.maximum(gaps / speed, 0.05))])
         return self.track(names, times, waypoints, observe=observe)
+
+
+def _turn_error(diff: np.ndarray, continuous: np.ndarray) -> np.ndarray:
+    """Joint differences with those of continuous joints taken to the nearest turn, in [-pi, pi)."""
+    return np.where(continuous, (diff + math.pi) % (2 * math.pi) - math.pi, diff)
 
 
 def _sample(times: np.ndarray, positions: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
