@@ -19,7 +19,8 @@ Prints progress, then one JSON line with ``frames``, ``proposals``, ``proposal_p
 ``in_region_refusals`` (share refused for a code other than ``object_collision`` among
 proposals starting within x <= 0.75 m, |y| <= 0.40 m), ``reasons``, ``median_plan_s``,
 ``p95_plan_s``, ``executed``, ``executed_clean_rate``, ``push_effect_rate``,
-``table_contact_pushes`` and ``deterministic``.
+``table_contact_pushes``, ``without_effect`` (executed pushes without effect: aimed away from their
+object's centre by perception, pushed off the table, other) and ``deterministic``.
 """
 
 from __future__ import annotations
@@ -170,11 +171,13 @@ def report(tally: Tally, deterministic: bool, wall: float) -> None:
     proposals = len(tally.plan_s)
     p50, p95 = np.percentile(tally.plan_s, [50, 95]) if proposals else (0.0, 0.0)
     executed = [o for _, o in tally.executed]
+    missed = [o for o in executed if o.executed and not o.effective]
     for where, o in tally.executed:
         if not o.clean or not o.effective:
             print(f"{where}, {o.plan.plan.arm} arm, {o.plan.plan.stance.name}: clean {o.clean} ({o.failed or 'ran'}, "
                   f"table {o.table_contacts}, others moved {100 * o.others_moved_in_reach:.1f} cm), "
-                  f"moved {100 * o.distance:.1f} cm at {o.angle:.0f} deg", flush=True)
+                  f"moved {100 * o.distance:.1f} cm at {o.angle:.0f} deg" + (", aimed away" if o.aimed_away else "")
+                  + (", fell off" if o.fell else ""), flush=True)
     print(json.dumps({
         "benchmark": "planner", "frames": tally.frames, "proposals": proposals,
         "proposal_plan_rate": round(tally.planned / max(proposals, 1), 4),
@@ -186,6 +189,8 @@ def report(tally: Tally, deterministic: bool, wall: float) -> None:
         "executed_clean_rate": round(sum(o.clean for o in executed) / max(len(executed), 1), 4),
         "push_effect_rate": round(sum(o.effective for o in executed) / max(len(executed), 1), 4),
         "table_contact_pushes": sum(bool(o.table_contacts) for o in executed),
+        "without_effect": {"aimed_away": sum(o.aimed_away for o in missed), "fell_off": sum(o.fell for o in missed),
+                           "other": sum(not (o.aimed_away or o.fell) for o in missed)},
         "tracking_failures": sum(not o.executed for o in executed),
         "deterministic": deterministic, "wall_s": round(wall, 1),
     }))

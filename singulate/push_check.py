@@ -35,6 +35,8 @@ class PushOutcome:
     angle: float = 180.0                  # degrees between its motion and the push
     within_limits: bool = True            # every part inside the joint limits and velocity limits
     others_moved_in_reach: float = 0.0    # m the most moved object but the target moved before the push began
+    aimed_away: bool = False              # the push points away from its object's centre (seen from above)
+    fell: bool = False                    # its object ended below the table top: pushed off
 
     @property
     def clean(self) -> bool:
@@ -111,6 +113,9 @@ def execute(sim: Simulation, seen: Observation, i: int, plan: PushPlan, outcome:
             break
     sim.settle(2.0)
     if outcome.target is not None:
+        p = seen.seen.proposals
         after = sim.object_states()[outcome.target]["position"]
-        outcome.distance, outcome.angle = push_effect(before[outcome.target], after, seen.seen.proposals.direction[i])
+        outcome.distance, outcome.angle = push_effect(before[outcome.target], after, p.direction[i])
+        outcome.aimed_away = float((before[outcome.target] - p.start[i])[:2] @ p.direction[i][:2]) < 0.0
+        outcome.fell = float(seen.world.height(after[None])[0]) < -0.05
     return outcome

@@ -59,9 +59,13 @@ def test_stances_hold_the_fingers_as_named_and_the_pre_push_pose_stands_just_beh
     assert lead(R, d) == pytest.approx(0.0125)                      # the fingers' half thickness
     side = rotation(d, UP, Stance(math.pi / 2, math.radians(40)))   # fingers to the left, their side sweeps
     assert side[:, 0] @ np.array([-1.0, 0.0, 0.0]) > 0.7
-    line = Line.of(DOWN, np.array([0.5, 0.0, 0.75]), d, UP, 0.2, 0.01)
-    np.testing.assert_allclose(line.pre, [0.5, -0.0225, 0.75])      # the front 1 cm short of the start
-    np.testing.assert_allclose(line.end, [0.5, 0.1875, 0.75])       # the front 0.2 m past it
+    line = Line.of(DOWN, np.array([0.5, 0.0, 0.75]), d, UP, 0.03, 0.2, PlannerConfig())
+    np.testing.assert_allclose(line.pre, [0.5, -0.0225, 0.742])     # the front 1 cm short of the start, the
+    np.testing.assert_allclose(line.end, [0.5, 0.1875, 0.742])      # fingertips 1.2 cm above the table; 0.2 m on
+    lead_in = Line.of(Stance(0.0, math.radians(26)), np.array([0.5, 0.0, 0.75]), d, UP, 0.03, 0.2, PlannerConfig())
+    assert lead_in.pre[2] == pytest.approx(0.75)                      # pitched: at the start's height ...
+    low = Line.of(Stance(0.0, math.radians(26)), np.array([0.5, 0.0, 0.73]), d, UP, 0.01, 0.2, PlannerConfig())
+    assert low.pre[2] > 0.73 and low.pre[2] - lead(low.R, -UP) == pytest.approx(0.72 + 0.012)  # ... unless too low
 
 
 def test_the_clearance_is_the_exact_distance_to_the_nearest_point():
@@ -197,9 +201,10 @@ def test_a_reachable_push_gets_reach_push_and_retract():
     # their front is the push's length past the start
     torso = JOINTS["torso_lift_joint"]
     tool = np.array([pr2.tool_pose(plan.arm, q, torso)[:3, 3] for q in push.positions])
-    np.testing.assert_allclose(tool[0], start - 0.0225 * direction, atol=1e-6)
-    np.testing.assert_allclose(tool[-1], start + (length - 0.0125) * direction, atol=1e-6)
-    assert np.abs(tool[:, 1:] - start[1:]).max() < 1e-6
+    low = np.array([0.0, 0.0, TABLE_Z + 0.022 - start[2]])           # fingertips 1.2 cm above the table
+    np.testing.assert_allclose(tool[0], start + low - 0.0225 * direction, atol=1e-6)
+    np.testing.assert_allclose(tool[-1], start + low + (length - 0.0125) * direction, atol=1e-6)
+    assert np.abs(tool[:, 1:] - (start + low)[1:]).max() < 1e-6
     approach = np.array([pr2.tool_pose(plan.arm, q, torso)[:3, 3] for q in reach.positions])
     above = np.linalg.norm(approach[:, :2] - tool[0, :2], axis=1) < 1e-6
     first = int(np.argmax(above))
@@ -292,7 +297,8 @@ def test_a_push_the_arm_cannot_finish_is_cut_short_where_its_reach_ends():
     assert PlannerConfig().min_push_length <= plan.length < 0.40
     push = plan.parts[1]
     tool = pr2.tool_pose(plan.arm, push.positions[-1], JOINTS["torso_lift_joint"])[:3, 3]
-    front = tool + 0.0125 * direction                                # the fingers' front, fingers down
+    front = tool + 0.0125 * direction                                # the fingers' front, fingers down,
+    front[2] = start[2]                                              # and held low
     np.testing.assert_allclose(front, start + plan.length * direction, atol=0.011)
     assert np.linalg.norm(front - start) == pytest.approx(plan.length, abs=0.011)
 

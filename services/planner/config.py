@@ -34,7 +34,8 @@ class PlannerConfig:
     # pushed farther, an object is out of reach for every later push
     max_end_x: float = 0.90
     max_end_y: float = 0.45
-    min_tool_height: float = 0.025     # m above the table for the tool frame (fingertips 1.5 cm above it)
+    finger_height: float = 0.012       # m above the table for the fingers' lowest point: at least
+    #                                    that, exactly that when they point down (their face covers the object)
     waypoint_step: float = 0.01        # m between IK waypoints of Cartesian motions
     max_joint_step: float = 0.2        # rad any joint may change between neighbouring waypoints
     back_off: float = 0.02             # m the tool backs away from the pushed object after the push ...
@@ -64,7 +65,7 @@ class PlannerConfig:
 
     def __post_init__(self) -> None:
         non_negative = ("pre_push_gap", "min_push_length", "max_end_x", "max_end_y", "back_off", "lift_clearance",
-                        "min_tool_height", "retract_lift", "robot_margin", "approach_clearance",
+                        "finger_height", "retract_lift", "robot_margin", "approach_clearance",
                         "cloud_margin", "table_margin", "hull_margin", "body_margin", "min_obstacle_height", "seed")
         bad = [f.name for f in fields(self) if f.type != "str" and f.name not in non_negative
                and not getattr(self, f.name) > 0]

@@ -35,7 +35,7 @@ from services.planner import ik
 from services.planner.checker import ArmChecker, problem_code
 from services.planner.config import PlannerConfig
 from services.planner.motion import plan_joint_path, straight_path_free, time_path
-from services.planner.stances import Stance, lead, rotation
+from services.planner.stances import DOWN_PITCH, Stance, lead, rotation
 from services.planner.world import PlanningError, World
 from shared.protocol import is_positive
 from shared.robot import pr2
@@ -197,10 +197,15 @@ class Line:
     gap: float          # m the tool travels before its front reaches the start
 
     @staticmethod
-    def of(stance: Stance, start: np.ndarray, direction: np.ndarray, up: np.ndarray, length: float,
-           gap: float) -> "Line":
+    def of(stance: Stance, start: np.ndarray, direction: np.ndarray, up: np.ndarray, height: float,
+           length: float, config: PlannerConfig) -> "Line":
+        """``height``: the start's above the table. The fingers' lowest point stays at least
+        ``finger_height`` above the table; pointing down, it is put there, under the whole face."""
         R = rotation(direction, up, stance)
-        front = lead(R, direction)
+        lowest = height - lead(R, -up)
+        rise = config.finger_height - lowest
+        start = start + (rise if stance.pitch >= DOWN_PITCH else max(0.0, rise)) * up
+        front, gap = lead(R, direction), config.pre_push_gap
         return Line(stance, R, start - (front + gap) * direction, start + (length - front) * direction, gap)
 
 
@@ -239,8 +244,9 @@ class _Planner:
         if problem:
             return None, Refusal("proposal", "arm_not_free", f"the current arm state is not free ({problem})")
         refusals: list[Refusal] = []
+        height = float(self.world.height(start[None])[0])
         for stance in self.config.stance_list():
-            line = Line.of(stance, start, direction, self.world.normal, length, self.config.pre_push_gap)
+            line = Line.of(stance, start, direction, self.world.normal, height, length, self.config)
             candidates, refusal = self._pre_push_solutions(line)
             if not candidates:
                 refusals.append(refusal)
@@ -408,16 +414,11 @@ def most_telling(refusals: list[Refusal]) -> Refusal:
     return next((r for r in tied if r.code == "object_collision"), tied[0])
 
 
-def push_geometry(start: np.ndarray, direction: np.ndarray, world: World,
-                  config: PlannerConfig) -> tuple[np.ndarray, np.ndarray] | None:
-    """The tool's start (raised to ``min_tool_height`` above the table if lower) and the unit push
-    direction along the table; None if the direction is perpendicular to it."""
+def push_direction(direction: np.ndarray, world: World) -> np.ndarray | None:
+    """The unit push direction along the table; None if it is perpendicular to the table."""
     direction = direction - (direction @ world.normal) * world.normal
     norm = float(np.linalg.norm(direction))
-    if norm < 1e-6:
-        return None
-    lift = max(0.0, config.min_tool_height - float(world.height(start[None])[0]))
-    return start + lift * world.normal, direction / norm
+    return direction / norm if norm >= 1e-6 else None
 
 
 def workspace_length(start: np.ndarray, direction: np.ndarray, length: float, config: PlannerConfig) -> float:
@@ -449,10 +450,9 @@ def plan_proposal(start: np.ndarray, direction: np.ndarray, length: float, world
     Everything random in it is drawn from ``seed``; ``budget`` is what it may spend."""
     if not length > 0:
         return None, Refusal("proposal", "invalid_proposal", f"push length {length} is not positive")
-    geometry = push_geometry(start, direction, world, config)
-    if geometry is None:
+    direction = push_direction(direction, world)
+    if direction is None:
         return None, Refusal("proposal", "invalid_proposal", "the push direction is perpendicular to the table")
-    start, direction = geometry
     allowed = workspace_length(start, direction, length, config)
     if allowed < min(length, config.min_push_length):
         return None, Refusal("proposal", "leaves_workspace",

@@ -50,6 +50,9 @@ def rotation(direction: np.ndarray, up: np.ndarray, stance: Stance) -> np.ndarra
     return np.column_stack([x, np.cross(z, x), z])
 
 
+DOWN_PITCH = 1.4  # rad: a stance this steep holds the fingers (about) vertical
+
+
 def lead(R: np.ndarray, direction: np.ndarray) -> float:
     """How far the fingers reach past the tool frame along ``direction`` (m): the push's contact
     face, so the pre-push pose need stand only that far (plus a gap) behind the start."""
