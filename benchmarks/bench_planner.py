@@ -1,7 +1,7 @@
 """Planner benchmark: how many proposals the arm can push, why the others are refused, what the
 planned pushes do, and whether plans repeat.
 
-    python benchmarks/bench_planner.py [--sets exp1,exp4] [--limit N] [--pushes 2] [--seed 0]
+    python benchmarks/bench_planner.py [--sets exp1,exp4] [--limit N] [--pushes 2] [--seed 0] [--config FILE]
 
 Frames: the start frame of every scene of the sets (all 25 of exp1 and 10 of exp4 by default)
 and the frames after one and after two executed pushes (``--pushes``). On each frame **every**
@@ -42,6 +42,7 @@ from services.planner.config import PlannerConfig  # noqa: E402
 from services.planner.core import PlanResult, plan_ranked, request_seed  # noqa: E402
 from services.simrobot.sim import Simulation  # noqa: E402
 from shared.scene import SCENES_ROOT, load_scene  # noqa: E402
+from shared.settings import settings_from_yaml  # noqa: E402
 from singulate.push_check import Observation, PushOutcome, execute, observe  # noqa: E402
 
 REGION_X, REGION_Y = 0.75, 0.40
@@ -145,9 +146,11 @@ def main() -> None:
     parser.add_argument("--limit", type=int, default=0, help="scenes per set (0: all)")
     parser.add_argument("--pushes", type=int, default=2, help="executed pushes per scene (frames: pushes + 1)")
     parser.add_argument("--seed", type=int, default=0, help="the run's seed (plans and the executed draw)")
+    parser.add_argument("--config", help="YAML map of PlannerConfig fields to override, as for the service")
     args = parser.parse_args()
 
-    config, tally, began = PlannerConfig(), Tally(), time.perf_counter()
+    config = settings_from_yaml(PlannerConfig, args.config, "planner") if args.config else PlannerConfig()
+    tally, began = Tally(), time.perf_counter()
     rng = np.random.default_rng(args.seed)
     sim = Simulation()
     paths = [p for name in args.sets.split(",") for p in sorted((SCENES_ROOT / name).glob("*.json"))[: args.limit or None]]
