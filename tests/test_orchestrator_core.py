@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from services.orchestrator.referee import check_singulation, pairwise_distances, push_budget
-from services.orchestrator.trial import Observation, PortError, TrialSpec, run_trial
+from services.orchestrator.trial import Observation, PortError, TrialSpec, reason_summary, run_trial
 from shared.geometry import yaw_quat
 
 TABLE_TOP = 0.72
@@ -154,3 +154,9 @@ def test_a_failed_service_aborts_the_trial_and_keeps_what_happened():
     record = run_trial(FakePorts(step=0.001, fail_at=2), TrialSpec("t7", SCENE))
     assert record["termination"] == "aborted" and "execute: no reply" in record["reason"]
     assert record["pushes"] == 1 and not record["success"]
+
+
+def test_a_no_plan_reason_counts_the_planners_refusal_codes():
+    attempts = [{"code": "object_collision", "reason": "left: pre-push: yaw 0 pitch 90: in collision (of 9 ...)"}] * 3
+    attempts += [{"code": "out_of_reach", "reason": "left: ..."}, {"reason": "left: pre-push pose out of reach (3)"}]
+    assert reason_summary(attempts) == "3 x object_collision; 1 x out_of_reach; 1 x left: pre-push pose out of reach"

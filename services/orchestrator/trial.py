@@ -142,9 +142,11 @@ def plan_positives(ports: Ports, observation: Observation, scores: np.ndarray, s
 
 
 def reason_summary(attempts: list[Body], most: int = 5) -> str:
-    """The commonest reasons the planner gave, per arm, numbers left out: "12 x left: ..."."""
-    counts = Counter(re.sub(r"\d+(\.\d+)?", "#", part.split(" (")[0]).strip()
-                     for a in attempts for part in (a.get("reason") or "").split("; ") if part)
+    """The commonest refusal codes ("12 x object_collision"), or, from a planner that sends none,
+    the commonest reasons per arm with the numbers left out ("12 x left: ...")."""
+    counts = Counter(a["code"] for a in attempts if a.get("code"))
+    counts.update(re.sub(r"\d+(\.\d+)?", "#", part.split(" (")[0]).strip()
+                  for a in attempts if not a.get("code") for part in (a.get("reason") or "").split("; ") if part)
     return "; ".join(f"{n} x {why}" for why, n in counts.most_common(most))
 
 

@@ -239,7 +239,7 @@ class _Planner:
         self.budget.checks()
         return checker.problem(q, tool_in_cloud)
 
-    def plan(self, start: np.ndarray, direction: np.ndarray, length: float) -> tuple[PushPlan | None, Refusal]:
+    def plan(self, start: np.ndarray, direction: np.ndarray, length: float) -> tuple[PushPlan | None, Refusal | None]:
         problem = self.problem(self.checker, self.q0)
         if problem:
             return None, Refusal("proposal", "arm_not_free", f"the current arm state is not free ({problem})")
@@ -275,7 +275,7 @@ class _Planner:
         free.sort(key=lambda q: float(JOINT_WEIGHTS @ np.abs(q - self.q0)))
         return free[: cfg.ik_candidates], None
 
-    def _plan_from(self, q_pre: np.ndarray, line: Line, length: float) -> tuple[PushPlan | None, Refusal]:
+    def _plan_from(self, q_pre: np.ndarray, line: Line, length: float) -> tuple[PushPlan | None, Refusal | None]:
         cfg, up = self.config, self.world.normal
         # the arm's reach may end the push early: a push still at least min_push_length long is kept
         span = length + line.gap
@@ -306,7 +306,7 @@ class _Planner:
         return PushPlan(self.arm, parts, tool, line.stance, reached * span - line.gap), None
 
     def _lift(self, q_end: np.ndarray, R: np.ndarray, end: np.ndarray,
-              direction: np.ndarray) -> tuple[np.ndarray | None, Refusal]:
+              direction: np.ndarray) -> tuple[np.ndarray | None, Refusal | None]:
         """Back away from the pushed object, then rise above it."""
         cfg, up = self.config, self.world.normal
         back = end - cfg.back_off * direction
