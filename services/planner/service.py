@@ -97,9 +97,9 @@ class PlannerService(Service):
 
     def _log_result(self, frame: SensedFrame, result: PlanResult) -> None:
         if result.plan is not None:
-            self.log.info("frame %s: proposal %d planned for the %s arm (%d tried, %.2f s, %.1f s of motion)",
-                          frame.frame_id, result.index, result.plan.arm, len(result.attempts), result.elapsed,
-                          result.plan.duration)
+            self.log.info("frame %s: proposal %d planned for the %s arm, %s (%d tried, %.2f s, %.1f s of motion)",
+                          frame.frame_id, result.index, result.plan.arm, result.plan.stance.name, len(result.attempts),
+                          result.elapsed, result.plan.duration)
         else:
             self.log.info("frame %s: no plan (%s; %d tried, %.2f s)", frame.frame_id, result.reason,
                           len(result.attempts), result.elapsed)

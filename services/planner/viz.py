@@ -35,5 +35,5 @@ class PlannerViz:
         v.log("world/proposal", rr.Arrows3D(origins=starts[i:i + 1], vectors=directions[i:i + 1] * lengths[i],
                                             colors=[[255, 200, 0]], radii=0.006))
         v.log("world/tool_path", rr.LineStrips3D([result.plan.tool_path], colors=[[40, 140, 255]], radii=0.004))
-        v.log("log", rr.TextLog(f"{frame_id}: proposal {i} with the {result.plan.arm} arm after "
-                                f"{len(result.attempts)} tried, {result.elapsed:.2f} s", level="INFO"))
+        v.log("log", rr.TextLog(f"{frame_id}: proposal {i} with the {result.plan.arm} arm, {result.plan.stance.name}, "
+                                f"after {len(result.attempts)} tried, {result.elapsed:.2f} s", level="INFO"))
