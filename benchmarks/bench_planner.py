@@ -153,7 +153,8 @@ def main() -> None:
     tally, began = Tally(), time.perf_counter()
     rng = np.random.default_rng(args.seed)
     sim = Simulation()
-    paths = [p for name in args.sets.split(",") for p in sorted((SCENES_ROOT / name).glob("*.json"))[: args.limit or None]]
+    paths = [p for name in args.sets.split(",")
+             for p in sorted((SCENES_ROOT / name).glob("*.json"))[: args.limit or None]]
     for path in paths:
         scene = load_scene(path)
         sim.load(scene)

@@ -68,8 +68,9 @@ class InProcessPorts:
                                 table["hull"], pr2.arm_capsules(f["joints"]), self.planner)
             self._world = (f["frame_id"], world)
         p = request["proposals"]
+        seed = frame_seed(self.planner.seed, f.get("context"), f["depth"], f["joints"])
         result = plan_ranked(p["start"], p["direction"], p["length"], scores, self._world[1], f["joints"],
-                             self.planner, seed=frame_seed(self.planner.seed, f.get("context"), f["depth"], f["joints"]))
+                             self.planner, seed=seed)
         return reply_body(f["frame_id"], result), {"planning": time.perf_counter() - began}
 
     def execute(self, trajectory: Body, context: Body) -> tuple[Body, Observation, dict[str, float]]:

@@ -106,7 +106,8 @@ def test_a_push_moves_the_cloud_ahead_of_it_out_of_the_way_and_on():
     other = box_cloud([0.75, 0.3, 0.76], [0.08, 0.08, 0.08])
     beside = box_cloud([0.71, 0.05, 0.76], [0.03, 0.04, 0.08])                 # beside the gap behind the start
     world = world_of(np.vstack([cube, other, beside]))
-    start, during, after, top = world.push_worlds(np.array([0.71, 0.0, 0.76]), np.array([1.0, 0.0, 0.0]), 0.2, 0.08, 0.01)
+    start, during, after, top = world.push_worlds(np.array([0.71, 0.0, 0.76]), np.array([1.0, 0.0, 0.0]),
+                                                  0.2, 0.08, 0.01)
     assert len(during.cloud) == len(other) and top == pytest.approx(0.08, abs=1e-6)
     # at the start only what lies ahead of the fingers' front is left out: not the neighbour beside the gap
     assert len(start.cloud) == len(other) + (beside[:, 0] <= 0.705 + 1e-9).sum() > len(other)

@@ -131,7 +131,8 @@ def frame_seed(config_seed: int, context: dict | None, depth: np.ndarray, joints
     state (never from the frame id, whose instance part is random)."""
     if context and "trial_id" in context:
         return request_seed(config_seed, context)
-    return request_seed(config_seed, None, np.ascontiguousarray(depth).tobytes() + repr(sorted(joints.items())).encode())
+    content = np.ascontiguousarray(depth).tobytes() + repr(sorted(joints.items())).encode()
+    return request_seed(config_seed, None, content)
 
 
 class Budget:
@@ -263,7 +264,8 @@ class _Planner:
         self.budget.solves(cfg.ik_samples)
         found = ik.sample(self.arm, _pose(line.R, line.pre), self.torso, self.q0, cfg.ik_samples, self.rng.random())
         if len(found) == 0:
-            return [], Refusal("pre-push", "out_of_reach", f"{line.stance.name}: no IK solution within the joint limits")
+            return [], Refusal("pre-push", "out_of_reach",
+                               f"{line.stance.name}: no IK solution within the joint limits")
         problems = [self.problem(self.approach_checker, q) for q in found]
         free = [q for q, p in zip(found, problems) if p is None]
         if not free:
@@ -271,7 +273,8 @@ class _Planner:
             codes = Counter(problem_code(p) for p in problems if p)
             code = "object_collision" if codes["object_collision"] else codes.most_common(1)[0][0]
             summary = ", ".join(f"{n} {kind}" for kind, n in kinds.most_common())
-            return [], Refusal("pre-push", code, f"{line.stance.name}: in collision (of {len(found)} IK solutions: {summary})")
+            return [], Refusal("pre-push", code,
+                               f"{line.stance.name}: in collision (of {len(found)} IK solutions: {summary})")
         free.sort(key=lambda q: float(JOINT_WEIGHTS @ np.abs(q - self.q0)))
         return free[: cfg.ik_candidates], None
 
@@ -302,7 +305,8 @@ class _Planner:
         if back is None:
             return None, refusal
         parts = self._timed(reach, descent, push, lift, back)
-        tool = np.array([pr2.tool_pose(self.arm, q, self.torso)[:3, 3] for q in np.vstack([descent, push[1:], lift[1:]])])
+        path = np.vstack([descent, push[1:], lift[1:]])
+        tool = np.array([pr2.tool_pose(self.arm, q, self.torso)[:3, 3] for q in path])
         return PushPlan(self.arm, parts, tool, line.stance, reached * span - line.gap), None
 
     def _lift(self, q_end: np.ndarray, R: np.ndarray, end: np.ndarray,
@@ -349,7 +353,8 @@ class _Planner:
                 if halvings >= 3 or (f - done) * line < MIN_HALVED_STEP:
                     if done >= keep_from:
                         break
-                    return None, Refusal(stage, "push_blocked", f"{where}: joints jump {jump:.2f} rad (no continuous IK)"), done
+                    why = f"{where}: joints jump {jump:.2f} rad (no continuous IK)"
+                    return None, Refusal(stage, "push_blocked", why), done
                 fractions.append((done + f) / 2)
                 halvings += 1
                 continue
