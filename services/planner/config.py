@@ -19,8 +19,8 @@ class PlannerConfig:
     # which proposals are tried, and how much work each may cost (counted, not timed: a plan does
     # not depend on the machine's load)
     max_attempts: int = 20             # positive proposals tried, in rank order
-    ik_budget: int = 4000              # ikfast solves per proposal, both arms together
-    check_budget: int = 40000          # configurations checked per proposal (OMPL's included)
+    ik_budget: int = 12000             # ikfast solves per proposal, both arms together
+    check_budget: int = 60000          # configurations checked per proposal (OMPL's included)
     motion_checks: int = 6000          # ... of which one LBKPIECE1 joint motion may use
     request_checks: int = 250000       # configurations checked per request
     safety_time: float = 30.0          # s: wall-clock stop for a request (a fault, not a budget)
