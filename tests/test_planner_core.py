@@ -261,6 +261,21 @@ def test_a_gripper_inside_a_touching_neighbour_is_refused_as_an_object_collision
     assert plan is not None, refusal
 
 
+def test_fingers_push_above_a_lower_neighbour_that_fills_the_gap():
+    start, direction = np.array([0.5, 0.1, TABLE_Z + 0.03]), np.array([1.0, 0.0, 0.0])
+    tall = box_cloud([0.54, 0.1, TABLE_Z + 0.06], [0.08, 0.08, 0.12], 0.005)      # 12 cm tall
+    flat = box_cloud([0.46, 0.1, TABLE_Z + 0.0175], [0.08, 0.2, 0.035], 0.005)    # a book behind, touching
+    plan, refusal = plan_proposal(start, direction, 0.15, world_of(np.vstack([tall, flat])), JOINTS,
+                                  PlannerConfig(), seed=0)
+    assert plan is not None and plan.stance.pitch == pytest.approx(math.pi / 2), refusal
+    tool = pr2.tool_pose(plan.arm, plan.parts[1].positions[0], JOINTS["torso_lift_joint"])[:3, 3]
+    tip = tool[2] - 0.01 - TABLE_Z
+    assert 0.035 < tip < 0.05                                   # over the book, under the tall box's top
+    plan, refusal = plan_proposal(start, direction, 0.15, world_of(np.vstack([tall, flat])), JOINTS,
+                                  PlannerConfig(min_contact=0.1), seed=0)   # too little of the box left
+    assert plan is None or plan.stance.pitch < math.pi / 2 - 1e-6
+
+
 def test_the_same_request_gives_the_same_plan_whatever_came_before():
     start, direction, length = np.array([0.55, -0.1, TABLE_Z + 0.04]), np.array([0.0, 1.0, 0.0]), 0.15
     blocker = box_cloud([0.55, 0.0, TABLE_Z + 0.15], [0.3, 0.05, 0.3])  # a wall the reach must go around

@@ -35,7 +35,9 @@ class PlannerConfig:
     max_end_x: float = 0.90
     max_end_y: float = 0.45
     finger_height: float = 0.012       # m above the table for the fingers' lowest point: at least
-    #                                    that, exactly that when they point down (their face covers the object)
+    #                                    that, exactly that when they point down (their face covers the object) ...
+    min_contact: float = 0.02          # ... unless a lower neighbour fills the gap: then above it, if
+    #                                    this much of the object's side stays under the fingers
     waypoint_step: float = 0.01        # m between IK waypoints of Cartesian motions
     max_joint_step: float = 0.2        # rad any joint may change between neighbouring waypoints
     back_off: float = 0.02             # m the tool backs away from the pushed object after the push ...

@@ -35,7 +35,7 @@ from services.planner import ik
 from services.planner.checker import ArmChecker, problem_code
 from services.planner.config import PlannerConfig
 from services.planner.motion import plan_joint_path, straight_path_free, time_path
-from services.planner.stances import DOWN_PITCH, Stance, lead, rotation
+from services.planner.stances import DOWN_PITCH, FINGER_CENTRE_X, FINGER_HALVES, Stance, lead, rotation
 from services.planner.world import PlanningError, World
 from shared.protocol import is_positive
 from shared.robot import pr2
@@ -199,12 +199,13 @@ class Line:
 
     @staticmethod
     def of(stance: Stance, start: np.ndarray, direction: np.ndarray, up: np.ndarray, height: float,
-           length: float, config: PlannerConfig) -> "Line":
+           length: float, config: PlannerConfig, tip: float | None = None) -> "Line":
         """``height``: the start's above the table. The fingers' lowest point stays at least
-        ``finger_height`` above the table; pointing down, it is put there, under the whole face."""
+        ``finger_height`` above the table; pointing down, it is put there, under the whole face,
+        or at ``tip`` when given."""
         R = rotation(direction, up, stance)
         lowest = height - lead(R, -up)
-        rise = config.finger_height - lowest
+        rise = (tip if tip is not None else config.finger_height) - lowest
         start = start + (rise if stance.pitch >= DOWN_PITCH else max(0.0, rise)) * up
         front, gap = lead(R, direction), config.pre_push_gap
         return Line(stance, R, start - (front + gap) * direction, start + (length - front) * direction, gap)
@@ -248,6 +249,8 @@ class _Planner:
         height = float(self.world.height(start[None])[0])
         for stance in self.config.stance_list():
             line = Line.of(stance, start, direction, self.world.normal, height, length, self.config)
+            if stance.pitch >= DOWN_PITCH:
+                line = self._over_a_low_neighbour(line, start, direction, height, length)
             candidates, refusal = self._pre_push_solutions(line)
             if not candidates:
                 refusals.append(refusal)
@@ -258,6 +261,36 @@ class _Planner:
                     return plan, refusal
                 refusals.append(refusal)
         return None, most_telling(refusals)
+
+    def _over_a_low_neighbour(self, line: Line, start: np.ndarray, direction: np.ndarray, height: float,
+                              length: float) -> Line:
+        """Fingers pointing down whose gap holds a neighbour lower than the pushed object push
+        above it, as a person would: the fingertips ``cloud_margin`` above the neighbour's top,
+        if the fingers still cover at least ``min_contact`` of the object there."""
+        cfg, world = self.config, self.worlds.start
+        centre = line.pre + line.R[:, 0] * FINGER_CENTRE_X
+        points = world.field.near(centre, float(np.linalg.norm(FINGER_HALVES)) + cfg.cloud_margin)
+        if not len(points):
+            return line
+        outside = np.maximum(np.abs((points - centre) @ line.R) - FINGER_HALVES, 0.0)
+        blocking = points[np.einsum("ij,ij->i", outside, outside) < cfg.cloud_margin ** 2]
+        if not len(blocking):
+            return line
+        tip = float(world.height(blocking).max()) + cfg.cloud_margin + 0.002
+        if tip > self._object_top(start, direction) - cfg.min_contact:
+            return line
+        return Line.of(line.stance, start, direction, world.normal, height, length, cfg, tip=tip)
+
+    def _object_top(self, start: np.ndarray, direction: np.ndarray) -> float:
+        """The height of the pushed object's surface just ahead of the start (the cloud within 2 cm
+        of the push line, up to 5 cm past the start)."""
+        cloud = self.world.cloud
+        rel = cloud - start
+        along = rel @ direction
+        lateral = np.linalg.norm(rel - np.outer(along, direction) - np.outer(rel @ self.world.normal, self.world.normal),
+                                 axis=1)
+        ahead = (along > -self.config.pre_push_gap / 2) & (along < 0.05) & (lateral < 0.02)
+        return float(self.world.height(cloud[ahead]).max()) if ahead.any() else 0.0
 
     def _pre_push_solutions(self, line: Line) -> tuple[list[np.ndarray], Refusal | None]:
         cfg = self.config
