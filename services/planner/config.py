@@ -38,6 +38,8 @@ class PlannerConfig:
     #                                    that, exactly that when they point down (their face covers the object) ...
     min_contact: float = 0.02          # ... unless a lower neighbour fills the gap: then above it, if
     #                                    this much of the object's side stays under the fingers
+    max_tip_rise: float = 0.03         #     and the fingertips stay this close above the start (the
+    #                                    handle's height: on a stacked pile the top is another object)
     waypoint_step: float = 0.01        # m between IK waypoints of Cartesian motions
     max_joint_step: float = 0.2        # rad any joint may change between neighbouring waypoints
     back_off: float = 0.02             # m the tool backs away from the pushed object after the push ...

@@ -277,19 +277,18 @@ class _Planner:
         if not len(blocking):
             return line
         tip = float(world.height(blocking).max()) + cfg.cloud_margin + 0.002
-        if tip > self._object_top(start, direction) - cfg.min_contact:
+        if tip > min(self._object_top(start, direction) - cfg.min_contact, height + cfg.max_tip_rise):
             return line
         return Line.of(line.stance, start, direction, world.normal, height, length, cfg, tip=tip)
 
     def _object_top(self, start: np.ndarray, direction: np.ndarray) -> float:
-        """The height of the pushed object's surface just ahead of the start (the cloud within 2 cm
-        of the push line, up to 5 cm past the start)."""
-        cloud = self.world.cloud
+        """The height of what the fingers meet first: the cloud in the column just ahead of the
+        start (as wide as the fingers, 2 cm deep)."""
+        cloud, up = self.world.cloud, self.world.normal
         rel = cloud - start
         along = rel @ direction
-        lateral = np.linalg.norm(rel - np.outer(along, direction) - np.outer(rel @ self.world.normal, self.world.normal),
-                                 axis=1)
-        ahead = (along > -self.config.pre_push_gap / 2) & (along < 0.05) & (lateral < 0.02)
+        lateral = np.linalg.norm(rel - np.outer(along, direction) - np.outer(rel @ up, up), axis=1)
+        ahead = (along > -self.config.pre_push_gap / 2) & (along < 0.02) & (lateral < FINGER_HALVES[1])
         return float(self.world.height(cloud[ahead]).max()) if ahead.any() else 0.0
 
     def _pre_push_solutions(self, line: Line) -> tuple[list[np.ndarray], Refusal | None]:
