@@ -111,7 +111,7 @@ def execute(sim: Simulation, seen: Observation, i: int, plan: PushPlan, outcome:
         if not done.ok:
             outcome.executed, outcome.failed = False, f"{part.name}: {done.error}"
             break
-    sim.settle(2.0)
+    sim.settle(3.0)  # as simrobot does after a motion
     if outcome.target is not None:
         p = seen.seen.proposals
         after = sim.object_states()[outcome.target]["position"]
