@@ -18,7 +18,9 @@ beside two busy processes, and must give the same trajectories (to 1e-9).
 Prints progress, then one JSON line with ``frames``, ``proposals``, ``proposal_plan_rate``,
 ``in_region_refusals`` (share refused for a code other than ``object_collision`` among
 proposals starting within x <= 0.75 m, |y| <= 0.40 m), ``reasons``, ``median_plan_s``,
-``p95_plan_s``, ``executed``, ``executed_clean_rate``, ``push_effect_rate``,
+``p95_plan_s``, ``executed``, ``executed_clean_rate``, ``clean_but_for_moving_objects`` (the
+same with the other objects' motion measured against an idle rollout of the reach, so that an
+object still rolling from the push before does not count), ``push_effect_rate``,
 ``table_contact_pushes``, ``without_effect`` (executed pushes without effect: aimed away from their
 object's centre by perception, pushed off the table, other) and ``deterministic``.
 """
@@ -43,7 +45,7 @@ from services.planner.core import PlanResult, plan_ranked, request_seed  # noqa:
 from services.simrobot.sim import Simulation  # noqa: E402
 from shared.scene import SCENES_ROOT, load_scene  # noqa: E402
 from shared.settings import settings_from_yaml  # noqa: E402
-from singulate.push_check import Observation, PushOutcome, execute, observe  # noqa: E402
+from singulate.push_check import CLEAN_DISTURBANCE, Observation, PushOutcome, execute, observe  # noqa: E402
 
 REGION_X, REGION_Y = 0.75, 0.40
 
@@ -72,10 +74,31 @@ def same_plan(a: PlanResult, b: PlanResult) -> bool:
         and np.allclose(x.times, y.times, rtol=0, atol=1e-9) for x, y in zip(a.plan.parts, b.plan.parts))
 
 
+def idle_positions(sim: Simulation, seconds: float) -> list[np.ndarray]:
+    """Where the objects are after ``seconds`` with the arms still, from the current state, which is
+    then put back: what moves here moves by itself (still rolling from the push before)."""
+    state, clock = sim.scene.physx_system.pack(), sim.time
+    sim.step(int(round(seconds / sim.exec_config.timestep)))
+    positions = [s["position"].copy() for s in sim.object_states()]
+    sim.scene.physx_system.unpack(state)
+    sim.time = clock
+    return positions
+
+
+def executed(sim: Simulation, seen: Observation, i: int, result: PlanResult) -> PushOutcome:
+    """Execute a plan, and measure how far the robot itself (not objects still moving) moved the
+    other objects before the push began: against an idle rollout of the reach's length."""
+    idle = idle_positions(sim, float(result.plan.parts[0].times[-1]))
+    outcome = execute(sim, seen, i, result.plan, PushOutcome(True, result, seen.world_s))
+    outcome.robot_disturbance = max((float(np.linalg.norm(a - b)) for k, (a, b) in
+                                     enumerate(zip(outcome.after_reach, idle)) if k != outcome.target), default=0.0)
+    return outcome
+
+
 def run_executed(sim: Simulation, seen: Observation, i: int, result: PlanResult) -> PushOutcome:
     """Execute a plan from the frame's state, then put the physics back as it was."""
     state, clock = sim.scene.physx_system.pack(), sim.time
-    outcome = execute(sim, seen, i, result.plan, PushOutcome(True, result, seen.world_s))
+    outcome = executed(sim, seen, i, result)
     sim.scene.physx_system.unpack(state)
     sim.time = clock
     return outcome
@@ -124,8 +147,7 @@ def chain_push(sim: Simulation, seen: Observation, results: dict[int, PlanResult
     for i in np.argsort(-seen.scores, kind="stable"):
         if results[int(i)].plan is not None:
             result = results[int(i)]
-            outcome = execute(sim, seen, int(i), result.plan, PushOutcome(True, result, seen.world_s))
-            tally.executed.append((f"{where} proposal {i} (chain)", outcome))
+            tally.executed.append((f"{where} proposal {i} (chain)", executed(sim, seen, int(i), result)))
             return True
     return False
 
@@ -174,12 +196,13 @@ def main() -> None:
 def report(tally: Tally, deterministic: bool, wall: float) -> None:
     proposals = len(tally.plan_s)
     p50, p95 = np.percentile(tally.plan_s, [50, 95]) if proposals else (0.0, 0.0)
-    executed = [o for _, o in tally.executed]
-    missed = [o for o in executed if o.executed and not o.effective]
+    done = [o for _, o in tally.executed]
+    missed = [o for o in done if o.executed and not o.effective]
     for where, o in tally.executed:
         if not o.clean or not o.effective:
             print(f"{where}, {o.plan.plan.arm} arm, {o.plan.plan.stance.name}: clean {o.clean} ({o.failed or 'ran'}, "
-                  f"table {o.table_contacts}, others moved {100 * o.others_moved_in_reach:.1f} cm), "
+                  f"table {o.table_contacts}, others moved {100 * o.others_moved_in_reach:.1f} cm, by the robot "
+                  f"{100 * o.robot_disturbance:.1f} cm), "
                   f"moved {100 * o.distance:.1f} cm at {o.angle:.0f} deg" + (", aimed away" if o.aimed_away else "")
                   + (", fell off" if o.fell else ""), flush=True)
     print(json.dumps({
@@ -189,13 +212,15 @@ def report(tally: Tally, deterministic: bool, wall: float) -> None:
         "in_region_refusals": round(tally.in_region_refused / max(tally.in_region, 1), 4),
         "reasons": dict(tally.codes.most_common()),
         "median_plan_s": round(float(p50), 4), "p95_plan_s": round(float(p95), 4),
-        "executed": len(executed),
-        "executed_clean_rate": round(sum(o.clean for o in executed) / max(len(executed), 1), 4),
-        "push_effect_rate": round(sum(o.effective for o in executed) / max(len(executed), 1), 4),
-        "table_contact_pushes": sum(bool(o.table_contacts) for o in executed),
+        "executed": len(done),
+        "executed_clean_rate": round(sum(o.clean for o in done) / max(len(done), 1), 4),
+        "clean_but_for_moving_objects": round(sum(o.executed and not o.table_contacts and o.robot_disturbance
+                                                  <= CLEAN_DISTURBANCE for o in done) / max(len(done), 1), 4),
+        "push_effect_rate": round(sum(o.effective for o in done) / max(len(done), 1), 4),
+        "table_contact_pushes": sum(bool(o.table_contacts) for o in done),
         "without_effect": {"aimed_away": sum(o.aimed_away for o in missed), "fell_off": sum(o.fell for o in missed),
                            "other": sum(not (o.aimed_away or o.fell) for o in missed)},
-        "tracking_failures": sum(not o.executed for o in executed),
+        "tracking_failures": sum(not o.executed for o in done),
         "deterministic": deterministic, "wall_s": round(wall, 1),
     }))
 

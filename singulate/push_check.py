@@ -35,6 +35,8 @@ class PushOutcome:
     angle: float = 180.0                  # degrees between its motion and the push
     within_limits: bool = True            # every part inside the joint limits and velocity limits
     others_moved_in_reach: float = 0.0    # m the most moved object but the target moved before the push began
+    after_reach: list[np.ndarray] = field(default_factory=list)  # object positions when the push began
+    robot_disturbance: float = 0.0        # m the robot moved another object before the push (bench: vs an idle run)
     aimed_away: bool = False              # the push points away from its object's centre (seen from above)
     fell: bool = False                    # its object ended below the table top: pushed off
 
@@ -105,8 +107,9 @@ def execute(sim: Simulation, seen: Observation, i: int, plan: PushPlan, outcome:
         done = sim.track(plan.joint_names, part.times, part.positions)
         outcome.table_contacts += [c for c in done.table_contacts if c not in outcome.table_contacts]
         if part.name == "reach":
-            moved = [float(np.linalg.norm(s["position"] - b)) for k, (s, b) in
-                     enumerate(zip(sim.object_states(), before)) if k != outcome.target]
+            outcome.after_reach = [s["position"].copy() for s in sim.object_states()]
+            moved = [float(np.linalg.norm(a - b)) for k, (a, b) in enumerate(zip(outcome.after_reach, before))
+                     if k != outcome.target]
             outcome.others_moved_in_reach = max(moved, default=0.0)
         if not done.ok:
             outcome.executed, outcome.failed = False, f"{part.name}: {done.error}"
