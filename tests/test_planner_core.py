@@ -10,7 +10,9 @@ from services.planner.checker import ArmChecker
 from services.planner.config import PlannerConfig
 from services.planner.core import CODES, Line, plan_proposal, plan_ranked, request_seed
 from services.planner.stances import Stance, lead, parse, rotation
-from services.planner.world import Clearance, PlanningError, World, build_world, check_hull, check_plane
+from services.planner.world import (
+    Clearance, PlanningError, World, build_world, check_hull, check_plane, toward_the_robot,
+)
 from shared.robot import pr2
 
 TABLE_Z = 0.72
@@ -99,6 +101,16 @@ def test_the_world_is_what_stands_on_the_table_less_the_arms():
     with pytest.raises(PlanningError, match="at least 3"):
         build_world(depth, K, T, UP, -TABLE_Z, HULL[:2], [], PlannerConfig())
     assert check_plane(2 * UP, -2 * TABLE_Z)[1] == pytest.approx(-TABLE_Z)
+
+
+def test_the_seen_table_runs_back_to_the_robot():
+    seen = check_hull(HULL, 0.0)                                   # x 0.4 .. 1.2: the camera's view
+    table = toward_the_robot(seen, 0.0)
+    world = World(UP, -TABLE_Z, table, np.zeros((0, 3)), Clearance(np.zeros((0, 3))))
+    assert world.over_table(np.array([[0.2, 0.3], [0.02, -0.5]])).all()       # under the camera's view
+    assert not world.over_table(np.array([[0.2, 0.7], [1.3, 0.0]])).any()     # beside it, beyond it
+    x, y = table[:, 0], table[:, 1]
+    assert 0.5 * float(x @ np.roll(y, -1) - y @ np.roll(x, -1)) > 0          # still counter-clockwise
 
 
 def test_a_push_moves_the_cloud_ahead_of_it_out_of_the_way_and_on():

@@ -61,7 +61,8 @@ class PlannerConfig:
     corridor_half_width: float = 0.08  # m: cloud points this close to the push line, ahead of the
     #                                    start, move with the push and do not block the arm there
     table_margin: float = 0.008        # m kept between any link and the table plane
-    hull_margin: float = 0.02          # m the seen table hull is grown by
+    hull_margin: float = 0.02          # m the seen table hull is grown by ...
+    table_back_to_x: float = 0.0       # ... and run back to this x (the camera does not see the near edge)
     body_margin: float = 0.02          # m kept between the arm and the body, other arm included
     # OMPL
     check_resolution: float = 0.002    # fraction of the joint space's extent between checks
@@ -70,7 +71,8 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         non_negative = ("pre_push_gap", "min_push_length", "max_end_x", "max_end_y", "back_off", "lift_clearance",
                         "finger_height", "retract_lift", "robot_margin", "approach_clearance",
-                        "cloud_margin", "table_margin", "hull_margin", "body_margin", "min_obstacle_height", "seed")
+                        "cloud_margin", "table_margin", "hull_margin", "body_margin", "min_obstacle_height", "seed",
+                        "table_back_to_x")
         bad = [f.name for f in fields(self) if f.type != "str" and f.name not in non_negative
                and not getattr(self, f.name) > 0]
         bad += [name for name in non_negative if getattr(self, name) < 0]

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, cKDTree
 
 from services.planner.config import PlannerConfig
 from shared.geometry import Capsule, back_project, inside_convex, near_capsules
@@ -110,14 +110,25 @@ def check_hull(hull: np.ndarray, margin: float) -> np.ndarray:
     return xy + margin * away / np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-9)
 
 
+def toward_the_robot(hull_xy: np.ndarray, back_to_x: float) -> np.ndarray:
+    """The table's hull run back to ``x = back_to_x`` (counter-clockwise): the head camera does not
+    see the table's near edge, which lies under its view, and an arm below the top there would
+    hit the table."""
+    back = hull_xy.copy()
+    back[:, 0] = np.minimum(back[:, 0], back_to_x)
+    points = np.vstack([hull_xy, back])
+    return points[ConvexHull(points).vertices]
+
+
 def build_world(depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray, normal: np.ndarray,
                 offset: float, hull: np.ndarray, robot: list[Capsule], config: PlannerConfig) -> World:
     """Obstacles are the valid depth points above the table plane, minus those on the arms; the
-    table is the plane within its hull (grown by ``hull_margin``: the hull is what was seen)."""
+    table is the plane within its hull (grown by ``hull_margin``: the hull is what was seen, and
+    run back towards the robot to ``table_back_to_x``)."""
     if depth.ndim != 2 or not np.isfinite(K).all() or not np.isfinite(T_base_camera).all():
         raise PlanningError("depth must be (H, W) and K, T_base_camera finite")
     normal, offset = check_plane(normal, offset)
-    hull_xy = check_hull(hull, config.hull_margin)
+    hull_xy = toward_the_robot(check_hull(hull, config.hull_margin), config.table_back_to_x)
     depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
     points = back_project(depth, K, T_base_camera, config.cloud_stride).reshape(-1, 3)
     points = points[np.isfinite(points[:, 0])]
