@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from services.planner.body import (
-    BOX_CENTRE_X, BOX_HALVES, BOX_PARTS, CYLINDER_PARTS, PARTS, SPHERE_PART, SPHERE_RADII, TOOL_MASK, body_boxes, self_check_mask,
+    BOX_CENTRE_X, BOX_HALVES, BOX_PARTS, CYLINDER_PARTS, PARTS, SPHERE_PART, SPHERE_RADII, TOOL_MASK, body_boxes,
+    self_check_mask,
     sphere_centres, table_clearances,
 )
 from services.planner.config import PlannerConfig
@@ -19,6 +20,7 @@ from shared.robot import pr2
 
 _CLEARANCE_PARTS = CYLINDER_PARTS + BOX_PARTS
 _CLEARANCE_SPHERES = [SPHERE_PART == PARTS.index(p) for p in _CLEARANCE_PARTS]
+_LINK_SPHERES = ~TOOL_MASK  # the upper arm's and forearm's spheres; the gripper is checked as its boxes
 
 
 class ArmChecker:
@@ -56,9 +58,9 @@ class ArmChecker:
         if body.any():
             i, j = np.unravel_index(int(np.argmax(body)), body.shape)
             return f"self: {PARTS[SPHERE_PART[i]]} vs {self.boxes.names[j]}"
-        short = world.field(centres[~TOOL_MASK]) < self.cloud_reach[~TOOL_MASK]
+        short = world.field(centres[_LINK_SPHERES]) < self.cloud_reach[_LINK_SPHERES]
         if short.any():
-            return f"cloud: {PARTS[SPHERE_PART[~TOOL_MASK][np.argmax(short)]]}"
+            return f"cloud: {PARTS[SPHERE_PART[_LINK_SPHERES][np.argmax(short)]]}"
         if tool_in_cloud:
             hit = self._gripper_hit(*frames[2])
             if hit:
@@ -68,14 +70,9 @@ class ArmChecker:
     def _gripper_hit(self, R: np.ndarray, wrist: np.ndarray) -> str | None:
         """The gripper's box (palm or fingers, the simulated shapes) that comes within
         ``cloud_margin`` of a cloud point: exact, as the gap behind a pushed object is tight."""
-        margin = self.config.cloud_margin
         for name, cx, halves in zip(BOX_PARTS, BOX_CENTRE_X, BOX_HALVES):
-            centre = wrist + R[:, 0] * cx
-            points = self.tool_world.field.near(centre, float(np.linalg.norm(halves)) + margin)
-            if len(points):
-                outside = np.maximum(np.abs((points - centre) @ R) - halves, 0.0)
-                if (np.einsum("ij,ij->i", outside, outside) < margin * margin).any():
-                    return name
+            if len(self.tool_world.field.near_box(wrist + R[:, 0] * cx, R, halves, self.config.cloud_margin)):
+                return name
         return None
 
     def valid(self, q: np.ndarray, tool_in_cloud: bool = True) -> bool:

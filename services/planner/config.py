@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
-from services.planner.stances import Stance, parse
+from services.planner.stances import Stance, parse_all
 from shared.settings import settings_from_mapping
 
 # fingers down at every 45 degrees of yaw (wide side first), then tilted and sideways sweeps, then
@@ -92,7 +92,7 @@ class PlannerConfig:
 
     def stance_list(self) -> list[Stance]:
         """The stances to try, in order; pitches lie in (0, 90] degrees."""
-        out = [parse(text) for text in self.stances.split()]
+        out = list(parse_all(self.stances))
         if any(not 0 < s.pitch <= 1.5708 + 1e-6 for s in out):
             raise ValueError("a stance's pitch must lie in (0, 90] degrees")
         return out

@@ -258,7 +258,7 @@ class _Planner:
             for q_pre in candidates:
                 plan, refusal = self._plan_from(q_pre, line, length)
                 if plan is not None:
-                    return plan, refusal
+                    return plan, None
                 refusals.append(refusal)
         return None, most_telling(refusals)
 
@@ -269,11 +269,7 @@ class _Planner:
         if the fingers still cover at least ``min_contact`` of the object there."""
         cfg, world = self.config, self.worlds.start
         centre = line.pre + line.R[:, 0] * FINGER_CENTRE_X
-        points = world.field.near(centre, float(np.linalg.norm(FINGER_HALVES)) + cfg.cloud_margin)
-        if not len(points):
-            return line
-        outside = np.maximum(np.abs((points - centre) @ line.R) - FINGER_HALVES, 0.0)
-        blocking = points[np.einsum("ij,ij->i", outside, outside) < cfg.cloud_margin ** 2]
+        blocking = world.field.near_box(centre, line.R, FINGER_HALVES, cfg.cloud_margin)
         if not len(blocking):
             return line
         tip = float(world.height(blocking).max()) + cfg.cloud_margin + 0.002
@@ -284,12 +280,9 @@ class _Planner:
     def _object_top(self, start: np.ndarray, direction: np.ndarray) -> float:
         """The height of what the fingers meet first: the cloud in the column just ahead of the
         start (as wide as the fingers, 2 cm deep)."""
-        cloud, up = self.world.cloud, self.world.normal
-        rel = cloud - start
-        along = rel @ direction
-        lateral = np.linalg.norm(rel - np.outer(along, direction) - np.outer(rel @ up, up), axis=1)
+        along, lateral = self.world.along_and_across(start, direction)
         ahead = (along > -self.config.pre_push_gap / 2) & (along < 0.02) & (lateral < FINGER_HALVES[1])
-        return float(self.world.height(cloud[ahead]).max()) if ahead.any() else 0.0
+        return float(self.world.height(self.world.cloud[ahead]).max()) if ahead.any() else 0.0
 
     def _pre_push_solutions(self, line: Line) -> tuple[list[np.ndarray], Refusal | None]:
         cfg = self.config

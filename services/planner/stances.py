@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -32,6 +33,12 @@ class Stance:
     @property
     def name(self) -> str:
         return f"yaw {math.degrees(self.yaw):.0f} pitch {math.degrees(self.pitch):.0f}"
+
+
+@lru_cache(maxsize=16)
+def parse_all(text: str) -> tuple[Stance, ...]:
+    """Space-separated ``"yaw,pitch"`` pairs (degrees), parsed once per settings text."""
+    return tuple(parse(item) for item in text.split())
 
 
 def parse(text: str) -> Stance:

@@ -34,6 +34,13 @@ class Clearance:
             return np.zeros((0, 3))
         return self._tree.data[self._tree.query_ball_point(centre, radius)]
 
+    def near_box(self, centre: np.ndarray, R: np.ndarray, halves: np.ndarray, margin: float) -> np.ndarray:
+        """(k, 3) the cloud points within ``margin`` of the box at ``centre`` with axes ``R`` (columns)
+        and half sizes ``halves``: exact."""
+        points = self.near(centre, float(np.linalg.norm(halves)) + margin)
+        outside = np.maximum(np.abs((points - centre) @ R) - halves, 0.0)
+        return points[np.einsum("ij,ij->i", outside, outside) < margin * margin]
+
     def __call__(self, points: np.ndarray) -> np.ndarray:
         if self._tree is None:
             return np.full(len(points), FAR)
@@ -64,11 +71,8 @@ class World:
         push the points from a quarter of ``half_width`` behind the start are gone (they stay
         ahead of the tool); after it they are predicted ``length`` further on.
         """
-        rel = self.cloud - start
-        along = rel @ direction
-        lateral = rel - np.outer(along, direction)
-        lateral -= np.outer(lateral @ self.normal, self.normal)
-        corridor = (along < length + half_width) & (np.linalg.norm(lateral, axis=1) < half_width)
+        along, lateral = self.along_and_across(start, direction)
+        corridor = (along < length + half_width) & (lateral < half_width)
         moved = corridor & (along > -half_width / 4)
         if not moved.any():
             return self, self, self, 0.0
@@ -76,6 +80,15 @@ class World:
         after = np.vstack([rest, self.cloud[moved] + length * direction])
         top = float(self.height(self.cloud[moved]).max())
         return (self._with(ahead), self._with(rest), self._with(after), top)
+
+    def along_and_across(self, start: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each cloud point's distance along the push line from ``start`` and from the line seen
+        from above (m)."""
+        rel = self.cloud - start
+        along = rel @ direction
+        lateral = rel - np.outer(along, direction)
+        lateral -= np.outer(lateral @ self.normal, self.normal)
+        return along, np.linalg.norm(lateral, axis=1)
 
     def _with(self, cloud: np.ndarray) -> "World":
         return World(self.normal, self.offset, self.hull, cloud, Clearance(cloud))

@@ -370,7 +370,8 @@ class Simulation:
             target, velocity = _sample(times, positions, times[0] + min(t, duration))
             # PhysX wraps a continuous joint's position into (-2 pi, 2 pi): aim at the turn of the
             # target nearest where the joint is, or the drive spins it whole turns to get there
-            aim = np.where(continuous, self.qpos()[idx] + _turn_error(target - self.qpos()[idx], continuous), target)
+            q = self.qpos()[idx]
+            aim = np.where(continuous, q + _turn_error(target - q, continuous), target)
             for joint, value, speed in zip(joints, aim, velocity):
                 joint.set_drive_target(float(value))
                 joint.set_drive_velocity_target(float(speed))  # feed-forward: no lag from damping
