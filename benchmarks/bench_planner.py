@@ -41,9 +41,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from services.planner.config import PlannerConfig  # noqa: E402
-from services.planner.core import PlanResult, plan_ranked, request_seed  # noqa: E402
+from services.planner.core import PlanResult, plan_ranked  # noqa: E402
 from services.simrobot.sim import Simulation  # noqa: E402
 from shared.scene import SCENES_ROOT, load_scene  # noqa: E402
+from shared.seeding import request_seed  # noqa: E402
 from shared.settings import settings_from_yaml  # noqa: E402
 from singulate.push_check import CLEAN_DISTURBANCE, Observation, PushOutcome, execute, observe  # noqa: E402
 

@@ -295,12 +295,13 @@ def check_rank_request(body: dict[str, Any]) -> str | None:
 
 RANK_REQUEST = Schema(
     "singulate/rank_request",
-    (1, 0),
+    (1, 1),
     struct(
         frame_id=Str(max_len=256),
         trial=struct(
-            optional=("previous", "step"),
+            optional=("previous", "step", "seed"),
             trial_id=Str(max_len=256),
+            seed=Int(lo=0, hi=2**62),               # the run's --seed (0 when absent): see "Seeds"
             push=Int(lo=0, hi=10_000),              # pushes executed in this trial so far
             step=Int(lo=0, hi=10**9),               # the run's ``push`` timeline (visualisation)
             previous=struct(                        # the push executed last in this trial
@@ -339,10 +340,11 @@ RANK_REPLY = Schema(
 
 TRIAL_REQUEST = Schema(
     "singulate/trial_request",
-    (1, 0),
+    (1, 1),
     struct(
-        optional=("max_pushes", "step"),
+        optional=("max_pushes", "step", "seed"),
         trial_id=Str(max_len=256),
+        seed=Int(lo=0, hi=2**62),         # the run's --seed (default 0), put in every frame's context
         experiment=Str(max_len=64),
         method=Str(max_len=128),          # label of the ranker under test, for the record
         scene=Map(),

@@ -1,19 +1,26 @@
-"""The scene file format ``singulate.scene`` 1.0 (docs/scenes.md) and its validation.
+"""The scene file format ``singulate.scene`` 1.1 (docs/scenes.md), its validation, and the
+seeded perturbation of a start scene.
 
 A scene is JSON: a table and the objects on it, poses in ``base_footprint`` (metres,
 quaternions w, x, y, z). ``load_scene`` and ``validate_scene`` raise ``SceneError`` naming the
-file and the field that is wrong.
+file and the field that is wrong. A loaded scene is self-contained: ``load_scene`` inlines each
+mesh's OBJ text (``mesh_obj``), so the document can travel to a simrobot on another host.
 """
 
 from __future__ import annotations
 
+import copy
+import hashlib
 import json
 import math
+import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 SCENE_FORMAT = "singulate.scene"
-SCENE_VERSION = (1, 0)
+SCENE_VERSION = (1, 1)   # 1.1: mesh paths relative to the file's folder, meshes inlined as mesh_obj
 SCENES_ROOT = Path(__file__).resolve().parent.parent / "scenes"
 SHAPES = ("box", "cylinder", "mesh")
 
@@ -58,10 +65,39 @@ def _color(value: Any, where: str) -> None:
         raise SceneError(f"{where}: colour components must lie in [0, 1]")
 
 
+MESH_CACHE = Path(tempfile.gettempdir()) / "singulate-meshes"
+MAX_MESH_BYTES = 4_000_000
+
+# a seed other than 0 perturbs each start scene by at most these (docs/scenes.md, "Perturbed starts")
+PERTURB_SHIFT = 0.002                 # m, in the table plane
+PERTURB_YAW = math.radians(2.0)       # about the vertical
+PERTURB_FRICTION = 0.10               # relative, each object's friction
+
+
 def mesh_path(obj: dict[str, Any]) -> Path:
-    """Where an object's mesh lies: relative paths are resolved against the scenes folder."""
+    """A file holding an object's mesh: its inlined OBJ text (``mesh_obj``) written once to a
+    cache named by its content; else its ``mesh`` path, a relative one against ``scenes/`` (the
+    rule of 1.0 documents sent without their meshes)."""
+    text = obj.get("mesh_obj")
+    if isinstance(text, str):
+        path = MESH_CACHE / f"{hashlib.sha256(text.encode()).hexdigest()[:24]}.obj"
+        if not path.is_file():
+            MESH_CACHE.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{id(text)}.tmp")
+            tmp.write_text(text)
+            tmp.replace(path)
+        return path
     path = Path(obj["mesh"])
     return path if path.is_absolute() else SCENES_ROOT / path
+
+
+def _mesh_text(text: Any, where: str) -> None:
+    if not isinstance(text, str) or len(text) > MAX_MESH_BYTES:
+        raise SceneError(f"{where}.mesh_obj: must be the OBJ text of the mesh (at most {MAX_MESH_BYTES} bytes)")
+    vertices = sum(line.startswith("v ") for line in text.splitlines())
+    faces = sum(line.startswith("f ") for line in text.splitlines())
+    if vertices < 4 or faces < 4:
+        raise SceneError(f"{where}.mesh_obj: an OBJ mesh needs at least 4 'v' and 4 'f' lines, got {vertices} and {faces}")
 
 
 def validate_scene(scene: Any, source: str = "scene") -> dict[str, Any]:
@@ -113,8 +149,10 @@ def validate_scene(scene: Any, source: str = "scene") -> dict[str, Any]:
         elif shape == "mesh":
             if not isinstance(obj.get("mesh"), str):
                 raise SceneError(f"{where}.mesh: must be a path to an .obj file")
-            if not mesh_path(obj).is_file():
-                raise SceneError(f"{where}.mesh: {mesh_path(obj)} does not exist")
+            if "mesh_obj" in obj:
+                _mesh_text(obj["mesh_obj"], where)
+            elif not mesh_path(obj).is_file():
+                raise SceneError(f"{where}.mesh: {mesh_path(obj)} does not exist (and no mesh_obj is inlined)")
             _numbers(obj.get("scale", [1.0, 1.0, 1.0]), 3, f"{where}.scale", positive=True)
         else:
             raise SceneError(f"{where}.shape: {shape!r} is not one of {list(SHAPES)}")
@@ -126,6 +164,8 @@ def validate_scene(scene: Any, source: str = "scene") -> dict[str, Any]:
 
 
 def load_scene(path: str | Path) -> dict[str, Any]:
+    """A scene file, checked, its meshes inlined (``mesh_obj``). A 1.1 file's relative mesh paths
+    are relative to its own folder; a 1.0 file's to ``scenes/``."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -135,7 +175,50 @@ def load_scene(path: str | Path) -> dict[str, Any]:
         scene = json.loads(text)
     except json.JSONDecodeError as exc:
         raise SceneError(f"{path}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+    if isinstance(scene, dict) and isinstance(scene.get("objects"), list):
+        base = SCENES_ROOT if scene.get("version") == "1.0" else path.resolve().parent
+        for i, obj in enumerate(scene["objects"]):
+            if isinstance(obj, dict) and obj.get("shape") == "mesh" and isinstance(obj.get("mesh"), str) \
+                    and "mesh_obj" not in obj:
+                obj["mesh_obj"] = _read_mesh(base / obj["mesh"], f"{path}: objects[{i}].mesh")
     return validate_scene(scene, str(path))
+
+
+def _read_mesh(path: Path, where: str) -> str:
+    try:
+        return path.read_text()
+    except OSError as exc:
+        raise SceneError(f"{where}: cannot read {path} ({exc.strerror or exc})") from None
+
+
+def perturb_scene(scene: dict[str, Any], seed: int) -> dict[str, Any]:
+    """The start scene of a run with ``seed``: unchanged for 0; otherwise a copy in which every
+    object is shifted in the table plane by at most ``PERTURB_SHIFT`` (uniform over the disc),
+    turned about the vertical by at most ``PERTURB_YAW`` and its friction scaled by a factor in
+    1 ± ``PERTURB_FRICTION``, all drawn from a hash of the seed and the scene's name."""
+    if seed == 0:
+        return scene
+    from shared.seeding import scene_seed
+
+    rng = np.random.default_rng(scene_seed(seed, scene["name"]))
+    out = copy.deepcopy(scene)
+    for obj in out["objects"]:
+        radius, heading = PERTURB_SHIFT * math.sqrt(rng.random()), rng.uniform(-math.pi, math.pi)
+        yaw = rng.uniform(-PERTURB_YAW, PERTURB_YAW)
+        scale = rng.uniform(1 - PERTURB_FRICTION, 1 + PERTURB_FRICTION)
+        position = obj["pose"]["position"]
+        obj["pose"]["position"] = [position[0] + radius * math.cos(heading), position[1] + radius * math.sin(heading),
+                                   position[2]]
+        obj["pose"]["quaternion"] = _turned(obj["pose"]["quaternion"], yaw)
+        obj["friction"] = obj.get("friction", 0.5) * scale
+    return out
+
+
+def _turned(q: list[float], yaw: float) -> list[float]:
+    """Quaternion (w, x, y, z) ``q`` turned by ``yaw`` about the world's vertical: q_z(yaw) * q."""
+    c, s = math.cos(yaw / 2), math.sin(yaw / 2)
+    w, x, y, z = q
+    return [c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w]
 
 
 def save_scene(scene: dict[str, Any], path: str | Path) -> None:

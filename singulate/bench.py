@@ -3,10 +3,12 @@ in a run directory (results.jsonl, manifest.json, table.md, success_vs_pushes.pn
 
 from __future__ import annotations
 
+import glob
+import json
 import logging
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -17,7 +19,7 @@ from shared.keys import Keys
 from shared.liveliness import LOSS_GRACE_S, AliveWatch
 from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
 from shared.protocol import new_run_id
-from shared.scene import load_scene
+from shared.scene import load_scene, perturb_scene
 from shared.session import SessionConfig
 from shared.wire import WireError
 from singulate.client import connect, implementations_alive
@@ -38,6 +40,8 @@ class BenchOptions:
     scenes: list[Path]
     ranker: str
     weights: str | None = None
+    seed: int = 0             # the run's seed (docs/protocol.md, "Seeds"); not 0: perturbed starts
+    set_name: str = ""        # the scene set's name in the records ("exp1", or a --scenes folder's)
     out: Path | None = None
     referee_stop: bool = True
     retries: int = 2          # an aborted trial runs again this many times
@@ -47,6 +51,8 @@ class BenchOptions:
     def __post_init__(self) -> None:
         if self.ranker == "cnn" and not self.weights:
             self.weights = "aggregated"
+        if not self.set_name and self.experiment:
+            self.set_name = f"exp{self.experiment}"
 
     @property
     def method(self) -> str:
@@ -59,6 +65,27 @@ def experiment_scenes(experiment: int, trials: int | None = None) -> list[Path]:
     if not scenes:
         raise ValueError(f"experiment {experiment} has no scenes under scenes/exp{experiment}/")
     return scenes[:trials] if trials else scenes
+
+
+def scene_set(where: str, trials: int | None = None) -> tuple[str, list[Path]]:
+    """A set's name and its scene files: every *.json in a folder, or the files a glob matches
+    (``"mine/*.json"``); the name is the folder's. Each file is checked before anything runs."""
+    path = Path(where).expanduser()
+    if path.is_dir():
+        files, folder = sorted(path.glob("*.json")), path
+    else:
+        files = sorted(Path(p) for p in glob.glob(str(path), recursive=True) if p.endswith(".json"))
+        folder = Path(glob.escape(str(path))).parent if not files else files[0].parent
+    if not files:
+        raise ValueError(f"--scenes {where}: no scene files (*.json) there")
+    files = files[:trials] if trials else files
+    names: dict[str, Path] = {}
+    for file in files:
+        name = load_scene(file)["name"]   # SceneError names the file and the field
+        if name in names:
+            raise ValueError(f"--scenes {where}: {file} and {names[name]} have the same scene name {name!r}")
+        names[name] = file
+    return folder.resolve().name, files
 
 
 def ranker_env(ranker: str, weights: str | None) -> dict[str, str]:
@@ -112,11 +139,12 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
     results = runs.ResultsLog(run_dir / runs.RESULTS)
     aborted = runs.ResultsLog(run_dir / runs.ABORTED)
     done = runs.finished_trials(run_dir)
-    todo = [(path, load_scene(path)) for path in options.scenes]
+    todo = [(path, perturb_scene(load_scene(path), options.seed)) for path in options.scenes]
     todo = [(path, scene) for path, scene in todo if scene["name"] not in done]
     if done:
         print(f"resuming {run_dir}: {len(done)} trials done, {len(todo)} to run", flush=True)
-    progress = Progress(len(todo), (f"exp{options.experiment} " if options.experiment else "") + options.method)
+    progress = Progress(len(todo), (f"{options.set_name} " if options.set_name else "") + options.method
+                        + (f" seed {options.seed}" if options.seed else ""))
     scene_files = {scene["name"]: _scene_file(path) for path, scene in todo}
 
     def on_progress(sample: zenoh.Sample) -> None:
@@ -190,15 +218,15 @@ def _trial_until_final(session: zenoh.Session, keys: Keys, options: BenchOptions
 
 def _aborted(scene: dict[str, Any], options: BenchOptions, reason: str) -> dict[str, Any]:
     return {"format": "singulate/trial_record", "trial_id": scene["name"], "scene": scene["name"],
-            "experiment": f"exp{options.experiment}" if options.experiment else "", "method": options.method,
+            "experiment": options.set_name, "method": options.method, "seed": options.seed,
             "n_objects": len(scene["objects"]), "termination": "aborted", "reason": reason, "success": False,
             "pushes": 0, "time": {"total": 0.0}}
 
 
 def _trial(session: zenoh.Session, keys: Keys, options: BenchOptions, scene: dict[str, Any], step: int,
            watch: AliveWatch) -> dict[str, Any]:
-    body = {"trial_id": scene["name"], "experiment": f"exp{options.experiment}" if options.experiment else "",
-            "method": options.method, "scene": scene, "referee_stop": options.referee_stop, "step": step}
+    body = {"trial_id": scene["name"], "experiment": options.set_name, "method": options.method, "scene": scene,
+            "referee_stop": options.referee_stop, "step": step, "seed": options.seed}
     began = time.monotonic()
 
     def orchestrator_lost() -> str | None:
@@ -218,9 +246,10 @@ def _trial(session: zenoh.Session, keys: Keys, options: BenchOptions, scene: dic
 
 
 def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict[str, Any]]]:
-    run_dir = options.out or REPO_ROOT / "runs" / f"{time.strftime('%Y%m%d-%H%M%S')}-exp{options.experiment}-" \
+    run_dir = options.out or REPO_ROOT / "runs" / f"{time.strftime('%Y%m%d-%H%M%S')}-{options.set_name}-" \
         f"{options.method}"   # trial_once always names its own
-    run_config = {"experiment": options.experiment, "ranker": options.ranker, "weights": options.weights,
+    run_config = {"experiment": options.experiment, "set": options.set_name, "seed": options.seed,
+                  "ranker": options.ranker, "weights": options.weights,
                   "referee_stop": options.referee_stop, "scenes": [str(p) for p in options.scenes],
                   "retries": options.retries, "namespace": config.namespace, "settings": default_settings()}
     runs.write_manifest(run_dir, run_config)
@@ -235,6 +264,20 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
             run_trials(session, config, options, run_dir)
     runs.write_report([run_dir], run_dir)
     return run_dir, list(runs.finished_trials(run_dir).values())
+
+
+def bench_seeds(config: SessionConfig, options: BenchOptions, seeds: list[int]) -> tuple[Path, dict[str, Any]]:
+    """One run per seed, in ``OUT/seed-S/``, then ``summary.json`` and ``summary.md`` in ``OUT``."""
+    root = options.out or REPO_ROOT / "runs" / f"{time.strftime('%Y%m%d-%H%M%S')}-{options.set_name}-" \
+        f"{options.method}-seeds"
+    by_seed = {}
+    for seed in seeds:
+        _, records = bench(config, replace(options, seed=seed, out=root / f"seed-{seed}"))
+        by_seed[seed] = records
+    result = runs.seeds_summary(by_seed) | {"set": options.set_name, "method": options.method}
+    (root / "summary.json").write_text(json.dumps(result, indent=1) + "\n")
+    (root / "summary.md").write_text(runs.seeds_markdown(options.method, options.set_name, result))
+    return root, result
 
 
 def default_settings() -> dict[str, Any]:
@@ -267,9 +310,9 @@ def _recording_name(run_dir: Path) -> str:
 
 
 def trial_once(config: SessionConfig, scene_path: Path, ranker: str, weights: str | None, referee_stop: bool,
-               out: Path | None, viewer: bool = False) -> tuple[Path, dict[str, Any]]:
+               out: Path | None, viewer: bool = False, seed: int = 0) -> tuple[Path, dict[str, Any]]:
     """One trial of one scene file: a run of one scene (default directory runs/<run id>)."""
-    options = BenchOptions(experiment=None, scenes=[scene_path], ranker=ranker, weights=weights,
+    options = BenchOptions(experiment=None, scenes=[scene_path], ranker=ranker, weights=weights, seed=seed,
                            out=out or REPO_ROOT / "runs" / new_run_id(), referee_stop=referee_stop, viewer=viewer)
     run_dir, records = bench(config, options)
     name = load_scene(scene_path)["name"]

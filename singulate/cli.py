@@ -133,7 +133,7 @@ def cmd_trial(args: argparse.Namespace) -> int:
 
     code, result = _run_tool(lambda: trial_once(session_config_from_args(args), Path(args.scene), args.ranker,
                                                 args.weights, not args.no_referee_stop,
-                                                Path(args.out) if args.out else None, args.viewer))
+                                                Path(args.out) if args.out else None, args.viewer, args.seed))
     if result is None:
         return code
     run_dir, record = result
@@ -146,20 +146,33 @@ def cmd_trial(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from singulate.bench import BenchOptions, bench, experiment_scenes
+    from shared.scene import SceneError
+    from singulate.bench import BenchOptions, bench, bench_seeds, experiment_scenes, scene_set
 
     try:
-        options = BenchOptions(experiment=args.experiment, scenes=experiment_scenes(args.experiment, args.trials),
+        if args.scenes:
+            set_name, scenes = scene_set(args.scenes, args.trials)
+        else:
+            set_name, scenes = f"exp{args.experiment}", experiment_scenes(args.experiment, args.trials)
+        options = BenchOptions(experiment=args.experiment, scenes=scenes, set_name=set_name, seed=args.seed,
                                ranker=args.ranker, weights=args.weights, out=Path(args.out) if args.out else None,
                                referee_stop=not args.no_referee_stop, record=not args.no_recording,
                                viewer=args.viewer)
-        code, result = _run_tool(lambda: bench(session_config_from_args(args), options))
-    except ValueError as exc:
+        config = session_config_from_args(args)
+        if args.seeds:
+            code, result = _run_tool(lambda: bench_seeds(config, options, args.seeds))
+        else:
+            code, result = _run_tool(lambda: bench(config, options))
+    except (ValueError, SceneError) as exc:
         log.error("%s", exc)
         return 2
     if result is None:
         return code
-    run_dir, records = result
+    run_dir = result[0]
+    if args.seeds:
+        print((run_dir / "summary.md").read_text(), end="")
+        print(f"run directories: {run_dir}/seed-S; summary.json and summary.md in {run_dir}")
+        return 0
     print((run_dir / "table.md").read_text(), end="")
     print(f"run directory: {run_dir} (results.jsonl, table.md, success_vs_pushes.png, recording.rrd)")
     return 0
@@ -286,9 +299,15 @@ def build_parser() -> argparse.ArgumentParser:
     add_session_args(trial)
     trial.set_defaults(func=cmd_trial)
 
-    bench = sub.add_parser("bench", help="run an experiment's scene set; results.jsonl, table.md, a plot")
-    bench.add_argument("--experiment", type=int, choices=(1, 2, 3, 4), required=True)
+    bench = sub.add_parser("bench", help="run a scene set (a shipped experiment or your own); results.jsonl, "
+                                         "table.md, a plot")
+    which = bench.add_mutually_exclusive_group(required=True)
+    which.add_argument("--experiment", type=int, choices=(1, 2, 3, 4), help="a shipped set: scenes/expN/")
+    which.add_argument("--scenes", metavar="DIR_OR_GLOB",
+                       help="any scene set: a folder of scene files (*.json), or a glob of them")
     bench.add_argument("--trials", type=int, help="only the first N scenes")
+    bench.add_argument("--seeds", type=int, nargs="+", metavar="S",
+                       help="one run per seed, in OUT/seed-S/, and a summary (mean, spread, pooled interval)")
     bench.add_argument("--no-recording", action="store_true", help="no recording.rrd")
     _trial_args(bench)
     add_session_args(bench)
@@ -345,6 +364,8 @@ def _trial_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ranker", default="baseline", help="ranker implementation (baseline, random, ...)")
     parser.add_argument("--weights", help="weights of a learned ranker")
     parser.add_argument("--out", help="run directory (default runs/<run id>); the same one again resumes")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="the run's seed: every random choice draws from it (not 0: starts perturbed a little)")
     parser.add_argument("--no-referee-stop", action="store_true",
                         help="do not end a trial at its first successful check: the robot decides when to stop")
     parser.add_argument("--viewer", action="store_true",

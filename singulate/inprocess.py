@@ -9,10 +9,11 @@ from typing import Any
 import numpy as np
 
 from services.orchestrator.trial import Observation, plan_request, rank_request
+from services.perception.config import PerceptionConfig
 from services.perception.core import perceive
 from services.perception.service import proposals_body
 from services.planner.config import PlannerConfig
-from services.planner.core import frame_seed, plan_ranked
+from services.planner.core import plan_ranked
 from services.planner.service import reply_body
 from services.planner.world import build_world
 from services.ranker.rankers import Ranker
@@ -20,6 +21,7 @@ from services.simrobot.service import frame_body, run_motion
 from services.simrobot.sim import Simulation
 from shared.protocol import FrameIds
 from shared.robot import pr2
+from shared.seeding import frame_seed
 
 Body = dict[str, Any]
 
@@ -40,7 +42,8 @@ class InProcessPorts:
         body = frame_body(frame, self.ids.next(), self.sim.scene_doc["name"], context)
         rendered = time.perf_counter()
         joints = dict(zip(frame.joint_names, frame.joint_positions.tolist()))
-        seen = perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera, robot=pr2.arm_capsules(joints))
+        seed = frame_seed(PerceptionConfig().seed, context, frame.depth, joints, "perception")
+        seen = perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera, robot=pr2.arm_capsules(joints), seed=seed)
         perceived = time.perf_counter()
         body["joints"] = joints
         return Observation(body, proposals_body(body, seen, perceived - rendered),

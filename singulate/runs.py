@@ -98,9 +98,11 @@ def write_manifest(run_dir: Path, config: dict[str, Any]) -> dict[str, Any]:
     session = {"started": time.time(), "commit": git_commit(), "argv": sys.argv, "host": platform.node()}
     if path.exists():
         manifest = json.loads(path.read_text())
-        for name in ("experiment", "ranker", "weights", "referee_stop"):
-            if manifest["config"].get(name) != config.get(name):
-                raise ValueError(f"{run_dir} holds a run with {name}={manifest['config'].get(name)!r}, not "
+        for name in ("experiment", "ranker", "weights", "referee_stop", "seed"):
+            default = 0 if name == "seed" else None   # a run made before seeds had seed 0
+            held = manifest["config"].get(name, default)
+            if held != config.get(name, default):
+                raise ValueError(f"{run_dir} holds a run with {name}={held!r}, not "
                                  f"{config.get(name)!r}: pass another --out")
         manifest["sessions"].append(session)
     else:
@@ -165,8 +167,36 @@ def success_curve(records: Iterable[Record], budget: int) -> list[float]:
     return [sum(f <= k for f in first) / len(records) for k in range(budget + 1)]
 
 
+def seeds_summary(by_seed: dict[int, list[Record]]) -> dict[str, Any]:
+    """Runs of one method on one set under several seeds: each seed's success rate, their mean
+    and (sample) standard deviation, and the Wilson interval of all trials pooled."""
+    per_seed = {seed: summary(records) for seed, records in sorted(by_seed.items())}
+    rates = [s["rate"] for s in per_seed.values()]
+    mean = sum(rates) / len(rates) if rates else 0.0
+    std = math.sqrt(sum((r - mean) ** 2 for r in rates) / (len(rates) - 1)) if len(rates) > 1 else 0.0
+    success, trials = sum(s["success"] for s in per_seed.values()), sum(s["trials"] for s in per_seed.values())
+    return {"seeds": {str(seed): {"success": s["success"], "trials": s["trials"], "rate": s["rate"],
+                                  "terminations": s["terminations"]} for seed, s in per_seed.items()},
+            "rate_mean": mean, "rate_std": std, "pooled": {"success": success, "trials": trials,
+                                                           "wilson": wilson(success, trials)}}
+
+
+def seeds_markdown(method: str, set_name: str, result: dict[str, Any]) -> str:
+    lines = [f"{set_name}, {method}: one run per seed", "", "| Seed | Success/total | Success rate | Terminations |",
+             "|---|---|---|---|"]
+    for seed, s in result["seeds"].items():
+        ends = ", ".join(f"{k} {v}" for k, v in sorted(s["terminations"].items()))
+        lines.append(f"| {seed} | {s['success']}/{s['trials']} | {100 * s['rate']:.0f} % | {ends} |")
+    pooled = result["pooled"]
+    lo, hi = pooled["wilson"]
+    lines += ["", f"Mean success rate over seeds {100 * result['rate_mean']:.1f} % (standard deviation "
+              f"{100 * result['rate_std']:.1f} %); pooled {pooled['success']}/{pooled['trials']}, "
+              f"95 % Wilson interval {100 * lo:.0f}-{100 * hi:.0f} %."]
+    return "\n".join(lines) + "\n"
+
+
 def table_markdown(runs: list[tuple[str, list[Record]]]) -> str:
-    lines = ["| Experiment | Number of objects | Method | Success/total | Success rate (95 % Wilson) | "
+    lines = ["| Scene set | Number of objects | Method | Success/total | Success rate (95 % Wilson) | "
              "Mean number of pushes | Terminations |",
              "|---|---|---|---|---|---|---|"]
     for method, records in runs:

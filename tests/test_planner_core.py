@@ -8,7 +8,8 @@ import pytest
 from services.planner import ik, motion
 from services.planner.checker import ArmChecker
 from services.planner.config import PlannerConfig
-from services.planner.core import CODES, Line, plan_proposal, plan_ranked, request_seed
+from services.planner.core import CODES, Line, plan_proposal, plan_ranked
+from shared.seeding import request_seed
 from services.planner.stances import Stance, lead, parse, rotation
 from services.planner.world import (
     Clearance, PlanningError, World, build_world, check_hull, check_plane, toward_the_robot,

@@ -20,7 +20,8 @@ from shared.messages import (
     PLAN_REPLY, PLAN_REQUEST,
 )
 from services.planner.config import PlannerConfig
-from services.planner.core import CODES, frame_seed, plan_ranked
+from services.planner.core import CODES, plan_ranked
+from shared.seeding import frame_seed
 from services.planner.world import build_world
 from shared.robot import pr2
 from shared.scene import save_scene

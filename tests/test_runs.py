@@ -114,3 +114,23 @@ def test_report_of_several_experiments_has_one_table_and_a_plot_each(tmp_path):
     rows = [line for line in table.read_text().splitlines() if line.startswith("| exp")]
     assert [row.split(" | ")[2] for row in rows] == ["b1", "r1", "b2"]
     assert [f.name for f in figures] == ["success_vs_pushes_exp1.png", "success_vs_pushes_exp2.png"]
+
+
+def test_a_run_directory_refuses_another_seed(tmp_path):
+    config = {"experiment": 1, "ranker": "baseline", "weights": None, "referee_stop": True, "seed": 1}
+    runs.write_manifest(tmp_path, config)
+    with pytest.raises(ValueError, match="seed=1"):
+        runs.write_manifest(tmp_path, config | {"seed": 2})
+
+
+def test_the_seeds_summary_gives_each_rate_their_spread_and_the_pooled_interval():
+    by_seed = {0: [_record("a"), _record("b", success=False, termination="budget")],
+               1: [_record("a"), _record("b")], 2: [_record("a", success=False, termination="budget"),
+                                                    _record("b", success=False, termination="budget")]}
+    result = runs.seeds_summary(by_seed)
+    assert [s["rate"] for s in result["seeds"].values()] == [0.5, 1.0, 0.0]
+    assert result["rate_mean"] == pytest.approx(0.5) and result["rate_std"] == pytest.approx(0.5)
+    assert result["pooled"]["success"] == 3 and result["pooled"]["trials"] == 6
+    assert result["pooled"]["wilson"] == pytest.approx(runs.wilson(3, 6))
+    text = runs.seeds_markdown("baseline", "exp1", result)
+    assert "| 1 | 2/2 | 100 % |" in text and "pooled 3/6" in text

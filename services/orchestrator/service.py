@@ -54,7 +54,7 @@ class OrchestratorService(Service):
             raise Rejected(str(exc)) from None
         spec = TrialSpec(trial_id=body["trial_id"], scene=scene, experiment=body["experiment"],
                          method=body["method"], referee_stop=body["referee_stop"], max_pushes=body.get("max_pushes"),
-                         step=body.get("step") or 0)
+                         step=body.get("step") or 0, seed=body.get("seed") or 0)
         reruns: list[Body] = []
         while True:
             if not self.watch.wait_up(TRIAL_ROLES, SERVICE_WAIT_S, stop=self.stopping, who=f"trial {spec.trial_id}"):

@@ -56,6 +56,7 @@ class TrialSpec:
     referee_stop: bool = True
     max_pushes: int | None = None
     step: int = 0           # first value of the run's push timeline for this trial
+    seed: int = 0           # the run's --seed: every frame's context carries it (docs/protocol.md, Seeds)
 
 
 @dataclass(frozen=True)
@@ -165,13 +166,13 @@ def run_trial(ports: Ports, spec: TrialSpec, on_push: Callable[[PushOutcome], No
         "budget": budget, "stopping_rule": "referee" if spec.referee_stop else "robot",
         "success": False, "pushes": 0, "termination": None, "reason": "",
         "initial_min_distance": None, "initial_success": False, "after_push": [], "success_after_push": [], "min_distance_after_push": [],
-        "time": {}, "final_poses": {}, "started": started,
+        "time": {}, "final_poses": {}, "started": started, "seed": spec.seed,
     }
     stage_time: dict[str, float] = {}
     step = spec.step
 
     def context(push: int) -> Body:
-        return {"trial_id": spec.trial_id, "push": push, "step": step}
+        return {"trial_id": spec.trial_id, "push": push, "step": step, "seed": spec.seed}
 
     def referee() -> tuple[Check, list[Body]]:
         objects, timing = ports.ground_truth()
@@ -205,7 +206,7 @@ def run_trial(ports: Ports, spec: TrialSpec, on_push: Callable[[PushOutcome], No
             proposals = observation.proposals
             if proposals.get("error"):
                 raise PortError(f"perception could not use frame {proposals['frame_id']}: {proposals['error']}")
-            trial = {"trial_id": spec.trial_id, "push": record["pushes"], "step": step}
+            trial = {"trial_id": spec.trial_id, "push": record["pushes"], "step": step, "seed": spec.seed}
             if previous is not None:
                 trial["previous"] = previous
             scores, timing = ports.rank(observation, trial)

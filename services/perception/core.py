@@ -40,14 +40,15 @@ def check_inputs(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camer
 
 
 def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,
-             config: PerceptionConfig | None = None, robot: list[Capsule] = ()) -> Perception:
-    """Table, over-segmentation and proposals of one frame; ``robot`` masks the arms' links."""
+             config: PerceptionConfig | None = None, robot: list[Capsule] = (), seed: int | None = None) -> Perception:
+    """Table, over-segmentation and proposals of one frame; ``robot`` masks the arms' links;
+    ``seed`` fixes RANSAC's draws (default: the configuration's seed)."""
     config = config or PerceptionConfig()
     check_inputs(rgb, depth, K, T_base_camera)
     depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
     s = config.stride
     points = back_project(depth, K, T_base_camera, s)
-    table = fit_table(points[::2, ::2], config)  # the plane needs far fewer points than the segments
+    table = fit_table(points[::2, ::2], config, seed)  # the plane needs far fewer points than the segments
     valid = np.isfinite(points[..., 0])
     safe = np.where(valid[..., None], points, 0.0)
     height = np.where(valid, safe @ table.normal + table.offset, -np.inf)

@@ -13,6 +13,7 @@ from services.perception.table import PerceptionError
 from services.perception.viz import PerceptionViz
 from shared.messages import FRAME, PROPOSALS
 from shared.robot import pr2
+from shared.seeding import frame_seed
 from shared.service import Body, Rejected, Service
 from shared.session import SessionConfig
 
@@ -33,8 +34,9 @@ class PerceptionService(Service):
         # a robot that reports its arm joints gets them masked out; one that does not, nothing
         robot = pr2.arm_capsules(joints) if set(pr2.arm_joints("left") + pr2.arm_joints("right")) <= set(joints) else []
         try:
+            seed = frame_seed(self.settings.seed, frame.get("context"), frame["depth"], joints, "perception")
             result = perceive(frame["rgb"], frame["depth"], frame["K"], frame["T_base_camera"],
-                              self.settings, robot)
+                              self.settings, robot, seed)
         except PerceptionError as exc:
             self._publish(proposals_body(frame, None, time.perf_counter() - began, str(exc)))
             raise Rejected(f"frame {frame['frame_id']}: {exc}") from None

@@ -40,13 +40,14 @@ def convex_hull_ccw(xy: np.ndarray) -> np.ndarray:
     return hull[::-1] if x @ np.roll(y, -1) - y @ np.roll(x, -1) < 0 else hull
 
 
-def fit_table(points: np.ndarray, config: PerceptionConfig) -> Table:
-    """The table plane and hull from an (h, w, 3) point image (NaN where depth is invalid)."""
+def fit_table(points: np.ndarray, config: PerceptionConfig, seed: int | None = None) -> Table:
+    """The table plane and hull from an (h, w, 3) point image (NaN where depth is invalid);
+    RANSAC draws from ``seed`` (default: the configuration's)."""
     valid = np.isfinite(points[..., 0])
     flat = points[valid]
     if len(flat) < 100:
         raise PerceptionError(f"only {len(flat)} pixels with valid depth: no table to fit")
-    rng = np.random.default_rng(config.seed)
+    rng = np.random.default_rng(config.seed if seed is None else seed)
     scored = flat[rng.choice(len(flat), size=min(config.ransac_samples, len(flat)), replace=False)]
     # candidates: horizontal planes covering a good share of the view; the table is the highest
     # of them (a camera high above the table also sees much of the floor)

@@ -22,7 +22,6 @@ before. Every refusal carries a code (``CODES``).
 
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from collections import Counter
@@ -38,6 +37,7 @@ from services.planner.motion import plan_joint_path, straight_path_free, time_pa
 from services.planner.stances import DOWN_PITCH, FINGER_CENTRE_X, FINGER_HALVES, Stance, lead, rotation
 from services.planner.world import PlanningError, World
 from shared.protocol import is_positive
+from shared.seeding import stable_hash
 from shared.robot import pr2
 
 JOINT_WEIGHTS = np.array([2.0, 2.0, 1.5, 1.0, 0.5, 0.5, 0.3])  # proximal joints move more mass
@@ -110,29 +110,6 @@ class PlanResult:
     elapsed: float = 0.0
     reason: str = ""                     # why no plan, overall
     safety_stop: bool = False            # the wall-clock safety stop ended the request
-
-
-def stable_hash(*parts: object) -> int:
-    """A 63-bit hash of the parts' text, the same in every process (Python's hash() is not)."""
-    digest = hashlib.blake2b("\x1f".join(str(p) for p in parts).encode(), digest_size=8).digest()
-    return int.from_bytes(digest, "little") >> 1
-
-
-def request_seed(config_seed: int, context: dict | None, content: bytes | None = None) -> int:
-    """The seed of a plan request: the run's ``seed`` and the frame's place in it (``context``:
-    trial id and push), or, for a frame without a context, a hash of its content."""
-    if context and "trial_id" in context:
-        return stable_hash(config_seed, context.get("seed", 0), context["trial_id"], context.get("push", 0))
-    return stable_hash(config_seed, hashlib.blake2b(content or b"", digest_size=16).hexdigest())
-
-
-def frame_seed(config_seed: int, context: dict | None, depth: np.ndarray, joints: dict[str, float]) -> int:
-    """The seed of a plan request on a frame: from its context, else from its depth and joint
-    state (never from the frame id, whose instance part is random)."""
-    if context and "trial_id" in context:
-        return request_seed(config_seed, context)
-    content = np.ascontiguousarray(depth).tobytes() + repr(sorted(joints.items())).encode()
-    return request_seed(config_seed, None, content)
 
 
 class Budget:

@@ -10,11 +10,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from services.planner.config import PlannerConfig
-from services.planner.core import PlanResult, frame_seed, plan_ranked
+from services.planner.core import PlanResult, plan_ranked
 from services.planner.viz import PlannerViz
 from services.planner.world import PlanningError, World, build_world
 from shared.messages import FRAME, PLAN_REPLY, PLAN_REQUEST
 from shared.robot import pr2
+from shared.seeding import frame_seed
 from shared.service import Body, Rejected, Service
 from shared.session import SessionConfig
 

@@ -7,7 +7,6 @@ field says which trial and which push it is. Add an implementation with ``@regis
 
 from __future__ import annotations
 
-import hashlib
 import logging
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -17,6 +16,7 @@ import numpy as np
 
 from services.ranker import baseline as bl
 from services.ranker.clearance import blocked
+from shared.seeding import request_seed
 
 log = logging.getLogger("ranker")
 
@@ -59,13 +59,11 @@ def make_ranker(name: str, options: RankerOptions | None = None) -> Ranker:
 
 @register("random")
 class RandomRanker(Ranker):
-    """Uniform scores: the floor every method should beat. Seeded by (seed, trial, push), so a
-    trial's scores repeat."""
+    """Uniform scores: the floor every method should beat. Seeded by the run's seed, the trial and
+    the push (shared/seeding.py), so a trial's scores repeat."""
 
     def rank(self, request: Body) -> np.ndarray:
-        trial = request["trial"]
-        tag = f"{self.options.seed}/{trial['trial_id']}/{trial['push']}".encode()
-        rng = np.random.default_rng(int.from_bytes(hashlib.sha256(tag).digest()[:8], "little"))
+        rng = np.random.default_rng(request_seed(self.options.seed, request["trial"], None, "random-ranker"))
         return rng.random(len(request["proposals"]["angle"]))
 
 

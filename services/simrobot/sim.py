@@ -85,19 +85,26 @@ class Simulation:
                  with_robot: bool = True, render: bool = True):
         self.camera_config = camera or CameraConfig()
         self.exec_config = execution or ExecutionConfig()
-        self.scene = sapien.Scene()
-        self.scene.set_timestep(self.exec_config.timestep)
-        self.scene.add_ground(0.0)
+        self.with_robot, self.with_render = with_robot, render
         self.time = 0.0
         self.scene_doc: dict[str, Any] | None = None
         self.scene_generation = 0  # counts loads, so observers can tell a new scene
+        self._new_world()
+
+    def _new_world(self) -> None:
+        """A fresh SAPIEN scene: ground, robot (arms home), camera and lights. PhysX keeps history
+        in a scene (contact caches, the order of its bodies), so the same scene loaded twice into
+        one scene would not move the same way: every load starts from a new one."""
+        self.scene = sapien.Scene()
+        self.scene.set_timestep(self.exec_config.timestep)
+        self.scene.add_ground(0.0)
         self._objects: list[_Object] = []
         self._table: list[sapien.Entity] = []
         self.robot: Any = None
-        if with_robot:
+        if self.with_robot:
             self._load_robot()
-        self.camera = self._mount_camera() if (render and with_robot) else None
-        if render:
+        self.camera = self._mount_camera() if (self.with_render and self.with_robot) else None
+        if self.with_render:
             self.scene.set_ambient_light([0.45, 0.45, 0.45])
             self.scene.add_directional_light([0.3, 0.2, -1.0], [0.75, 0.75, 0.72], shadow=True)
             self.scene.add_point_light([0.6, 0.0, 2.2], [0.6, 0.6, 0.6])
@@ -158,20 +165,16 @@ class Simulation:
     # ------------------------------------------------------------------ scene
 
     def load(self, scene: dict[str, Any]) -> None:
-        """Replace table and objects with those of a scene document; robot arms go home."""
+        """Table and objects of a scene document in a fresh physics scene, arms home: the same
+        document always moves the same way, whatever was loaded before."""
         validate_scene(scene)
-        for obj in self._objects:
-            self.scene.remove_entity(obj.entity)
-        for entity in self._table:
-            self.scene.remove_entity(entity)
-        self._objects, self._table = [], []
+        if self.scene_doc is not None:
+            self._new_world()
         self.scene_doc = scene
         self._build_table(scene["table"])
         for spec in scene["objects"]:
             self._objects.append(_Object(spec, self._build_object(spec)))
         self.scene_generation += 1
-        if self.robot is not None:
-            self._reset_robot()
 
     def _material(self, friction: float) -> Any:
         return sapien.physx.PhysxMaterial(static_friction=friction, dynamic_friction=friction, restitution=0.0)
