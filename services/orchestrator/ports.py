@@ -91,6 +91,7 @@ class ZenohPorts:
                          "ground_truth": 30.0} | (timeouts or {})
         self.frames = Latest(session, keys.frame, FRAME, on_reject, kept=FRAMES_KEPT)
         self.proposals = Latest(session, keys.proposals, PROPOSALS, on_reject)
+        self.on_reject = on_reject   # a reply the trial refuses is reported like a frame it cannot read
         self.watch = watch
         self.armed_at = time.monotonic()   # losses after this abort the trial (``arm`` at its start)
         self._progress = session.declare_publisher(keys.progress)
@@ -125,12 +126,26 @@ class ZenohPorts:
             self._check_lost(what)
             raise PortError(f"{what}: aborted") from None
         except (RequestError, WireError) as exc:
+            if isinstance(exc, WireError):   # a reply that cannot be read: refused, and said so
+                self._report(exc)
             # a query can end unanswered a moment before the liveliness token's deletion arrives
             loss = self.loss(wait=LOSS_GRACE_S if isinstance(exc, RequestError) else 0.0)
             if loss is not None:
                 raise ServiceLost(loss, what) from None
             raise PortError(f"{what}: {exc}") from None
         return answer, time.perf_counter() - began
+
+    def _report(self, exc: WireError) -> None:
+        if self.on_reject is not None:
+            self.on_reject(exc)
+        else:
+            log.warning("%s", exc)
+
+    def _refuse(self, what: str, key: str, schema: Schema, reason: str) -> PortError:
+        """A reply that reads but cannot be used (another frame, a wrong count): reported as
+        refused on its request's key, and the error that aborts the trial."""
+        self._report(WireError(key, schema.name, reason))
+        return PortError(f"{what}: {reason}")
 
     def _observe(self, frame_id: str) -> Observation:
         began = time.perf_counter()
@@ -153,8 +168,9 @@ class ZenohPorts:
         reply, wall = self._call("rank", self.keys.rank, RANK_REQUEST, rank_request(observation, trial), RANK_REPLY)
         scores = reply["scores"]
         if reply["frame_id"] != f["frame_id"] or scores.shape != (len(p["proposals"]["angle"]),):
-            raise PortError(f"rank: the reply is for frame {reply['frame_id']} with {len(scores)} scores; asked for "
-                            f"frame {f['frame_id']} with {len(p['proposals']['angle'])} proposals")
+            raise self._refuse("rank", self.keys.rank, RANK_REPLY,
+                               f"the reply is for frame {reply['frame_id']} with {len(scores)} scores; asked for "
+                               f"frame {f['frame_id']} with {len(p['proposals']['angle'])} proposals")
         self.ranker = {"implementation": reply.get("implementation"), "weights_sha256": reply.get("weights_sha256")}
         return scores, {"ranking": reply["elapsed"], "transport": max(0.0, wall - reply["elapsed"])}
 
@@ -162,14 +178,16 @@ class ZenohPorts:
         reply, wall = self._call("plan", self.keys.plan, PLAN_REQUEST, plan_request(observation, scores), PLAN_REPLY)
         m, k = len(scores), reply.get("proposal")
         if reply["ok"] and (reply.get("trajectory") is None or k is None or not 0 <= k < m):
-            raise PortError(f"plan: a plan without a trajectory, or for proposal {reply.get('proposal')} of {m}")
+            raise self._refuse("plan", self.keys.plan, PLAN_REPLY,
+                               f"a plan without a trajectory, or for proposal {reply.get('proposal')} of {m}")
         return reply, {"planning": reply["elapsed"], "transport": max(0.0, wall - reply["elapsed"])}
 
     def execute(self, trajectory: Body, context: Body) -> tuple[Body, Observation, dict[str, float]]:
         reply, wall = self._call("execute", self.keys.execute, EXECUTE_REQUEST, trajectory | {"context": context},
                                  EXECUTE_REPLY)
         if not reply.get("frame_id"):
-            raise PortError(f"execute: the reply names no new frame ({reply.get('error')})")
+            raise self._refuse("execute", self.keys.execute, EXECUTE_REPLY,
+                               f"the reply names no new frame ({reply.get('error')})")
         timing = reply.get("timing") or {}
         spent = {"execution": timing.get("motion", wall) + timing.get("settle", 0.0),
                  "render": timing.get("render", 0.0)}

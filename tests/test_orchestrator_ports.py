@@ -1,0 +1,95 @@
+"""The orchestrator's side of its requests, on one in-process Zenoh session (no router): a reply it
+refuses aborts the trial's step with a PortError, is published as a singulate/error_report on
+NS/errors/orchestrator like every rejected input, and the next good reply is used."""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+
+from services.orchestrator.service import OrchestratorService
+from services.orchestrator.trial import Observation, PortError
+from shared.messages import ERROR_REPORT, EXECUTE_REPLY, PLAN_REPLY, RANK_REPLY
+from shared.session import SessionConfig
+from zenoh_helpers import receive
+
+M = 3   # proposals of the frame
+
+
+@pytest.fixture()
+def service():
+    orchestrator = OrchestratorService(SessionConfig(mode="peer", connect=[], listen=[], namespace="ports"))
+    yield orchestrator
+    orchestrator.close()
+
+
+def _observation() -> Observation:
+    proposals = {"pixel": np.zeros((M, 2), np.int32), "angle": np.zeros(M), "start": np.zeros((M, 3)),
+                 "direction": np.tile([1.0, 0.0, 0.0], (M, 1)), "length": np.full(M, 0.1),
+                 "segment": np.ones(M, np.int32)}
+    frame = {"frame_id": "f1", "width": 2, "height": 1, "rgb": np.zeros((1, 2, 3), np.uint8),
+             "depth": np.zeros((1, 2), np.float32), "K": np.eye(3), "T_base_camera": np.eye(4)}
+    table = {"normal": np.array([0.0, 0.0, 1.0]), "offset": -0.72, "hull": np.zeros((3, 3))}
+    return Observation(frame, {"frame_id": "f1", "table": table, "segments": np.zeros((1, 2), np.int32),
+                               "proposals": proposals})
+
+
+TRAJECTORY = {"arm": "left", "joint_names": [f"j{i}" for i in range(7)],
+              "parts": [{"name": "push", "times": np.array([0.0, 1.0]), "positions": np.zeros((2, 7))}]}
+
+
+def _raw_rank_reply(scores: np.ndarray) -> bytes:
+    """A rank reply packed by hand, as an outside ranker would: RANK_REPLY.encode refuses bad scores."""
+    array = {"dtype": scores.dtype.str, "shape": list(scores.shape), "data": scores.tobytes()}
+    body = {"frame_id": "f1", "scores": array, "elapsed": 0.001}
+    return msgpack.packb({"schema": RANK_REPLY.name, "version": [1, 0], "body": body}, use_bin_type=True)
+
+
+def _serve(session: zenoh.Session, key: str, payload: Callable[[], bytes]) -> Any:
+    return session.declare_queryable(key, lambda query: query.reply(key, payload()))
+
+
+@pytest.mark.parametrize("scores, why", [
+    (np.array([0.9, np.nan, 0.1]), "NaN"),
+    (np.array([0.9, 0.1]), "2 scores; asked for frame f1 with 3 proposals"),
+    (np.array([0.9, 1.5, 0.1]), "must lie in \\[0, 1\\]"),
+    (np.array([0.9, 0.5, 0.1], np.float32), "dtype float32 where float64 is required"),
+])
+def test_a_refused_rank_reply_is_reported_on_the_orchestrators_errors_key(service, scores, why):
+    keys = service.keys
+    reports = service.session.declare_subscriber(keys.errors("orchestrator"), zenoh.handlers.FifoChannel(16))
+    replies = [_raw_rank_reply(scores), _raw_rank_reply(np.array([0.9, 0.5, 0.1]))]
+    ranker = _serve(service.session, keys.rank, lambda: replies.pop(0))
+    with pytest.raises(PortError, match=f"rank: .*{why}"):
+        service.ports.rank(_observation(), {"trial_id": "t", "push": 0})
+    (report,) = receive(reports, ERROR_REPORT, 1, timeout=5.0)
+    assert report["role"] == "orchestrator" and report["implementation"] == "paper-protocol"
+    assert report["key"] == keys.rank and report["schema"] == "singulate/rank_reply"
+    assert report["reason"] and report["time"] > 0
+    scores, _ = service.ports.rank(_observation(), {"trial_id": "t", "push": 1})   # still working
+    assert scores.tolist() == [0.9, 0.5, 0.1]
+    ranker.undeclare()
+    reports.undeclare()
+
+
+def test_refused_plan_and_execute_replies_are_reported_too(service):
+    keys = service.keys
+    reports = service.session.declare_subscriber(keys.errors("orchestrator"), zenoh.handlers.FifoChannel(16))
+    plan = {"ok": True, "frame_id": "f1", "proposal": 7, "attempts": [], "elapsed": 0.01}   # 7 of 3 proposals
+    planner = _serve(service.session, keys.plan, lambda: PLAN_REPLY.encode(plan))
+    robot = _serve(service.session, keys.execute,
+                   lambda: EXECUTE_REPLY.encode({"ok": False, "error": "lost", "max_tracking_error": 0.0}))
+    with pytest.raises(PortError, match="plan: a plan without a trajectory, or for proposal 7 of 3"):
+        service.ports.plan(_observation(), np.array([0.9, 0.5, 0.1]))
+    with pytest.raises(PortError, match="execute: the reply names no new frame"):
+        service.ports.execute(TRAJECTORY, {"trial_id": "t", "push": 1, "step": 1})
+    found = receive(reports, ERROR_REPORT, 2, timeout=5.0)
+    assert [(r["key"], r["schema"]) for r in found] == [(keys.plan, PLAN_REPLY.name),
+                                                         (keys.execute, EXECUTE_REPLY.name)]
+    planner.undeclare()
+    robot.undeclare()
+    reports.undeclare()
