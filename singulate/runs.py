@@ -167,6 +167,26 @@ def success_curve(records: Iterable[Record], budget: int) -> list[float]:
     return [sum(f <= k for f in first) / len(records) for k in range(budget + 1)]
 
 
+def compare_runs(a: list[Record], b: list[Record], tolerance: float = 0.001) -> list[str]:
+    """What differs between two runs' final records, trial by trial: termination, push count,
+    success, the chosen proposals, and final object positions beyond ``tolerance`` (m)."""
+    first, second = {r["trial_id"]: r for r in a}, {r["trial_id"]: r for r in b}
+    differences = [f"{t}: only in one run" for t in sorted(set(first) ^ set(second))]
+    for t in sorted(set(first) & set(second)):
+        x, y = first[t], second[t]
+        differences += [f"{t}: {k} {x.get(k)!r} vs {y.get(k)!r}" for k in ("termination", "pushes", "success")
+                        if x.get(k) != y.get(k)]
+        chosen = [[p.get("proposal") for p in r.get("after_push", [])] for r in (x, y)]
+        if chosen[0] != chosen[1]:
+            differences.append(f"{t}: proposals {chosen[0]} vs {chosen[1]}")
+        for name, pose in x.get("final_poses", {}).items():
+            other = y.get("final_poses", {}).get(name)
+            gap = math.dist(pose["position"], other["position"]) if other else math.inf
+            if gap > tolerance:
+                differences.append(f"{t}: {name} ends {1000 * gap:.1f} mm apart")
+    return differences
+
+
 def seeds_summary(by_seed: dict[int, list[Record]]) -> dict[str, Any]:
     """Runs of one method on one set under several seeds: each seed's success rate, their mean
     and (sample) standard deviation, and the Wilson interval of all trials pooled."""
