@@ -39,6 +39,26 @@ def test_a_scene_moves_the_same_way_whatever_was_loaded_before():
     assert np.array_equal(_settled(sim, a), first)
 
 
+def test_a_motion_moves_the_same_way_whatever_the_clock_reads():
+    """The tracking loop counts its steps: a clock that has run long (later trials) gives the
+    same drive targets as a fresh one."""
+    from shared.robot import pr2
+
+    sim = Simulation(render=False)
+    names = pr2.arm_joints("right")
+    scene = load_scene(SCENES_ROOT / "exp1" / "001.json")
+    runs = []
+    for clock in (0.0, 12345.678):
+        sim.load(scene)
+        sim.time = clock
+        home = sim.qpos()[sim.arm_indices("right")]
+        away = home.copy()
+        away[0] -= 0.2
+        assert sim.track(names, np.array([0.0, 0.7, 1.4]), np.stack([home, away, home])).ok
+        runs.append(sim.qpos())
+    assert np.array_equal(runs[0], runs[1])
+
+
 def test_a_set_kept_anywhere_finds_the_meshes_beside_its_files(tmp_path):
     scene = json.loads((SCENES_ROOT / "exp1" / "001.json").read_text())
     scene["version"] = "1.1"

@@ -361,7 +361,6 @@ class Simulation:
         idx = [self.joint_names.index(n) for n in joint_names]
         joints = [self.joints[n] for n in joint_names]
         continuous = np.array([pr2.JOINT_LIMITS[n].continuous for n in joint_names])
-        t0 = self.time
         duration = float(times[-1] - times[0]) if len(times) > 1 else 0.0
         worst, lagging_since = 0.0, None
         touched: set[str] = set()
@@ -383,7 +382,7 @@ class Simulation:
             if observe is not None and steps % observe_every == 0:
                 observe()
             touched |= self.robot_table_contacts()
-            t = self.time - t0
+            t = steps * cfg.timestep   # counted, not read off the clock: the same steps whatever ran before
             err = float(np.abs(_turn_error(self.qpos()[idx] - target, continuous)).max())
             worst = max(worst, err) if t <= duration else worst
             if err > cfg.tracking_tolerance:
