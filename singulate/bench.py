@@ -146,6 +146,7 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
     progress = Progress(len(todo), (f"{options.set_name} " if options.set_name else "") + options.method
                         + (f" seed {options.seed}" if options.seed else ""))
     scene_files = {scene["name"]: _scene_file(path) for path, scene in todo}
+    earlier: dict[str, int] = {}   # aborted attempts of a trial before its request now running
 
     def on_progress(sample: zenoh.Sample) -> None:
         try:
@@ -159,8 +160,9 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
         except WireError as exc:
             log.warning("%s", exc)
             return
-        if record.get("trial_id") in scene_files:
-            aborted.append(record | {"scene_file": scene_files[record["trial_id"]]})
+        if record.get("trial_id") in scene_files:   # numbered within the request: renumber within the trial
+            attempt = earlier.get(record["trial_id"], 0) + (record.get("attempt") or 1)
+            aborted.append(record | {"scene_file": scene_files[record["trial_id"]], "attempt": attempt})
 
     watch = watch or AliveWatch(session, keys)
     subs = [session.declare_subscriber(keys.progress, on_progress), session.declare_subscriber(keys.attempt, on_attempt)]
@@ -168,7 +170,7 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
     ranker_seen = None
     try:
         for path, scene in todo:
-            record = _trial_until_final(session, keys, options, scene, step, watch, aborted, scene_files)
+            record = _trial_until_final(session, keys, options, scene, step, watch, aborted, scene_files, earlier)
             results.append(record)
             step += 1000
             progress.finished(record)
@@ -189,21 +191,26 @@ def _scene_file(path: Path) -> str:
 
 
 def _trial_until_final(session: zenoh.Session, keys: Keys, options: BenchOptions, scene: dict[str, Any], step: int,
-                       watch: AliveWatch, aborted: runs.ResultsLog, scene_files: dict[str, str]) -> dict[str, Any]:
+                       watch: AliveWatch, aborted: runs.ResultsLog, scene_files: dict[str, str],
+                       earlier: dict[str, int]) -> dict[str, Any]:
     """One trial's final record: an attempt lost with the orchestrator runs again once it is back
-    (``MAX_LOST_RERUNS`` at most); any other abort is a try (``options.retries`` more)."""
+    (``MAX_LOST_RERUNS`` at most); any other abort is a try (``options.retries`` more). Attempts
+    are numbered in order, whoever ran them again; ``reruns`` lists the aborted ones before."""
     tries = lost = 0
+    reruns: list[dict[str, Any]] = []
     while True:
+        earlier[scene["name"]] = len(reruns)
         if not watch.wait_up(("orchestrator",), ORCHESTRATOR_WAIT_S, who=f"trial {scene['name']}"):
             record = _aborted(scene, options, f"the orchestrator was not up within {ORCHESTRATOR_WAIT_S:.0f} s")
             record["missing"] = "orchestrator"
         else:
             record = _trial(session, keys, options, scene, step, watch)
-        record["scene_file"] = scene_files[scene["name"]]
-        record["attempt"] = tries + lost + 1
+        reruns += _numbered(record.get("reruns") or [], len(reruns))   # those the orchestrator ran again
+        record |= {"scene_file": scene_files[scene["name"]], "attempt": len(reruns) + 1, "reruns": list(reruns)}
         if record["termination"] != "aborted":
             return record
         aborted.append(record)
+        reruns.append(_rerun(record))
         if record.get("missing") == "orchestrator" and lost < MAX_LOST_RERUNS:
             lost += 1
             log.error("trial %s aborted: %s; it runs again when the orchestrator is back", scene["name"],
@@ -214,6 +221,19 @@ def _trial_until_final(session: zenoh.Session, keys: Keys, options: BenchOptions
                   record.get("reason"))
         if tries > options.retries:
             return record
+
+
+RERUN_FIELDS = ("termination", "reason", "missing", "lost_at")
+
+
+def _rerun(record: dict[str, Any]) -> dict[str, Any]:
+    """An aborted attempt as the final record's ``reruns`` lists it."""
+    return {"attempt": record["attempt"]} | {k: record[k] for k in RERUN_FIELDS if record.get(k) is not None}
+
+
+def _numbered(entries: list[dict[str, Any]], before: int) -> list[dict[str, Any]]:
+    """The orchestrator's reruns of one request, numbered after the ``before`` attempts of earlier ones."""
+    return [{"termination": "aborted"} | entry | {"attempt": before + i + 1} for i, entry in enumerate(entries)]
 
 
 def _aborted(scene: dict[str, Any], options: BenchOptions, reason: str) -> dict[str, Any]:

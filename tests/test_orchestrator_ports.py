@@ -1,9 +1,11 @@
-"""The orchestrator's side of its requests, on one in-process Zenoh session (no router): a reply it
-refuses aborts the trial's step with a PortError, is published as a singulate/error_report on
-NS/errors/orchestrator like every rejected input, and the next good reply is used."""
+"""The orchestrator on one in-process Zenoh session (no router): a reply it refuses aborts the
+trial's step with a PortError, is published as a singulate/error_report on NS/errors/orchestrator
+like every rejected input, and the next good reply is used; attempts lost with a service are
+numbered in the record's reruns."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Callable
 
 import msgpack
@@ -13,10 +15,13 @@ import zenoh
 
 from services.orchestrator.service import OrchestratorService
 from services.orchestrator.trial import Observation, PortError
+from shared.liveliness import Loss
 from shared.messages import ERROR_REPORT, EXECUTE_REPLY, PLAN_REPLY, RANK_REPLY
+from shared.scene import load_scene
 from shared.session import SessionConfig
 from zenoh_helpers import receive
 
+ROOT = Path(__file__).resolve().parent.parent
 M = 3   # proposals of the frame
 
 
@@ -93,3 +98,24 @@ def test_refused_plan_and_execute_replies_are_reported_too(service):
     planner.undeclare()
     robot.undeclare()
     reports.undeclare()
+
+
+def test_reruns_after_lost_services_are_numbered_and_the_reply_is_not_one_of_them(service, monkeypatch):
+    import services.orchestrator.service as orchestrator
+
+    loss = Loss("planner", "ompl", at=100.0, monotonic=0.0)
+    monkeypatch.setattr(service.watch, "wait_up", lambda *_, **__: True)
+    monkeypatch.setattr(service.ports, "loss", lambda wait=0.0: loss)
+    monkeypatch.setattr(service, "_abort_robot", lambda: None)
+    published = []
+    monkeypatch.setattr(service, "_publish_attempt", published.append)
+    monkeypatch.setattr(orchestrator, "run_trial", lambda ports, spec: {
+        "termination": "aborted", "reason": "planner lost", "pushes": 0, "success": False})
+    scene = load_scene(ROOT / "scenes/exp1/000.json")
+    _, record = service.handle_trial({"trial_id": "t", "experiment": "", "method": "m", "scene": scene,
+                                      "referee_stop": True}, service.keys.trial)
+    n = orchestrator.MAX_RERUNS
+    assert [p["attempt"] for p in published] == [r["attempt"] for r in record["reruns"]] == list(range(1, n + 1))
+    assert record["reruns"][0] == {"attempt": 1, "termination": "aborted", "reason": "planner lost",
+                                   "missing": "planner", "lost_at": 100.0}
+    assert record["termination"] == "aborted" and record["missing"] == "planner"

@@ -1,9 +1,11 @@
 """Run directories: records are never lost, an interrupted run resumes, the report's figures."""
 
 import json
+from types import SimpleNamespace
 
 import pytest
 
+from shared.messages import TRIAL_RECORD
 from shared.session import SessionConfig
 from singulate import bench, runs
 
@@ -134,3 +136,33 @@ def test_the_seeds_summary_gives_each_rate_their_spread_and_the_pooled_interval(
     assert result["pooled"]["wilson"] == pytest.approx(runs.wilson(3, 6))
     text = runs.seeds_markdown("baseline", "exp1", result)
     assert "| 1 | 2/2 | 100 % |" in text and "pooled 3/6" in text
+
+
+def test_the_final_record_of_a_rerun_trial_lists_every_aborted_attempt_in_order(tmp_path, monkeypatch):
+    handlers = {}
+
+    class Session(_Session):
+        def declare_subscriber(self, key, handler, **_):
+            handlers[key] = handler
+            return super().declare_subscriber(key, handler)
+
+    attempt_key = SessionConfig().keys.attempt
+    lost = {"attempt": 1, "termination": "aborted", "reason": "planner lost", "missing": "planner", "lost_at": 12.5}
+    answers = [_record("exp1/000", termination="aborted", success=False) | {"reason": "ranker refused"},
+               _record("exp1/000") | {"reruns": [lost]}]   # the orchestrator reran one attempt itself
+
+    def trial(session, keys, options, scene, step, watch):
+        answer = answers.pop(0)
+        if answer.get("reruns"):   # ... and published it, numbered within its request
+            published = TRIAL_RECORD.encode(_record("exp1/000", termination="aborted", success=False) | lost)
+            handlers[attempt_key](SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: published)))
+        return answer
+
+    monkeypatch.setattr(bench, "_trial", trial)
+    options = bench.BenchOptions(experiment=1, scenes=bench.experiment_scenes(1, 1), ranker="m", out=tmp_path)
+    (final,) = bench.run_trials(Session(), SessionConfig(), options, tmp_path, watch=_AlwaysUp())
+    assert final["termination"] == "success" and final["attempt"] == 3
+    assert final["reruns"] == [{"attempt": 1, "termination": "aborted", "reason": "ranker refused"}, lost | {"attempt": 2}]
+    aborted = runs.ResultsLog(tmp_path / runs.ABORTED).records()
+    assert [(a["attempt"], a["reason"]) for a in aborted] == [(1, "ranker refused"), (2, "planner lost")]
+    assert runs.ResultsLog(tmp_path / runs.RESULTS).records() == [final]

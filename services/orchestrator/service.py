@@ -69,12 +69,15 @@ class OrchestratorService(Service):
             if loss is None:
                 break
             record |= {"missing": loss.role, "lost_at": round(loss.at, 4)}
-            self.log.error("trial %s attempt %d aborted: %s", spec.trial_id, len(reruns) + 1, record["reason"])
-            self._publish_attempt(record | {"attempt": len(reruns) + 1})
-            reruns.append({"reason": record["reason"], "missing": loss.role, "lost_at": record["lost_at"]})
+            attempt, given_up = len(reruns) + 1, len(reruns) >= MAX_RERUNS
+            self.log.error("trial %s attempt %d aborted: %s", spec.trial_id, attempt, record["reason"])
+            if not given_up:   # the last aborted attempt is the reply itself, not one of its reruns
+                self._publish_attempt(record | {"attempt": attempt})
+                reruns.append({"attempt": attempt, "termination": "aborted", "reason": record["reason"],
+                               "missing": loss.role, "lost_at": record["lost_at"]})
             if loss.role != "simrobot":
                 self._abort_robot()
-            if len(reruns) > MAX_RERUNS:
+            if given_up:
                 break
         record["ranker"] = self.ports.ranker
         record["reruns"] = reruns
