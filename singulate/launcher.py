@@ -204,8 +204,9 @@ class Stack:
 
     def start(self) -> "Stack":
         atexit.register(self.stop)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         o = self.options
+        if o.rerun:   # only the recording goes there: a stack that records nothing leaves no empty run directory
+            self.run_dir.mkdir(parents=True, exist_ok=True)
         self.router_port = o.router_port or free_port()
         if port_open(self.router_port):
             raise RuntimeError(f"port {self.router_port} is taken (another stack?): pass --router-port")

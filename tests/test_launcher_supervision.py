@@ -54,3 +54,13 @@ def test_a_child_that_is_not_restarted_stays_down(fast_backoff):
         time.sleep(0.01)
     assert child.starts == 1
     child.stop(grace=1.0)
+
+
+def test_a_stack_that_records_nothing_leaves_no_run_directory(tmp_path):
+    # a tool's private stack without a recording (snapshot, collect, bench --no-recording) used to
+    # leave an empty runs/<run id> in the checkout
+    run_dir = tmp_path / "run"
+    with launcher.Stack(launcher.StackOptions(router_port=0, rerun=False, only=(), run_dir=run_dir)) as stack:
+        stack.wait_ready(timeout=30)
+        assert stack.pids().keys() == {"router"}
+    assert not run_dir.exists()
