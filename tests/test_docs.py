@@ -1,0 +1,55 @@
+"""docs/protocol.md states the planner's numbers as services/planner/config.py has them: a
+changed default fails here until the page says it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from services.planner.config import PlannerConfig
+
+PAGE = " ".join((Path(__file__).resolve().parent.parent / "docs" / "protocol.md").read_text().split())
+C = PlannerConfig()
+
+
+def cm(metres: float) -> str:
+    return f"{100 * metres:.3g}"
+
+
+PHRASES = [
+    f"(default {C.max_attempts}, the planner's configuration)",
+    f"plus a {cm(C.pre_push_gap)} cm gap",
+    f"the fingers' lowest point at least {cm(C.finger_height)} cm above the table",
+    f"pointing down: exactly {cm(C.finger_height)} cm",
+    f"then {cm(C.cloud_margin + 0.002)} cm above that neighbour",   # the gap under the fingers: + 2 mm
+    f"if at least {cm(C.min_contact)} cm of what the fingers meet first",
+    f"the fingertips stay within {cm(C.max_tip_rise)} cm above the start",
+    f"whose gripper keeps {cm(C.cloud_margin)} cm clear of every cloud point",
+    f"within {cm(C.corridor_half_width)} cm of the push line (so a gripper",
+    f"({C.ik_samples} upper-arm roll values sampled, the {C.ik_candidates} nearest free solutions",
+    f"a pose {cm(C.approach_rise)} cm (and at least {cm(C.approach_clearance)} cm above the top",
+    f"(IK waypoints {cm(C.waypoint_step)} cm apart, at {cm(C.approach_speed)} cm/s)",
+    f"IK waypoints {cm(C.waypoint_step)} cm apart, no joint changing more than {C.max_joint_step:g} rad",
+    f"after at least {cm(C.min_push_length)} cm past the start",
+    f"(x <= {C.max_end_x:.2f} m, |y| <= {C.max_end_y:.2f} m",
+    f"(if at least {cm(C.min_push_length)} cm remain)",
+    f"back {cm(C.back_off)} cm, up by at least {cm(C.retract_lift)} cm and {cm(C.lift_clearance)} cm above",
+    f"at most {C.joint_speed_fraction:g} of its velocity limit",
+    f"descends at {cm(C.approach_speed)} cm/s and pushes, backs away and rises at {cm(C.push_speed)} cm/s",
+    f"at least {C.min_segment_time:g} s apart",
+    f"{C.ik_budget} ikfast solves and {C.check_budget} configuration checks per proposal, "
+    f"{C.motion_checks} of them for one LBKPIECE1 joint motion, {C.request_checks} per request",
+    f"({C.safety_time:g} s a request)",
+    f"every {C.cloud_stride}nd pixel, within {C.max_obstacle_range:g} m of the base and more than "
+    f"{cm(C.min_obstacle_height)} cm above the table",
+    f"less those within {cm(C.robot_margin)} cm of the arms' links) with {cm(C.cloud_margin)} cm to spare",
+    f"(grown by {cm(C.hull_margin)} cm, and run back to x = {C.table_back_to_x:g}",
+    f"with {cm(C.table_margin)} cm to spare; and the arm against the body and the other arm with "
+    f"{cm(C.body_margin)} cm to spare",
+]
+
+
+@pytest.mark.parametrize("phrase", PHRASES)
+def test_the_planner_section_states_the_configured_value(phrase):
+    assert phrase in PAGE
