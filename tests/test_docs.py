@@ -1,8 +1,10 @@
-"""docs/protocol.md states the planner's numbers as services/planner/config.py has them: a
-changed default fails here until the page says it."""
+"""The docs state what the code and files hold: the planner's numbers in docs/protocol.md as
+services/planner/config.py has them, the shipped table's pose in docs/scenes.md as the scene files
+have it. A changed default fails here until the page says it."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -53,3 +55,11 @@ PHRASES = [
 @pytest.mark.parametrize("phrase", PHRASES)
 def test_the_planner_section_states_the_configured_value(phrase):
     assert phrase in PAGE
+
+
+def test_the_shipped_scenes_table_stands_where_docs_scenes_md_says():
+    root = Path(__file__).resolve().parent.parent
+    stated = " ".join((root / "docs" / "scenes.md").read_text().split())
+    assert "the table stands at `table.pose.position` [0.68, 0, 0], unturned" in stated
+    poses = {json.dumps(json.loads(f.read_text())["table"]["pose"]) for f in (root / "scenes").glob("exp*/*.json")}
+    assert [json.loads(p) for p in poses] == [{"position": [0.68, 0.0, 0.0], "quaternion": [1.0, 0.0, 0.0, 0.0]}]
