@@ -29,8 +29,7 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     empty = [name for name in new if (RUNS / name).is_dir() and not any((RUNS / name).iterdir())]
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
     if reporter is not None:
-        reporter.ensure_newline()
-        reporter.write_line(f"runs/ gained {', '.join(new)} during the tests"
+        reporter.write_line(f"\nruns/ gained {', '.join(new)} during the tests"
                             + (f"; empty (left by a test): {', '.join(empty)}" if empty else ""), red=bool(empty))
     if empty:
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
