@@ -80,6 +80,11 @@ def test_killed_parts_are_restarted_and_every_trial_ends_once(tmp_path):
     for a in aborted:
         if a["trial_id"] in ("faults/1", "faults/2"):
             assert 0 <= a["lost_at"] - kills[a["trial_id"]] < 1.0, "detected within a second"
+    final = {r["trial_id"]: r for r in records}
+    for trial_id in ("faults/1", "faults/2"):   # the orchestrator's rerun and the bench's alike
+        ran_again = [(a["attempt"], a["missing"]) for a in aborted if a["trial_id"] == trial_id]
+        assert [(r["attempt"], r["missing"]) for r in final[trial_id]["reruns"]] == ran_again
+        assert final[trial_id]["attempt"] == len(ran_again) + 1
     assert (run_dir / "recording.rrd").stat().st_size > 10_000
     assert "/simrobot/world/camera/rgb" in _entity_paths(run_dir / "recording.restart1.rrd"), \
         "simrobot logs to the restarted sink"
