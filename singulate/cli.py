@@ -222,11 +222,11 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_conformance(args: argparse.Namespace) -> int:
     from shared.session import open_session
-    from singulate.conformance import check_ranker, report
+    from singulate.conformance import check_role, report
 
     config = session_config_from_args(args)
     with open_session(config) as session:
-        checks = check_ranker(session, config.keys)
+        checks = check_role(args.role, session, config.keys, allow_motion=args.allow_motion)
     print(report(checks))
     return 0 if all(c.ok for c in checks) else 1
 
@@ -340,8 +340,19 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--out", required=True)
     report.set_defaults(func=cmd_report)
 
-    conf = sub.add_parser("conformance", help="check the running stack's ranker against the protocol")
-    conf.add_argument("--role", choices=("ranker",), default="ranker")
+    conf = sub.add_parser(
+        "conformance", help="check a running implementation of a role against the protocol",
+        description="Check whatever implements ROLE on a running stack against docs/protocol.md: its liveliness "
+                    "token, every message's schema and version, the refusal of bad input (an error reply and a "
+                    "report on NS/errors/ROLE), what its answers mean, and that it still serves afterwards. The "
+                    "perception and planner checks publish synthetic frames on NS/robot/frame: run them when no "
+                    "trial is running. Exit status 0 when every check that ran passed.")
+    conf.add_argument("--role", choices=("simrobot", "perception", "ranker", "planner", "orchestrator"),
+                      default="ranker", help="the role to check (default ranker)")
+    conf.add_argument("--allow-motion", action="store_true",
+                      help="also run the checks that move an arm (simrobot: small motions near home and an abort; "
+                           "orchestrator: a trial of one push); without it they are reported as skipped. The robot "
+                           "may be a real one: keep clear of it")
     add_session_args(conf)
     conf.set_defaults(func=cmd_conformance)
 
