@@ -22,9 +22,17 @@ from singulate.client import implementations_alive
 
 Body = dict[str, Any]
 
-ANSWER_S = 30.0       # s a service may take to answer a small request (or to publish for an input)
-REPORT_S = 5.0        # s for an error report to arrive on NS/errors/ROLE after the bad input
 UNKNOWN_FIELD = "conformance_unknown_field"
+
+
+@dataclass
+class Limits:
+    """How long the checks wait (the tests shorten them for fakes that never answer)."""
+    answer_s: float = 30.0   # s for a small request's answer, or for what an input makes a service publish
+    report_s: float = 5.0    # s for an error report to arrive on NS/errors/ROLE after a bad input
+
+
+LIMITS = Limits()
 
 
 @dataclass(frozen=True)
@@ -51,10 +59,10 @@ def warn(text: str) -> None:
 # ---------------------------------------------------------------- liveliness
 
 
-def liveliness(session: zenoh.Session, keys: Keys, role: str, after: str = "") -> Check:
+def liveliness(session: zenoh.Session, keys: Keys, role: str, name: str = "") -> Check:
     """The role's token ``NS/alive/ROLE/IMPLEMENTATION`` is up."""
     impls = sorted(impl for r, impl in implementations_alive(session, keys) if r == role)
-    name = f"liveliness token {keys.alive(role, '<implementation>')}" + (f" {after}" if after else "")
+    name = name or f"liveliness token {keys.alive(role, '<implementation>')}"
     return Check(name, bool(impls), ", ".join(impls) if impls else f"no token under {keys.all_alive}")
 
 
@@ -102,8 +110,9 @@ class Answer:
     problem: str = ""             # no answer, a timeout, more than one answer
 
 
-def ask(session: zenoh.Session, key: str, payload: bytes, timeout: float = ANSWER_S) -> Answer:
+def ask(session: zenoh.Session, key: str, payload: bytes, timeout: float | None = None) -> Answer:
     """One query with a raw payload; the single answer it got."""
+    timeout = LIMITS.answer_s if timeout is None else timeout
     answers = []
     for reply in session.get(key, payload=payload, timeout=timeout):
         if reply.ok is not None:
@@ -137,9 +146,9 @@ class Tap:
         self._inbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
         self._sub = session.declare_subscriber(key, lambda s: self._inbox.put(s.payload.to_bytes()))
 
-    def wait(self, match: Callable[[Body], bool], timeout: float = ANSWER_S) -> Body | None:
+    def wait(self, match: Callable[[Body], bool], timeout: float | None = None) -> Body | None:
         """The first message (since the tap opened) that ``match``es, waiting up to ``timeout`` s."""
-        deadline = time.monotonic() + timeout
+        deadline = time.monotonic() + (LIMITS.answer_s if timeout is None else timeout)
         while True:
             found = next((m for m in self.seen if match(m)), None)
             left = deadline - time.monotonic()
@@ -152,7 +161,7 @@ class Tap:
             body, problem = decode(self.schema, payload, self.key)
             self.seen.append(body) if body is not None else self.invalid.append(problem)
 
-    def by_frame(self, frame_id: str, timeout: float = ANSWER_S) -> Body | None:
+    def by_frame(self, frame_id: str, timeout: float | None = None) -> Body | None:
         return self.wait(lambda m: m.get("frame_id") == frame_id, timeout)
 
     def close(self) -> None:
@@ -179,7 +188,8 @@ def refused(session: zenoh.Session, keys: Keys, role: str, key: str, payload: by
     with errors_tap(session, keys, role) as errors:
         answer = ask(session, key, payload)
         problems, reason = reply_refusal(answer, role, mention)
-        problems += report_problems(errors, role, key, mention)
+        if not answer.problem:   # it answered: its report should be on its way
+            problems += report_problems(errors, role, key, mention)
     return verdict(name, problems, reason[:160])
 
 
@@ -210,10 +220,10 @@ def reply_refusal(answer: Answer, role: str, mention: str = "") -> tuple[list[st
 
 def report_problems(errors: Tap, role: str, key: str, mention: str = "") -> list[str]:
     """What is wrong with the error report that should have arrived on ``errors`` for ``key``."""
-    report = errors.wait(lambda m: m["key"] == key, REPORT_S)
+    report = errors.wait(lambda m: m["key"] == key, LIMITS.report_s)
     if report is None:
         bad = f" ({len(errors.invalid)} messages there did not decode)" if errors.invalid else ""
-        return [f"no singulate/error_report naming {key} on {errors.key} within {REPORT_S:.0f} s{bad}"]
+        return [f"no singulate/error_report naming {key} on {errors.key} within {LIMITS.report_s:.0f} s{bad}"]
     problems = [] if report["role"] == role else [f"the report on {errors.key} names role {report['role']!r}"]
     if mention and mention.lower() not in report["reason"].lower():
         problems.append(f"the report's reason does not name {mention!r}: {report['reason'][:200]}")

@@ -11,18 +11,18 @@ from shared.keys import Keys
 from shared.messages import ACK, FRAME
 from shared.robot import pr2
 from shared.wire import Schema, WireError
-from singulate.conformance.common import ANSWER_S, Body, Tap
+from singulate.conformance.common import LIMITS, Body, Tap
 
 DEPTH_RANGE = (0.5, 4.5)   # m: valid depth; every other pixel is 0 (or NaN)
 HOME_TOL = 0.05            # rad an arm joint may be off its home pose in a frame
 
 
 def framed(session: zenoh.Session, keys: Keys, key: str, schema: Schema, body: Body, reply: Schema = ACK,
-           timeout: float = ANSWER_S) -> tuple[Body | None, Body | None, str]:
+           timeout: float | None = None) -> tuple[Body | None, Body | None, str]:
     """(reply, the frame it names as published on NS/robot/frame, what went wrong)."""
     with Tap(session, keys.frame, FRAME) as frames:
         try:
-            answer = request(session, key, schema, body, reply, timeout=timeout)
+            answer = request(session, key, schema, body, reply, timeout=timeout or LIMITS.answer_s)
         except (RequestError, WireError) as exc:
             return None, None, str(exc)
         if reply is ACK and not answer["ok"]:
@@ -32,7 +32,7 @@ def framed(session: zenoh.Session, keys: Keys, key: str, schema: Schema, body: B
         frame = frames.by_frame(answer["frame_id"])
         if frame is None:
             bad = f" ({len(frames.invalid)} invalid: {frames.invalid[0][:200]})" if frames.invalid else ""
-            return answer, None, f"frame {answer['frame_id']} not on {keys.frame} within {ANSWER_S:.0f} s{bad}"
+            return answer, None, f"no frame {answer['frame_id']} on {keys.frame} in {LIMITS.answer_s:.0f} s{bad}"
         return answer, frame, ""
 
 

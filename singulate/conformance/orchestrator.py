@@ -108,7 +108,7 @@ def check_orchestrator(session: zenoh.Session, keys: Keys, allow_motion: bool = 
     # a budget of 0 pushes: even an orchestrator that wrongly took the unknown major would not move the arm
     checks += bad_input_checks(session, keys, ROLE, keys.trial, TRIAL_REQUEST,
                                {**trial_body(two_boxes_scene()), "max_pushes": 0})
-    checks.append(liveliness(session, keys, ROLE, after="still up after bad requests"))
+    checks.append(liveliness(session, keys, ROLE, name="after bad requests its liveliness token is still up"))
     if allow_motion:
         checks += _trial(session, keys)
     else:

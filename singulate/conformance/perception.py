@@ -15,7 +15,7 @@ from shared.keys import Keys
 from shared.messages import FRAME, PROPOSALS
 from shared.protocol import FrameIds
 from singulate.conformance.common import (
-    ANSWER_S, REPORT_S, Body, Check, Tap, errors_tap, liveliness, newer_minor, other_major, rejected, report_problems,
+    LIMITS, Body, Check, Tap, errors_tap, liveliness, newer_minor, other_major, rejected, report_problems,
     verdict, wrong_schema,
 )
 from singulate.conformance.synthetic import BOXES, TABLE_Z, bare_table, project, synthetic_frame
@@ -26,8 +26,9 @@ CONTEXT = {"trial_id": "conformance", "push": 0, "step": 0, "seed": 0}
 
 
 def _answer(session: zenoh.Session, keys: Keys, payload: bytes, frame_id: str,
-            wait: float = ANSWER_S) -> tuple[Body | None, str]:
+            wait: float | None = None) -> tuple[Body | None, str]:
     """Publish a frame; perception's proposals for it, or why there are none."""
+    wait = LIMITS.answer_s if wait is None else wait
     with Tap(session, keys.proposals, PROPOSALS) as tap:
         began = time.perf_counter()
         session.put(keys.frame, payload)
@@ -176,7 +177,7 @@ def check_perception(session: zenoh.Session, keys: Keys, allow_motion: bool = Fa
     checks.append(Check(f"a frame on {keys.frame} gets a singulate/proposals naming it on {keys.proposals}",
                         p is not None, why))
     checks += _content_checks(frame, p, why)
-    wait = ANSWER_S if p is not None else REPORT_S   # the first frame went unanswered: do not wait long again
+    wait = LIMITS.answer_s if p is not None else LIMITS.report_s   # first one unanswered: no long waits
     checks.append(_unusable_frame(session, keys, ids.next(), wait))
     newer = ids.next()
     checks.append(_answered(session, keys, "a frame of a newer minor, with a field it does not know, is used",

@@ -1,0 +1,134 @@
+"""``singulate conformance`` for every role: the stack's own services pass every check (motions
+included), the motions are skipped without --allow-motion, and each check fails on a deliberately
+wrong implementation (tests/conformance_fakes.py) where that one is wrong."""
+
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import conformance_fakes as fakes
+from shared.messages import FRAME
+from shared.robot import pr2
+from singulate.conformance import ROLES, Check, check_role, report
+from singulate.conformance.common import LIMITS, Tap
+from singulate.conformance.motion import MOTION_CHECKS
+from singulate.conformance.orchestrator import TRIAL_CHECKS
+
+pytestmark = pytest.mark.e2e
+
+SINGULATE = str(Path(__file__).resolve().parent.parent / ".venv" / "bin" / "singulate")
+
+
+def outcome(checks: list[Check], start: str) -> Check:
+    """The one check whose name starts with ``start``."""
+    found = [c for c in checks if c.name.startswith(start)]
+    assert len(found) == 1, (start, [c.name for c in checks])
+    return found[0]
+
+
+@pytest.fixture()
+def fake(stack, monkeypatch):
+    """Builds fakes on the stack's router (closed afterwards); the checks wait less for them."""
+    monkeypatch.setattr(LIMITS, "answer_s", 3.0)
+    monkeypatch.setattr(LIMITS, "report_s", 1.0)
+    made = []
+
+    def make(build):
+        made.append(build(stack.session_config))
+        time.sleep(0.5)   # its declarations reach the router
+        return made[-1]
+
+    yield make
+    for f in made:
+        f.close()
+
+
+# ---------------------------------------------------------------- the stack's own services
+
+
+@pytest.mark.parametrize("role", ROLES)
+def test_the_stack_passes_every_check_of_its_role(session, keys, role):
+    checks = check_role(role, session, keys, allow_motion=True)
+    assert all(c.ok for c in checks), report(checks)
+    assert not any(c.skipped for c in checks), report(checks)
+
+
+def test_without_allow_motion_the_motions_are_skipped_and_the_arms_stay_home(session, keys):
+    with Tap(session, keys.frame, FRAME) as frames:
+        checks = check_role("simrobot", session, keys) + check_role("orchestrator", session, keys)
+        frames.wait(lambda frame: False, timeout=1.0)   # takes in what was published
+    assert all(c.ok for c in checks), report(checks)
+    assert [c.name for c in checks if c.skipped] == [*MOTION_CHECKS, *TRIAL_CHECKS]
+    assert len(frames.seen) == 3   # the reset's and two captures': no execution, no trial
+    for frame in frames.seen:
+        joints = dict(zip(frame["joint_names"], frame["joint_positions"]))
+        for arm in pr2.ARMS:
+            q = np.array([joints[n] for n in pr2.arm_joints(arm)])
+            assert np.abs(q - pr2.home_pose(arm)).max() < 0.01
+
+
+def test_the_command_passes_the_stack_and_fails_where_nothing_serves(stack):
+    endpoint = stack.session_config.connect[0]
+    for namespace, code in (("test", 0), ("nobody", 1)):
+        done = subprocess.run([SINGULATE, "conformance", "--role", "planner", "--connect", endpoint,
+                               "--namespace", namespace], capture_output=True, text=True, timeout=120)
+        assert done.returncode == code, done.stdout + done.stderr
+        assert "checks passed" in done.stdout
+
+
+# ---------------------------------------------------------------- wrong implementations
+
+
+def test_the_ranker_checks_fail_on_scores_outside_0_1_and_a_wrong_message_answered(session, fake):
+    checks = check_role("ranker", session, fake(fakes.ranker).keys)
+    assert outcome(checks, "liveliness").ok
+    valid = outcome(checks, "a valid request gets one score")
+    assert not valid.ok and "scores must lie in [0, 1]" in valid.detail
+    wrong = outcome(checks, "a message of another schema")
+    assert not wrong.ok and "ok reply" in wrong.detail
+    assert not outcome(checks, "it still ranks").ok
+
+
+def test_the_perception_checks_fail_on_proposals_naming_another_frame(session, fake):
+    checks = check_role("perception", session, fake(fakes.perception).keys)
+    assert outcome(checks, "liveliness").ok
+    answered = outcome(checks, "a frame on")
+    assert not answered.ok and "no singulate/proposals for frame" in answered.detail
+    assert not outcome(checks, "its table is the frame's table").ok
+    assert not outcome(checks, "a message of another schema").ok   # it reports no error
+    assert not outcome(checks, "it still answers frames").ok
+
+
+def test_the_planner_checks_fail_on_a_trajectory_out_of_the_joint_limits(session, fake):
+    checks = check_role("planner", session, fake(fakes.planner).keys)
+    assert outcome(checks, "a plan request on a frame it received").ok
+    trajectory = outcome(checks, "its trajectory")
+    assert not trajectory.ok and "l_elbow_flex_joint reaches" in trajectory.detail
+    assert "outside its limits" in trajectory.detail and "velocity limit" in trajectory.detail
+    nothing = outcome(checks, "no positive score")
+    assert not nothing.ok and "was planned" in nothing.detail
+    assert not outcome(checks, "a request naming a frame it never received").ok
+
+
+def test_the_simrobot_checks_fail_on_no_token_no_frame_and_a_bad_scene_accepted(session, fake):
+    checks = check_role("simrobot", session, fake(fakes.simrobot).keys)
+    assert not outcome(checks, "liveliness").ok
+    reset = outcome(checks, "a reset to a one-box scene")
+    assert not reset.ok and "names no frame" in reset.detail
+    bad = outcome(checks, "a reset to a scene that fails validation")
+    assert not bad.ok and "ok reply" in bad.detail
+    assert outcome(checks, "ground truth").skipped   # nothing serves it: as for a real robot
+    assert not outcome(checks, "a message of another schema on fake-simrobot/robot/execute").ok
+
+
+def test_the_orchestrator_checks_fail_on_a_record_over_its_budget(session, fake, capsys):
+    checks = check_role("orchestrator", session, fake(fakes.orchestrator).keys, allow_motion=True)
+    assert "WARNING" in capsys.readouterr().err
+    assert outcome(checks, "liveliness token").ok
+    record = outcome(checks, TRIAL_CHECKS[0])
+    assert not record.ok and "pushes 3 with a budget of 1" in record.detail and "'done'" in record.detail
+    assert not outcome(checks, TRIAL_CHECKS[1]).ok   # "ended" without "reset" first
+    assert not outcome(checks, "a trial request whose scene fails validation").ok
