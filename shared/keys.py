@@ -66,6 +66,10 @@ class Keys:
     def ground_truth_query(self) -> str:
         return self._k("groundtruth", "query")
 
+    @property
+    def ground_truth_state(self) -> str:
+        return self._k("groundtruth", "state")
+
     # perception
     @property
     def proposals(self) -> str:

@@ -109,6 +109,22 @@ ABORT_REQUEST = Schema("singulate/abort_request", (1, 0), struct())
 
 GROUND_TRUTH_REQUEST = Schema("singulate/ground_truth_request", (1, 0), struct())
 
+# privileged: the exact physics of a frame, for counterfactual rollouts (labeller, oracle)
+PHYSICS_STATE_REQUEST = Schema("singulate/physics_state_request", (1, 0), struct(frame_id=Str(max_len=256)))
+
+PHYSICS_STATE = Schema(
+    "singulate/physics_state",
+    (1, 0),
+    struct(
+        frame_id=Str(max_len=256),
+        scene=Map(),                                    # the scene document the robot loaded (meshes inlined)
+        physx=Array("uint8", (None,), max_elements=64_000_000),   # PhysxSystem.pack() at the frame
+        joint_names=_JOINT_NAMES,
+        joint_positions=Array("float64", (None,), finite=True),
+        labels=Array("int32", (None, None)),            # the frame's ground-truth label image
+    ),
+)
+
 ACK = Schema(
     "singulate/ack",
     (1, 0),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import OrderedDict
 from typing import Any, Callable
 
 import numpy as np
@@ -16,7 +17,7 @@ from services.simrobot.sim import CameraConfig, Frame, Simulation
 from services.simrobot.viz import SimViz
 from shared.messages import (
     ABORT_REQUEST, ACK, CAPTURE_REQUEST, EXECUTE_REPLY, EXECUTE_REQUEST, FRAME, GROUND_TRUTH,
-    GROUND_TRUTH_REQUEST, RESET_REQUEST,
+    GROUND_TRUTH_REQUEST, PHYSICS_STATE, PHYSICS_STATE_REQUEST, RESET_REQUEST,
 )
 from shared.protocol import FrameIds, frame_sequence
 from shared.robot import pr2
@@ -24,6 +25,9 @@ from shared.scene import SceneError, object_extent, validate_scene
 from shared.service import Body, Rejected, Service
 from shared.session import SessionConfig
 from shared.wire import Schema
+
+
+STATES_KEPT = 8   # frames whose physics state the privileged key still serves
 
 
 class SimRobotService(Service):
@@ -37,6 +41,7 @@ class SimRobotService(Service):
         self.ids = FrameIds()
         self.abort = threading.Event()
         self.context: Body | None = None   # the orchestrator's, stamped on the frames that follow
+        self.states: OrderedDict[str, Body] = OrderedDict()   # frame id -> its physics (privileged)
         self.viz = SimViz(self.sim)
         self._publish_frame = self.publisher(self.keys.frame, FRAME)
         self._publish_truth = self.publisher(self.keys.ground_truth_frame, GROUND_TRUTH)
@@ -44,6 +49,7 @@ class SimRobotService(Service):
         self.on_query(self.keys.capture, CAPTURE_REQUEST, self.handle_capture)
         self.on_query(self.keys.execute, EXECUTE_REQUEST, self.handle_execute)
         self.on_query(self.keys.ground_truth_query, GROUND_TRUTH_REQUEST, self.handle_ground_truth)
+        self.on_query(self.keys.ground_truth_state, PHYSICS_STATE_REQUEST, self.handle_physics_state)
         self.on_query(self.keys.abort, ABORT_REQUEST, self.handle_abort, lane="control")
 
     # ------------------------------------------------------------ handlers
@@ -67,6 +73,12 @@ class SimRobotService(Service):
     def handle_ground_truth(self, body: Body, key: str) -> tuple[Schema, Body]:
         self._require_scene()
         return GROUND_TRUTH, self._truth(frame_id=None, labels=None)
+
+    def handle_physics_state(self, body: Body, key: str) -> tuple[Schema, Body]:
+        state = self.states.get(body["frame_id"])
+        if state is None:
+            raise Rejected(f"no physics state kept for frame {body['frame_id']} (the last {STATES_KEPT} frames are)")
+        return PHYSICS_STATE, state
 
     def handle_abort(self, body: Body, key: str) -> tuple[Schema, Body]:
         self.abort.set()
@@ -107,9 +119,19 @@ class SimRobotService(Service):
         frame_id = self.ids.next()
         self._publish_frame(self._frame_body(frame, frame_id))
         self._publish_truth(self._truth(frame_id, frame.labels))
+        self._keep_state(frame_id, frame)
         self.viz.set_context(self.context)
         self.viz.log_frame(frame_sequence(frame_id), frame)
         return frame_id
+
+    def _keep_state(self, frame_id: str, frame: Frame) -> None:
+        """The exact physics at this frame (the sim is idle between a frame and the next motion)."""
+        self.states[frame_id] = {
+            "frame_id": frame_id, "scene": self.sim.scene_doc,
+            "physx": np.frombuffer(self.sim.scene.physx_system.pack(), np.uint8),
+            "joint_names": frame.joint_names, "joint_positions": frame.joint_positions, "labels": frame.labels}
+        while len(self.states) > STATES_KEPT:
+            self.states.popitem(last=False)
 
     def _frame_body(self, frame: Frame, frame_id: str) -> Body:
         return frame_body(frame, frame_id, self.sim.scene_doc["name"], self.context)

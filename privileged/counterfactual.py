@@ -1,0 +1,132 @@
+"""Counterfactual pushes (privileged: reads ground truth). From a frame's exact physics state,
+each proposal is pushed in a physics copy, as the robot would push it, and labelled by the four
+criteria of ``singulate/labels.py``. No rendering; numpy in, numpy out.
+
+"As the robot would": the closed gripper (the planner's palm and finger boxes) is a kinematic
+body moved along the tool path of a push-repertoire stance: from ``approach_rise`` above the
+pre-push pose down to it, the straight push, then up by ``retract_lift``; the scene then settles
+as simrobot lets it after a motion. The arm itself is not simulated: where it would have touched
+an object on the way, the counterfactual does not know (the planner's verdict, asked for apart,
+says whether the arm can make the push at all).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import sapien
+
+from services.orchestrator.referee import FALLEN_DEPTH
+from services.planner.body import BOX_CENTRE_X, BOX_HALVES, BOX_PARTS
+from services.planner.config import PlannerConfig
+from services.planner.core import Line
+from services.planner.stances import Stance, parse_all
+from services.simrobot.sim import Simulation
+from shared.robot import pr2
+from shared.scene import table_top_height
+from singulate.labels import LabelRules, label_push, pushed_object
+
+Body = dict[str, Any]
+UP = np.array([0.0, 0.0, 1.0])
+PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the floor
+SETTLE_S = 3.0                          # as simrobot after a motion
+
+
+@dataclass(frozen=True)
+class Proposal:
+    start: np.ndarray      # (3,) base_footprint
+    direction: np.ndarray  # (3,) unit, horizontal
+    length: float
+    segment: int
+
+
+def tool_path(start: np.ndarray, direction: np.ndarray, length: float, table_top: float, stance: Stance,
+              config: PlannerConfig) -> tuple[np.ndarray, list[tuple[np.ndarray, float]]]:
+    """The tool frame's orientation and its waypoints, each with the speed (m/s) to reach it:
+    above the pre-push pose, down to it, along the push, up again."""
+    line = Line.of(stance, start, direction, UP, float(start[2] - table_top), length, config)
+    above = line.pre + config.approach_rise * UP
+    return line.R, [(above, 0.0), (line.pre, config.approach_speed), (line.end, config.push_speed),
+                    (line.end + config.retract_lift * UP, config.approach_speed)]
+
+
+def sampled(waypoints: list[tuple[np.ndarray, float]], dt: float) -> np.ndarray:
+    """(n, 3) positions, one per physics step, along the waypoints at their speeds."""
+    points = [waypoints[0][0][None]]
+    for (a, _), (b, speed) in zip(waypoints, waypoints[1:]):
+        steps = max(1, int(np.ceil(np.linalg.norm(b - a) / (speed * dt))))
+        t = np.arange(1, steps + 1)[:, None] / steps
+        points.append(a + t * (b - a))
+    return np.concatenate(points)
+
+
+class Counterfactual:
+    """A physics copy of one scene in which any proposal can be pushed from a packed state."""
+
+    def __init__(self, scene: Body, config: PlannerConfig | None = None, rules: LabelRules = LabelRules()):
+        self.scene, self.config, self.rules = scene, config or PlannerConfig(), rules
+        # without the robot (13 times faster a step): PhysX packs the rigid bodies before the
+        # articulations, so simrobot's state fits the objects of this copy (a test checks it)
+        self.sim = Simulation(render=False, with_robot=False)
+        self.sim.load(scene)
+        self.table_top = table_top_height(scene)
+        self.specs = {o["name"]: o for o in scene["objects"]}
+        self.probe = self._build_probe()       # after the objects: outside simrobot's state
+
+    def _build_probe(self) -> Any:
+        builder = self.sim.scene.create_actor_builder()
+        for part in ("palm", "fingers"):
+            k = BOX_PARTS.index(part)
+            builder.add_box_collision(sapien.Pose([float(BOX_CENTRE_X[k]) - pr2.TOOL_X, 0.0, 0.0]),
+                                      [float(h) for h in BOX_HALVES[k]])
+        builder.set_physx_body_type("kinematic")
+        entity = builder.build(name="probe")
+        entity.set_pose(PARK)
+        return entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+
+    def restore(self, physx: bytes) -> list[Body]:
+        self.sim.scene.physx_system.unpack(physx)
+        self.probe.entity.set_pose(PARK)
+        return self.objects()
+
+    def objects(self) -> list[Body]:
+        return [{"name": s["spec"]["name"], "position": np.asarray(s["position"], np.float64),
+                 "quaternion": np.asarray(s["quaternion"], np.float64)} for s in self.sim.object_states()]
+
+    def push(self, physx: bytes, proposal: Proposal, stance: Stance | None = None) -> tuple[list[Body], list[Body]]:
+        """Objects before and after pushing ``proposal`` from the packed state ``physx``."""
+        stance = stance or parse_all(self.config.stances)[0]
+        before = self.restore(physx)
+        R, waypoints = tool_path(proposal.start, proposal.direction, proposal.length, self.table_top, stance,
+                                 self.config)
+        frame = np.eye(4)
+        frame[:3, :3] = R
+        q = sapien.Pose(frame).q
+        path = sampled(waypoints, self.sim.exec_config.timestep)
+        self.probe.entity.set_pose(sapien.Pose(path[0], q))
+        for p in path[1:]:
+            self.probe.set_kinematic_target(sapien.Pose(p, q))
+            self.sim.step()
+        self.probe.entity.set_pose(PARK)
+        self.sim.settle(SETTLE_S)
+        return before, self.objects()
+
+    def label(self, physx: bytes, proposal: Proposal, target: int | None, stance: Stance | None = None) -> Body:
+        """The proposal's counterfactual label (singulate/labels.py; ``target``: the index of the
+        object its segment lies on, see ``targets``) and what else the push did."""
+        before, after = self.push(physx, proposal, stance)
+        result = label_push(before, after, self.specs, self.table_top, target, proposal.start, proposal.direction,
+                            self.rules)
+        return result | {"off_table": [a["name"] for a in after if a["position"][2] < self.table_top - FALLEN_DEPTH]}
+
+
+def targets(proposals: list[Proposal], segments: np.ndarray, labels: np.ndarray, rules: LabelRules = LabelRules()
+            ) -> list[int | None]:
+    """The object each proposal's segment lies on (ground-truth label image), or None."""
+    found: dict[int, int | None] = {}
+    for p in proposals:
+        if p.segment not in found:
+            found[p.segment] = pushed_object(segments, labels, p.segment, rules.min_share)[0]
+    return [found[p.segment] for p in proposals]

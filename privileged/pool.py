@@ -1,0 +1,56 @@
+"""Counterfactual labels of a frame's proposals, spread over worker processes (each keeps a
+physics copy per scene). Privileged: reads ground truth."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from typing import Any
+
+import numpy as np
+
+from privileged.counterfactual import Counterfactual, Proposal
+from services.planner.stances import Stance
+
+Body = dict[str, Any]
+_copies: dict[str, Counterfactual] = {}   # per worker: scene key -> its physics copy
+
+
+def _label_chunk(task: tuple[str, Body, bytes, list[tuple[int, Proposal, int | None, Stance | None]]]) -> list[tuple[int, Body]]:
+    key, scene, physx, items = task
+    if key not in _copies:
+        if len(_copies) >= 4:
+            _copies.clear()
+        _copies[key] = Counterfactual(scene)
+    cf = _copies[key]
+    return [(i, cf.label(physx, p, target, stance)) for i, p, target, stance in items]
+
+
+class LabelPool:
+    """``workers`` processes (default: the CPU count); labels in the proposals' order."""
+
+    def __init__(self, workers: int | None = None):
+        self.workers = max(1, workers or os.cpu_count() or 1)
+        self.pool = mp.get_context("spawn").Pool(self.workers) if self.workers > 1 else None
+
+    def label(self, scene_key: str, scene: Body, physx: bytes, proposals: list[Proposal],
+              targets: list[int | None], stances: list[Stance | None] | None = None) -> list[Body]:
+        items = list(zip(range(len(proposals)), proposals, targets, stances or [None] * len(proposals)))
+        chunks = [items[k::self.workers] for k in range(self.workers)]   # interleaved: even work
+        tasks = [(scene_key, scene, physx, chunk) for chunk in chunks if chunk]
+        done = self.pool.map(_label_chunk, tasks) if self.pool else [_label_chunk(t) for t in tasks]
+        out: list[Body] = [{}] * len(proposals)
+        for i, body in (pair for chunk in done for pair in chunk):
+            out[i] = body
+        return out
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.terminate()
+            self.pool.join()
+
+
+def proposals_of(columns: Body) -> list[Proposal]:
+    """Proposal objects from protocol columns (``start``, ``direction``, ``length``, ``segment``)."""
+    return [Proposal(np.asarray(s, np.float64), np.asarray(d, np.float64), float(n), int(g))
+            for s, d, n, g in zip(columns["start"], columns["direction"], columns["length"], columns["segment"])]
