@@ -3,6 +3,7 @@ included), the motions are skipped without --allow-motion, and each check fails 
 wrong implementation (tests/conformance_fakes.py) where that one is wrong."""
 
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 
 import conformance_fakes as fakes
+from shared.keys import Keys
 from shared.messages import FRAME
 from shared.robot import pr2
 from singulate.conformance import ROLES, Check, check_role, report
@@ -19,7 +21,8 @@ from singulate.conformance.orchestrator import TRIAL_CHECKS
 
 pytestmark = pytest.mark.e2e
 
-SINGULATE = str(Path(__file__).resolve().parent.parent / ".venv" / "bin" / "singulate")
+ROOT = Path(__file__).resolve().parent.parent
+SINGULATE = str(ROOT / ".venv" / "bin" / "singulate")
 
 
 def outcome(checks: list[Check], start: str) -> Check:
@@ -77,6 +80,21 @@ def test_the_command_passes_the_stack_and_fails_where_nothing_serves(stack):
                                "--namespace", namespace], capture_output=True, text=True, timeout=120)
         assert done.returncode == code, done.stdout + done.stderr
         assert "checks passed" in done.stdout
+
+
+def test_the_outside_ranker_example_passes_the_ranker_checks(stack, session):
+    """examples/outside_ranker.py, written from the protocol page alone, on a namespace of its own."""
+    example = subprocess.Popen([sys.executable, str(ROOT / "examples" / "outside_ranker.py"), "--connect",
+                                stack.session_config.connect[0], "--namespace", "outside-example"],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert "ranking on" in example.stdout.readline()
+        time.sleep(0.5)   # its token reaches the router
+        checks = check_role("ranker", session, Keys("outside-example"))
+        assert all(c.ok for c in checks), report(checks)
+    finally:
+        example.terminate()
+        example.wait(timeout=10)
 
 
 # ---------------------------------------------------------------- wrong implementations
