@@ -18,12 +18,13 @@ from typing import Any
 import numpy as np
 import sapien
 
-from services.orchestrator.referee import FALLEN_DEPTH
+from services.orchestrator.referee import FALLEN_DEPTH, SUCCESS_DISTANCE
 from services.planner.body import BOX_CENTRE_X, BOX_HALVES, BOX_PARTS
 from services.planner.config import PlannerConfig
 from services.planner.core import Line
 from services.planner.stances import Stance, parse_all
 from services.simrobot.sim import Simulation
+from shared.geometry import convex_distance, convex_vertices, pose_matrix, transform_points
 from shared.robot import pr2
 from shared.scene import table_top_height
 from singulate.labels import LabelRules, label_push, pushed_object
@@ -32,6 +33,7 @@ Body = dict[str, Any]
 UP = np.array([0.0, 0.0, 1.0])
 PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the floor
 SETTLE_S = 3.0                          # as simrobot after a motion
+FAR = 0.1                               # m: pairs farther apart than this get a lower bound, not the exact distance
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,9 @@ class Counterfactual:
         self.table_top = table_top_height(scene)
         self.specs = {o["name"]: o for o in scene["objects"]}
         self.probe = self._build_probe()       # after the objects: outside simrobot's state
+        self.vertices = {name: convex_vertices(spec) for name, spec in self.specs.items()}
+        self.radius = [float(np.linalg.norm(self.vertices[o["name"]], axis=1).max()) for o in scene["objects"]]
+        self._before: tuple[bytes, np.ndarray] | None = None
 
     def _build_probe(self) -> Any:
         builder = self.sim.scene.create_actor_builder()
@@ -117,9 +122,44 @@ class Counterfactual:
         """The proposal's counterfactual label (singulate/labels.py; ``target``: the index of the
         object its segment lies on, see ``targets``) and what else the push did."""
         before, after = self.push(physx, proposal, stance)
+        if self._before is None or self._before[0] != physx:   # the same for every proposal of a frame
+            self._before = (physx, self.distances(before))
+        d_before = self._before[1]
+        d_after = self.distances(after, before, d_before)
         result = label_push(before, after, self.specs, self.table_top, target, proposal.start, proposal.direction,
-                            self.rules)
-        return result | {"off_table": [a["name"] for a in after if a["position"][2] < self.table_top - FALLEN_DEPTH]}
+                            self.rules, (d_before, d_after))
+        return result | {"off_table": [a["name"] for a in after if a["position"][2] < self.table_top - FALLEN_DEPTH],
+                         "singulated_before": self.singulated(before, d_before),
+                         "singulated_after": self.singulated(after, d_after)}
+
+    def distances(self, objects: list[Body], then: list[Body] | None = None, known: np.ndarray | None = None
+                  ) -> np.ndarray:
+        """Pairwise surface distances, as the referee measures them, exact up to ``FAR``: farther
+        pairs get a lower bound. Pairs of objects that did not move since ``then`` keep ``known``."""
+        n = len(objects)
+        moved = np.ones(n, bool) if then is None else np.array(
+            [not (np.allclose(a["position"], b["position"], atol=1e-5) and np.allclose(a["quaternion"], b["quaternion"],
+                                                                                      atol=1e-5))
+             for a, b in zip(objects, then)])
+        dist = np.full((n, n), np.inf) if known is None else known.copy()
+        centres = np.array([o["position"] for o in objects])
+        for i in range(n):
+            for j in range(i + 1, n):
+                if not (moved[i] or moved[j]):
+                    continue
+                bound = float(np.linalg.norm(centres[i] - centres[j])) - self.radius[i] - self.radius[j]
+                dist[i, j] = dist[j, i] = bound if bound > FAR else convex_distance(self._hull(objects[i]),
+                                                                                    self._hull(objects[j]))
+        return dist
+
+    def _hull(self, obj: Body) -> np.ndarray:
+        return transform_points(pose_matrix(obj["position"], obj["quaternion"]), self.vertices[obj["name"]])
+
+    def singulated(self, objects: list[Body], dist: np.ndarray) -> int:
+        """How many objects stand on the table at least the success distance from every other."""
+        on_table = np.array([o["position"][2] >= self.table_top - FALLEN_DEPTH for o in objects])
+        nearest = np.where(np.eye(len(objects), dtype=bool), np.inf, dist).min(axis=1)
+        return int(((nearest >= SUCCESS_DISTANCE) & on_table).sum())
 
 
 def targets(proposals: list[Proposal], segments: np.ndarray, labels: np.ndarray, rules: LabelRules = LabelRules()

@@ -2,6 +2,7 @@
 # The paper's experiments with every method, then one table (all rows) and a plot per experiment:
 #   bash scripts/experiments.sh [OUT=runs/experiments] [LANES=2]
 #   EXPERIMENTS="1 2" METHODS="baseline random" bash scripts/experiments.sh ...   # a subset
+#   SEED=1 bash scripts/experiments.sh ...   # the run's seed (docs/protocol.md, "Seeds"; default 0)
 # A method is a ranker, or ranker:weights. Each (experiment, method) is one run directory under
 # OUT, and running the script again resumes them. LANES runs go side by side, each with its own
 # private stack (namespace).
@@ -11,6 +12,7 @@ OUT=${1:-runs/experiments}
 LANES=${2:-2}
 EXPERIMENTS=${EXPERIMENTS:-1 2 3 4}
 METHODS=${METHODS:-cnn:aggregated cnn:vanilla baseline random}
+SEED=${SEED:-0}
 SINGULATE=".venv/bin/python -m singulate.cli"   # this checkout's code, even beside an editable install
 jobs=()
 for exp in $EXPERIMENTS; do for method in $METHODS; do jobs+=("$exp:$method"); done; done
@@ -28,7 +30,7 @@ run_lane() {
     name=$(run_name "${jobs[$i]}")
     echo "lane $lane: $name" >&2
     $SINGULATE bench --experiment "$exp" --ranker "$ranker" ${weights:+--weights "$weights"} --no-recording \
-      --out "$OUT/$name" --namespace "experiments$lane" >"$OUT/$name.log" 2>&1 \
+      --seed "$SEED" --out "$OUT/$name" --namespace "experiments$lane" >"$OUT/$name.log" 2>&1 \
       || echo "lane $lane: $name failed (see $OUT/$name.log)" >&2
   done
 }

@@ -24,6 +24,7 @@ from shared.session import SessionConfig
 from shared.wire import WireError
 from singulate.client import connect, implementations_alive
 from singulate.compose import REPO_ROOT
+from singulate.launcher import PRIVILEGED_RANKERS
 from singulate import runs
 
 log = logging.getLogger("singulate")
@@ -56,7 +57,10 @@ class BenchOptions:
 
     @property
     def method(self) -> str:
-        """The record's method: the ranker, and a learned ranker's weights ("cnn-vanilla")."""
+        """The record's method: the ranker, and a learned ranker's weights ("cnn-vanilla"); a
+        privileged ranker says so ("oracle-privileged-ground-truth")."""
+        if self.ranker in PRIVILEGED_RANKERS:
+            return implementation_of(self.ranker)
         return f"{self.ranker}-{Path(self.weights).stem}" if self.weights else self.ranker
 
 
@@ -92,9 +96,14 @@ def ranker_env(ranker: str, weights: str | None) -> dict[str, str]:
     return {"SINGULATE_RANKER": ranker, "SINGULATE_RANKER_WEIGHTS": weights or ""}
 
 
+def implementation_of(ranker: str) -> str:
+    """The implementation name a ranker's liveliness token carries."""
+    return f"{ranker}-privileged-ground-truth" if ranker in PRIVILEGED_RANKERS else ranker
+
+
 def _check_ranker(session: zenoh.Session, config: SessionConfig, ranker: str) -> None:
     answering = {impl for role, impl in implementations_alive(session, config.keys) if role == "ranker"}
-    if answering and ranker not in answering:
+    if answering and implementation_of(ranker) not in answering:
         raise RuntimeError(f"the running stack's ranker is {sorted(answering)}, not {ranker!r}: stop it, or "
                            f"pass --ranker {sorted(answering)[0]}")
 
@@ -269,6 +278,7 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
     run_dir = options.out or REPO_ROOT / "runs" / f"{time.strftime('%Y%m%d-%H%M%S')}-{options.set_name}-" \
         f"{options.method}"   # trial_once always names its own
     run_config = {"experiment": options.experiment, "set": options.set_name, "seed": options.seed,
+                  "privileged": options.ranker in PRIVILEGED_RANKERS,   # ground truth ranks the pushes
                   "ranker": options.ranker, "weights": options.weights,
                   "referee_stop": options.referee_stop, "scenes": [str(p) for p in options.scenes],
                   "retries": options.retries, "namespace": config.namespace, "settings": default_settings()}

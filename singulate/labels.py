@@ -50,14 +50,17 @@ def _nearest_other(dist: np.ndarray, i: int) -> float:
 
 
 def label_push(before: list[Body], after: list[Body], specs: dict[str, Body], table_top: float, target: int | None,
-               start: np.ndarray, direction: np.ndarray, rules: LabelRules = LabelRules()) -> Body:
+               start: np.ndarray, direction: np.ndarray, rules: LabelRules = LabelRules(),
+               distances: tuple[np.ndarray, np.ndarray] | None = None) -> Body:
     """The label and every criterion's value for one push. ``before``/``after``: ground-truth
-    objects (name, position, quaternion) in the same order; ``target``: the pushed object's index."""
+    objects (name, position, quaternion) in the same order; ``target``: the pushed object's index;
+    ``distances``: their pairwise surface distances before and after, when already known."""
     if target is None:
         return {"label": False, "object": None, "failed": ["on_an_object"]}
     name = before[target]["name"]
-    d_before = _nearest_other(pairwise_distances(before, specs), target)
-    d_after = _nearest_other(pairwise_distances(after, specs), target)
+    if distances is None:
+        distances = pairwise_distances(before, specs), pairwise_distances(after, specs)
+    d_before, d_after = _nearest_other(distances[0], target), _nearest_other(distances[1], target)
     on_table = float(after[target]["position"][2]) >= table_top - FALLEN_DEPTH
     moves = [float(np.linalg.norm(np.subtract(a["position"], b["position"]))) for b, a in zip(before, after)]
     others_moved = [before[j]["name"] for j, m in enumerate(moves) if j != target and m > rules.moved]

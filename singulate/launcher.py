@@ -95,6 +95,9 @@ class StackOptions:
 
 
 BACKOFF_S = (1.0, 2.0, 4.0, 8.0, 16.0, 30.0)
+# rankers that read ground truth: never in the default stack, started in the ranker's place only
+# when asked for by name (``--ranker oracle``); they live outside services/
+PRIVILEGED_RANKERS = {"oracle": "privileged.oracle"}
 STABLE_S = 60.0       # a child that ran this long starts its backoff over
 _PR_SET_PDEATHSIG = 1
 try:  # looked up once here: the child between fork and exec should call, not load, anything
@@ -227,6 +230,8 @@ class Stack:
         self.watch = AliveWatch(self._session, self.session_config.keys)
         for spec in self.specs:
             command = spec.local_command()
+            if spec.role == "ranker" and env.get("SINGULATE_RANKER") in PRIVILEGED_RANKERS:
+                command = [sys.executable, "-m", PRIVILEGED_RANKERS[env["SINGULATE_RANKER"]]]
             self.children.append(_Child(spec.name, lambda k, command=command: command, env))
         threading.Thread(target=self._supervise, name="supervisor", daemon=True).start()
         return self

@@ -1,0 +1,100 @@
+"""The oracle ranker (privileged: ground truth), for measurement only.
+
+    python -m privileged.oracle [--workers N] [zenoh session flags]
+
+It serves ``NS/ranker/rank`` like any ranker, but scores each proposal by its counterfactual
+outcome: it asks simrobot for the frame's exact physics (``NS/groundtruth/state``), pushes every
+proposal in physics copies (privileged/counterfactual.py) and ranks what singulates first. It is
+the ceiling of our proposals, executor and budget together. It lives outside ``services/`` (which
+never read ground truth); the default stack never starts it: ``--ranker oracle`` asks for it.
+
+Scores (p >= 0.5 is positive): a positive counterfactual label 0.75-1.0 (more room after the push
+scores higher); no positive, but the push leaves more objects singulated and none off the table:
+0.5-0.7; any other push below 0.5, so the robot stops when no push would help.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from privileged.counterfactual import targets
+from privileged.pool import LabelPool, proposals_of
+from services.orchestrator.referee import SUCCESS_DISTANCE
+from shared.client import RequestError, request
+from shared.messages import PHYSICS_STATE, PHYSICS_STATE_REQUEST, RANK_REPLY, RANK_REQUEST
+from shared.service import Body, Rejected, Service, setup_logging
+from shared.session import SessionConfig, add_session_args, session_config_from_args
+from shared.wire import WireError
+
+IMPLEMENTATION = "oracle-privileged-ground-truth"   # singulate.bench.implementation_of("oracle")
+STATE_TIMEOUT = 30.0
+
+
+def oracle_score(outcome: Body) -> float:
+    """A proposal's score from its counterfactual outcome (see the module's docstring)."""
+    if outcome.get("label"):
+        room = min(outcome.get("distance_after") or SUCCESS_DISTANCE, 0.1)
+        return 0.75 + 0.25 * (room - SUCCESS_DISTANCE) / (0.1 - SUCCESS_DISTANCE)
+    gained = outcome.get("singulated_after", 0) - outcome.get("singulated_before", 0)
+    if gained > 0 and not outcome.get("off_table"):
+        return min(0.5 + 0.1 * gained, 0.7)
+    return 0.4 if not outcome.get("off_table") else 0.1
+
+
+class OracleRanker(Service):
+    role = "ranker"
+
+    def __init__(self, config: SessionConfig, workers: int | None = None):
+        super().__init__(config, implementation=IMPLEMENTATION)
+        self.pool = LabelPool(workers)
+        self.on_query(self.keys.rank, RANK_REQUEST, self.handle_rank)
+
+    def handle_rank(self, body: Body, key: str) -> tuple:
+        began = time.perf_counter()
+        try:
+            state = request(self.session, self.keys.ground_truth_state, PHYSICS_STATE_REQUEST,
+                            {"frame_id": body["frame_id"]}, PHYSICS_STATE, timeout=STATE_TIMEOUT)
+        except (RequestError, WireError) as exc:
+            raise Rejected(f"frame {body['frame_id']}: no physics state from simrobot ({exc})") from None
+        proposals = proposals_of(body["proposals"])
+        aims = targets(proposals, body["segments"], state["labels"])
+        scene = state["scene"]
+        outcomes = self.pool.label(_scene_key(scene), scene, state["physx"].tobytes(), proposals, aims) \
+            if proposals else []
+        scores = np.array([oracle_score(o) for o in outcomes], np.float64)
+        elapsed = time.perf_counter() - began
+        self.log.info("trial %s push %d: %d proposals, %d would singulate, %.1f s", body["trial"]["trial_id"],
+                      body["trial"]["push"], len(proposals), sum(bool(o.get("label")) for o in outcomes), elapsed)
+        return RANK_REPLY, {"frame_id": body["frame_id"], "scores": scores, "elapsed": elapsed,
+                            "implementation": IMPLEMENTATION, "weights_sha256": None}
+
+    def close(self) -> None:
+        self.pool.close()
+        super().close()
+
+
+def _scene_key(scene: Body) -> str:
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(scene, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(prog="privileged.oracle", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--workers", type=int, default=None, help="counterfactual processes (default: CPU count)")
+    add_session_args(parser)
+    args = parser.parse_args()
+    setup_logging()
+    OracleRanker(session_config_from_args(args), args.workers).run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
