@@ -69,16 +69,21 @@ class Counterfactual:
 
     def __init__(self, scene: Body, config: PlannerConfig | None = None, rules: LabelRules = LabelRules()):
         self.scene, self.config, self.rules = scene, config or PlannerConfig(), rules
-        # without the robot (13 times faster a step): PhysX packs the rigid bodies before the
-        # articulations, so simrobot's state fits the objects of this copy (a test checks it)
-        self.sim = Simulation(render=False, with_robot=False)
-        self.sim.load(scene)
         self.table_top = table_top_height(scene)
         self.specs = {o["name"]: o for o in scene["objects"]}
-        self.probe = self._build_probe()       # after the objects: outside simrobot's state
+        self._fresh()
         self.vertices = {name: convex_vertices(spec) for name, spec in self.specs.items()}
         self.radius = [float(np.linalg.norm(self.vertices[o["name"]], axis=1).max()) for o in scene["objects"]]
         self._before: tuple[bytes, np.ndarray] | None = None
+
+    def _fresh(self) -> None:
+        """A new physics scene: PhysX keeps history (contact caches) that a packed state does not
+        hold, and a scene reused for another push moved up to millimetres differently (8 objects).
+        Without the robot (13 times faster a step): PhysX packs the rigid bodies before the
+        articulations, so simrobot's state fits the objects of this copy (a test checks it)."""
+        self.sim = Simulation(render=False, with_robot=False)
+        self.sim.load(self.scene)
+        self.probe = self._build_probe()       # after the objects: outside simrobot's state
 
     def _build_probe(self) -> Any:
         builder = self.sim.scene.create_actor_builder()
@@ -92,8 +97,8 @@ class Counterfactual:
         return entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
 
     def restore(self, physx: bytes) -> list[Body]:
+        self._fresh()
         self.sim.scene.physx_system.unpack(physx)
-        self.probe.entity.set_pose(PARK)
         return self.objects()
 
     def objects(self) -> list[Body]:

@@ -10,7 +10,9 @@ never read ground truth); the default stack never starts it: ``--ranker oracle``
 
 Scores (p >= 0.5 is positive): a positive counterfactual label 0.75-1.0 (more room after the push
 scores higher); no positive, but the push leaves more objects singulated and none off the table:
-0.5-0.7; any other push below 0.5, so the robot stops when no push would help.
+0.5-0.7; any other push below 0.5, so the robot stops when no push would help. A frame whose
+physics simrobot cannot give (one it never rendered) gets scores of 0, and the oracle says so on
+``NS/errors/ranker``: it never ranks without the truth.
 """
 
 from __future__ import annotations
@@ -26,12 +28,12 @@ from privileged.pool import LabelPool, proposals_of
 from services.orchestrator.referee import SUCCESS_DISTANCE
 from shared.client import RequestError, request
 from shared.messages import PHYSICS_STATE, PHYSICS_STATE_REQUEST, RANK_REPLY, RANK_REQUEST
-from shared.service import Body, Rejected, Service, setup_logging
+from shared.service import Body, Service, setup_logging
 from shared.session import SessionConfig, add_session_args, session_config_from_args
 from shared.wire import WireError
 
 IMPLEMENTATION = "oracle-privileged-ground-truth"   # singulate.bench.implementation_of("oracle")
-STATE_TIMEOUT = 30.0
+STATE_TIMEOUT = 5.0   # s: simrobot keeps the last frames' states and answers at once
 
 
 def oracle_score(outcome: Body) -> float:
@@ -55,12 +57,15 @@ class OracleRanker(Service):
 
     def handle_rank(self, body: Body, key: str) -> tuple:
         began = time.perf_counter()
+        proposals = proposals_of(body["proposals"])
         try:
             state = request(self.session, self.keys.ground_truth_state, PHYSICS_STATE_REQUEST,
                             {"frame_id": body["frame_id"]}, PHYSICS_STATE, timeout=STATE_TIMEOUT)
         except (RequestError, WireError) as exc:
-            raise Rejected(f"frame {body['frame_id']}: no physics state from simrobot ({exc})") from None
-        proposals = proposals_of(body["proposals"])
+            self.report_error(key, RANK_REQUEST.name, f"frame {body['frame_id']}: no physics state from simrobot "
+                                                      f"({exc}); every proposal scored 0")
+            return RANK_REPLY, {"frame_id": body["frame_id"], "scores": np.zeros(len(proposals)),
+                                "elapsed": time.perf_counter() - began, "implementation": IMPLEMENTATION}
         aims = targets(proposals, body["segments"], state["labels"])
         scene = state["scene"]
         outcomes = self.pool.label(_scene_key(scene), scene, state["physx"].tobytes(), proposals, aims) \

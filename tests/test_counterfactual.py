@@ -1,0 +1,83 @@
+"""The counterfactual labeller (privileged/): a push whose label is known by construction, a
+restored state that repeats, and the oracle's scores."""
+
+import json
+
+import numpy as np
+import pytest
+
+from privileged.counterfactual import Counterfactual, Proposal, targets
+from privileged.oracle import oracle_score
+from services.simrobot.sim import Simulation
+from shared.scene import SCENES_ROOT, table_top_height
+
+
+def _pile() -> dict:
+    """Two boxes touching (y = 0 and 0.06) and a third touching the second (y = 0.12): a row."""
+    base = json.loads((SCENES_ROOT / "exp1" / "000.json").read_text())
+    top = base["table"]["height"]
+    boxes = [{"name": f"box_{i}", "shape": "box", "size": [0.06, 0.0599, 0.08], "mass": 0.3, "color": [0.8, 0.2, 0.2],
+              "pose": {"position": [0.55, 0.06 * i, top + 0.04], "quaternion": [1, 0, 0, 0]}} for i in range(3)]
+    return dict(base, name="labeller/row", objects=boxes)
+
+
+@pytest.fixture(scope="module")
+def frame():
+    scene = _pile()
+    sim = Simulation(render=False)
+    sim.load(scene)
+    sim.settle(2.0)
+    return scene, sim.scene.physx_system.pack(), table_top_height(scene)
+
+
+def test_the_end_box_pushed_out_of_the_row_is_positive(frame):
+    scene, physx, top = frame
+    cf = Counterfactual(scene)
+    away = Proposal(np.array([0.52, 0.12, top + 0.03]), np.array([1.0, 0.0, 0.0]), 0.2, 3)   # box_2, out of the row
+    result = cf.label(physx, away, target=2)
+    assert result["label"], result
+    assert result["distance_after"] >= 0.03 and not result["others_moved"] and not result["off_table"]
+    assert result["singulated_after"] == result["singulated_before"] + 1
+
+
+def test_the_first_box_pushed_along_the_row_is_negative(frame):
+    scene, physx, top = frame
+    cf = Counterfactual(scene)
+    into = Proposal(np.array([0.55, -0.03, top + 0.03]), np.array([0.0, 1.0, 0.0]), 0.2, 1)   # box_0 into box_1
+    result = cf.label(physx, into, target=0)
+    assert not result["label"] and "one_object_moved" in result["failed"] and "box_1" in result["others_moved"]
+
+
+def test_a_restored_state_pushes_the_same_way_again(frame):
+    scene, physx, top = frame
+    cf = Counterfactual(scene)
+    away = Proposal(np.array([0.52, 0.12, top + 0.03]), np.array([1.0, 0.0, 0.0]), 0.2, 3)
+    first = cf.push(physx, away)[1]
+    cf.push(physx, Proposal(np.array([0.52, 0.0, top + 0.03]), np.array([1.0, 0.0, 0.0]), 0.2, 1))
+    again = cf.push(physx, away)[1]
+    assert all(np.array_equal(a["position"], b["position"]) for a, b in zip(first, again))
+
+
+def test_simrobots_state_fits_the_robot_free_copy(frame):
+    """PhysX packs the rigid bodies before the robot's articulation: the copy restores them."""
+    scene, _, _ = frame
+    sim = Simulation(render=False)
+    sim.load(scene)
+    sim.step(30)   # still moving
+    restored = Counterfactual(scene).restore(sim.scene.physx_system.pack())
+    assert all(np.array_equal(a["position"], s["position"]) for a, s in zip(restored, sim.object_states()))
+
+
+def test_targets_are_the_objects_under_each_segment():
+    segments = np.array([[1, 1, 2], [1, 3, 2]])
+    labels = np.array([[1, 1, 0], [1, -1, 0]])   # segment 2 on no object, 3 on the robot
+    p = [Proposal(np.zeros(3), np.array([1.0, 0, 0]), 0.2, s) for s in (1, 2, 3)]
+    assert targets(p, segments, labels) == [0, None, None]
+
+
+def test_the_oracle_ranks_singulating_pushes_first_and_stops_when_none_helps():
+    singulates = oracle_score({"label": True, "distance_after": 0.08})
+    helps = oracle_score({"label": False, "singulated_before": 0, "singulated_after": 2, "off_table": []})
+    useless = oracle_score({"label": False, "singulated_before": 1, "singulated_after": 1, "off_table": []})
+    drops = oracle_score({"label": False, "singulated_before": 0, "singulated_after": 2, "off_table": ["a"]})
+    assert 1.0 >= singulates > helps >= 0.5 > useless > drops >= 0.0
