@@ -135,7 +135,8 @@ class Counterfactual:
                             self.rules, (d_before, d_after))
         return result | {"off_table": [a["name"] for a in after if a["position"][2] < self.table_top - FALLEN_DEPTH],
                          "singulated_before": self.singulated(before, d_before),
-                         "singulated_after": self.singulated(after, d_after)}
+                         "singulated_after": self.singulated(after, d_after),
+                         "clearance_before": self.clearance(d_before), "clearance_after": self.clearance(d_after)}
 
     def distances(self, objects: list[Body], then: list[Body] | None = None, known: np.ndarray | None = None
                   ) -> np.ndarray:
@@ -159,6 +160,13 @@ class Counterfactual:
 
     def _hull(self, obj: Body) -> np.ndarray:
         return transform_points(pose_matrix(obj["position"], obj["quaternion"]), self.vertices[obj["name"]])
+
+    @staticmethod
+    def clearance(dist: np.ndarray) -> float:
+        """The sum over objects of their distance to the nearest other, each counted up to the
+        success distance: how far the scene is from singulated (it grows as piles come apart)."""
+        nearest = np.where(np.eye(len(dist), dtype=bool), np.inf, dist).min(axis=1)
+        return round(float(np.minimum(nearest, SUCCESS_DISTANCE).sum()), 5)
 
     def singulated(self, objects: list[Body], dist: np.ndarray) -> int:
         """How many objects stand on the table at least the success distance from every other."""

@@ -9,8 +9,10 @@ the ceiling of our proposals, executor and budget together. It lives outside ``s
 never read ground truth); the default stack never starts it: ``--ranker oracle`` asks for it.
 
 Scores (p >= 0.5 is positive): a positive counterfactual label 0.75-1.0 (more room after the push
-scores higher); no positive, but the push leaves more objects singulated and none off the table:
-0.5-0.7; any other push below 0.5, so the robot stops when no push would help. A frame whose
+scores higher); else, with no object off the table, a push that leaves more objects singulated
+0.6-0.7, or one that gains clearance (the sum of each object's distance to its nearest other, up
+to 3 cm each) by at least 5 mm 0.5-0.6; any other push below 0.5, so the robot stops when no push
+would help. A frame whose
 physics simrobot cannot give (one it never rendered) gets scores of 0, and the oracle says so on
 ``NS/errors/ranker``: it never ranks without the truth.
 """
@@ -33,6 +35,7 @@ from shared.session import SessionConfig, add_session_args, session_config_from_
 from shared.wire import WireError
 
 IMPLEMENTATION = "oracle-privileged-ground-truth"   # singulate.bench.implementation_of("oracle")
+MIN_OPENING = 0.005   # m of clearance a push must gain to be worth making when none singulates
 STATE_TIMEOUT = 5.0   # s: simrobot keeps the last frames' states and answers at once
 
 
@@ -41,10 +44,15 @@ def oracle_score(outcome: Body) -> float:
     if outcome.get("label"):
         room = min(outcome.get("distance_after") or SUCCESS_DISTANCE, 0.1)
         return 0.75 + 0.25 * (room - SUCCESS_DISTANCE) / (0.1 - SUCCESS_DISTANCE)
+    if outcome.get("off_table"):
+        return 0.1
     gained = outcome.get("singulated_after", 0) - outcome.get("singulated_before", 0)
-    if gained > 0 and not outcome.get("off_table"):
-        return min(0.5 + 0.1 * gained, 0.7)
-    return 0.4 if not outcome.get("off_table") else 0.1
+    if gained > 0:
+        return min(0.6 + 0.05 * gained, 0.7)
+    opened = outcome.get("clearance_after", 0.0) - outcome.get("clearance_before", 0.0)
+    if opened >= MIN_OPENING:
+        return 0.5 + 0.1 * min(opened / SUCCESS_DISTANCE, 1.0)
+    return 0.4
 
 
 class OracleRanker(Service):

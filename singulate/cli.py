@@ -185,7 +185,8 @@ def cmd_collect(args: argparse.Namespace) -> int:
         log.error("--policy cnn needs --weights (vanilla, aggregated or a file)")
         return 2
     options = CollectOptions(policy=args.policy, interactions=args.interactions, out=Path(args.out),
-                             weights=args.weights, seed=args.seed)
+                             weights=args.weights, seed=args.seed, dense=args.dense, max_pushes=args.max_pushes,
+                             workers=args.workers)
     try:
         code, figures = _run_tool(lambda: collect(session_config_from_args(args), options))
     except ValueError as exc:
@@ -319,6 +320,10 @@ def build_parser() -> argparse.ArgumentParser:
     coll.add_argument("--out", required=True, help="data directory; the same one again continues")
     coll.add_argument("--weights", help="the cnn policy's weights (vanilla, aggregated or a file)")
     coll.add_argument("--seed", type=int, default=0, help="scene generation seed")
+    coll.add_argument("--dense", action="store_true",
+                      help="also label every proposal of every frame by counterfactual push (privileged)")
+    coll.add_argument("--max-pushes", type=int, help="pushes per scene at most (default: the budget)")
+    coll.add_argument("--workers", type=int, help="counterfactual processes with --dense (default: CPU count)")
     add_session_args(coll)
     coll.set_defaults(func=cmd_collect)
 

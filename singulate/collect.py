@@ -29,10 +29,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zenoh
 
+from privileged.counterfactual import targets
+from privileged.pool import LabelPool, proposals_of
 from services.orchestrator.ports import Latest, ZenohPorts
 from services.orchestrator.trial import PushOutcome, TrialSpec, run_trial
-from shared.messages import GROUND_TRUTH
+from shared.client import request
+from shared.keys import Keys
+from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST
 from shared.push_input import ENCODING_VERSION, encode, scene_image
 from shared.scene import table_top_height
 from shared.session import SessionConfig
@@ -60,6 +65,17 @@ class CollectOptions:
     out: Path
     weights: str | None = None
     seed: int = 0
+    dense: bool = False              # also label every proposal of every frame by counterfactual push
+    max_pushes: int | None = None    # per scene (default: the trial's budget); fewer: more scenes
+    workers: int | None = None       # counterfactual processes (default: the CPU count)
+
+
+FAILED_BITS = ("on_an_object", "singulated", "one_object_moved", "near_centre", "not_already_singulated")
+
+
+def failed_bits(outcome: Body) -> int:
+    """The criteria a counterfactual push failed, as bits (FAILED_BITS order, bit 0 first)."""
+    return sum(1 << k for k, name in enumerate(FAILED_BITS) if name in outcome.get("failed", []))
 
 
 def split_of(trial_id: str, split_seed: int = 0) -> str:
@@ -81,11 +97,13 @@ def _check_collection(out: Path, options: CollectOptions) -> Body:
     path = out / COLLECTION
     wanted = {"format": FORMAT, "version": VERSION, "policy": options.policy, "weights": options.weights,
               "seed": options.seed, "encoding": ENCODING_VERSION, "object_family": FAMILY,
-              "objects": list(OBJECTS), "label_rules": rules_document()}
+              "objects": list(OBJECTS), "label_rules": rules_document(), "dense": options.dense,
+              "max_pushes": options.max_pushes}
     if path.exists():
         document = json.loads(path.read_text())
-        for key in ("policy", "weights", "seed", "encoding", "label_rules"):
-            if document.get(key) != wanted[key]:
+        defaults = {"dense": False, "max_pushes": None}   # collections made before dense labels
+        for key in ("policy", "weights", "seed", "encoding", "label_rules", "dense", "max_pushes"):
+            if document.get(key, defaults.get(key)) != wanted[key]:
                 raise ValueError(f"{out} was collected with {key} {document.get(key)!r}, not {wanted[key]!r}: "
                                  f"use another --out")
         return document
@@ -96,13 +114,16 @@ class Labeller:
     """Turns each executed push of a trial into a stored interaction."""
 
     def __init__(self, truth: Latest, specs: dict[str, Body], table_top: float, trial_id: str, index: int,
-                 policy: str, first: int):
+                 policy: str, first: int, dense: "DenseLabels | None" = None):
         self.truth, self.specs, self.table_top = truth, specs, table_top
         self.trial_id, self.index, self.policy, self.next = trial_id, index, policy, first
+        self.dense = dense
         self.lines: list[Body] = []
         self.inputs: list[np.ndarray] = []
         self.scenes: dict[str, list[np.ndarray]] = {"segments": [], "grey": [], "pushed_grey": []}
         self.proposals: dict[str, list[np.ndarray]] = {"pixel": [], "angle": [], "segment": [], "score": []}
+        if dense is not None:
+            self.proposals |= {name: [] for name in DENSE_COLUMNS}
 
     def __call__(self, outcome: PushOutcome) -> None:
         f, p = outcome.observation.frame, outcome.observation.proposals
@@ -122,6 +143,13 @@ class Labeller:
         for name in ("pixel", "angle", "segment"):   # all of the frame's, to study its ranking later
             self.proposals[name].append(np.asarray(props[name]))
         self.proposals["score"].append(np.asarray(outcome.scores, np.float32))
+        extra: Body = {}
+        if self.dense is not None:
+            columns = self.dense.frame(f["frame_id"], props, p["segments"], labels)
+            for name, values in columns.items():
+                self.proposals[name].append(values)
+            extra = {"dense": {"proposals": len(columns["label"]), "positives": int(columns["label"].sum())},
+                     "counterfactual_label": bool(columns["label"][k])}
         self.lines.append({
             "index": self.next, "trial_id": self.trial_id, "scene_index": self.index, "push": outcome.push,
             "split": split_of(self.trial_id), "policy": self.policy, "frame_id": f["frame_id"],
@@ -131,7 +159,7 @@ class Labeller:
                          "direction": np.round(props["direction"][k], 5).tolist(),
                          "length": round(float(props["length"][k]), 4), "segment": int(props["segment"][k])},
             "score": round(float(outcome.scores[k]), 5), "proposals": len(props["angle"]),
-            "executed": bool(outcome.executed.get("ok")), "segment_share": share, **label,
+            "executed": bool(outcome.executed.get("ok")), "segment_share": share, **label, **extra,
         })
         self.next += 1
 
@@ -145,6 +173,29 @@ class Labeller:
               | {"proposal_offsets": np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)})
         _save(out / "inputs" / f"{self.index:05d}.npz", {"inputs": np.stack(self.inputs)})
         runs.ResultsLog(out / INTERACTIONS).extend(self.lines)
+
+
+DENSE_COLUMNS = ("label", "failed", "off_table", "others_moved")
+
+
+class DenseLabels:
+    """Every proposal of a frame labelled by counterfactual push from simrobot's physics state of
+    that frame (privileged/counterfactual.py), as columns for the frame's npz."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, scene: Body, pool: LabelPool):
+        self.session, self.keys, self.scene, self.pool = session, keys, scene, pool
+        self.key = f"{scene['name']}"
+
+    def frame(self, frame_id: str, props: Body, segments: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:
+        state = request(self.session, self.keys.ground_truth_state, PHYSICS_STATE_REQUEST, {"frame_id": frame_id},
+                        PHYSICS_STATE, timeout=30.0)
+        proposals = proposals_of(props)
+        outcomes = self.pool.label(self.key, self.scene, state["physx"].tobytes(), proposals,
+                                   targets(proposals, segments, labels))
+        return {"label": np.array([bool(o["label"]) for o in outcomes], np.uint8),
+                "failed": np.array([failed_bits(o) for o in outcomes], np.uint8),
+                "off_table": np.array([len(o["off_table"]) for o in outcomes], np.uint8),
+                "others_moved": np.array([len(o.get("others_moved", [])) for o in outcomes], np.uint8)}
 
 
 def _save(target: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -177,6 +228,7 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
     began = time.perf_counter()
     collected = positives = 0
     ranker = "random" if options.policy == "random" else "cnn"
+    pool = LabelPool(options.workers) if options.dense else None
     with connect(config, NEED, env=ranker_env(ranker, options.weights)) as session:
         ports = ZenohPorts(session, config.keys)
         truth = Latest(session, config.keys.ground_truth_frame, GROUND_TRUTH)
@@ -184,10 +236,12 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
             while have + collected < options.interactions:
                 scene = scene_for(index, options.seed)
                 (out / "scenes" / f"{index:05d}.json").write_text(json.dumps(scene) + "\n")
+                dense = DenseLabels(session, config.keys, scene, pool) if pool is not None else None
                 labeller = Labeller(truth, {o["name"]: o for o in scene["objects"]}, table_top_height(scene),
-                                    scene["name"], index, options.policy, have + collected)
+                                    scene["name"], index, options.policy, have + collected, dense)
                 record = run_trial(ports, TrialSpec(trial_id=scene["name"], scene=scene, experiment="collect",
-                                                    method=options.policy, step=1000 * index), on_push=labeller)
+                                                    method=options.policy, step=1000 * index, seed=options.seed,
+                                                    max_pushes=options.max_pushes), on_push=labeller)
                 if record["termination"] == "aborted":   # the pushes before it are whole: kept
                     log.error("scene %s aborted after %d pushes: %s (the next scene follows)", scene["name"],
                               record["pushes"], record["reason"])
@@ -207,6 +261,8 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
         finally:
             truth.close()
             ports.close()
+            if pool is not None:
+                pool.close()
     sitting.update(_figures(collected, positives, began, have) | {"finished": time.time()})
     (out / COLLECTION).write_text(json.dumps(document, indent=1) + "\n")
     return sitting

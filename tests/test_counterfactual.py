@@ -78,6 +78,9 @@ def test_targets_are_the_objects_under_each_segment():
 def test_the_oracle_ranks_singulating_pushes_first_and_stops_when_none_helps():
     singulates = oracle_score({"label": True, "distance_after": 0.08})
     helps = oracle_score({"label": False, "singulated_before": 0, "singulated_after": 2, "off_table": []})
-    useless = oracle_score({"label": False, "singulated_before": 1, "singulated_after": 1, "off_table": []})
+    opens = oracle_score({"label": False, "singulated_before": 1, "singulated_after": 1, "off_table": [],
+                          "clearance_before": 0.01, "clearance_after": 0.03})
+    useless = oracle_score({"label": False, "singulated_before": 1, "singulated_after": 1, "off_table": [],
+                            "clearance_before": 0.01, "clearance_after": 0.012})
     drops = oracle_score({"label": False, "singulated_before": 0, "singulated_after": 2, "off_table": ["a"]})
-    assert 1.0 >= singulates > helps >= 0.5 > useless > drops >= 0.0
+    assert 1.0 >= singulates > helps > opens >= 0.5 > useless > drops >= 0.0

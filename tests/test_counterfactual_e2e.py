@@ -1,0 +1,50 @@
+"""The privileged counterfactual path over Zenoh: simrobot's physics state of a frame restores
+a copy exactly, an unknown frame is refused, and a dense collection labels every proposal."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from privileged.counterfactual import Counterfactual
+from shared.client import RequestError, request
+from shared.messages import GROUND_TRUTH, GROUND_TRUTH_REQUEST, PHYSICS_STATE, PHYSICS_STATE_REQUEST
+from shared.scene import SCENES_ROOT, load_scene
+from singulate.client import reset_and_perceive
+from singulate.collect import CollectOptions, collect
+
+pytestmark = pytest.mark.e2e
+
+
+def test_a_frames_physics_restores_a_copy_where_ground_truth_has_the_objects(stack, session, keys):
+    scene = load_scene(SCENES_ROOT / "exp1" / "001.json")
+    frame, _ = reset_and_perceive(session, keys, scene)
+    state = request(session, keys.ground_truth_state, PHYSICS_STATE_REQUEST, {"frame_id": frame["frame_id"]},
+                    PHYSICS_STATE, timeout=30)
+    truth = request(session, keys.ground_truth_query, GROUND_TRUTH_REQUEST, {}, GROUND_TRUTH, timeout=30)
+    assert state["frame_id"] == frame["frame_id"] and state["labels"].shape == frame["depth"].shape
+    restored = Counterfactual(state["scene"]).restore(state["physx"].tobytes())
+    for mine, theirs in zip(restored, truth["objects"]):
+        assert mine["name"] == theirs["name"]
+        assert np.allclose(mine["position"], theirs["position"], atol=1e-6)
+    with pytest.raises(RequestError, match="no physics state kept"):
+        request(session, keys.ground_truth_state, PHYSICS_STATE_REQUEST, {"frame_id": "never.rendered.000001"},
+                PHYSICS_STATE, timeout=30)
+
+
+def test_a_dense_collection_labels_every_proposal_of_its_frames(stack, tmp_path):
+    out = tmp_path / "dense"
+    options = CollectOptions(policy="random", interactions=1, out=out, dense=True, max_pushes=1, workers=1)
+    figures = collect(stack.session_config, options)
+    assert figures["collected"] == 1
+    line = json.loads((out / "interactions.jsonl").read_text().splitlines()[0])
+    frames = np.load(out / "frames" / "00000.npz")
+    n = int(frames["proposal_offsets"][1])
+    assert line["dense"]["proposals"] == n == len(frames["proposal_label"]) == len(frames["proposal_failed"])
+    assert line["dense"]["positives"] == int(frames["proposal_label"].sum())
+    assert bool(frames["proposal_label"][line["proposal"]["index"]]) == line["counterfactual_label"]
+    failed = frames["proposal_failed"]
+    assert ((frames["proposal_label"] == 1) == (failed == 0)).all()   # positive exactly when nothing failed
+    assert json.loads((out / "collection.json").read_text())["dense"] is True
