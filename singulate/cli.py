@@ -202,13 +202,29 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     options = TrainOptions(data=[Path(d) for d in args.data], out=Path(args.out), epochs=args.epochs,
                            seed=args.seed, limit=args.limit, flip=not args.no_flip, balanced=args.balanced,
-                           weight_decay=args.weight_decay, keep=args.keep)
+                           weight_decay=args.weight_decay, keep=args.keep, dense=args.dense)
     try:
         result = train(options)
     except (ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
     print(json.dumps(result["summary"]))
+    return 0
+
+
+def cmd_dataset_manifest(args: argparse.Namespace) -> int:
+    from singulate.dense import manifest
+
+    try:
+        document = manifest([Path(d) for d in args.data])
+    except (ValueError, OSError) as exc:
+        log.error("%s", exc)
+        return 2
+    text = json.dumps(document, indent=1) + "\n"
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text)
+    print(text, end="")
     return 0
 
 
@@ -335,6 +351,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--limit", type=int, help="use only the first N interactions of each directory")
     tr.add_argument("--no-flip", action="store_true", help="no mirroring of inputs about the push line")
     tr.add_argument("--balanced", action="store_true", help="weigh positives by negatives / positives")
+    tr.add_argument("--dense", action="store_true",
+                    help="train on every proposal's counterfactual label (data of collect --dense)")
     tr.add_argument("--weight-decay", type=float, default=0.0, help="Adam's L2 penalty")
     tr.add_argument("--keep", choices=("last", "best"), default="last",
                     help="the last epoch's weights, or the epoch of least validation loss")
@@ -360,6 +378,13 @@ def build_parser() -> argparse.ArgumentParser:
                            "may be a real one: keep clear of it")
     add_session_args(conf)
     conf.set_defaults(func=cmd_conformance)
+
+    data = sub.add_parser("dataset", help="data sets of singulate collect").add_subparsers(dest="dataset_command",
+                                                                                          required=True)
+    man = data.add_parser("manifest", help="a data set's sha256 (contents in a documented order), counts, rates")
+    man.add_argument("data", nargs="+", help="data directories, in order")
+    man.add_argument("--out", help="also write it here (e.g. data/manifests/NAME.json)")
+    man.set_defaults(func=cmd_dataset_manifest)
 
     scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command", required=True)
     gen = scenes.add_parser("generate", help="settled cluttered scenes from a seed")

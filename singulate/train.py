@@ -43,6 +43,7 @@ class TrainOptions:
     weight_decay: float = 0.0  # Adam's L2 penalty
     keep: str = "last"       # "last" epoch's weights, or the "best" by validation loss
     limit: int | None = None  # only the first N interactions of each directory
+    dense: bool = False      # every proposal's counterfactual label (collect --dense), not the executed pushes
 
 
 @dataclass
@@ -115,7 +116,12 @@ def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray) -> Body:
 def train(options: TrainOptions) -> Body:
     began = time.perf_counter()
     torch.manual_seed(options.seed)
-    data = load_data(options.data, options.limit)
+    if options.dense:
+        from singulate.dense import load_dense_data
+
+        data = load_dense_data(options.data)
+    else:
+        data = load_data(options.data, options.limit)
     train_idx = np.flatnonzero(data.split == "train")
     val_idx = np.flatnonzero(data.split == "val")
     if len(train_idx) == 0:
@@ -183,7 +189,7 @@ def train(options: TrainOptions) -> Body:
                    + (f" --seed {options.seed}" if options.seed else "")
                    + (" --no-flip" if not options.flip else "") + (" --balanced" if options.balanced else "")
                    + (f" --weight-decay {options.weight_decay}" if options.weight_decay else "")
-                   + (" --keep best" if options.keep == "best" else ""),
+                   + (" --keep best" if options.keep == "best" else "") + (" --dense" if options.dense else ""),
         "commit": runs.git_commit(), "torch": torch.__version__, "created": time.time(),
         "history": history, "summary": summary,
     }

@@ -14,6 +14,7 @@ from shared.messages import GROUND_TRUTH, GROUND_TRUTH_REQUEST, PHYSICS_STATE, P
 from shared.scene import SCENES_ROOT, load_scene
 from singulate.client import reset_and_perceive
 from singulate.collect import CollectOptions, collect
+from singulate.dense import load_dense_data, manifest
 
 pytestmark = pytest.mark.e2e
 
@@ -48,3 +49,8 @@ def test_a_dense_collection_labels_every_proposal_of_its_frames(stack, tmp_path)
     failed = frames["proposal_failed"]
     assert ((frames["proposal_label"] == 1) == (failed == 0)).all()   # positive exactly when nothing failed
     assert json.loads((out / "collection.json").read_text())["dense"] is True
+    document = manifest([out])
+    assert document["counts"]["proposals"] == n and document["counts"]["scenes"] == 1
+    data = load_dense_data([out])
+    assert data.inputs.shape == (n, 64, 64) and data.labels.sum() == frames["proposal_label"].sum()
+    assert data.digest == document["sha256"] and sum(line["executed"] for line in data.lines) == 1

@@ -1,0 +1,112 @@
+"""Dense data sets (``singulate collect --dense``): every proposal of every frame, with its
+counterfactual label, re-encoded from the frame's stored images; and the data set's manifest.
+
+The manifest's ``sha256`` covers the contents that make the data, in this order: for each
+directory as given, for each scene by index, ``frames/NNNNN.npz`` then ``inputs/NNNNN.npz``, each
+array by name in sorted order as name, dtype, shape and raw bytes; then each interaction's
+``label`` and ``counterfactual_label`` in file order. Bookkeeping (collection.json, trials.jsonl,
+frame ids, timings) is left out, so two collections with the same seed have the same hash.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from shared.push_input import SceneImage, encode
+from singulate import runs
+from singulate.collect import COLLECTION, INTERACTIONS
+
+Body = dict[str, Any]
+MANIFEST_FORMAT = "singulate/dataset_manifest"
+
+
+def dense_frames(directory: Path) -> Iterator[tuple[Body, np.ndarray, np.ndarray]]:
+    """(interaction line, inputs (P, 64, 64) uint8, labels (P,) uint8) of each labelled frame."""
+    lines = runs.ResultsLog(directory / INTERACTIONS).records()
+    by_scene: dict[int, list[Body]] = {}
+    for line in lines:
+        by_scene.setdefault(line["scene_index"], []).append(line)
+    for index in sorted(by_scene):
+        path = directory / "frames" / f"{index:05d}.npz"
+        with np.load(path) as npz:
+            if "proposal_label" not in npz.files:
+                raise ValueError(f"{path}: no dense labels (collected without --dense)")
+            arrays = {name: npz[name] for name in npz.files}
+        offsets = arrays["proposal_offsets"]
+        for row, line in enumerate(sorted(by_scene[index], key=lambda x: x["push"])):
+            rows = slice(int(offsets[row]), int(offsets[row + 1]))
+            scene = SceneImage(arrays["segments"][row].astype(np.int32), arrays["grey"][row],
+                               arrays["pushed_grey"][row])
+            inputs = encode(scene, arrays["proposal_pixel"][rows], arrays["proposal_angle"][rows],
+                            arrays["proposal_segment"][rows])
+            yield line, inputs, arrays["proposal_label"][rows]
+
+
+def _hash_arrays(digest: Any, path: Path) -> None:
+    with np.load(path) as npz:
+        for name in sorted(npz.files):
+            a = np.ascontiguousarray(npz[name])
+            digest.update(f"{name}|{a.dtype.str}|{a.shape}".encode())
+            digest.update(a.tobytes())
+
+
+def manifest(directories: list[Path]) -> Body:
+    """The data set's hash (see the module's docstring), counts and positive rates."""
+    digest = hashlib.sha256()
+    counts = {"scenes": 0, "frames": 0, "proposals": 0, "positives": 0, "executed": 0, "executed_positives": 0,
+              "counterfactual_agree": 0, "val_frames": 0}
+    sources = []
+    for directory in directories:
+        lines = runs.ResultsLog(directory / INTERACTIONS).records()
+        scenes = sorted({line["scene_index"] for line in lines})
+        for index in scenes:
+            for folder in ("frames", "inputs"):
+                _hash_arrays(digest, directory / folder / f"{index:05d}.npz")
+        for line in lines:
+            digest.update(f"{int(line['label'])}{int(line.get('counterfactual_label', False))}".encode())
+            dense = line.get("dense", {})
+            counts["frames"] += 1
+            counts["proposals"] += dense.get("proposals", 0)
+            counts["positives"] += dense.get("positives", 0)
+            counts["executed"] += 1
+            counts["executed_positives"] += bool(line["label"])
+            counts["counterfactual_agree"] += bool(line["label"]) == bool(line.get("counterfactual_label"))
+            counts["val_frames"] += line["split"] == "val"
+        counts["scenes"] += len(scenes)
+        document = json.loads((directory / COLLECTION).read_text())
+        sources.append({"directory": str(directory), "policy": document["policy"], "seed": document["seed"],
+                        "dense": document.get("dense", False), "max_pushes": document.get("max_pushes")})
+    counts["positive_rate"] = round(counts["positives"] / max(counts["proposals"], 1), 4)
+    counts["executed_positive_rate"] = round(counts["executed_positives"] / max(counts["executed"], 1), 4)
+    return {"format": MANIFEST_FORMAT, "version": "1.0", "sha256": digest.hexdigest(), "sources": sources,
+            "counts": counts, "hash_order": __doc__.split("\n\n")[1].replace("\n", " ")}
+
+
+def load_dense_data(directories: list[Path]) -> "Dataset":
+    """Every proposal of every labelled frame as a training set (singulate/train.Dataset); its
+    digest is the data set manifest's."""
+    from singulate.train import Dataset
+
+    inputs, labels, lines, per_directory = [], [], [], []
+    for directory in directories:
+        frames = positives = 0
+        for line, x, y in dense_frames(directory):
+            inputs.append(x)
+            labels.append(y)
+            executed = line["proposal"]["index"]
+            lines += [{"trial_id": line["trial_id"], "split": line["split"], "push": line["push"],
+                       "proposal": k, "executed": k == executed} for k in range(len(y))]
+            frames += 1
+            positives += int(y.sum())
+        n = sum(len(y) for y in labels) - sum(d["used"] for d in per_directory)
+        per_directory.append({"directory": str(directory), "frames": frames, "interactions": n, "used": n,
+                              "positives": positives, "positive_rate": round(positives / max(n, 1), 4),
+                              "policy": json.loads((directory / COLLECTION).read_text())["policy"], "dense": True})
+    label_array = np.concatenate(labels).astype(np.float32)
+    return Dataset(np.concatenate(inputs).astype(np.uint8), label_array, np.array([line["split"] for line in lines]),
+                   lines, manifest(directories)["sha256"], per_directory)
