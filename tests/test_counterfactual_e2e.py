@@ -54,3 +54,29 @@ def test_a_dense_collection_labels_every_proposal_of_its_frames(stack, tmp_path)
     data = load_dense_data([out])
     assert data.inputs.shape == (n, 64, 64) and data.labels.sum() == frames["proposal_label"].sum()
     assert data.digest == document["sha256"] and sum(line["executed"] for line in data.lines) == 1
+
+
+def test_the_oracle_passes_the_ranker_checks_and_says_it_is_privileged(stack, session):
+    """On a namespace of its own (no simrobot there: every frame is one it cannot know, scored 0)."""
+    import subprocess
+    import sys
+    import time
+
+    from shared.keys import Keys
+    from singulate.client import implementations_alive
+    from singulate.conformance import check_role, report
+
+    keys = Keys("oracle-conformance")
+    oracle = subprocess.Popen([sys.executable, "-m", "privileged.oracle", "--workers", "1", "--connect",
+                               stack.session_config.connect[0], "--namespace", keys.namespace],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while ("ranker", "oracle-privileged-ground-truth") not in implementations_alive(session, keys):
+            assert time.monotonic() < deadline and oracle.poll() is None, "the oracle never came up"
+            time.sleep(0.5)
+        checks = check_role("ranker", session, keys)
+        assert all(c.ok for c in checks), report(checks)
+    finally:
+        oracle.terminate()
+        oracle.wait(timeout=20)
