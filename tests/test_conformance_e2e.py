@@ -65,7 +65,7 @@ def test_without_allow_motion_the_motions_are_skipped_and_the_arms_stay_home(ses
         frames.wait(lambda frame: False, timeout=1.0)   # takes in what was published
     assert all(c.ok for c in checks), report(checks)
     assert [c.name for c in checks if c.skipped] == [*MOTION_CHECKS, *TRIAL_CHECKS]
-    assert len(frames.seen) == 3   # the reset's and two captures': no execution, no trial
+    assert len(frames.seen) == 4   # the reset's and three captures': no execution, no trial
     for frame in frames.seen:
         joints = dict(zip(frame["joint_names"], frame["joint_positions"]))
         for arm in pr2.ARMS:

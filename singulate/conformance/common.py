@@ -1,7 +1,8 @@
 """What every role's checks share: the Check result, raw queries, hand-made envelopes (a wrong
 schema, another major, a newer minor), the refusal checks (an error reply carrying a
 ``singulate/error_report``, and that report on ``NS/errors/ROLE``), taps on published keys and
-the liveliness check. Only ``shared/`` is used: the checker must work against any implementation."""
+the liveliness check. Nothing of ``services/`` is used: the checker must work against any
+implementation."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import msgpack
 import numpy as np
 import zenoh
 
+from shared.client import RequestError
 from shared.keys import Keys
 from shared.messages import ACK, ERROR_REPORT
 from shared.wire import Schema, WireError
@@ -126,6 +128,18 @@ def ask(session: zenoh.Session, key: str, payload: bytes, timeout: float | None 
     if len(answers) > 1:
         return Answer(problem=f"{len(answers)} answers on {key} (is more than one service serving it?)")
     return answers[0]
+
+
+def call(session: zenoh.Session, key: str, payload: bytes, reply: Schema, timeout: float | None = None) -> Body:
+    """``shared.client.request`` for a payload made by hand: the decoded reply, or RequestError
+    (no answer, an error reply) or WireError (a reply that is not a valid ``reply``)."""
+    answer = ask(session, key, payload, timeout)
+    if answer.problem:
+        raise RequestError(key, answer.problem)
+    if answer.error is not None:
+        report, _ = decode(ERROR_REPORT, answer.error, key)
+        raise RequestError(key, f"refused: {report['reason']}" if report else f"error reply {answer.error[:200]!r}")
+    return reply.decode(answer.reply or b"", key)
 
 
 def decode(schema: Schema, payload: bytes, key: str) -> tuple[Body | None, str]:

@@ -6,23 +6,23 @@ from __future__ import annotations
 import numpy as np
 import zenoh
 
-from shared.client import RequestError, request
+from shared.client import RequestError
 from shared.keys import Keys
 from shared.messages import ACK, FRAME
 from shared.robot import pr2
 from shared.wire import Schema, WireError
-from singulate.conformance.common import LIMITS, Body, Tap
+from singulate.conformance.common import LIMITS, Body, Tap, call
 
 DEPTH_RANGE = (0.5, 4.5)   # m: valid depth; every other pixel is 0 (or NaN)
 HOME_TOL = 0.05            # rad an arm joint may be off its home pose in a frame
 
 
-def framed(session: zenoh.Session, keys: Keys, key: str, schema: Schema, body: Body, reply: Schema = ACK,
+def framed(session: zenoh.Session, keys: Keys, key: str, payload: bytes, reply: Schema = ACK,
            timeout: float | None = None) -> tuple[Body | None, Body | None, str]:
-    """(reply, the frame it names as published on NS/robot/frame, what went wrong)."""
+    """(reply to the request, the frame it names as published on NS/robot/frame, what went wrong)."""
     with Tap(session, keys.frame, FRAME) as frames:
         try:
-            answer = request(session, key, schema, body, reply, timeout=timeout or LIMITS.answer_s)
+            answer = call(session, key, payload, reply, timeout)
         except (RequestError, WireError) as exc:
             return None, None, str(exc)
         if reply is ACK and not answer["ok"]:

@@ -43,12 +43,12 @@ def _body(*parts: Body) -> Body:
 
 
 def _execute(session: zenoh.Session, keys: Keys, body: Body) -> tuple[Body | None, Body | None, str]:
-    return framed(session, keys, keys.execute, EXECUTE_REQUEST, body, EXECUTE_REPLY, timeout=EXECUTE_S)
+    return framed(session, keys, keys.execute, EXECUTE_REQUEST.encode(body), EXECUTE_REPLY, timeout=EXECUTE_S)
 
 
 def _at_home(session: zenoh.Session, keys: Keys) -> tuple[np.ndarray | None, str]:
     """The arm's state in a fresh frame, if both arms are home (else no motion is sent)."""
-    _, frame, why = framed(session, keys, keys.capture, CAPTURE_REQUEST, {})
+    _, frame, why = framed(session, keys, keys.capture, CAPTURE_REQUEST.encode({}))
     if frame is None:
         return None, f"no frame to start from: {why}"
     if off_home(frame) > HOME_TOL:
@@ -123,7 +123,7 @@ def _abort_during(session: zenoh.Session, keys: Keys, state: np.ndarray) -> Chec
     if not waits or max(waits) > 2.0:
         problems.append(f"abort answered in {max(waits, default=float('nan')):.1f} s")
     if frame is None:
-        _, frame, _ = framed(session, keys, keys.capture, CAPTURE_REQUEST, {})
+        _, frame, _ = framed(session, keys, keys.capture, CAPTURE_REQUEST.encode({}))
     held = arm_state(frame, ARM) if isinstance(frame, dict) else None
     if held is not None and np.abs(held - state).max() <= STAY_TOL:
         problems.append("the arm went home: after an abort it must hold where it stopped")

@@ -9,19 +9,20 @@ import math
 
 import zenoh
 
-from shared.client import RequestError, request
+from shared.client import RequestError
 from shared.keys import Keys
 from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
 from shared.wire import WireError
 from singulate.conformance.common import (
-    Body, Check, Tap, bad_input_checks, liveliness, refused, skipped, verdict, warn,
+    Body, Check, Tap, bad_input_checks, call, liveliness, newer_minor, refused, skipped, verdict, warn,
 )
 from singulate.conformance.synthetic import bad_scene, two_boxes_scene
 
 ROLE = "orchestrator"
 TRIAL_S = 900.0   # s a one-push trial may take (the bench waits 3600 s for a whole one)
 TERMINATIONS = ("success", "budget", "no_positive_proposal", "no_plan", "aborted")   # docs/protocol.md
-TRIAL_CHECKS = ("a trial of at most one push on two touching boxes ends in a valid singulate/trial_record",
+TRIAL_CHECKS = ("a trial request (of a newer minor, with a field it does not know) for at most one push on two "
+                "touching boxes ends in a valid singulate/trial_record",
                 "its progress on NS/orchestrator/progress: reset first, ended last")
 PUSH_FIELDS = ("push", "frame_id", "proposal", "score", "start", "direction", "length", "arm", "executed",
                "success", "min_distance")
@@ -90,7 +91,7 @@ def _trial(session: zenoh.Session, keys: Keys) -> list[Check]:
     body = trial_body(two_boxes_scene())
     with Tap(session, keys.progress, PROGRESS) as progress:
         try:
-            record = request(session, keys.trial, TRIAL_REQUEST, body, TRIAL_RECORD, timeout=TRIAL_S)
+            record = call(session, keys.trial, newer_minor(TRIAL_REQUEST, body), TRIAL_RECORD, TRIAL_S)
         except (RequestError, WireError) as exc:
             return [Check(TRIAL_CHECKS[0], False, str(exc)), Check(TRIAL_CHECKS[1], False, "no trial")]
         progress.wait(lambda e: e["trial_id"] == body["trial_id"] and e["event"] == "ended", 5.0)

@@ -14,7 +14,7 @@ from shared.messages import (
 )
 from shared.wire import WireError
 from singulate.conformance.common import (
-    Body, Check, bad_input_checks, liveliness, other_major, refused, skipped, verdict, wrong_schema,
+    Body, Check, bad_input_checks, liveliness, newer_minor, other_major, refused, skipped, verdict, wrong_schema,
 )
 from singulate.conformance.frames import frame_problems, framed
 from singulate.conformance.motion import MOTION_CHECKS, motion_checks
@@ -27,7 +27,7 @@ CONTEXT = {"trial_id": "conformance", "push": 0, "step": 0, "seed": 0}
 
 def _reset(session: zenoh.Session, keys: Keys, scene: Body) -> tuple[list[Check], Body | None]:
     name = f"a reset to a one-box scene: an ack naming a frame, published on {keys.frame}"
-    ack, frame, why = framed(session, keys, keys.reset, RESET_REQUEST, {"scene": scene, "context": CONTEXT},
+    ack, frame, why = framed(session, keys, keys.reset, RESET_REQUEST.encode({"scene": scene, "context": CONTEXT}),
                              timeout=RESET_S)
     content = "the frame: the scene's name, the reset's context, a pinhole K, a rigid camera pose, " \
               "depth 0 or within 0.5 .. 4.5 m, the arms at home"
@@ -37,8 +37,9 @@ def _reset(session: zenoh.Session, keys: Keys, scene: Body) -> tuple[list[Check]
     return checks, frame
 
 
-def _capture(session: zenoh.Session, keys: Keys, name: str, scene: Body, seen: set[str]) -> Check:
-    ack, frame, why = framed(session, keys, keys.capture, CAPTURE_REQUEST, {})
+def _capture(session: zenoh.Session, keys: Keys, name: str, scene: Body, seen: set[str],
+             payload: bytes | None = None) -> Check:
+    ack, frame, why = framed(session, keys, keys.capture, payload or CAPTURE_REQUEST.encode({}))
     if frame is None:
         return Check(name, False, why)
     problems = frame_problems(frame, scene["name"])
@@ -97,6 +98,8 @@ def check_simrobot(session: zenoh.Session, keys: Keys, allow_motion: bool = Fals
     checks += reset
     seen = {frame["frame_id"]} if frame else set()
     checks.append(_capture(session, keys, "capture: an ack naming a new frame, published", scene, seen))
+    checks.append(_capture(session, keys, "a capture request of a newer minor, with a field it does not know, "
+                           "is served", scene, seen, newer_minor(CAPTURE_REQUEST, {})))
     checks.append(_ground_truth(session, keys, scene))
     checks.append(_abort_idle(session, keys))
     checks += _bad_requests(session, keys, scene)
