@@ -134,6 +134,7 @@ def orchestrator(config: SessionConfig) -> Fake:
         trial_id = str(body.get("trial_id", "?"))
         progress.put(PROGRESS.encode({"trial_id": trial_id, "push": 3, "budget": 1, "event": "ended", "text": "x"}))
         return TRIAL_RECORD.encode({"format": "singulate/trial_record", "version": "1.0", "trial_id": trial_id,
-                                    "pushes": 3, "budget": 1, "termination": "done", "time": {}, "started": time.time()})
+                                    "pushes": 3, "budget": 1, "termination": "done", "time": {},
+                                    "started": time.time()})
 
     return fake.serve(fake.keys.trial, answer).alive("orchestrator")
