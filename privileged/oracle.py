@@ -11,7 +11,7 @@ never read ground truth); the default stack never starts it: ``--ranker oracle``
 Scores (p >= 0.5 is positive): a positive counterfactual label 0.75-1.0 (more room after the push
 scores higher); else, with no object off the table, a push that leaves more objects singulated
 0.6-0.7, or one that gains clearance (the sum of each object's distance to its nearest other, up
-to 3 cm each) by at least 5 mm 0.5-0.6; any other push below 0.5, so the robot stops when no push
+to 3 cm each) by at least 1 mm 0.5-0.6; any other push below 0.5, so the robot stops when no push
 would help. A frame whose
 physics simrobot cannot give (one it never rendered) gets scores of 0, and the oracle says so on
 ``NS/errors/ranker``: it never ranks without the truth.
@@ -35,7 +35,7 @@ from shared.session import SessionConfig, add_session_args, session_config_from_
 from shared.wire import WireError
 
 IMPLEMENTATION = "oracle-privileged-ground-truth"   # singulate.bench.implementation_of("oracle")
-MIN_OPENING = 0.005   # m of clearance a push must gain to be worth making when none singulates
+MIN_OPENING = 0.001   # m of clearance a push must gain to be worth making when none singulates
 STATE_TIMEOUT = 5.0   # s: simrobot keeps the last frames' states and answers at once
 
 

@@ -235,19 +235,10 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
         try:
             while have + collected < options.interactions:
                 scene = scene_for(index, options.seed)
-                (out / "scenes" / f"{index:05d}.json").write_text(json.dumps(scene) + "\n")
                 dense = DenseLabels(session, config.keys, scene, pool) if pool is not None else None
                 labeller = Labeller(truth, {o["name"]: o for o in scene["objects"]}, table_top_height(scene),
                                     scene["name"], index, options.policy, have + collected, dense)
-                record = run_trial(ports, TrialSpec(trial_id=scene["name"], scene=scene, experiment="collect",
-                                                    method=options.policy, step=1000 * index, seed=options.seed,
-                                                    max_pushes=options.max_pushes), on_push=labeller)
-                if record["termination"] == "aborted":   # the pushes before it are whole: kept
-                    log.error("scene %s aborted after %d pushes: %s (the next scene follows)", scene["name"],
-                              record["pushes"], record["reason"])
-                labeller.write(out)
-                record["ranker"] = dict(ports.ranker)   # the policy that answered, with its weights' sha256
-                record["interactions"] = len(labeller.lines)
+                record = _collect_scene(ports, scene, index, options, labeller)
                 trials.append(record)
                 collected += len(labeller.lines)
                 positives += sum(line["label"] for line in labeller.lines)
@@ -266,6 +257,21 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
     sitting.update(_figures(collected, positives, began, have) | {"finished": time.time()})
     (out / COLLECTION).write_text(json.dumps(document, indent=1) + "\n")
     return sitting
+
+
+def _collect_scene(ports: ZenohPorts, scene: Body, index: int, options: CollectOptions, labeller: Labeller) -> Body:
+    """One scene's trial, its pushes stored; returns its record."""
+    (options.out / "scenes" / f"{index:05d}.json").write_text(json.dumps(scene) + "\n")
+    record = run_trial(ports, TrialSpec(trial_id=scene["name"], scene=scene, experiment="collect",
+                                        method=options.policy, step=1000 * index, seed=options.seed,
+                                        max_pushes=options.max_pushes), on_push=labeller)
+    if record["termination"] == "aborted":   # the pushes before it are whole: kept
+        log.error("scene %s aborted after %d pushes: %s (the next scene follows)", scene["name"],
+                  record["pushes"], record["reason"])
+    labeller.write(options.out)
+    record["ranker"] = dict(ports.ranker)   # the policy that answered, with its weights' sha256
+    record["interactions"] = len(labeller.lines)
+    return record
 
 
 def _figures(collected: int, positives: int, began: float, have: int) -> Body:
