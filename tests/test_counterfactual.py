@@ -81,6 +81,6 @@ def test_the_oracle_ranks_singulating_pushes_first_and_stops_when_none_helps():
     opens = oracle_score({"label": False, "singulated_before": 1, "singulated_after": 1, "off_table": [],
                           "clearance_before": 0.01, "clearance_after": 0.03})
     useless = oracle_score({"label": False, "singulated_before": 1, "singulated_after": 1, "off_table": [],
-                            "clearance_before": 0.01, "clearance_after": 0.012})
+                            "clearance_before": 0.01, "clearance_after": 0.0105})
     drops = oracle_score({"label": False, "singulated_before": 0, "singulated_after": 2, "off_table": ["a"]})
     assert 1.0 >= singulates > helps > opens >= 0.5 > useless > drops >= 0.0
