@@ -23,3 +23,10 @@ def test_sensing_services_never_name_a_ground_truth_key_or_message():
 
 def test_the_check_would_see_a_ground_truth_key():
     assert GROUND_TRUTH_NAMES.search("keys.ground_truth_frame") and GROUND_TRUTH_NAMES.search("NS/groundtruth/query")
+
+
+def test_no_service_imports_the_privileged_tools():
+    offending = [f"{path.relative_to(ROOT)}:{number}" for path in sorted((ROOT / "services").rglob("*.py"))
+                 for number, line in enumerate(path.read_text().splitlines(), 1)
+                 if re.match(r"\s*(from|import)\s+privileged\b", line)]
+    assert not offending, "services/ must not import privileged/ (it reads ground truth): " + ", ".join(offending)
