@@ -33,6 +33,7 @@ Body = dict[str, Any]
 UP = np.array([0.0, 0.0, 1.0])
 PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the floor
 SETTLE_S = 3.0                          # as simrobot after a motion
+LATER_S = 7.0                           # more settling, for what still rolls then (the oracle looks ahead)
 FAR = 0.1                               # m: pairs farther apart than this get a lower bound, not the exact distance
 
 
@@ -133,7 +134,10 @@ class Counterfactual:
         d_after = self.distances(after, before, d_before)
         result = label_push(before, after, self.specs, self.table_top, target, proposal.start, proposal.direction,
                             self.rules, (d_before, d_after))
+        self.sim.settle(LATER_S)   # the label is as the robot sees it; what falls later, the oracle needs
+        later = [a["name"] for a in self.objects() if a["position"][2] < self.table_top - FALLEN_DEPTH]
         return result | {"off_table": [a["name"] for a in after if a["position"][2] < self.table_top - FALLEN_DEPTH],
+                         "off_table_later": later,
                          "singulated_before": self.singulated(before, d_before),
                          "singulated_after": self.singulated(after, d_after),
                          "clearance_before": self.clearance(d_before), "clearance_after": self.clearance(d_after)}

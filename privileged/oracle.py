@@ -9,7 +9,8 @@ the ceiling of our proposals, executor and budget together. It lives outside ``s
 never read ground truth); the default stack never starts it: ``--ranker oracle`` asks for it.
 
 Scores (p >= 0.5 is positive): a positive counterfactual label 0.75-1.0 (more room after the push
-scores higher); else, with no object off the table, a push that leaves more objects singulated
+scores higher); else, with no object off the table (also after 7 s more of settling: what still
+rolls when the robot would look may fall later), a push that leaves more objects singulated
 0.6-0.7, or one that gains clearance (the sum of each object's distance to its nearest other, up
 to 3 cm each) by at least 1 mm 0.5-0.6; any other push below 0.5, so the robot stops when no push
 would help. A frame whose
@@ -41,10 +42,10 @@ STATE_TIMEOUT = 5.0   # s: simrobot keeps the last frames' states and answers at
 
 def oracle_score(outcome: Body) -> float:
     """A proposal's score from its counterfactual outcome (see the module's docstring)."""
-    if outcome.get("label"):
+    if outcome.get("label") and not outcome.get("off_table_later"):
         room = min(outcome.get("distance_after") or SUCCESS_DISTANCE, 0.1)
         return 0.75 + 0.25 * (room - SUCCESS_DISTANCE) / (0.1 - SUCCESS_DISTANCE)
-    if outcome.get("off_table"):
+    if outcome.get("off_table") or outcome.get("off_table_later"):
         return 0.1
     gained = outcome.get("singulated_after", 0) - outcome.get("singulated_before", 0)
     if gained > 0:
@@ -80,8 +81,11 @@ class OracleRanker(Service):
             if proposals else []
         scores = np.array([oracle_score(o) for o in outcomes], np.float64)
         elapsed = time.perf_counter() - began
-        self.log.info("trial %s push %d: %d proposals, %d would singulate, %.1f s", body["trial"]["trial_id"],
-                      body["trial"]["push"], len(proposals), sum(bool(o.get("label")) for o in outcomes), elapsed)
+        self.log.info("trial %s push %d: %d proposals, %d would singulate, %d positive; %d singulated now, "
+                      "clearance %.3f m; %.1f s", body["trial"]["trial_id"], body["trial"]["push"], len(proposals),
+                      sum(bool(o.get("label")) for o in outcomes), int((scores >= 0.5).sum()),
+                      outcomes[0]["singulated_before"] if outcomes else 0,
+                      outcomes[0]["clearance_before"] if outcomes else 0.0, elapsed)
         return RANK_REPLY, {"frame_id": body["frame_id"], "scores": scores, "elapsed": elapsed,
                             "implementation": IMPLEMENTATION, "weights_sha256": None}
 
