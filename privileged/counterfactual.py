@@ -75,7 +75,7 @@ class Counterfactual:
         self._fresh()
         self.vertices = {name: convex_vertices(spec) for name, spec in self.specs.items()}
         self.radius = [float(np.linalg.norm(self.vertices[o["name"]], axis=1).max()) for o in scene["objects"]]
-        self._before: tuple[bytes, np.ndarray] | None = None
+        self._before: tuple[bytes, np.ndarray, list[str]] | None = None
 
     def _fresh(self) -> None:
         """A new physics scene: PhysX keeps history (contact caches) that a packed state does not
@@ -127,20 +127,29 @@ class Counterfactual:
     def label(self, physx: bytes, proposal: Proposal, target: int | None, stance: Stance | None = None) -> Body:
         """The proposal's counterfactual label (singulate/labels.py; ``target``: the index of the
         object its segment lies on, see ``targets``) and what else the push did."""
+        d_before, falls_anyway = self._frame(physx)
         before, after = self.push(physx, proposal, stance)
-        if self._before is None or self._before[0] != physx:   # the same for every proposal of a frame
-            self._before = (physx, self.distances(before))
-        d_before = self._before[1]
         d_after = self.distances(after, before, d_before)
         result = label_push(before, after, self.specs, self.table_top, target, proposal.start, proposal.direction,
                             self.rules, (d_before, d_after))
         self.sim.settle(LATER_S)   # the label is as the robot sees it; what falls later, the oracle needs
-        later = [a["name"] for a in self.objects() if a["position"][2] < self.table_top - FALLEN_DEPTH]
-        return result | {"off_table": [a["name"] for a in after if a["position"][2] < self.table_top - FALLEN_DEPTH],
-                         "off_table_later": later,
+        later = [name for name in self.fallen(self.objects()) if name not in falls_anyway]
+        return result | {"off_table": self.fallen(after), "off_table_later": later,
                          "singulated_before": self.singulated(before, d_before),
                          "singulated_after": self.singulated(after, d_after),
                          "clearance_before": self.clearance(d_before), "clearance_after": self.clearance(d_after)}
+
+    def _frame(self, physx: bytes) -> tuple[np.ndarray, list[str]]:
+        """What is the same for every proposal of a frame: the distances before the push, and what
+        falls off the table with no push at all (still rolling at the frame), once per state."""
+        if self._before is None or self._before[0] != physx:
+            before = self.restore(physx)
+            self.sim.settle(SETTLE_S + LATER_S)
+            self._before = (physx, self.distances(before), self.fallen(self.objects()))
+        return self._before[1], self._before[2]
+
+    def fallen(self, objects: list[Body]) -> list[str]:
+        return [o["name"] for o in objects if o["position"][2] < self.table_top - FALLEN_DEPTH]
 
     def distances(self, objects: list[Body], then: list[Body] | None = None, known: np.ndarray | None = None
                   ) -> np.ndarray:
