@@ -47,8 +47,8 @@ def frame_proposals(seen: Observation) -> list[Proposal]:
 
 
 def truth(sim: Simulation) -> list[dict]:
-    return [{"name": s["spec"]["name"], "position": np.asarray(s["position"]), "quaternion": np.asarray(s["quaternion"])}
-            for s in sim.object_states()]
+    return [{"name": s["spec"]["name"], "position": np.asarray(s["position"]),
+             "quaternion": np.asarray(s["quaternion"])} for s in sim.object_states()]
 
 
 def kappa(matrix: np.ndarray) -> float:
@@ -108,7 +108,8 @@ def main() -> None:
 
 
 def executed_push(sim: Simulation, seen: Observation, config: PlannerConfig, copy: Counterfactual, physx: bytes,
-                  proposals: list[Proposal], aims: list[int | None], scene: dict, seed: int) -> tuple[bool, bool] | None:
+                  proposals: list[Proposal], aims: list[int | None], scene: dict,
+                  seed: int) -> tuple[bool, bool] | None:
     """Plan and execute the stand-in's first plannable proposal; (counterfactual, executed) labels."""
     p = seen.seen.proposals
     result = plan_ranked(p.start, p.direction, p.length, seen.scores, seen.world, seen.joints, config, seed=seed)

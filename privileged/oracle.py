@@ -21,6 +21,8 @@ physics simrobot cannot give (one it never rendered) gets scores of 0, and the o
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import sys
 import time
 
@@ -95,9 +97,6 @@ class OracleRanker(Service):
 
 
 def _scene_key(scene: Body) -> str:
-    import hashlib
-    import json
-
     return hashlib.sha256(json.dumps(scene, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

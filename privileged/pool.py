@@ -16,7 +16,10 @@ Body = dict[str, Any]
 _copies: dict[str, Counterfactual] = {}   # per worker: scene key -> its physics copy
 
 
-def _label_chunk(task: tuple[str, Body, bytes, list[tuple[int, Proposal, int | None, Stance | None]]]) -> list[tuple[int, Body]]:
+Item = tuple[int, Proposal, int | None, Stance | None]   # index, proposal, its object, stance (None: the first)
+
+
+def _label_chunk(task: tuple[str, Body, bytes, list[Item]]) -> list[tuple[int, Body]]:
     key, scene, physx, items = task
     if key not in _copies:
         if len(_copies) >= 4:

@@ -97,7 +97,8 @@ def _mesh_text(text: Any, where: str) -> None:
     vertices = sum(line.startswith("v ") for line in text.splitlines())
     faces = sum(line.startswith("f ") for line in text.splitlines())
     if vertices < 4 or faces < 4:
-        raise SceneError(f"{where}.mesh_obj: an OBJ mesh needs at least 4 'v' and 4 'f' lines, got {vertices} and {faces}")
+        raise SceneError(f"{where}.mesh_obj: an OBJ mesh needs at least 4 'v' and 4 'f' lines, "
+                         f"got {vertices} and {faces}")
 
 
 def validate_scene(scene: Any, source: str = "scene") -> dict[str, Any]:
