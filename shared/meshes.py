@@ -57,10 +57,12 @@ def prism(sides: int, radius: float, height: float) -> tuple[np.ndarray, np.ndar
 
 
 def wedge(length: float, width: float, height: float) -> tuple[np.ndarray, np.ndarray]:
-    """A triangular prism lying on a rectangular face (a cheese wedge), centred at the origin."""
+    """A triangular prism lying on a rectangular face (a cheese wedge), centred at the origin.
+    Its faces wind counter-clockwise seen from outside, as every mesh here must: the renderer
+    culls back faces, and a wedge wound inward was drawn inside out (its near faces missing)."""
     tri = np.array([[-length / 2, -height / 2], [length / 2, -height / 2], [-length / 2, height / 2]])
     v = [[x, -width / 2, z] for x, z in tri] + [[x, width / 2, z] for x, z in tri]
-    faces = [[0, 2, 1], [3, 4, 5], [0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4], [2, 0, 3], [2, 3, 5]]
+    faces = [[0, 1, 2], [3, 5, 4], [0, 4, 1], [0, 3, 4], [1, 5, 2], [1, 4, 5], [2, 3, 0], [2, 5, 3]]
     return np.array(v, dtype=np.float64), np.array(faces)
 
 

@@ -73,3 +73,19 @@ def test_generation_is_seeded_and_gives_a_cluttered_start():
     assert a == b
     assert check_clutter(a, want_stacked=False) is None
     assert all(o["name"].startswith("train_") for o in a["objects"])
+
+
+@pytest.mark.parametrize("name", ["test_hex_box", "test_wedge", "train_oct_box", "train_tri_prism", "train_pebble"])
+def test_shipped_meshes_are_the_generators_and_wind_outward(name):
+    """The renderer culls back faces: a mesh wound inward is drawn inside out (the wedge was: its
+    near faces missing, its far ones seen from inside), and perception pushed at what it saw."""
+    import numpy as np
+
+    from shared.meshes import MESHES, read_obj
+
+    make, args = MESHES[name]
+    vertices, faces = make(*args)
+    shipped_v, shipped_f = read_obj(SCENES_ROOT / "meshes" / f"{name}.obj")
+    assert np.allclose(shipped_v, vertices, atol=1e-6) and (shipped_f == faces).all()
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    assert float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6 > 0  # signed volume
