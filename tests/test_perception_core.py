@@ -122,6 +122,23 @@ def test_touching_boxes_of_one_colour_split_at_the_depth_step():
     assert score.segments == 2 and score.merged == 0 and score.purity > 0.95
 
 
+def test_a_handle_whose_gripper_spot_another_object_hides_is_dropped():
+    # a low box against a taller one: where they touch, the low box's outline is an occlusion
+    # boundary (it may go on under its neighbour), and a gripper behind a handle there would stand
+    # in the tall box; the tall box's own handles there have their spots in view, over the low box
+    grey = (120, 120, 120)
+    rgb, depth, labels = render([(0.50, 0.60, -0.10, 0.00, 0.05, grey), (0.50, 0.60, 0.00, 0.10, 0.09, grey)])
+    result = perceive(rgb, depth, K, T)
+    p, n = result.proposals, PerceptionConfig().handles_per_segment
+    for seg in result.segment_ids:
+        mine = p.segment == seg
+        if np.bincount(labels[result.segments == seg]).argmax() == 1:  # the low box
+            assert 0 < mine.sum() < n and not (p.direction[mine, 1] < -0.9).any()
+            assert (p.direction[mine, 1] > 0.9).any()  # pushed towards the tall one from its free side
+        else:
+            assert mine.sum() == n
+
+
 def test_touching_boxes_of_one_height_split_at_the_colour_edge():
     rgb, depth, labels = render([(0.50, 0.60, -0.10, 0.00, 0.05, (200, 40, 40)),
                                  (0.50, 0.60, 0.00, 0.10, 0.05, (40, 40, 200))])

@@ -42,13 +42,16 @@ class PerceptionConfig:
     hull_margin: float = 0.08           # m the end point must stay inside the table hull: the pushed
     #                                     object lies beyond it and may slide on (0 pushed objects off)
     angle_step: float = 0.05            # m along the push used to measure the image angle
+    gripper_spot: float = 0.015         # m behind a handle where the gripper stands to push: a handle
+    #                                     whose spot another object hides is dropped (see make_proposals)
 
     def __post_init__(self) -> None:
         positive = ("stride", "ransac_iterations", "ransac_samples", "plane_tolerance", "handles_per_segment",
                     "push_length", "angle_step", "depth_jump", "normal_jump", "min_segment_pixels")
         bad = [name for name in positive if not getattr(self, name) > 0]
         bad += [name for name in ("max_proposals", "min_height", "robot_margin", "grow_pixels", "min_piece_pixels",
-                                  "min_handle_height", "max_handle_rise", "hull_margin") if getattr(self, name) < 0]
+                                  "min_handle_height", "max_handle_rise", "hull_margin", "gripper_spot")
+                if getattr(self, name) < 0]
         if not 0.0 <= self.handle_height_fraction <= 1.0:
             bad.append("handle_height_fraction")
         if not 0.0 < self.min_table_share <= 1.0:

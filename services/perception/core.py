@@ -10,7 +10,7 @@ from services.perception.config import PerceptionConfig
 from services.perception.proposals import Proposals, make_proposals
 from services.perception.segmentation import segment
 from services.perception.table import PerceptionError, Table, fit_table
-from shared.geometry import Capsule, back_project, back_project_pixels, near_capsules
+from shared.geometry import Capsule, back_project, back_project_pixels, near_capsules, project
 
 @dataclass(frozen=True)
 class Perception:
@@ -60,12 +60,14 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: n
     objects[rows, cols] = keep
     labels = np.zeros(objects.shape, np.int32)
     cores = np.zeros(objects.shape, np.int32)
+    piece_of = np.zeros(1, np.int64)
     if keep.any():  # segment only the box around what stands on the table
         pad = 2
         r0, r1 = max(rows[keep].min() - pad, 0), rows[keep].max() + pad + 1
         c0, c1 = max(cols[keep].min() - pad, 0), cols[keep].max() + pad + 1
         box = (slice(r0, r1), slice(c0, c1))
-        cores[box], labels[box] = segment(points[box], rgb[::s, ::s][box], depth[::s, ::s][box], objects[box], config)
+        cores[box], labels[box], piece_of = segment(points[box], rgb[::s, ::s][box], depth[::s, ::s][box],
+                                                    objects[box], config)
     # handles come from the cores: pixels on a discontinuity may belong to the neighbour
     segment_points = {int(i): points[cores == i] for i in np.unique(cores) if i > 0}
 
@@ -74,16 +76,40 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: n
         seen = back_project_pixels(depth, K, T_base_camera, v, u)
         return near_capsules(seen, robot, config.robot_margin) & (depth[v, u] > 0)
 
-    proposals = make_proposals(segment_points, table, K, T_base_camera, (depth.shape[1], depth.shape[0]),
-                               config, exclude=sees_arm if robot else None)
     full = _upsample(labels, depth.shape, s)
     full[depth <= 0] = 0  # an invalid pixel is never part of a segment, at any resolution
     if robot:
         rows, cols = np.nonzero(full)
         arm = sees_arm(np.column_stack([cols, rows]))
         full[rows[arm], cols[arm]] = 0
+
+    def hidden(spots: np.ndarray, seg: np.ndarray) -> np.ndarray:
+        return hidden_by_another(spots, seg, depth, K, T_base_camera, full, piece_of, config)
+
+    proposals = make_proposals(segment_points, table, K, T_base_camera, (depth.shape[1], depth.shape[0]),
+                               config, exclude=sees_arm if robot else None, hidden=hidden)
     return Perception(table=table, segments=full, segment_ids=np.array(sorted(segment_points), np.int32),
                       proposals=proposals)
+
+
+def hidden_by_another(spots: np.ndarray, seg: np.ndarray, depth: np.ndarray, K: np.ndarray,
+                      T_base_camera: np.ndarray, segments: np.ndarray, piece_of: np.ndarray,
+                      config: PerceptionConfig) -> np.ndarray:
+    """(M,) bool: which (M, 3) points the frame sees behind another object than segment ``seg[i]``'s:
+    the depth at the point's pixel is nearer than the point by more than a depth jump, and that
+    pixel is on a segment of another piece. A point behind its own object (the far side of what a
+    handle pushes) or in view is not hidden."""
+    pixel_f, z = project(spots, K, T_base_camera)
+    pixel = np.rint(pixel_f).astype(np.int64)
+    height, width = depth.shape
+    idx = np.flatnonzero((z > 0) & (pixel[:, 0] >= 0) & (pixel[:, 0] < width)
+                         & (pixel[:, 1] >= 0) & (pixel[:, 1] < height))
+    u, v = pixel[idx, 0], pixel[idx, 1]
+    seen, owner = depth[v, u], segments[v, u]
+    nearer = (seen > 0) & (seen < z[idx] - config.depth_jump * np.maximum(z[idx], 0.3))
+    out = np.zeros(len(spots), bool)
+    out[idx] = nearer & (owner > 0) & (piece_of[owner] != piece_of[seg[idx]])
+    return out
 
 
 def _upsample(labels: np.ndarray, shape: tuple[int, int], stride: int) -> np.ndarray:

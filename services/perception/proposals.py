@@ -105,10 +105,15 @@ def _heights_under(hull: np.ndarray, points: np.ndarray, table: Table) -> np.nda
 
 def make_proposals(segment_points: dict[int, np.ndarray], table: Table, K: np.ndarray,
                    T_base_camera: np.ndarray, image_size: tuple[int, int], config: PerceptionConfig,
-                   exclude: Callable[[np.ndarray], np.ndarray] | None = None) -> Proposals:
+                   exclude: Callable[[np.ndarray], np.ndarray] | None = None,
+                   hidden: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> Proposals:
     """Proposals of every segment (``{id: (N, 3) base_footprint points}``), at most ``max_proposals``.
 
     ``exclude`` marks start pixels ((M, 2) u, v) that must not start a push, before the cap.
+    ``hidden`` marks points ((M, 3), with the (M,) segments they push) that another object hides
+    from the camera: a handle whose gripper spot, ``gripper_spot`` behind it, is hidden so lies on
+    an occlusion boundary, not on its object's outline (the object may go on behind the occluder,
+    and the push would start inside it), and is dropped.
     """
     starts, dirs, seg_ids, ranks = [], [], [], []
     every = np.concatenate(list(segment_points.values())) if segment_points else np.zeros((0, 3))
@@ -134,6 +139,8 @@ def make_proposals(segment_points: dict[int, np.ndarray], table: Table, K: np.nd
     idx = np.flatnonzero(keep)
     if exclude is not None and len(idx):
         idx = idx[~exclude(pixel[idx])]
+    if hidden is not None and len(idx):
+        idx = idx[~hidden(start[idx] - config.gripper_spot * direction[idx], seg[idx])]
     # the cap takes every segment's best-spread handles first: rank-major, segment-minor
     idx = idx[np.lexsort((seg[idx], rank[idx]))][: config.max_proposals]
     idx.sort(kind="stable")

@@ -32,9 +32,11 @@ def surface_normals(points: np.ndarray) -> np.ndarray:
 
 
 def segment(points: np.ndarray, rgb: np.ndarray, ranges: np.ndarray, mask: np.ndarray,
-            config: PerceptionConfig) -> tuple[np.ndarray, np.ndarray]:
+            config: PerceptionConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(h, w) int32 segment ids (0 = none, 1..L) of the ``mask`` pixels of a working-resolution frame:
-    the segments' cores (no pixel on a discontinuity), and the cores grown over the discontinuities.
+    the segments' cores (no pixel on a discontinuity), and the cores grown over the discontinuities;
+    and (L + 1,) the piece of each segment id (segments of one piece belong to one surface with no
+    depth gap or colour edge between them: one object, or objects touching flush).
 
     ``points`` are (h, w, 3) in any metric frame, ``ranges`` (h, w) the camera depth (to scale the
     depth-jump threshold), ``rgb`` (h, w, 3) uint8.
@@ -58,8 +60,8 @@ def segment(points: np.ndarray, rgb: np.ndarray, ranges: np.ndarray, mask: np.nd
     # of one). A patch too small to carry handles joins the biggest patch of its piece; a piece
     # made only of small patches (an object peeking out behind others) becomes one segment.
     pieces = _regions(mask, hard_right, hard_down)
-    core = _merge_small(patches, pieces, config)
-    return core, _grow(core, mask, config.grow_pixels)
+    core, piece_of = _merge_small(patches, pieces, config)
+    return core, _grow(core, mask, config.grow_pixels), piece_of
 
 
 def _regions(mask: np.ndarray, cut_right: np.ndarray, cut_down: np.ndarray) -> np.ndarray:
@@ -72,8 +74,9 @@ def _regions(mask: np.ndarray, cut_right: np.ndarray, cut_down: np.ndarray) -> n
     return cv2.connectedComponents(interior.astype(np.uint8), connectivity=4)[1]
 
 
-def _merge_small(patches: np.ndarray, pieces: np.ndarray, config: PerceptionConfig) -> np.ndarray:
-    """Segment ids 1..L: big patches, small patches folded into their piece's biggest patch."""
+def _merge_small(patches: np.ndarray, pieces: np.ndarray, config: PerceptionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Segment ids 1..L: big patches, small patches folded into their piece's biggest patch; and
+    the piece of each segment id."""
     n_patches, n_pieces = int(patches.max()) + 1, int(pieces.max()) + 1
     area = np.bincount(patches.ravel(), minlength=n_patches)
     big = area >= config.min_segment_pixels
@@ -101,7 +104,10 @@ def _merge_small(patches: np.ndarray, pieces: np.ndarray, config: PerceptionConf
             target[piece] = patch  # the first small patch of an all-small piece names it
             new_id[patch] = next_id
             next_id += 1
-    return new_id[patches]
+    piece_of_segment = np.zeros(next_id, np.int64)
+    piece_of_segment[new_id] = piece_of  # a segment's patches all lie in its piece
+    piece_of_segment[0] = 0
+    return new_id[patches], piece_of_segment
 
 
 def _cuts(pa, pb, na, nb, ca, cb, range_a, both, smooth, cos_jump,
