@@ -49,8 +49,12 @@ class ExecutionConfig:
     settle_time: float = 0.3           # s holding the last point of each part
     velocity_margin: float = 1.05      # allowed factor over the PR2 velocity limits
     # 1/s on every object's spin: stands in for rolling resistance, which PhysX does not model (a
-    # tipped bottle or can otherwise rolls on at constant speed until it falls off the table)
-    object_angular_damping: float = 2.0
+    # tipped bottle or can otherwise rolls on at constant speed until it falls off the table), and
+    # for the loss in a rocking contact, which PhysX hardly has either: at 2 /s a bottle nudged onto
+    # its rim rocked for over 30 s, gaining spin, and walked off the table; at 10 /s it stands
+    # still within 4 s. A sliding object's spin meets far more friction than this (about a tenth
+    # more for a box turning at 1 rad/s)
+    object_angular_damping: float = 10.0
 
 
 @dataclass
