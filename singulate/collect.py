@@ -184,7 +184,7 @@ class DenseLabels:
 
     def __init__(self, session: zenoh.Session, keys: Keys, scene: Body, pool: LabelPool):
         self.session, self.keys, self.scene, self.pool = session, keys, scene, pool
-        self.key = f"{scene['name']}"
+        self.key = scene["name"]
 
     def frame(self, frame_id: str, props: Body, segments: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:
         state = request(self.session, self.keys.ground_truth_state, PHYSICS_STATE_REQUEST, {"frame_id": frame_id},
