@@ -212,6 +212,19 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_dataset_validate(args: argparse.Namespace) -> int:
+    from shared.push_net import WeightsError
+    from singulate import validation
+
+    try:
+        validation.main(args.weights, [Path(d) for d in args.data], Path(args.plot) if args.plot else None,
+                        Path(args.out) if args.out else None)
+    except (ValueError, OSError, WeightsError) as exc:
+        log.error("%s", exc)
+        return 2
+    return 0
+
+
 def cmd_dataset_manifest(args: argparse.Namespace) -> int:
     from singulate.dense import manifest
 
@@ -385,6 +398,13 @@ def build_parser() -> argparse.ArgumentParser:
     man.add_argument("data", nargs="+", help="data directories, in order")
     man.add_argument("--out", help="also write it here (e.g. data/manifests/NAME.json)")
     man.set_defaults(func=cmd_dataset_manifest)
+    check = data.add_parser("validate", help="held-out validation of Push-CNN weights on dense data: AP, top-1, "
+                                             "AP on executed pushes, reliability (singulate/validation.py)")
+    check.add_argument("data", nargs="+", help="dense data directories (their validation scenes are used)")
+    check.add_argument("--weights", nargs="+", required=True, help="vanilla, aggregated or weights files")
+    check.add_argument("--plot", help="reliability plot (.png)")
+    check.add_argument("--out", help="also write every figure here (.json)")
+    check.set_defaults(func=cmd_dataset_validate)
 
     scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command", required=True)
     gen = scenes.add_parser("generate", help="settled cluttered scenes from a seed")

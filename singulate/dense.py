@@ -100,7 +100,8 @@ def load_dense_data(directories: list[Path]) -> "Dataset":
             labels.append(y)
             executed = line["proposal"]["index"]
             lines += [{"trial_id": line["trial_id"], "split": line["split"], "push": line["push"],
-                       "proposal": k, "executed": k == executed} for k in range(len(y))]
+                       "proposal": k, "executed": k == executed,
+                       "executed_label": bool(line["label"])} for k in range(len(y))]
             frames += 1
             positives += int(y.sum())
         n = sum(len(y) for y in labels) - sum(d["used"] for d in per_directory)

@@ -193,6 +193,10 @@ def train(options: TrainOptions) -> Body:
         "commit": runs.git_commit(), "torch": torch.__version__, "created": time.time(),
         "history": history, "summary": summary,
     }
+    if options.dense and len(val_idx):
+        from singulate.validation import validation_of
+
+        manifest["validation"] = summary["validation"] = validation_of(net, data)
     options.out.with_suffix(".json").write_text(json.dumps(manifest, indent=1) + "\n")
     plot_curves(history, options.out.with_suffix(".curves.png"), options.out.stem)
     return manifest

@@ -1,0 +1,128 @@
+"""Held-out validation of Push-CNN weights on dense data (``singulate collect --dense``): every
+proposal of every frame of the validation scenes (the split is by scene, ``collect.split_of``).
+
+Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
+- ``average_precision`` over every proposal, beside the set's positive rate (AP's chance level);
+- ``top1``: over the frames where any proposal singulates in the counterfactual, the share whose
+  highest-scored proposal does (the planner's verdict is not part of a dense frame, so this is
+  over all proposals, executable or not);
+- ``executed_average_precision``: AP over the pushes the collecting policy really executed, each
+  with its executed label (singulate/labels.py on ground truth), as the sparse data had them;
+- ``reliability``: the probabilities in ten bins, each bin's mean probability and observed rate.
+
+    singulate validate --weights vanilla aggregated weights/dense-f1.pt --data data/dense-random-0
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from singulate.train import average_precision
+
+Body = dict[str, Any]
+BINS = 10
+
+
+def frame_top1(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray) -> tuple[int, int]:
+    """(hits, frames with a positive): frames where the best-scored proposal is positive."""
+    hits = counted = 0
+    for frame in np.unique(frames):
+        rows = np.flatnonzero(frames == frame)
+        if labels[rows].any():
+            counted += 1
+            hits += bool(labels[rows[np.argmax(scores[rows])]])
+    return hits, counted
+
+
+def reliability(scores: np.ndarray, labels: np.ndarray, bins: int = BINS) -> list[Body]:
+    """Per probability bin [k/bins, (k+1)/bins): count, mean probability, observed positive rate."""
+    which = np.minimum((scores * bins).astype(int), bins - 1)
+    out = []
+    for k in range(bins):
+        rows = which == k
+        n = int(rows.sum())
+        out.append({"bin": [k / bins, (k + 1) / bins], "n": n,
+                    "mean_probability": round(float(scores[rows].mean()), 4) if n else None,
+                    "observed_rate": round(float(labels[rows].mean()), 4) if n else None})
+    return out
+
+
+def expected_calibration_error(bins: list[Body]) -> float:
+    n = sum(b["n"] for b in bins)
+    return round(sum(b["n"] * abs(b["mean_probability"] - b["observed_rate"]) for b in bins if b["n"]) / max(n, 1), 4)
+
+
+def dense_validation(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray, executed: np.ndarray,
+                     executed_labels: np.ndarray) -> Body:
+    """The figures of the module's docstring, for the validation rows given."""
+    hits, counted = frame_top1(scores, labels, frames)
+    bins = reliability(scores, labels)
+    return {"proposals": int(len(labels)), "frames": int(len(np.unique(frames))),
+            "positive_rate": round(float(labels.mean()), 4) if len(labels) else None,
+            "average_precision": round(average_precision(scores, labels), 4),
+            "top1": round(hits / counted, 4) if counted else None, "top1_hits": hits, "frames_with_positive": counted,
+            "executed": int(executed.sum()), "executed_positives": int(executed_labels[executed].sum()),
+            "executed_average_precision": round(average_precision(scores[executed], executed_labels[executed]), 4),
+            "reliability": bins, "expected_calibration_error": expected_calibration_error(bins)}
+
+
+def plot_reliability(results: dict[str, Body], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.8, 4.4))
+    ax.plot([0, 1], [0, 1], color="grey", lw=0.8, ls="--", label="calibrated")
+    for name, result in results.items():
+        bins = [b for b in result["reliability"] if b["n"]]
+        ax.plot([b["mean_probability"] for b in bins], [b["observed_rate"] for b in bins], marker="o",
+                label=f"{name} (AP {result['average_precision']:.2f})")
+    ax.set_xlabel("predicted probability")
+    ax.set_ylabel("observed positive rate (counterfactual)")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("Reliability on held-out scenes")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def validation_of(net: Any, data: Any) -> Body:
+    """The figures of ``net`` on the validation rows of a dense data set (singulate/train.Dataset)."""
+    from shared.push_net import probabilities
+
+    val = np.flatnonzero(data.split == "val")
+    frames = np.array([f"{data.lines[i]['trial_id']}#{data.lines[i]['push']}" for i in val])
+    executed = np.array([data.lines[i]["executed"] for i in val], bool)
+    executed_labels = np.array([data.lines[i].get("executed_label", data.labels[i]) for i in val], np.float64)
+    return dense_validation(probabilities(net, data.inputs[val]), data.labels[val].astype(np.float64), frames,
+                            executed, executed_labels)
+
+
+def validate(weights: list[str], directories: list[Path], plot: Path | None = None) -> Body:
+    """Each weights' figures on the validation split of the dense ``directories``."""
+    from shared.push_net import load_network
+    from singulate.dense import load_dense_data
+
+    data = load_dense_data(directories)
+    results = {name: validation_of(load_network(name)[0], data) for name in weights}
+    if plot is not None:
+        plot_reliability(results, plot)
+    return {"dataset": data.digest, "directories": [str(d) for d in directories], "weights": results}
+
+
+def main(weights: list[str], directories: list[Path], plot: Path | None, out: Path | None) -> None:
+    result = validate(weights, directories, plot)
+    text = json.dumps(result, indent=1)
+    if out is not None:
+        out.write_text(text + "\n")
+    summary = {name: {k: r[k] for k in ("average_precision", "top1", "executed_average_precision", "positive_rate",
+                                          "proposals", "frames")} for name, r in result["weights"].items()}
+    print(json.dumps(summary))

@@ -1,0 +1,32 @@
+"""Held-out validation figures of singulate/validation.py on hand-made scores."""
+
+import numpy as np
+
+from singulate.validation import dense_validation, expected_calibration_error, frame_top1, reliability
+
+
+def test_top1_counts_only_frames_with_a_positive():
+    scores = np.array([0.9, 0.1, 0.2, 0.8, 0.5, 0.4])
+    labels = np.array([1, 0, 1, 0, 0, 0])
+    frames = np.array(["a", "a", "b", "b", "c", "c"])
+    assert frame_top1(scores, labels, frames) == (1, 2)   # a hit, b missed, c has no positive
+
+
+def test_reliability_bins_and_calibration():
+    scores = np.array([0.05, 0.05, 0.95, 0.95])
+    labels = np.array([0.0, 0.0, 1.0, 0.0])
+    bins = reliability(scores, labels)
+    assert [b["n"] for b in bins] == [2, 0, 0, 0, 0, 0, 0, 0, 0, 2]
+    assert bins[9]["observed_rate"] == 0.5 and bins[1]["mean_probability"] is None
+    assert expected_calibration_error(bins) == round((2 * 0.05 + 2 * 0.45) / 4, 4)
+
+
+def test_dense_validation_executed_ap_uses_executed_labels():
+    scores = np.array([0.9, 0.2, 0.3, 0.7])
+    labels = np.array([0.0, 1.0, 0.0, 1.0])             # counterfactual
+    executed = np.array([True, False, True, False])
+    executed_labels = np.array([1.0, 0.0, 0.0, 0.0])    # what the executed pushes really did
+    result = dense_validation(scores, labels, np.array(["a", "a", "b", "b"]), executed, executed_labels)
+    assert result["executed_average_precision"] == 1.0   # the executed positive scored highest of the two
+    assert result["top1"] == 0.5 and result["positive_rate"] == 0.5
+    assert result["average_precision"] == round((1 / 2 + 2 / 4) / 2, 4)
