@@ -192,7 +192,7 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
         for sub in subs:
             sub.undeclare()
         watch.close()
-    return list(runs.finished_trials(run_dir).values())
+    return runs.final_records(run_dir)
 
 
 def _scene_file(path: Path) -> str:
@@ -293,7 +293,7 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
             _check_ranker(session, config, options.ranker)
             run_trials(session, config, options, run_dir)
     runs.write_report([run_dir], run_dir)
-    return run_dir, list(runs.finished_trials(run_dir).values())
+    return run_dir, runs.final_records(run_dir)
 
 
 def bench_seeds(config: SessionConfig, options: BenchOptions, seeds: list[int]) -> tuple[Path, dict[str, Any]]:

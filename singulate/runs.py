@@ -8,6 +8,7 @@ import logging
 import math
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -140,23 +141,38 @@ def wilson(successes: int, total: int, z: float = 1.959964) -> tuple[float, floa
 
 
 def summary(records: Iterable[Record]) -> dict[str, Any]:
-    records = [r for r in records if r.get("termination") != "aborted"]
-    pushes = [r["pushes"] for r in records]
-    ok = sum(bool(r["success"]) for r in records)
+    """A row of the results table. An aborted trial (one no rerun finished) counts as a failure."""
+    records = list(records)
+    pushes = [r.get("pushes", 0) for r in records]
+    ok = sum(bool(r.get("success")) for r in records)
     mean = sum(pushes) / len(pushes) if pushes else 0.0
     std = math.sqrt(sum((p - mean) ** 2 for p in pushes) / (len(pushes) - 1)) if len(pushes) > 1 else 0.0
     ends: dict[str, int] = {}
     for r in records:
         ends[r["termination"]] = ends.get(r["termination"], 0) + 1
+    ranks = sorted(p["plan_attempts"] for r in records for p in r.get("after_push", []) if p.get("plan_attempts"))
+    fell = sum(any(p.get("off_table") for p in r.get("after_push", [])) for r in records)
     return {"trials": len(records), "success": ok, "rate": ok / len(records) if records else 0.0,
             "wilson": wilson(ok, len(records)), "pushes_mean": mean, "pushes_std": std, "terminations": ends,
+            "executed_rank_median": float(statistics.median(ranks)) if ranks else None,
+            "off_table_trials": fell, "off_table_share": fell / len(records) if records else 0.0,
             "n_objects": sorted({r["n_objects"] for r in records}),
             "experiment": sorted({r["experiment"] for r in records}), "method": sorted({r["method"] for r in records})}
 
 
+def final_records(run_dir: Path) -> list[Record]:
+    """Each trial's final record: the finished one, else its last aborted attempt (a failure)."""
+    final: dict[str, Record] = {}
+    for r in ResultsLog(run_dir / RESULTS).records():
+        if r.get("termination") != "aborted" or final.get(r["trial_id"], {}).get("termination") in (None, "aborted"):
+            final[r["trial_id"]] = r
+    return list(final.values())
+
+
 def success_curve(records: Iterable[Record], budget: int) -> list[float]:
-    """Share of trials singulated after at most k pushes, k = 0 .. budget (the paper's figures)."""
-    records = [r for r in records if r.get("termination") != "aborted"]
+    """Share of trials singulated after at most k pushes, k = 0 .. budget (the paper's figures);
+    an aborted trial is a failure."""
+    records = list(records)
     if not records:
         return [0.0] * (budget + 1)
     first = []
@@ -217,15 +233,17 @@ def seeds_markdown(method: str, set_name: str, result: dict[str, Any]) -> str:
 
 def table_markdown(runs: list[tuple[str, list[Record]]]) -> str:
     lines = ["| Scene set | Number of objects | Method | Success/total | Success rate (95 % Wilson) | "
-             "Mean number of pushes | Terminations |",
-             "|---|---|---|---|---|---|---|"]
+             "Mean number of pushes | Terminations | Executed rank (median) | Object off the table |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for method, records in runs:
         s = summary(records)
         lo, hi = s["wilson"]
         ends = ", ".join(f"{k} {v}" for k, v in sorted(s["terminations"].items()))
+        rank = "-" if s["executed_rank_median"] is None else f"{s['executed_rank_median']:g}"
         lines.append(f"| {','.join(s['experiment'])} | {','.join(map(str, s['n_objects']))} | {method} | "
                      f"{s['success']}/{s['trials']} | {100 * s['rate']:.0f} % ({100 * lo:.0f}-{100 * hi:.0f} %) | "
-                     f"{s['pushes_mean']:.2f} ± {s['pushes_std']:.2f} | {ends} |")
+                     f"{s['pushes_mean']:.2f} ± {s['pushes_std']:.2f} | {ends} | {rank} | "
+                     f"{s['off_table_trials']}/{s['trials']} |")
     return "\n".join(lines) + "\n"
 
 
@@ -264,7 +282,7 @@ def write_report(run_dirs: list[Path], out_dir: Path) -> tuple[Path, list[Path]]
     when the runs are of one experiment, else ``success_vs_pushes_<experiment>.png`` each."""
     found = []
     for run_dir in run_dirs:
-        records = list(finished_trials(run_dir).values())
+        records = final_records(run_dir)
         found.append((method_label(run_dir, records), records))
     experiments: dict[str, list[tuple[str, list[Record]]]] = {}
     for method, records in found:

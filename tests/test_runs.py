@@ -95,7 +95,7 @@ def test_wilson_interval_and_the_table_row():
     records = [_record("a", pushes=2, after=(False, True)), _record("b", success=False, pushes=6,
                                                                  termination="budget", after=(False,) * 6)]
     table = runs.table_markdown([("baseline", records)])
-    assert "| exp1 | 4 | baseline | 1/2 | 50 % (9-91 %) | 4.00 ± 2.83 | budget 1, success 1 |" in table
+    assert "| exp1 | 4 | baseline | 1/2 | 50 % (9-91 %) | 4.00 ± 2.83 | budget 1, success 1 | - | 0/2 |" in table
     assert runs.success_curve(records, 6) == [0.0, 0.0, 0.5, 0.5, 0.5, 0.5, 0.5]
 
 
@@ -166,3 +166,20 @@ def test_the_final_record_of_a_rerun_trial_lists_every_aborted_attempt_in_order(
     aborted = runs.ResultsLog(tmp_path / runs.ABORTED).records()
     assert [(a["attempt"], a["reason"]) for a in aborted] == [(1, "ranker refused"), (2, "planner lost")]
     assert runs.ResultsLog(tmp_path / runs.RESULTS).records() == [final]
+
+
+def test_an_aborted_trial_is_a_failure_and_the_table_gives_rank_and_falls(tmp_path):
+    pushed = [{"push": 1, "plan_attempts": 1, "off_table": []}, {"push": 2, "plan_attempts": 4, "off_table": ["cup"]}]
+    log = runs.ResultsLog(tmp_path / "results.jsonl")
+    log.append(_record("exp1/000") | {"after_push": pushed})
+    log.append(_record("exp1/001", termination="aborted", success=False, pushes=1)
+               | {"after_push": [{"push": 1, "plan_attempts": 2, "off_table": []}]})
+    log.append(_record("exp1/002", termination="aborted", success=False))
+    log.append(_record("exp1/002"))                       # its rerun finished
+    final = runs.final_records(tmp_path)
+    assert sorted((r["trial_id"], r["termination"]) for r in final) == [
+        ("exp1/000", "success"), ("exp1/001", "aborted"), ("exp1/002", "success")]
+    s = runs.summary(final)
+    assert (s["trials"], s["success"], s["executed_rank_median"], s["off_table_trials"]) == (3, 2, 2.0, 1)
+    assert "| 2/3 | 67 % (21-94 %) | 2.33 ± 1.15 | aborted 1, success 2 | 2 | 1/3 |" in runs.table_markdown(
+        [("m", final)])
