@@ -8,12 +8,16 @@ proposal in physics copies (privileged/counterfactual.py) and ranks what singula
 the ceiling of our proposals, executor and budget together. It lives outside ``services/`` (which
 never read ground truth); the default stack never starts it: ``--ranker oracle`` asks for it.
 
-Scores (p >= 0.5 is positive): a positive counterfactual label 0.75-1.0 (more room after the push
-scores higher); else, with no object off the table (also after 7 s more of settling: what still
-rolls when the robot would look may fall later), a push that leaves more objects singulated
-0.6-0.7, or one that gains clearance (the sum of each object's distance to its nearest other, up
-to 3 cm each) by at least 1 mm 0.5-0.6; any other push below 0.5, so the robot stops when no push
-would help. A frame whose
+Scores (p >= 0.5 is positive) rank what brings the trial nearer its end, one push ahead: a push
+that leaves every object singulated 1.0; one that singulates more objects than before, or whose
+own object comes out singulated (the counterfactual label), 0.75-0.99 (more objects gained and
+more room score higher); one that gains clearance (the sum of each object's distance to its
+nearest other, up to 3 cm each) by at least 1 mm 0.6-0.7; one that changes nothing for the
+worse 0.5, so the robot goes on trying while the budget lasts (stopping would fail the trial
+anyway). Below 0.5: a push that leaves fewer objects singulated, closes clearance, or puts an
+object off the table (also after 7 s more of settling: what still rolls when the robot would
+look may fall later), so the robot stops only when every push would do harm.
+A frame whose
 physics simrobot cannot give (one it never rendered) gets scores of 0, and the oracle says so on
 ``NS/errors/ranker``: it never ranks without the truth.
 """
@@ -42,20 +46,23 @@ MIN_OPENING = 0.001   # m of clearance a push must gain to be worth making when 
 STATE_TIMEOUT = 5.0   # s: simrobot keeps the last frames' states and answers at once
 
 
-def oracle_score(outcome: Body) -> float:
+def oracle_score(outcome: Body, n_objects: int | None = None) -> float:
     """A proposal's score from its counterfactual outcome (see the module's docstring)."""
-    if outcome.get("label") and not outcome.get("off_table_later"):
-        room = min(outcome.get("distance_after") or SUCCESS_DISTANCE, 0.1)
-        return 0.75 + 0.25 * (room - SUCCESS_DISTANCE) / (0.1 - SUCCESS_DISTANCE)
     if outcome.get("off_table") or outcome.get("off_table_later"):
         return 0.1
-    gained = outcome.get("singulated_after", 0) - outcome.get("singulated_before", 0)
-    if gained > 0:
-        return min(0.6 + 0.05 * gained, 0.7)
+    after, gained = outcome.get("singulated_after", 0), outcome.get("singulated_after", 0) - outcome.get(
+        "singulated_before", 0)
+    if n_objects and after >= n_objects:
+        return 1.0
     opened = outcome.get("clearance_after", 0.0) - outcome.get("clearance_before", 0.0)
+    room = min(max(opened, 0.0) / SUCCESS_DISTANCE, 1.0)
+    if gained < 0:
+        return 0.45 if outcome.get("label") else 0.3
+    if gained > 0 or outcome.get("label"):
+        return min(0.75 + 0.06 * min(gained, 3) + 0.05 * room + (0.02 if outcome.get("label") else 0.0), 0.99)
     if opened >= MIN_OPENING:
-        return 0.5 + 0.1 * min(opened / SUCCESS_DISTANCE, 1.0)
-    return 0.4
+        return 0.6 + 0.1 * room
+    return 0.5 if opened > -MIN_OPENING else 0.4
 
 
 class OracleRanker(Service):
@@ -81,7 +88,7 @@ class OracleRanker(Service):
         scene = state["scene"]
         outcomes = self.pool.label(_scene_key(scene), scene, state["physx"].tobytes(), proposals, aims) \
             if proposals else []
-        scores = np.array([oracle_score(o) for o in outcomes], np.float64)
+        scores = np.array([oracle_score(o, len(scene["objects"])) for o in outcomes], np.float64)
         elapsed = time.perf_counter() - began
         self.log.info("trial %s push %d: %d proposals, %d would singulate, %d positive; %d singulated now, "
                       "clearance %.3f m; %.1f s", body["trial"]["trial_id"], body["trial"]["push"], len(proposals),

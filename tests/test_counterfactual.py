@@ -75,12 +75,18 @@ def test_targets_are_the_objects_under_each_segment():
     assert targets(p, segments, labels) == [0, None, None]
 
 
-def test_the_oracle_ranks_singulating_pushes_first_and_stops_when_none_helps():
-    singulates = oracle_score({"label": True, "distance_after": 0.08})
-    helps = oracle_score({"label": False, "singulated_before": 0, "singulated_after": 2, "off_table": []})
-    opens = oracle_score({"label": False, "singulated_before": 1, "singulated_after": 1, "off_table": [],
-                          "clearance_before": 0.01, "clearance_after": 0.03})
-    useless = oracle_score({"label": False, "singulated_before": 1, "singulated_after": 1, "off_table": [],
-                            "clearance_before": 0.01, "clearance_after": 0.0105})
-    drops = oracle_score({"label": False, "singulated_before": 0, "singulated_after": 2, "off_table": ["a"]})
-    assert 1.0 >= singulates > helps > opens >= 0.5 > useless > drops >= 0.0
+def test_the_oracle_ranks_what_ends_the_trial_first_and_stops_only_when_every_push_harms():
+    def score(**outcome):
+        return oracle_score({"singulated_before": 1, "singulated_after": 1, "off_table": [], "clearance_before": 0.01,
+                             "clearance_after": 0.01} | outcome, n_objects=4)
+
+    finishes = score(singulated_after=4)
+    gains_two = score(singulated_after=3)
+    singulates = score(label=True, singulated_after=2)
+    opens = score(clearance_after=0.03)
+    harmless = score(clearance_after=0.0105)
+    breaks = score(singulated_after=0)
+    closes = score(clearance_after=0.005)
+    drops = score(singulated_after=4, off_table=["a"])
+    assert finishes == 1.0 and 1.0 > gains_two > singulates > opens > harmless == 0.5
+    assert 0.5 > closes > breaks > drops >= 0.0
