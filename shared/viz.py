@@ -7,6 +7,12 @@ Environment (set by ``singulate up``):
   SINGULATE_RERUN_RECORDING  recording id (default: the run id), shared by all services of a run
 Losing the sink loses only visualisation: the SDK drops what it cannot send, and a watcher
 thread connects again once the sink's port accepts connections (``singulate up`` restarts it).
+
+One clock: every service logs on the ``trial_time`` timeline (a duration), where each push of a
+run has a block of ``BLOCK_S`` seconds with a fixed slot per phase (``PHASES``). A block belongs to
+a ``context.step``: the motion that led to that state (simulated time inside the slot), the frame
+of it, the referee's check, then the ranking and plan of the next push. So a motion plays with
+the scores and plan that chose it in view, and a phase's slot holds only what that phase knew.
 """
 
 from __future__ import annotations
@@ -23,6 +29,25 @@ from shared.protocol import run_id
 log = logging.getLogger("viz")
 
 CHECK_S = 2.0   # how often the watcher flushes (which is how a severed connection shows)
+
+TIMELINE = "trial_time"
+EXECUTE_S = 30.0   # the execute slot: a push's motion, home and settling take 10-20 s simulated
+PHASES = {"execute": 0.0, "perceive": EXECUTE_S, "check": EXECUTE_S + 1, "rank": EXECUTE_S + 2,
+          "plan": EXECUTE_S + 3}
+BLOCK_S = EXECUTE_S + 5
+TRIAL_BLOCKS = 100  # blocks kept per trial (context.step is 1000 x trial + push): about an hour each
+RANKERS_WITH_INPUTS = ("cnn",)   # rankers that log their network inputs (/ranker/inputs/top<k>)
+
+
+def trial_time(step: int, phase: str, within: float = 0.0) -> float:
+    """Seconds on ``trial_time`` of a phase of the block of ``step``; ``within`` only for execute,
+    clamped to its slot (a longer motion ends at the slot's end)."""
+    if phase not in PHASES:
+        raise ValueError(f"unknown phase {phase!r}: one of {sorted(PHASES)}")
+    trial, push = divmod(int(step), 1000)
+    block = trial * TRIAL_BLOCKS + min(push, TRIAL_BLOCKS - 1)
+    inside = min(max(within, 0.0), EXECUTE_S - 0.05) if phase == "execute" else 0.0
+    return block * BLOCK_S + PHASES[phase] + inside
 
 
 class Viz:
@@ -46,6 +71,8 @@ class Viz:
                 os.environ.get("SINGULATE_RERUN_APP", "singulate"),
                 recording_id=os.environ.get("SINGULATE_RERUN_RECORDING") or run_id(),
             )
+            self.rec.set_log_time_enabled(False)   # one clock: trial_time only
+            self.rec.set_log_tick_enabled(False)
             self._connect()
         except Exception as exc:  # visualisation must never take a service down
             log.warning("rerun disabled (%s): %s", self._url, exc)
@@ -95,18 +122,25 @@ class Viz:
             except Exception as exc:
                 log.warning("rerun log of %s failed: %s", entity, exc)
 
-    def set_context(self, context: dict | None) -> None:
-        """The shared ``push`` timeline of a trial: the context's run-wide step."""
-        if self.rec is not None and context is not None:
-            self.rec.set_time("push", sequence=int(context["step"]))
+    def send_columns(self, entity: str, times: Any, columns: Any) -> None:
+        """Many rows of one entity in one chunk, at ``times`` (s) on trial_time."""
+        if self.rec is not None:
+            import rerun as rr
 
-    def set_time(self, sequence: int | None = None, sim_time: float | None = None) -> None:
+            try:
+                rr.send_columns(self.path(entity), indexes=[rr.TimeColumn(TIMELINE, duration=times)],
+                                columns=columns, recording=self.rec)
+            except Exception as exc:
+                log.warning("rerun send_columns of %s failed: %s", entity, exc)
+
+    def at(self, context: dict | None, phase: str, within: float = 0.0) -> bool:
+        """Log what follows (on this thread) at a phase of the context's block; without a context
+        (a frame of ``singulate snapshot``) at the start of the timeline. False when disabled."""
         if self.rec is None:
-            return
-        if sequence is not None:
-            self.rec.set_time("frame", sequence=sequence)
-        if sim_time is not None:
-            self.rec.set_time("sim_time", duration=sim_time)
+            return False
+        step = int(context["step"]) if context is not None and context.get("step") is not None else 0
+        self.rec.set_time(TIMELINE, duration=trial_time(step, phase, within))
+        return True
 
 
 def _accepts(url: str) -> bool:
@@ -119,37 +153,51 @@ def _accepts(url: str) -> bool:
         return False
 
 
-def blueprint() -> Any:
-    """The layout for a person watching a trial: the camera with segments and scored proposals,
-    depth, a learned ranker's best four inputs, the 3D scene with the planned motion, and the
-    minimum pairwise distance per push."""
+def score_colors(scores: Any) -> Any:
+    """Red (0) through yellow to green (1), as uint8 RGB."""
+    import numpy as np
+
+    s = np.clip(np.asarray(scores, dtype=np.float64), 0.0, 1.0)[:, None]
+    return (np.hstack([np.minimum(1.0, 2 - 2 * s), np.minimum(1.0, 2 * s), np.zeros_like(s)]) * 255).astype(np.uint8)
+
+
+def has_inputs(ranker: str | None) -> bool:
+    """Whether a ranker implementation logs its network inputs (a panel for each is then shown)."""
+    return ranker in RANKERS_WITH_INPUTS
+
+
+def blueprint(ranker: str | None = None) -> Any:
+    """The layout for a person watching a trial: the camera with segments and the "why this push"
+    layer beside the 3D scene with the plan; below, depth (and a learned ranker's best four
+    inputs, only for a ranker that logs them), the minimum pairwise distance with its 3 cm
+    threshold, and one wide log of the trial, the planner and the robot. One timeline, trial_time."""
     import rerun.blueprint as rrb
 
+    depth = rrb.Spatial2DView(name="depth", origin="/simrobot/world/camera", contents=["$origin/depth"])
+    if has_inputs(ranker):
+        depth = rrb.Vertical(depth, rrb.Grid(*[rrb.Spatial2DView(name=f"cnn input {k + 1}",
+                                                                  origin=f"/ranker/inputs/top{k}")
+                                               for k in range(4)]), row_shares=[1, 1])
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial2DView(name="segments and scored proposals", origin="/",
+        rrb.Vertical(
+            rrb.Horizontal(
+                rrb.Spatial2DView(name="why this push", origin="/",
                                   contents=["/perception/image/rgb", "/perception/image/segments",
-                                            "/ranker/image/**", "/orchestrator/image/**"]),
-                rrb.Horizontal(
-                    rrb.Spatial2DView(name="depth", origin="/simrobot/world/camera", contents=["$origin/depth"]),
-                    rrb.Grid(*[rrb.Spatial2DView(name=f"cnn input {k + 1}", origin=f"/ranker/inputs/top{k}")
-                               for k in range(4)]),
-                    column_shares=[2, 1],
-                ),
-                row_shares=[2, 1],
-            ),
-            rrb.Vertical(
+                                            "/orchestrator/image/**"]),
                 rrb.Spatial3DView(name="robot, objects and plan", origin="/",
-                                  contents=["/simrobot/world/**", "/perception/world/**", "/ranker/world/**",
-                                            "/planner/world/**", "/orchestrator/world/**",
+                                  contents=["/simrobot/world/**", "/perception/world/**", "/planner/world/**",
+                                            "/orchestrator/world/**",
                                             "- /simrobot/world/camera/rgb", "- /simrobot/world/camera/depth"]),
-                rrb.Horizontal(
-                    rrb.TimeSeriesView(name="min pairwise distance (m)", origin="/orchestrator/min_distance"),
-                    rrb.TextLogView(name="trial", origin="/orchestrator/log"),
-                ),
-                row_shares=[3, 1],
+                column_shares=[1, 1],
             ),
-            column_shares=[1, 1],
+            rrb.Horizontal(
+                depth,
+                rrb.TimeSeriesView(name="min pairwise distance (m)", origin="/orchestrator/min_distance"),
+                rrb.TextLogView(name="trial, planner and robot log",
+                                contents=["/orchestrator/log", "/planner/log", "/simrobot/log"]),
+                column_shares=[1, 1, 3],
+            ),
+            row_shares=[3, 2],
         ),
+        rrb.TimePanel(timeline=TIMELINE, expanded=True),
     )

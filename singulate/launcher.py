@@ -53,6 +53,28 @@ def sink_command(port: int, recording: Path) -> list[str]:
     return [rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(recording)]
 
 
+def compact_recording(path: Path, timeout: float = 600.0) -> bool:
+    """Rewrite a saved recording with its chunks compacted (``rerun rrd optimize``): the sink
+    saves each logged batch as its own chunk, and a viewer loads thousands of tiny chunks
+    slowly. The original stays if the optimizer fails; True when the file was replaced."""
+    if not path.is_file():
+        return False
+    partial = path.with_name(path.name + ".compacting")
+    try:
+        done = subprocess.run([rerun_executable(), "rrd", "optimize", str(path), "-o", str(partial)],
+                              capture_output=True, text=True, timeout=timeout)
+        if done.returncode != 0 or not partial.is_file() or partial.stat().st_size == 0:
+            log.warning("compacting %s failed (%s): kept as saved", path, done.stderr.strip()[-300:])
+            return False
+        os.replace(partial, path)
+        return True
+    except (OSError, subprocess.TimeoutExpired, RuntimeError) as exc:
+        log.warning("compacting %s failed: %s: kept as saved", path, exc)
+        return False
+    finally:
+        partial.unlink(missing_ok=True)
+
+
 def _wait_port(port: int, timeout: float, what: str) -> None:
     deadline = time.monotonic() + timeout
     while not port_open(port):
@@ -314,6 +336,9 @@ class Stack:
         for child in reversed(self.children):
             child.stop(grace=10.0 if child.name == "rerun" else 8.0)
         self._supervisor_done.set()
+        sink = next((c for c in self.children if c.name == "rerun"), None)
+        for start in range(sink.starts if sink is not None else 0):
+            compact_recording(self.recording_path(start))
 
     def __enter__(self) -> "Stack":
         return self.start()

@@ -111,8 +111,8 @@ def test_an_outside_ranker_takes_the_place_of_the_stack_one(tmp_path):
                 outside.wait(timeout=10)
 
 
-def _entities_on_push_timeline(recording: Path) -> dict[str, bool]:
-    """Entity path -> whether any of its chunks is indexed by the ``push`` timeline."""
+def _entities_on_trial_time(recording: Path) -> dict[str, bool]:
+    """Entity path -> whether any of its chunks is indexed by the ``trial_time`` timeline."""
     listing = subprocess.run([str(ROOT / ".venv" / "bin" / "rerun"), "rrd", "print", "-vvv", str(recording)],
                              capture_output=True, text=True, timeout=300).stdout
     found: dict[str, bool] = {}
@@ -121,11 +121,11 @@ def _entities_on_push_timeline(recording: Path) -> dict[str, bool]:
         if marker < 0:
             continue
         path = block[marker + len("* entity_path: "):].split()[0]
-        found[path] = found.get(path, False) or "index_name: push" in block
+        found[path] = found.get(path, False) or "index_name: trial_time" in block
     return found
 
 
-def test_singulate_trial_records_every_service_on_the_push_timeline(tmp_path):
+def test_singulate_trial_records_every_service_on_trial_time(tmp_path):
     scene_file = tmp_path / "two_boxes.json"
     scene_file.write_text(json.dumps(two_boxes()))
     out = tmp_path / "run"
@@ -137,11 +137,13 @@ def test_singulate_trial_records_every_service_on_the_push_timeline(tmp_path):
     assert_valid_record(record, two_boxes())
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["ranker"]["implementation"] == "baseline" and manifest["config"]["ranker"] == "baseline"
-    entities = _entities_on_push_timeline(out / "recording.rrd")
+    entities = _entities_on_trial_time(out / "recording.rrd")
     for wanted in ("/simrobot/world/camera/rgb", "/simrobot/world/camera/depth", "/perception/image/segments",
                    "/ranker/image/scores", "/planner/world/tool_path", "/orchestrator/min_distance",
-                   "/orchestrator/world/chosen_push"):
-        assert entities.get(wanted), f"{wanted} is not on the push timeline: {sorted(entities)}"
+                   "/orchestrator/world/chosen_push", "/simrobot/world/table", "/simrobot/world/robot/base_link",
+                   "/orchestrator/image/why/chosen", "/orchestrator/image/why/top", "/orchestrator/image/why/scores",
+                   "/orchestrator/min_distance/threshold"):
+        assert entities.get(wanted), f"{wanted} is not on trial_time: {sorted(entities)}"
     assert any(path.startswith("/simrobot/world/objects/") for path in entities)
     assert any(path.startswith("/view/") for path in entities)   # the blueprint
 

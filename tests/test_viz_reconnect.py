@@ -33,7 +33,7 @@ def _stop(sink: subprocess.Popen) -> None:
 def _log_images(v: viz.Viz, start: int, n: int) -> None:
     rng = np.random.default_rng(start)
     for i in range(start, start + n):
-        v.set_time(sequence=i)
+        v.at({"step": i}, "perceive")
         v.log("image", rr.Image(rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)))
         time.sleep(0.02)
 

@@ -8,17 +8,15 @@ to be back and runs the trial again from its starting scene. The reply is the on
 
 from __future__ import annotations
 
-import numpy as np
-
 from services.orchestrator.ports import TRIAL_ROLES, ZenohPorts
 from services.orchestrator.trial import PortError, TrialSpec, run_trial
+from services.orchestrator.viz import TrialViz, VizPorts
 from shared.client import RequestError, request
 from shared.liveliness import AliveWatch
 from shared.messages import ABORT_REQUEST, ACK, TRIAL_RECORD, TRIAL_REQUEST
 from shared.scene import SceneError, validate_scene
 from shared.service import Body, Rejected, Service
 from shared.session import SessionConfig
-from shared.viz import Viz, blueprint
 from shared.wire import WireError
 
 SERVICE_WAIT_S = 900.0   # how long a trial waits for a lost service to come back
@@ -30,9 +28,9 @@ class OrchestratorService(Service):
 
     def __init__(self, config: SessionConfig):
         super().__init__(config, implementation="paper-protocol")
-        self.viz = Viz("orchestrator", on_connect=lambda rec: rec.send_blueprint(blueprint()))
+        self.viz = TrialViz()
         self.watch = AliveWatch(self.session, self.keys, on_change=self._on_alive_change)
-        self.ports = ZenohPorts(self.session, self.keys, on_progress=self._on_progress, watch=self.watch,
+        self.ports = ZenohPorts(self.session, self.keys, on_progress=self.viz.progress, watch=self.watch,
                                 on_reject=lambda exc: self.report_error(exc.key, exc.schema, exc.reason))
         self._publish_attempt = self.publisher(self.keys.attempt, TRIAL_RECORD)
         self.on_query(self.keys.trial, TRIAL_REQUEST, self.handle_trial)
@@ -64,7 +62,7 @@ class OrchestratorService(Service):
                 break
             self.ports.ranker = {}
             self.ports.arm()
-            record = run_trial(self.ports, spec)
+            record = run_trial(VizPorts(self.ports, self.viz), spec)
             loss = self.ports.loss() if record["termination"] == "aborted" else None
             if loss is None:
                 break
@@ -94,21 +92,6 @@ class OrchestratorService(Service):
             request(self.session, self.keys.abort, ABORT_REQUEST, {}, ACK, timeout=2.0)
         except (RequestError, WireError) as exc:
             self.log.info("abort of the robot's motion not answered: %s", exc)
-
-    def _on_progress(self, event: Body) -> None:
-        if not self.viz.enabled:
-            return
-        import rerun as rr
-
-        self.viz.set_context(event)
-        self.viz.log("log", rr.TextLog(f"{event['trial_id']}: {event['text']}"))
-        if event.get("min_distance") is not None:
-            self.viz.log("min_distance", rr.Scalars(event["min_distance"]))
-        chosen = event.get("chosen")
-        if chosen:
-            start, direction = np.asarray(chosen["start"]), np.asarray(chosen["direction"])
-            self.viz.log("world/chosen_push", rr.Arrows3D(origins=[start], vectors=[direction * (chosen.get("push_length") or chosen["length"])],
-                                                          colors=[[255, 255, 255]], radii=0.006))
 
 
 class _Unavailable:

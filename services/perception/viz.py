@@ -5,16 +5,28 @@ from __future__ import annotations
 
 import numpy as np
 
+import colorsys
+
 from services.perception.core import Perception
-from shared.protocol import frame_sequence
 from shared.viz import Viz
 
 ARROW_PIXELS = 28.0  # drawn length of a proposal arrow in the image
+SEGMENT_CLASSES = 1024   # segment labels given a colour; 0 (no segment: background, table) is transparent
+
+
+def segment_classes() -> list[tuple[int, str, tuple[int, int, int, int]]]:
+    """(label, name, rgba): 0 transparent, the others spread round the hue circle."""
+    classes = [(0, "no segment", (0, 0, 0, 0))]
+    for k in range(1, SEGMENT_CLASSES):
+        r, g, b = colorsys.hsv_to_rgb((k * 0.618034) % 1.0, 0.75, 1.0)
+        classes.append((k, f"segment {k}", (int(255 * r), int(255 * g), int(255 * b), 255)))
+    return classes
 
 
 class PerceptionViz:
     def __init__(self) -> None:
         self.viz = Viz("perception")
+        self._connection = 0   # the sink the segment colours were sent to
 
     def log(self, frame: dict, result: Perception) -> None:
         if not self.viz.enabled:
@@ -22,8 +34,10 @@ class PerceptionViz:
         import rerun as rr
 
         v = self.viz
-        v.set_time(sequence=frame_sequence(frame["frame_id"]), sim_time=frame["stamp"])
-        v.set_context(frame.get("context"))
+        if self._connection != v.connections:
+            self._connection = v.connections
+            v.log("image", rr.AnnotationContext(segment_classes()), static=True)
+        v.at(frame.get("context"), "perceive")
         v.log("image/rgb", rr.Image(frame["rgb"]).compress(jpeg_quality=80))
         v.log("image/segments", rr.SegmentationImage(result.segments, opacity=0.5))
         p = result.proposals

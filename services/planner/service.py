@@ -57,6 +57,7 @@ class PlannerService(Service):
             while len(self._frames) > FRAMES_KEPT:
                 self._frames.popitem(last=False)
             self._frames_changed.notify_all()
+        self.viz.new_frame(sensed.context)
 
     def frame(self, frame_id: str) -> SensedFrame:
         """The frame of that id, waiting ``frame_wait`` for one that is still on its way."""
@@ -79,7 +80,7 @@ class PlannerService(Service):
         except PlanningError as exc:
             raise Rejected(f"frame {frame.frame_id}: {exc}") from None
         self._log_result(frame, result)
-        self.viz.log(frame.frame_id, frame.stamp, p["start"], p["direction"], p["length"], result, frame.context)
+        self.viz.log(frame.frame_id, p["start"], p["direction"], p["length"], result, frame.context)
         return PLAN_REPLY, reply_body(frame.frame_id, result)
 
     def _world_of(self, frame: SensedFrame, table: Body) -> World:

@@ -11,7 +11,7 @@ from shared.messages import RANK_REPLY, RANK_REQUEST
 from shared.protocol import positive_threshold
 from shared.service import Body, Rejected, Service
 from shared.session import SessionConfig
-from shared.viz import Viz
+from shared.viz import Viz, score_colors
 
 
 class RankerService(Service):
@@ -40,13 +40,11 @@ class RankerService(Service):
                             "implementation": self.ranker.name, "weights_sha256": self.ranker.weights_sha256}
 
     def _log(self, body: Body, scores: np.ndarray) -> None:
-        if not self.viz.enabled:
+        if not self.viz.at(body["trial"], "rank"):
             return
         import rerun as rr
 
         p = body["proposals"]
-        if body["trial"].get("step") is not None:
-            self.viz.set_context(body["trial"])
         colors = score_colors(scores)
         vectors = 28.0 * np.column_stack([np.cos(p["angle"]), np.sin(p["angle"])])
         self.viz.log("image/scores", rr.Arrows2D(origins=p["pixel"].astype(np.float32), vectors=vectors,
@@ -60,8 +58,3 @@ class RankerService(Service):
                 self.viz.log(f"inputs/top{rank}/score", rr.Points2D([[4.0, 4.0]], radii=0.5,
                                                                     labels=[f"score {score:.3f}"]))
 
-
-def score_colors(scores: np.ndarray) -> np.ndarray:
-    """Red (0) through yellow to green (1)."""
-    s = np.clip(scores, 0.0, 1.0)[:, None]
-    return (np.hstack([np.minimum(1.0, 2 - 2 * s), np.minimum(1.0, 2 * s), np.zeros_like(s)]) * 255).astype(np.uint8)

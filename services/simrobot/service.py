@@ -19,7 +19,7 @@ from shared.messages import (
     ABORT_REQUEST, ACK, CAPTURE_REQUEST, EXECUTE_REPLY, EXECUTE_REQUEST, FRAME, GROUND_TRUTH,
     GROUND_TRUTH_REQUEST, PHYSICS_STATE, PHYSICS_STATE_REQUEST, RESET_REQUEST,
 )
-from shared.protocol import FrameIds, frame_sequence
+from shared.protocol import FrameIds
 from shared.robot import pr2
 from shared.scene import SceneError, object_extent, validate_scene
 from shared.service import Body, Rejected, Service
@@ -94,6 +94,7 @@ class SimRobotService(Service):
         self.viz.set_context(self.context)
         self.abort.clear()
         began = time.perf_counter()
+        self.viz.begin_motion()
         reply = run_motion(self.sim, body, self.abort, observe=self.viz.log_motion)
         if not reply["ok"]:
             self.log.warning("execution stopped in part %s: %s", reply["failed_part"], reply["error"])
@@ -102,6 +103,9 @@ class SimRobotService(Service):
             self.log.warning("the arm touched the table with %s", ", ".join(sorted(touched)))
         settle_began = time.perf_counter()
         self.sim.settle(self.settle_time)
+        lag = self.viz.end_motion()
+        if self.viz.viz.enabled:
+            self.log.info("motion logged in %d batches, live lag at most %.2f s", len(self.viz.lags), lag)
         render_began = time.perf_counter()
         reply["frame_id"] = self.emit_frame()
         reply["timing"] = {"motion": settle_began - began, "settle": render_began - settle_began,
@@ -121,7 +125,7 @@ class SimRobotService(Service):
         self._publish_truth(self._truth(frame_id, frame.labels))
         self._keep_state(frame_id, frame)
         self.viz.set_context(self.context)
-        self.viz.log_frame(frame_sequence(frame_id), frame)
+        self.viz.log_frame(frame)
         return frame_id
 
     def _keep_state(self, frame_id: str, frame: Frame) -> None:

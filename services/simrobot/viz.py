@@ -4,13 +4,14 @@ and each frame's camera (pose, intrinsics, RGB, depth) under /simrobot."""
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
 import sapien
 
 from services.simrobot.sim import Frame, Simulation
-from shared.viz import Viz
+from shared.viz import Viz, trial_time
 
 _Z_TO_X = sapien.Pose(q=[math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0])
 
@@ -20,58 +21,137 @@ def _xyzw(q: Any) -> list[float]:
     return [x, y, z, w]
 
 
+def _transform(pose: sapien.Pose, rr: Any) -> Any:
+    return rr.Transform3D(translation=pose.p, quaternion=rr.Quaternion(xyzw=_xyzw(pose.q)))
+
+
+BATCH_SIM_S = 0.5    # a batch of poses spans at most this much simulated time ...
+BATCH_WALL_S = 0.5   # ... and waits at most this long, so a live watcher sees the arm within 1 s
+
+
 class SimViz:
-    def __init__(self, sim: Simulation):
+    """Poses go out in batches (one chunk per body per batch, ``send_columns``); shapes, the table
+    and the camera's pinhole once per trial; the frame's images at its perceive slot."""
+
+    def __init__(self, sim: Simulation, viz: Viz | None = None):
         self.sim = sim
-        self.viz = Viz("simrobot")
-        self._shapes_logged: set[str] = set()
-        self._scene_generation = 0
-        self._connection = 0   # the sink the shapes were sent to
+        self.viz = viz or Viz("simrobot")
+        self.context: dict | None = None
+        self._robot_connection = 0   # the sink the robot's static shapes were sent to
+        self._trial = (0, 0)         # (scene generation, sink) the trial's shapes were sent for
+        self._camera: tuple[bytes, bytes] | None = None
+        self._times: list[float] = []
+        self._poses: dict[str, list[tuple[Any, Any]]] = {}
+        self._first_sample_wall: float | None = None
+        self._motion_began: float | None = None   # simulated time at the execute request
+        self.lags: list[float] = []               # per batch of this motion: send time - first sample time (s)
 
     def set_context(self, context: dict | None) -> None:
-        self.viz.set_context(context)
+        self.context = context
 
-    def log_frame(self, sequence: int | None, frame: Frame) -> None:
+    def begin_motion(self) -> None:
+        self._motion_began, self.lags = self.sim.time, []
+
+    def log_motion(self) -> None:
+        """The moving bodies' poses now, inside the execute slot; sent once the batch is full."""
+        if not self.viz.enabled or self._motion_began is None or self._trial[0] != self.sim.scene_generation:
+            return
+        self._sample(trial_time(self._step(), "execute", self.sim.time - self._motion_began))
+        if self._times[-1] - self._times[0] >= BATCH_SIM_S or \
+                time.monotonic() - (self._first_sample_wall or 0.0) >= BATCH_WALL_S:
+            self._flush()
+
+    def end_motion(self) -> float:
+        """After the motion and settling: the last poses, the batch out; the motion's live lag (s)."""
+        if self._motion_began is None:
+            return 0.0
+        self.log_motion()
+        self._flush()
+        lag = max(self.lags, default=0.0)
+        if self.viz.enabled:
+            import rerun as rr
+
+            self.viz.at(self.context, "execute", self.sim.time - self._motion_began)
+            self.viz.log("log", rr.TextLog(f"motion of {self.sim.time - self._motion_began:.1f} s simulated, "
+                                           f"{len(self.lags)} batches, live lag at most {lag:.2f} s"))
+        self._motion_began = None
+        return lag
+
+    def log_frame(self, frame: Frame) -> None:
         if not self.viz.enabled:
             return
         import rerun as rr
 
         v = self.viz
-        v.set_time(sequence=sequence, sim_time=frame.stamp)
-        if self._connection != v.connections:   # a new sink has none of the shapes
-            self._connection = v.connections
-            self._shapes_logged.clear()
-            v.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        if self._scene_generation != self.sim.scene_generation:  # new scene: new table and objects
-            self._scene_generation = self.sim.scene_generation
-            self._shapes_logged = {p for p in self._shapes_logged if p.startswith("robot/")}
-            v.log("world/objects", rr.Clear(recursive=True))
-            v.log("world/table", rr.Clear(recursive=True))
-            v.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self._log_bodies()
-        T = frame.T_base_camera
-        h, w = frame.depth.shape
-        v.log("world/camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
-        v.log("world/camera", rr.Pinhole(image_from_camera=frame.K, resolution=[w, h],
-                                          camera_xyz=rr.ViewCoordinates.RDF))
+        if self._trial != (self.sim.scene_generation, v.connections):
+            self._begin_trial(frame)
+        self._sample(trial_time(self._step(), "perceive"))
+        self._flush()
+        v.at(self.context, "perceive")
+        self._log_camera(frame, rr)
         v.log("world/camera/rgb", rr.Image(frame.rgb).compress(jpeg_quality=90))
         v.log("world/camera/depth", rr.DepthImage(frame.depth, meter=1.0))
 
-    def log_motion(self) -> None:
-        """The bodies' poses now, on the sim_time timeline only: a motion plays back between frames."""
-        if not self.viz.enabled or self._scene_generation != self.sim.scene_generation:
-            return
-        self.viz.set_time(sim_time=self.sim.time)
-        self._log_bodies()
+    def _step(self) -> int:
+        return int(self.context["step"]) if self.context and self.context.get("step") is not None else 0
 
-    def _log_bodies(self) -> None:
+    def _begin_trial(self, frame: Frame) -> None:
+        """A new scene (or a new sink): the previous objects cleared, the table, the objects and
+        the camera at the block's start, so every pose is right from the trial's first index."""
         import rerun as rr
 
+        v = self.viz
+        if self._robot_connection != v.connections:   # a new sink has none of the static shapes
+            self._robot_connection = v.connections
+            v.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            for path, _, shapes in self.sim.bodies():
+                if path.startswith("robot/") and shapes:
+                    self._log_shapes(path, shapes)
+        self._trial, self._camera = (self.sim.scene_generation, v.connections), None
+        v.at(self.context, "execute")
+        v.log("world/objects", rr.Clear(recursive=True))
         for path, pose, shapes in self.sim.bodies():
-            if path not in self._shapes_logged:
+            if not path.startswith("robot/"):
                 self._log_shapes(path, shapes)
-                self._shapes_logged.add(path)
-            self.viz.log(f"world/{path}", rr.Transform3D(translation=pose.p, quaternion=rr.Quaternion(xyzw=_xyzw(pose.q))))
+                v.log(f"world/{path}", _transform(pose, rr))
+        self._log_camera(frame, rr)
+        self._sample(trial_time(self._step(), "execute"))
+        self._flush()
+
+    def _log_camera(self, frame: Frame, rr: Any) -> None:
+        """Pose and pinhole when they change (once per trial: the head does not move)."""
+        key = (frame.K.tobytes(), frame.T_base_camera.tobytes())
+        if key == self._camera:
+            return
+        self._camera = key
+        T = frame.T_base_camera
+        h, w = frame.depth.shape
+        self.viz.log("world/camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+        self.viz.log("world/camera", rr.Pinhole(image_from_camera=frame.K, resolution=[w, h],
+                                                camera_xyz=rr.ViewCoordinates.RDF))
+
+    def _sample(self, at: float) -> None:
+        """The poses of the bodies that can move (robot links with shapes, objects) at ``at``."""
+        if not self._times:
+            self._first_sample_wall = time.monotonic()
+        self._times.append(at)
+        for path, pose, shapes in self.sim.bodies():
+            if path != "table" and shapes:
+                self._poses.setdefault(path, []).append((pose.p, _xyzw(pose.q)))
+
+    def _flush(self) -> None:
+        if not self._times:
+            return
+        import rerun as rr
+
+        times = np.asarray(self._times)
+        for path, poses in self._poses.items():
+            if len(poses) == len(times):   # a body that appeared mid-batch waits for the next trial
+                self.viz.send_columns(f"world/{path}", times, rr.Transform3D.columns(
+                    translation=np.asarray([p for p, _ in poses]), quaternion=np.asarray([q for _, q in poses])))
+        if self._first_sample_wall is not None and self._motion_began is not None:
+            self.lags.append(time.monotonic() - self._first_sample_wall)
+        self._times, self._poses, self._first_sample_wall = [], {}, None
 
     def _log_shapes(self, path: str, shapes: list[Any]) -> None:
         """Robot shapes are static; table and object shapes belong to a scene and are cleared with it."""

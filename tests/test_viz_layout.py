@@ -1,0 +1,128 @@
+"""The Rerun layout a researcher reads (issue 19): one trial_time clock with a slot per phase, the
+"why this push" layer's entities, segment label 0 transparent, and the blueprint per ranker."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from services.orchestrator.viz import TOP, TrialViz, ranks
+from services.perception.viz import segment_classes
+from shared.viz import BLOCK_S, EXECUTE_S, PHASES, blueprint, trial_time
+
+rr = pytest.importorskip("rerun")
+
+
+class FakeViz:
+    """Records (time, entity, archetype) as a Viz would log them."""
+
+    enabled = True
+    connections = 1
+
+    def __init__(self) -> None:
+        self.logged: list[tuple[float, str, Any]] = []
+        self.now = 0.0
+        self.rec = SimpleNamespace(send_blueprint=lambda bp: self.logged.append((self.now, "blueprint", bp)))
+
+    def at(self, context: dict | None, phase: str, within: float = 0.0) -> bool:
+        self.now = trial_time(int((context or {}).get("step") or 0), phase, within)
+        return True
+
+    def log(self, entity: str, archetype: Any, static: bool = False) -> None:
+        self.logged.append((self.now, entity, archetype))
+
+    def entities(self) -> list[str]:
+        return [entity for _, entity, _ in self.logged]
+
+
+def _views(part: Any) -> list[Any]:
+    if hasattr(part, "root_container"):
+        return _views(part.root_container)
+    if hasattr(part, "kind"):   # a container
+        return [v for child in part.contents for v in _views(child)]
+    return [part]
+
+
+def _labels(archetype: Any) -> list[str]:
+    return [str(x) for x in archetype.labels.as_arrow_array().to_pylist()]
+
+
+def test_trial_time_has_a_slot_per_phase_in_order_and_blocks_never_overlap():
+    order = ["execute", "perceive", "check", "rank", "plan"]
+    times = [trial_time(5, phase) for phase in order]
+    assert times == sorted(times) and len(set(times)) == len(times)
+    assert trial_time(5, "execute", 12.5) == trial_time(5, "execute") + 12.5
+    assert trial_time(5, "execute", 1e6) < trial_time(5, "perceive")       # a long motion stays in its slot
+    assert trial_time(5, "plan") < trial_time(6, "execute") == 6 * BLOCK_S
+    assert trial_time(1000, "execute") > trial_time(999, "plan")            # the next trial starts after
+    assert PHASES["perceive"] == EXECUTE_S
+    with pytest.raises(ValueError, match="unknown phase"):
+        trial_time(0, "dance")
+
+
+def test_the_blueprint_shows_cnn_inputs_only_for_a_ranker_that_logs_them():
+    def origins(bp: Any) -> list[str]:
+        return [str(v.origin) for v in _views(bp)]
+
+    for ranker in (None, "baseline", "random", "outside-example"):
+        assert not any("/ranker/inputs" in o for o in origins(blueprint(ranker))), ranker
+    assert sum("/ranker/inputs/top" in o for o in origins(blueprint("cnn"))) == 4
+    bp = blueprint("baseline")
+    logs = [v for v in _views(bp) if type(v).__name__ == "TextLogView"]
+    assert len(logs) == 1 and bp.time_panel is not None
+
+
+def test_a_new_ranker_gets_its_blueprint_once():
+    fake = FakeViz()
+    trial = TrialViz(fake)
+    trial.ranked_by("baseline")
+    trial.ranked_by("baseline")
+    assert fake.entities().count("blueprint") == 0   # the one sent on connect already fits
+    trial.ranked_by("cnn")
+    trial.ranked_by("cnn")
+    assert fake.entities().count("blueprint") == 1
+
+
+def test_segment_label_zero_is_transparent():
+    classes = segment_classes()
+    assert classes[0][0] == 0 and classes[0][2][3] == 0
+    assert all(rgba[3] == 255 for _, _, rgba in classes[1:])
+
+
+def test_ranks_follow_the_planners_order():
+    assert ranks(np.array([0.2, 0.9, 0.9, 0.5])).tolist() == [4, 1, 2, 3]
+
+
+def _observation(step: int, m: int = 8) -> Any:
+    rng = np.random.default_rng(0)
+    proposals = {"pixel": rng.uniform(0, 500, (m, 2)), "angle": rng.uniform(-3, 3, m),
+                 "start": rng.uniform(-1, 1, (m, 3)), "direction": np.tile([1.0, 0.0, 0.0], (m, 1)),
+                 "length": np.full(m, 0.1), "segment": np.arange(m)}
+    return SimpleNamespace(frame={"frame_id": f"f{step}", "context": {"trial_id": "t", "push": step, "step": step}},
+                           proposals={"frame_id": f"f{step}", "proposals": proposals})
+
+
+def test_the_why_layer_shows_choice_alternatives_and_refusals_each_in_its_slot():
+    fake = FakeViz()
+    trial = TrialViz(fake)
+    obs = _observation(3)
+    scores = np.array([0.1, 0.95, 0.3, 0.8, 0.7, 0.6, 0.2, 0.9])
+    trial.perceived(obs)
+    trial.ranked(obs, {"trial_id": "t", "push": 3, "step": 3}, scores)
+    attempts = [{"proposal": 1, "ok": False, "code": "object_collision"}, {"proposal": 7, "ok": False, "code": "out_of_reach"}]
+    trial.planned(obs, {"ok": False, "attempts": attempts})
+    trial.planned(obs, {"ok": True, "proposal": 3, "attempts": [{"proposal": 3, "ok": True, "code": ""}],
+                        "trajectory": {"arm": "left"}, "push_length": 0.12})
+    trial.progress({"trial_id": "t", "event": "pushed", "text": "t: push 3", "min_distance": 0.021, "step": 3})
+    got = {entity: (t, a) for t, entity, a in fake.logged}
+    assert got["image/why"][0] == trial_time(3, "perceive")                   # the old layer cleared first
+    assert got["image/why/top"][0] == trial_time(3, "rank")
+    assert _labels(got["image/why/top"][1]) == ["#1 0.95", "#2 0.90", "#3 0.80", "#4 0.70", "#5 0.60"][:TOP]
+    assert got["image/why/chosen"][0] == trial_time(3, "plan")
+    assert _labels(got["image/why/chosen"][1]) == ["CHOSEN #3 score 0.80 (left arm)"]
+    assert _labels(got["image/why/refused"][1]) == ["#1 refused: object_collision", "#2 refused: out_of_reach"]
+    assert "world/chosen_push" in got and got["min_distance/threshold"][0] == trial_time(3, "check")
+    assert [str(x) for x in got["log"][1].text.as_arrow_array().to_pylist()] == ["t: push 3"]   # no doubled prefix
