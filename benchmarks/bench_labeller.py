@@ -7,7 +7,8 @@ Scenes: generated ones of the training family (``singulate collect``'s, seed ``-
 frame (the start and after each executed push, ``--pushes`` at most): render and perceive, pack
 the physics. Speed, on the first ``--speed-frames`` frames: every proposal labelled by
 counterfactual push (privileged/counterfactual.py) over ``--workers`` processes; labels per
-minute of wall time. Agreement: the planner plans the proposals in the stand-in ranking's order
+minute of wall time; then, apart and at their own rate (one process), the planner's verdict on
+each proposal alone (a plan, or the refusal's reason code). Agreement: the planner plans the proposals in the stand-in ranking's order
 (pushes through their segment's centroid first, as ``singulate push``) and the first with a plan
 is executed by the arm with physics, then labelled from ground truth by singulate/labels.py as
 the collector does; its counterfactual label, with the plan's stance, is computed from the
@@ -32,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from privileged.counterfactual import Counterfactual, Proposal, targets  # noqa: E402
 from privileged.pool import LabelPool  # noqa: E402
 from services.planner.config import PlannerConfig  # noqa: E402
-from services.planner.core import plan_ranked  # noqa: E402
+from services.planner.core import Budget, plan_proposal, plan_ranked, proposal_seed  # noqa: E402
 from services.simrobot.sim import Simulation  # noqa: E402
 from shared.scene import table_top_height  # noqa: E402
 from shared.seeding import request_seed  # noqa: E402
@@ -49,6 +50,18 @@ def frame_proposals(seen: Observation) -> list[Proposal]:
 def truth(sim: Simulation) -> list[dict]:
     return [{"name": s["spec"]["name"], "position": np.asarray(s["position"]),
              "quaternion": np.asarray(s["quaternion"])} for s in sim.object_states()]
+
+
+def verdicts(seen: Observation, config: PlannerConfig, seed: int) -> list[str]:
+    """The planner's verdict on each proposal of a frame alone: "plan", or its refusal's code."""
+    p, out = seen.seen.proposals, []
+    for i in range(len(p)):
+        request = [config.request_checks]
+        deadline = time.perf_counter() + config.safety_time
+        plan, refusal = plan_proposal(p.start[i], p.direction[i], float(p.length[i]), seen.world, seen.joints, config,
+                                      proposal_seed(seed, i), Budget(config, request, deadline))
+        out.append("plan" if plan is not None else refusal.code)
+    return out
 
 
 def kappa(matrix: np.ndarray) -> float:
@@ -70,6 +83,7 @@ def main() -> None:
     config, sim, pool = PlannerConfig(), Simulation(), LabelPool(args.workers)
     matrix = np.zeros((2, 2), int)   # rows: counterfactual negative/positive; columns: executed
     labelled, label_s, frames = 0, 0.0, 0
+    verdict_s, codes = 0.0, {}
     try:
         for index in range(args.scenes):
             scene = scene_for(index, args.seed)
@@ -85,6 +99,10 @@ def main() -> None:
                     pool.label(f"{scene['name']}", scene, physx, proposals, aims)
                     label_s += time.perf_counter() - began
                     labelled += len(proposals)
+                    began = time.perf_counter()
+                    for code in verdicts(seen, config, push):
+                        codes[code] = codes.get(code, 0) + 1
+                    verdict_s += time.perf_counter() - began
                 frames += 1
                 done = executed_push(sim, seen, config, copy, physx, proposals, aims, scene,
                                      request_seed(0, {"trial_id": scene["name"], "push": push, "seed": args.seed}))
@@ -98,6 +116,8 @@ def main() -> None:
     print(json.dumps({
         "benchmark": "labeller", "workers": args.workers, "frames": frames, "labelled": labelled,
         "labels_per_minute": round(60 * labelled / max(label_s, 1e-9), 1),
+        "planner_verdicts_per_minute": round(60 * sum(codes.values()) / max(verdict_s, 1e-9), 1),
+        "planner_verdicts": dict(sorted(codes.items(), key=lambda kv: -kv[1])),
         "executed": int(matrix.sum()), "executed_positive": int(matrix[:, 1].sum()),
         "confusion": {"cf_neg_exec_neg": int(matrix[0, 0]), "cf_neg_exec_pos": int(matrix[0, 1]),
                       "cf_pos_exec_neg": int(matrix[1, 0]), "cf_pos_exec_pos": int(matrix[1, 1])},
