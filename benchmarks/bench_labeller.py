@@ -96,7 +96,7 @@ def main() -> None:
                 aims = targets(proposals, seen.seen.segments, seen.frame.labels)
                 if frames < args.speed_frames and proposals:
                     began = time.perf_counter()
-                    pool.label(f"{scene['name']}", scene, physx, proposals, aims)
+                    pool.label(f"{scene['name']}", scene, physx, proposals, aims, later=False)
                     label_s += time.perf_counter() - began
                     labelled += len(proposals)
                     began = time.perf_counter()
@@ -137,7 +137,7 @@ def executed_push(sim: Simulation, seen: Observation, config: PlannerConfig, cop
         return None
     i = int(result.index)
     as_planned = Proposal(proposals[i].start, proposals[i].direction, result.plan.length, proposals[i].segment)
-    counterfactual = copy.label(physx, as_planned, aims[i], result.plan.stance)["label"]
+    counterfactual = copy.label(physx, as_planned, aims[i], result.plan.stance, later=False)["label"]
     before = truth(sim)
     execute(sim, seen, i, result.plan, PushOutcome(True, result, seen.world_s))
     real = label_push(before, truth(sim), {o["name"]: o for o in scene["objects"]}, table_top_height(scene), aims[i],

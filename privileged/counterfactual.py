@@ -124,20 +124,25 @@ class Counterfactual:
         self.sim.settle(SETTLE_S)
         return before, self.objects()
 
-    def label(self, physx: bytes, proposal: Proposal, target: int | None, stance: Stance | None = None) -> Body:
+    def label(self, physx: bytes, proposal: Proposal, target: int | None, stance: Stance | None = None,
+              later: bool = True) -> Body:
         """The proposal's counterfactual label (singulate/labels.py; ``target``: the index of the
-        object its segment lies on, see ``targets``) and what else the push did."""
+        object its segment lies on, see ``targets``) and what else the push did; ``later``: also
+        ``off_table_later`` (LATER_S more settling, which the oracle needs and a data set does not:
+        it doubles a label's physics)."""
         d_before, falls_anyway = self._frame(physx)
         before, after = self.push(physx, proposal, stance)
         d_after = self.distances(after, before, d_before)
         result = label_push(before, after, self.specs, self.table_top, target, proposal.start, proposal.direction,
                             self.rules, (d_before, d_after))
-        self.sim.settle(LATER_S)   # the label is as the robot sees it; what falls later, the oracle needs
-        later = [name for name in self.fallen(self.objects()) if name not in falls_anyway]
-        return result | {"off_table": self.fallen(after), "off_table_later": later,
-                         "singulated_before": self.singulated(before, d_before),
-                         "singulated_after": self.singulated(after, d_after),
-                         "clearance_before": self.clearance(d_before), "clearance_after": self.clearance(d_after)}
+        outcome = result | {"off_table": self.fallen(after),
+                            "singulated_before": self.singulated(before, d_before),
+                            "singulated_after": self.singulated(after, d_after),
+                            "clearance_before": self.clearance(d_before), "clearance_after": self.clearance(d_after)}
+        if later:   # the label is as the robot sees it; what falls later, the oracle needs
+            self.sim.settle(LATER_S)
+            outcome["off_table_later"] = [name for name in self.fallen(self.objects()) if name not in falls_anyway]
+        return outcome
 
     def _frame(self, physx: bytes) -> tuple[np.ndarray, list[str]]:
         """What is the same for every proposal of a frame: the distances before the push, and what

@@ -19,14 +19,14 @@ _copies: dict[str, Counterfactual] = {}   # per worker: scene key -> its physics
 Item = tuple[int, Proposal, int | None, Stance | None]   # index, proposal, its object, stance (None: the first)
 
 
-def _label_chunk(task: tuple[str, Body, bytes, list[Item]]) -> list[tuple[int, Body]]:
-    key, scene, physx, items = task
+def _label_chunk(task: tuple[str, Body, bytes, list[Item], bool]) -> list[tuple[int, Body]]:
+    key, scene, physx, items, later = task
     if key not in _copies:
         if len(_copies) >= 4:
             _copies.clear()
         _copies[key] = Counterfactual(scene)
     cf = _copies[key]
-    return [(i, cf.label(physx, p, target, stance)) for i, p, target, stance in items]
+    return [(i, cf.label(physx, p, target, stance, later)) for i, p, target, stance in items]
 
 
 class LabelPool:
@@ -37,10 +37,11 @@ class LabelPool:
         self.pool = mp.get_context("spawn").Pool(self.workers) if self.workers > 1 else None
 
     def label(self, scene_key: str, scene: Body, physx: bytes, proposals: list[Proposal],
-              targets: list[int | None], stances: list[Stance | None] | None = None) -> list[Body]:
+              targets: list[int | None], stances: list[Stance | None] | None = None, later: bool = True
+              ) -> list[Body]:
         items = list(zip(range(len(proposals)), proposals, targets, stances or [None] * len(proposals)))
         chunks = [items[k::self.workers] for k in range(self.workers)]   # interleaved: even work
-        tasks = [(scene_key, scene, physx, chunk) for chunk in chunks if chunk]
+        tasks = [(scene_key, scene, physx, chunk, later) for chunk in chunks if chunk]
         done = self.pool.map(_label_chunk, tasks) if self.pool else [_label_chunk(t) for t in tasks]
         out: list[Body] = [{}] * len(proposals)
         for i, body in (pair for chunk in done for pair in chunk):

@@ -191,7 +191,7 @@ class DenseLabels:
                         PHYSICS_STATE, timeout=30.0)
         proposals = proposals_of(props)
         outcomes = self.pool.label(self.key, self.scene, state["physx"].tobytes(), proposals,
-                                   targets(proposals, segments, labels))
+                                   targets(proposals, segments, labels), later=False)
         return {"label": np.array([bool(o["label"]) for o in outcomes], np.uint8),
                 "failed": np.array([failed_bits(o) for o in outcomes], np.uint8),
                 "off_table": np.array([len(o["off_table"]) for o in outcomes], np.uint8),

@@ -38,6 +38,8 @@ def test_the_end_box_pushed_out_of_the_row_is_positive(frame):
     assert result["label"], result
     assert result["distance_after"] >= 0.03 and not result["others_moved"] and not result["off_table"]
     assert result["singulated_after"] == result["singulated_before"] + 1
+    quick = cf.label(physx, away, target=2, later=False)   # as a data set labels: no settling after the label
+    assert "off_table_later" not in quick and quick == {k: v for k, v in result.items() if k != "off_table_later"}
 
 
 def test_the_first_box_pushed_along_the_row_is_negative(frame):
