@@ -200,4 +200,6 @@ def blueprint(ranker: str | None = None) -> Any:
             row_shares=[3, 2],
         ),
         rrb.TimePanel(timeline=TIMELINE, expanded=True),
+        rrb.BlueprintPanel(expanded=False),   # the views get the room; a click opens either panel
+        rrb.SelectionPanel(expanded=False),
     )

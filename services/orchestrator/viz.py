@@ -141,7 +141,7 @@ def legend(rr: Any) -> Any:
     """A colour bar in the image's top left corner: score 0 (red) to 1 (green)."""
     values = np.linspace(0.0, 1.0, 11)
     labels = ["score 0" if v == 0 else "1" if v == 1 else "0.5" if abs(v - 0.5) < 1e-9 else "" for v in values]
-    return rr.Boxes2D(centers=[[20 + 16 * i, 16] for i in range(len(values))], half_sizes=[[8, 8]],
+    return rr.Boxes2D(centers=[[20 + 16 * i, 16] for i in range(len(values))], half_sizes=[[8, 8]] * len(values),
                       colors=score_colors(values), labels=labels, show_labels=True, draw_order=30.0)
 
 

@@ -27,6 +27,7 @@ def _transform(pose: sapien.Pose, rr: Any) -> Any:
 
 BATCH_SIM_S = 0.5    # a batch of poses spans at most this much simulated time ...
 BATCH_WALL_S = 0.5   # ... and waits at most this long, so a live watcher sees the arm within 1 s
+TRIAL_START_S = 0.01   # a trial's shapes and poses, just after the clear of the last trial's objects
 
 
 class SimViz:
@@ -110,12 +111,13 @@ class SimViz:
         self._trial, self._camera = (self.sim.scene_generation, v.connections), None
         v.at(self.context, "execute")
         v.log("world/objects", rr.Clear(recursive=True))
+        v.at(self.context, "execute", TRIAL_START_S)   # at the clear's own time the clear would win
         for path, pose, shapes in self.sim.bodies():
             if not path.startswith("robot/"):
                 self._log_shapes(path, shapes)
                 v.log(f"world/{path}", _transform(pose, rr))
         self._log_camera(frame, rr)
-        self._sample(trial_time(self._step(), "execute"))
+        self._sample(trial_time(self._step(), "execute", TRIAL_START_S))
         self._flush()
 
     def _log_camera(self, frame: Frame, rr: Any) -> None:
