@@ -122,7 +122,10 @@ def test_the_why_layer_shows_choice_alternatives_and_refusals_each_in_its_slot()
     assert got["image/why/top"][0] == trial_time(3, "rank")
     assert _labels(got["image/why/top"][1]) == ["#1 0.95", "#2 0.90", "#3 0.80", "#4 0.70", "#5 0.60"][:TOP]
     assert got["image/why/chosen"][0] == trial_time(3, "plan")
-    assert _labels(got["image/why/chosen"][1]) == ["CHOSEN #3 score 0.80 (left arm)"]
+    assert _labels(got["image/why/chosen"][1]) == ["CHOSEN #3 0.80"]
+    assert got["image/why/summary"][0] == trial_time(3, "plan")
+    assert _labels(got["image/why/summary"][1]) == [
+        "push 4: proposal 3, rank #3, score 0.80, left arm; refused: 1 x object_collision, 1 x out_of_reach"]
     assert _labels(got["image/why/refused"][1]) == ["#1 refused: object_collision", "#2 refused: out_of_reach"]
     assert "world/chosen_push" in got and got["min_distance/threshold"][0] == trial_time(3, "check")
     assert [str(x) for x in got["log"][1].text.as_arrow_array().to_pylist()] == ["t: push 3"]   # no doubled prefix

@@ -11,11 +11,13 @@ outcome beside the next push's choice.
 
 from __future__ import annotations
 
+from collections import Counter
 from typing import Any
 
 import numpy as np
 
 from services.orchestrator.referee import SUCCESS_DISTANCE
+from shared.protocol import positive_threshold
 from shared.viz import Viz, blueprint, has_inputs, score_colors
 
 Body = dict[str, Any]
@@ -23,6 +25,7 @@ ARROW_PIXELS = 28.0   # as perception draws its proposals
 TOP = 5               # proposals labelled with their rank and score
 REFUSED_COLOR = [230, 60, 220]
 CHOSEN_COLOR = [255, 255, 255]
+SUMMARY_AT = [480.0, 40.0]   # image pixels: top middle of the 960 x 540 frame
 
 
 def ranks(scores: np.ndarray) -> np.ndarray:
@@ -87,6 +90,9 @@ class TrialViz:
         self.viz.log("image/why/top", rr.Arrows2D(
             origins=origins[top], vectors=vectors[top], colors=score_colors(scores[top]), radii=2.0,
             labels=[f"#{rank[k]} {scores[k]:.2f}" for k in top], show_labels=True))
+        positive = int((scores >= positive_threshold()).sum())
+        self._summary(rr, f"push {int(trial.get('push') or 0) + 1}: {len(scores)} proposals, {positive} positive, "
+                          f"best {scores.max(initial=0.0):.2f}; planning ...")
 
     def planned(self, observation: Any, reply: Body) -> None:
         frame_id = observation.frame["frame_id"]
@@ -105,17 +111,27 @@ class TrialViz:
         self.viz.log("image/why/refused", rr.Arrows2D(
             origins=origins[ids], vectors=vectors[ids], colors=[REFUSED_COLOR], radii=2.0, show_labels=True,
             labels=[f"#{rank[k]} refused: {a.get('code') or 'no plan'}" for k, a in zip(ids, refused)]))
+        push = int((_step(observation) or {}).get("push") or 0) + 1
+        why = f"refused: {_codes(refused)}" if refused else "none refused"
         k = reply.get("proposal")
         if not reply.get("ok") or k is None:
+            self._summary(rr, f"push {push}: no plan yet; {why}")
             return
         k = int(k)
+        arm = reply["trajectory"]["arm"]
         self.viz.log("image/why/chosen", rr.Arrows2D(
             origins=origins[k:k + 1], vectors=1.6 * vectors[k:k + 1], colors=[CHOSEN_COLOR], radii=4.0,
-            show_labels=True, labels=[f"CHOSEN #{rank[k]} score {scores[k]:.2f} ({reply['trajectory']['arm']} arm)"]))
+            show_labels=True, labels=[f"CHOSEN #{rank[k]} {scores[k]:.2f}"]))
+        self._summary(rr, f"push {push}: proposal {k}, rank #{rank[k]}, score {scores[k]:.2f}, {arm} arm; {why}")
         start, direction = np.asarray(p["start"][k]), np.asarray(p["direction"][k])
         length = reply.get("push_length") or float(p["length"][k])
         self.viz.log("world/chosen_push", rr.Arrows3D(origins=[start], vectors=[direction * length],
                                                       colors=[CHOSEN_COLOR], radii=0.006))
+
+    def _summary(self, rr: Any, text: str) -> None:
+        """One line at the top of the image (over the wall, clear of the pile)."""
+        self.viz.log("image/why/summary", rr.Points2D([SUMMARY_AT], radii=0.5, colors=[CHOSEN_COLOR],
+                                                      labels=[text], show_labels=True))
 
     def progress(self, event: Body) -> None:
         """A trial event: its line in the log; after a check, the distance and the threshold."""
@@ -129,6 +145,12 @@ class TrialViz:
         if event.get("min_distance") is not None:
             self.viz.log("min_distance", rr.Scalars(event["min_distance"]))
             self.viz.log("min_distance/threshold", rr.Scalars(SUCCESS_DISTANCE))
+
+
+def _codes(refused: list[Body]) -> str:
+    """"2 x object_collision, 1 x out_of_reach"."""
+    counts = Counter(a.get("code") or "no plan" for a in refused)
+    return ", ".join(f"{n} x {code}" for code, n in counts.most_common())
 
 
 def _arrows(p: Body) -> tuple[np.ndarray, np.ndarray]:
@@ -174,6 +196,11 @@ class VizPorts:
 
     def ground_truth(self) -> tuple[list[Body], dict[str, float]]:
         return self.ports.ground_truth()
+
+    def _summary(self, rr: Any, text: str) -> None:
+        """One line at the top of the image (over the wall, clear of the pile)."""
+        self.viz.log("image/why/summary", rr.Points2D([SUMMARY_AT], radii=0.5, colors=[CHOSEN_COLOR],
+                                                      labels=[text], show_labels=True))
 
     def progress(self, event: Body) -> None:
         self.ports.progress(event)
