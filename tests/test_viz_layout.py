@@ -129,3 +129,27 @@ def test_the_why_layer_shows_choice_alternatives_and_refusals_each_in_its_slot()
     assert _labels(got["image/why/refused"][1]) == ["#1 refused: object_collision", "#2 refused: out_of_reach"]
     assert "world/chosen_push" in got and got["min_distance/threshold"][0] == trial_time(3, "check")
     assert [str(x) for x in got["log"][1].text.as_arrow_array().to_pylist()] == ["t: push 3"]   # no doubled prefix
+
+
+def test_the_protocol_page_states_the_slots_as_the_code_has_them():
+    from pathlib import Path
+
+    page = " ".join((Path(__file__).resolve().parent.parent / "docs" / "protocol.md").read_text().split())
+    for phrase in (f"has a block of {BLOCK_S:g} s: `execute` from 0 to {EXECUTE_S:g} s",
+                   f"`perceive` at {PHASES['perceive']:g} s", f"`check` at {PHASES['check']:g} s",
+                   f"`rank` at {PHASES['rank']:g} s and `plan` at {PHASES['plan']:g} s"):
+        assert phrase in page, phrase
+
+
+def test_a_reply_the_why_layer_cannot_draw_never_reaches_the_trial():
+    from services.orchestrator.viz import VizPorts
+
+    class Ports:
+        def plan(self, observation: Any, scores: np.ndarray) -> tuple[dict, dict]:
+            return {"ok": True, "proposal": 99, "attempts": [{"no": "fields"}]}, {"planning": 0.1}
+
+    trial = TrialViz(FakeViz())
+    obs = _observation(0)
+    trial.ranked(obs, {"trial_id": "t", "push": 0, "step": 0}, np.full(8, 0.9))
+    reply, timing = VizPorts(Ports(), trial).plan(obs, np.full(8, 0.9))
+    assert reply["proposal"] == 99 and timing == {"planning": 0.1}

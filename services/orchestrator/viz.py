@@ -11,8 +11,9 @@ outcome beside the next push's choice.
 
 from __future__ import annotations
 
+import logging
 from collections import Counter
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -20,6 +21,7 @@ from services.orchestrator.referee import SUCCESS_DISTANCE
 from shared.protocol import positive_threshold
 from shared.viz import Viz, blueprint, has_inputs, score_colors
 
+log = logging.getLogger("orchestrator")
 Body = dict[str, Any]
 ARROW_PIXELS = 28.0   # as perception draws its proposals
 TOP = 5               # proposals labelled with their rank and score
@@ -168,30 +170,37 @@ def legend(rr: Any) -> Any:
 
 
 class VizPorts:
-    """The trial's ports, each answer also shown (``TrialViz``); everything else passes through."""
+    """The trial's ports, each answer also shown (``TrialViz``); everything else passes through.
+    A failure to show something is logged and never reaches the trial."""
 
     def __init__(self, ports: Any, viz: TrialViz):
         self.ports, self.viz = ports, viz
 
+    def _show(self, what: Callable[..., None], *args: Any) -> None:
+        try:
+            what(*args)
+        except Exception as exc:   # visualisation must never abort a trial
+            log.warning("rerun: %s failed: %s", what.__name__, exc)
+
     def reset(self, scene: Body, context: Body) -> Any:
         observation = self.ports.reset(scene, context)
-        self.viz.perceived(observation)
+        self._show(self.viz.perceived, observation)
         return observation
 
     def rank(self, observation: Any, trial: Body) -> tuple[np.ndarray, dict[str, float]]:
         scores, timing = self.ports.rank(observation, trial)
-        self.viz.ranked_by((getattr(self.ports, "ranker", None) or {}).get("implementation"))
-        self.viz.ranked(observation, trial, scores)
+        self._show(self.viz.ranked_by, (getattr(self.ports, "ranker", None) or {}).get("implementation"))
+        self._show(self.viz.ranked, observation, trial, scores)
         return scores, timing
 
     def plan(self, observation: Any, scores: np.ndarray) -> tuple[Body, dict[str, float]]:
         reply, timing = self.ports.plan(observation, scores)
-        self.viz.planned(observation, reply)
+        self._show(self.viz.planned, observation, reply)
         return reply, timing
 
     def execute(self, trajectory: Body, context: Body) -> tuple[Body, Any, dict[str, float]]:
         reply, observation, timing = self.ports.execute(trajectory, context)
-        self.viz.perceived(observation)
+        self._show(self.viz.perceived, observation)
         return reply, observation, timing
 
     def ground_truth(self) -> tuple[list[Body], dict[str, float]]:
