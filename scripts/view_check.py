@@ -47,16 +47,20 @@ class _CorsHandler(http.server.SimpleHTTPRequestHandler):
 
 
 def steps(pushes: int, first_step: int = 0) -> list[tuple[str, float]]:
-    """(name, trial_time) of every step: per push block its motion, the frame, the check, the
-    ranking and the plan; the trial's end is the last block's plan slot."""
+    """(file name, trial_time) of every step, numbered in order: the start (its frame and check,
+    the first push's ranking and plan), then per push its motion, the frame after it, the
+    check, and the next push's ranking and plan; the last push's block ends with ``end``."""
     out: list[tuple[str, float]] = []
-    for push in range(pushes + 1):
-        step = first_step + push
-        if push > 0:
-            out.append((f"push{push}-1-execute", trial_time(step, "execute", MOTION_S)))
-        for k, phase in enumerate(("perceive", "check", "rank", "plan"), start=2):
-            out.append((f"push{push}-{k}-{phase}", trial_time(step, phase)))
-    return out
+    for done in range(pushes + 1):
+        step, label = first_step + done, f"push{done}" if done else "start"
+        if done:
+            out.append((f"push{done}-motion", trial_time(step, "execute", MOTION_S)))
+        out += [(f"{label}-frame", trial_time(step, "perceive")), (f"{label}-check", trial_time(step, "check"))]
+        if done < pushes:
+            out += [(f"push{done + 1}-rank", trial_time(step, "rank")), (f"push{done + 1}-plan", trial_time(step, "plan"))]
+        else:
+            out.append(("end", trial_time(step, "plan")))
+    return [(f"{k:02d}-{name}", at) for k, (name, at) in enumerate(out)]
 
 
 def _frames(page, n: int = 2) -> None:
