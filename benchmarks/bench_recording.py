@@ -8,7 +8,8 @@ directory under /tmp unless --out), or reads a given recording, and prints:
 - the live lag: the most wall time from the simulation reaching a pose to the batch that holds
   it being sent to the sink (simrobot's own count, per motion, from the trial's log); a batch
   holds at most 0.5 s of simulated time;
-- with --view: the time `scripts/view_check.sh` takes until its screenshot of the last step.
+- with --view: the time `scripts/view_check.sh` takes until its screenshot of the last step, the
+  trial's final state: alone (--last-only: load, one step) and after every step.
 
 Targets: at most 100 + 60 x pushes chunks, a live lag of at most 1 s.
 
@@ -70,11 +71,11 @@ def run_trial(scene: str, ranker: str, out: Path) -> str:
     return done.stdout + done.stderr
 
 
-def view_seconds(run_dir: Path) -> float | None:
+def view_seconds(run_dir: Path, *flags: str) -> float | None:
     """Wall time of scripts/view_check.sh until its last screenshot (None when it cannot run)."""
     began = time.perf_counter()
-    done = subprocess.run(["bash", str(ROOT / "scripts" / "view_check.sh"), str(run_dir)], capture_output=True,
-                          text=True, timeout=1800, cwd=ROOT)
+    done = subprocess.run(["bash", str(ROOT / "scripts" / "view_check.sh"), str(run_dir), *flags],
+                          capture_output=True, text=True, timeout=1800, cwd=ROOT)
     if done.returncode != 0:
         print(f"view_check.sh failed: {(done.stderr or done.stdout)[-800:]}", file=sys.stderr)
         return None
@@ -115,9 +116,10 @@ def main() -> None:
         target = 100 + 60 * pushes
         lag_ok = bool(lags) and max(lag for _, lag in lags) <= 1.0
         print(f"targets: chunks <= {target}: {chunks <= target}; live lag <= 1 s: {lag_ok if lags else 'n/a'}")
-    if args.view:
-        seconds = view_seconds(recording.parent)
-        print(f"view_check_s: {seconds:.1f}" if seconds is not None else "view_check_s: failed")
+    if args.view:   # the final state alone (load, one step), then every step
+        for label, flags in (("view_check_last_only_s", ("--last-only",)), ("view_check_s", ())):
+            seconds = view_seconds(recording.parent, *flags)
+            print(f"{label}: {seconds:.1f}" if seconds is not None else f"{label}: failed", flush=True)
 
 
 if __name__ == "__main__":

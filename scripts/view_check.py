@@ -92,7 +92,7 @@ def _set_time(page, seconds: float) -> None:
     _frames(page, 3)
 
 
-def shoot(run_dir: Path, load_s: float, settle_s: float) -> list[Path]:
+def shoot(run_dir: Path, load_s: float, settle_s: float, last_only: bool = False) -> list[Path]:
     from playwright.sync_api import sync_playwright
 
     recording = run_dir / "recording.rrd"
@@ -123,7 +123,8 @@ def shoot(run_dir: Path, load_s: float, settle_s: float) -> list[Path]:
             page.wait_for_function("window._handle !== undefined", timeout=120_000)
             time.sleep(load_s)   # the app, then the file: a software rasteriser takes tens of seconds
             _press(page, " ")    # it plays a file on open: pause
-            for name, at in steps(int(lines[0]["pushes"])):
+            todo = steps(int(lines[0]["pushes"]))
+            for name, at in todo[-1:] if last_only else todo:
                 _set_time(page, at)
                 time.sleep(settle_s)
                 _frames(page)
@@ -144,11 +145,12 @@ def main() -> None:
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--load-s", type=float, default=30.0, help="wait for the viewer to load the recording")
     parser.add_argument("--settle-s", type=float, default=2.0, help="wait after each step before the screenshot")
+    parser.add_argument("--last-only", action="store_true", help="only the last step: the trial's final state")
     args = parser.parse_args()
     for needed in ("recording.rrd", "results.jsonl"):
         if not (args.run_dir / needed).is_file():
             raise SystemExit(f"{args.run_dir} has no {needed}: give a run directory of singulate trial or bench")
-    written = shoot(args.run_dir, args.load_s, args.settle_s)
+    written = shoot(args.run_dir, args.load_s, args.settle_s, args.last_only)
     print(f"{len(written)} screenshots in {args.run_dir / 'view'}")
 
 
