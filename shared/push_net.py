@@ -23,6 +23,7 @@ from shared.push_input import ENCODING_VERSION, INPUT_SIZE, as_network_input
 ARCHITECTURE = "push-cnn-1"   # bump when the layers change: old weights then refuse to load
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 NAMED_WEIGHTS = ("vanilla", "aggregated")
+DEFAULT_WEIGHTS = "aggregated"   # --ranker cnn without --weights: chosen by held-out validation alone
 
 
 class PushNet(nn.Module):
@@ -89,7 +90,7 @@ class WeightsError(RuntimeError):
 
 
 def resolve_weights(name_or_path: str) -> Path:
-    """``vanilla`` / ``aggregated`` (the shipped files under weights/) or a path to a .pt file."""
+    """A name of NAMED_WEIGHTS (the shipped files under weights/) or a path to a .pt file."""
     if name_or_path in NAMED_WEIGHTS:
         return WEIGHTS_DIR / f"{name_or_path}.pt"
     return Path(name_or_path)

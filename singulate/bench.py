@@ -51,7 +51,9 @@ class BenchOptions:
 
     def __post_init__(self) -> None:
         if self.ranker == "cnn" and not self.weights:
-            self.weights = "aggregated"
+            from shared.push_net import DEFAULT_WEIGHTS
+
+            self.weights = DEFAULT_WEIGHTS
         if not self.set_name and self.experiment:
             self.set_name = f"exp{self.experiment}"
 

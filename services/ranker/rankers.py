@@ -148,17 +148,17 @@ class CnnRanker(Ranker):
 
     def __init__(self, options: RankerOptions):
         super().__init__(options)
-        from shared.push_net import load_network  # torch is only needed by this ranker
+        from shared.push_net import DEFAULT_WEIGHTS, load_network  # torch is only needed by this ranker
 
-        self.net, self.weights_sha256, self.manifest = load_network(options.weights or "aggregated")
+        self.net, self.weights_sha256, self.manifest = load_network(options.weights or DEFAULT_WEIGHTS)
         rate = float(self.manifest["dataset"]["positive_rate"])
         self.prior = min(max(rate, PRIOR_LIMITS[0]), PRIOR_LIMITS[1])
         if self.prior != rate:   # a data set of one class: the scores are of little use
             log.warning("weights %s were trained on a positive rate of %.3f: scores corrected as for %.3f",
                         options.weights, rate, self.prior)
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None   # (top inputs, their scores)
-        log.info("cnn weights %s (sha256 %s..., %d interactions, positive rate %.3f)", options.weights or "aggregated",
-                 self.weights_sha256[:12], self.manifest["dataset"]["interactions"], self.prior)
+        log.info("cnn weights %s (sha256 %s..., %d interactions, positive rate %.3f)",
+                 options.weights or DEFAULT_WEIGHTS, self.weights_sha256[:12], self.manifest["dataset"]["interactions"], self.prior)
 
     def rank(self, request: Body) -> np.ndarray:
         from shared.push_input import encode_frame
