@@ -158,7 +158,8 @@ class CnnRanker(Ranker):
                         options.weights, rate, self.prior)
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None   # (top inputs, their scores)
         log.info("cnn weights %s (sha256 %s..., %d interactions, positive rate %.3f)",
-                 options.weights or DEFAULT_WEIGHTS, self.weights_sha256[:12], self.manifest["dataset"]["interactions"], self.prior)
+                 options.weights or DEFAULT_WEIGHTS, self.weights_sha256[:12], self.manifest["dataset"]["interactions"],
+                 self.prior)
 
     def rank(self, request: Body) -> np.ndarray:
         from shared.push_input import encode_frame
