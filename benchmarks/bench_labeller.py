@@ -1,21 +1,21 @@
-"""Counterfactual labeller benchmark: how fast it labels every proposal of a frame, and how well
-its labels agree with those of the same pushes really executed by the simulated arm.
+"""Counterfactual labeller benchmark: how fast it labels every proposal of a frame, and how well its
+labels agree with those of the same pushes really executed by the simulated arm.
 
     python benchmarks/bench_labeller.py [--scenes 60] [--pushes 4] [--speed-frames 20] [--workers 2] [--seed 0]
 
 Scenes: generated ones of the training family (``singulate collect``'s, seed ``--seed``). On each
 frame (the start and after each executed push, ``--pushes`` at most): render and perceive, pack
 the physics. Speed, on the first ``--speed-frames`` frames: every proposal labelled by
-counterfactual push (privileged/counterfactual.py) over ``--workers`` processes; labels per
-minute of wall time; then, apart and at their own rate (one process), the planner's verdict on
-each proposal alone (a plan, or the refusal's reason code). Agreement: the planner plans the proposals in the stand-in ranking's order
-(pushes through their segment's centroid first, as ``singulate push``) and the first with a plan
-is executed by the arm with physics, then labelled from ground truth by singulate/labels.py as
-the collector does; its counterfactual label, with the plan's stance, is computed from the
-packed state of its frame before it. Prints one JSON line with ``labels_per_minute``,
-``executed``, ``executed_positive``, the confusion matrix (counterfactual vs executed),
-``kappa`` (Cohen's), ``positive_recall`` (executed positives the counterfactual calls positive)
-and ``precision``.
+counterfactual push (privileged/counterfactual.py) over ``--workers`` processes; labels per minute
+of wall time; then, apart and at their own rate (one process), the planner's verdict on each
+proposal alone (a plan, or the refusal's reason code). Agreement: the planner plans the proposals
+in the stand-in ranking's order (pushes through their segment's centroid first, as ``singulate
+push``) and the first with a plan is executed by the arm with physics, then labelled from ground
+truth by singulate/labels.py as the collector does; its counterfactual label, with the plan's
+stance, is computed from the packed state of its frame before it. Prints one JSON line with
+``labels_per_minute``, ``executed``, ``executed_positive``, the confusion matrix (counterfactual
+vs executed), ``kappa`` (Cohen's), ``positive_recall`` (executed positives the counterfactual
+calls positive) and ``precision``.
 """
 
 from __future__ import annotations
