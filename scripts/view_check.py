@@ -34,7 +34,7 @@ CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swi
                  "--disable-quic", "--no-first-run"]
 MOTION_S = 5.0   # where in a push's execute slot its "moving" screenshot is taken
 VIEWPORT = {"width": 1600, "height": 900}
-TIME_FIELD = (400, 765)   # the time cursor's text field in that viewport
+TIME_FIELD = (400, 765)   # the time cursor's text field in that viewport, as a rule (see _time_field)
 
 
 class _CorsHandler(http.server.SimpleHTTPRequestHandler):
@@ -81,10 +81,29 @@ def _press(page, chord: str, times: int = 1) -> None:
         _frames(page)
 
 
+def _time_field(page) -> tuple[int, int]:
+    """Where the time panel's cursor field is: the panel's height varies, so it is found on the
+    page, as the box whose top and bottom borders (uniform grey lines, x 300-490, white on either
+    side) stand 15-30 px apart; TIME_FIELD if none is found."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    grey = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("L")).astype(int)
+    box = grey[:, 300:490]
+    rows = [y for y in range(300, grey.shape[0]) if grey[y, 290] > 250 and grey[y, 510] > 250
+            and box[y].min() >= 210 and box[y].mean() < 236]
+    for top in rows:
+        bottom = next((y for y in rows if 15 <= y - top <= 30), None)
+        if bottom is not None:
+            return TIME_FIELD[0], (top + bottom) // 2
+    return TIME_FIELD
+
+
 def _set_time(page, seconds: float) -> None:
-    """Type the time into the time panel's cursor field (at a fixed place: the side panels are
-    collapsed by the blueprint and the page has a fixed size)."""
-    page.mouse.dblclick(*TIME_FIELD)
+    """Type the time into the time panel's cursor field."""
+    page.mouse.dblclick(*_time_field(page))
     _frames(page)
     page.keyboard.press("Control+a")
     page.keyboard.type(f"{seconds:g}s", delay=50)

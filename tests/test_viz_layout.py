@@ -75,7 +75,17 @@ def test_the_blueprint_shows_cnn_inputs_only_for_a_ranker_that_logs_them():
     assert len(logs) == 1 and bp.time_panel is not None
 
 
-def test_a_new_ranker_gets_its_blueprint_once():
+def test_the_stacks_ranker_picks_the_first_blueprint_so_a_recording_holds_one(monkeypatch):
+    monkeypatch.setenv("SINGULATE_RANKER", "cnn")
+    fake = FakeViz()
+    trial = TrialViz(fake)
+    assert trial.ranker == "cnn"
+    trial.ranked_by("cnn")
+    assert fake.entities().count("blueprint") == 0
+
+
+def test_a_new_ranker_gets_its_blueprint_once(monkeypatch):
+    monkeypatch.delenv("SINGULATE_RANKER", raising=False)
     fake = FakeViz()
     trial = TrialViz(fake)
     trial.ranked_by("baseline")

@@ -12,6 +12,7 @@ outcome beside the next push's choice.
 from __future__ import annotations
 
 import logging
+import os
 from collections import Counter
 from typing import Any, Callable
 
@@ -44,7 +45,9 @@ def _step(observation: Any) -> dict | None:
 
 class TrialViz:
     def __init__(self, viz: Viz | None = None):
-        self.ranker: str | None = None      # the implementation the blueprint was made for
+        # the implementation the blueprint is made for: first the stack's (``singulate up --ranker``
+        # sets it), so a recording holds one blueprint; a rank reply from another one corrects it
+        self.ranker: str | None = os.environ.get("SINGULATE_RANKER") or None
         self._scores: dict[str, np.ndarray] = {}     # frame id -> the ranker's scores
         self._attempts: dict[str, list[Body]] = {}   # frame id -> the planner's attempts so far
         self.viz = viz or Viz("orchestrator", on_connect=self._on_connect)
