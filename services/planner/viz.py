@@ -39,6 +39,8 @@ class PlannerViz:
         import rerun as rr
 
         v = self.viz
+        if context is not None and context.get("push") is not None:   # the frame id is long: say which push
+            frame_id = f"push {int(context['push']) + 1} (frame {frame_id.rsplit('.', 1)[-1]})"
         rejected = [a.index for a in result.attempts if not a.ok]
         v.log("world/rejected", rr.Points3D(starts[rejected] if rejected else np.zeros((0, 3)), radii=0.006,
                                             colors=[[220, 60, 200]]))
