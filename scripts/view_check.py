@@ -57,7 +57,7 @@ def steps(pushes: int, first_step: int = 0) -> list[tuple[str, float]]:
             out.append((f"push{done}-motion", trial_time(step, "execute", MOTION_S)))
         out += [(f"{label}-frame", trial_time(step, "perceive")), (f"{label}-check", trial_time(step, "check"))]
         if done < pushes:
-            out += [(f"push{done + 1}-rank", trial_time(step, "rank")), (f"push{done + 1}-plan", trial_time(step, "plan"))]
+            out += [(f"push{done + 1}-{phase}", trial_time(step, phase)) for phase in ("rank", "plan")]
         else:
             out.append(("end", trial_time(step, "plan")))
     return [(f"{k:02d}-{name}", at) for k, (name, at) in enumerate(out)]

@@ -122,7 +122,8 @@ def test_the_why_layer_shows_choice_alternatives_and_refusals_each_in_its_slot()
     scores = np.array([0.1, 0.95, 0.3, 0.8, 0.7, 0.6, 0.2, 0.9])
     trial.perceived(obs)
     trial.ranked(obs, {"trial_id": "t", "push": 3, "step": 3}, scores)
-    attempts = [{"proposal": 1, "ok": False, "code": "object_collision"}, {"proposal": 7, "ok": False, "code": "out_of_reach"}]
+    attempts = [{"proposal": 1, "ok": False, "code": "object_collision"},
+                {"proposal": 7, "ok": False, "code": "out_of_reach"}]
     trial.planned(obs, {"ok": False, "attempts": attempts})
     trial.planned(obs, {"ok": True, "proposal": 3, "attempts": [{"proposal": 3, "ok": True, "code": ""}],
                         "trajectory": {"arm": "left"}, "push_length": 0.12})
