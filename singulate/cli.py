@@ -218,7 +218,7 @@ def cmd_dataset_validate(args: argparse.Namespace) -> int:
 
     try:
         validation.main(args.weights, [Path(d) for d in args.data], Path(args.plot) if args.plot else None,
-                        Path(args.out) if args.out else None)
+                        Path(args.out) if args.out else None, args.limit)
     except (ValueError, OSError, WeightsError) as exc:
         log.error("%s", exc)
         return 2
@@ -229,7 +229,7 @@ def cmd_dataset_manifest(args: argparse.Namespace) -> int:
     from singulate.dense import manifest
 
     try:
-        document = manifest([Path(d) for d in args.data])
+        document = manifest([Path(d) for d in args.data], args.limit)
     except (ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
@@ -397,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     man = data.add_parser("manifest", help="a data set's sha256 (contents in a documented order), counts, rates")
     man.add_argument("data", nargs="+", help="data directories, in order")
     man.add_argument("--out", help="also write it here (e.g. data/manifests/NAME.json)")
+    man.add_argument("--limit", type=int, help="only the first N interactions of each directory")
     man.set_defaults(func=cmd_dataset_manifest)
     check = data.add_parser("validate", help="held-out validation of Push-CNN weights on dense data: AP, top-1, "
                                              "AP on executed pushes, reliability (singulate/validation.py)")
@@ -404,6 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--weights", nargs="+", required=True, help="vanilla, aggregated or weights files")
     check.add_argument("--plot", help="reliability plot (.png)")
     check.add_argument("--out", help="also write every figure here (.json)")
+    check.add_argument("--limit", type=int, help="only the first N interactions of each directory")
     check.set_defaults(func=cmd_dataset_validate)
 
     scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command", required=True)

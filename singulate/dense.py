@@ -25,9 +25,10 @@ Body = dict[str, Any]
 MANIFEST_FORMAT = "singulate/dataset_manifest"
 
 
-def dense_frames(directory: Path) -> Iterator[tuple[Body, np.ndarray, np.ndarray]]:
-    """(interaction line, inputs (P, 64, 64) uint8, labels (P,) uint8) of each labelled frame."""
-    lines = runs.ResultsLog(directory / INTERACTIONS).records()
+def dense_frames(directory: Path, limit: int | None = None) -> Iterator[tuple[Body, np.ndarray, np.ndarray]]:
+    """(interaction line, inputs (P, 64, 64) uint8, labels (P,) uint8) of each labelled frame
+    (of the first ``limit`` interactions only, where given)."""
+    lines = runs.ResultsLog(directory / INTERACTIONS).records()[:limit]
     by_scene: dict[int, list[Body]] = {}
     for line in lines:
         by_scene.setdefault(line["scene_index"], []).append(line)
@@ -55,14 +56,15 @@ def _hash_arrays(digest: Any, path: Path) -> None:
             digest.update(a.tobytes())
 
 
-def manifest(directories: list[Path]) -> Body:
-    """The data set's hash (see the module's docstring), counts and positive rates."""
+def manifest(directories: list[Path], limit: int | None = None) -> Body:
+    """The data set's hash (see the module's docstring), counts and positive rates; ``limit``:
+    the first N interactions of each directory (a collection that went on after a training)."""
     digest = hashlib.sha256()
     counts = {"scenes": 0, "frames": 0, "proposals": 0, "positives": 0, "executed": 0, "executed_positives": 0,
               "counterfactual_agree": 0, "val_frames": 0}
     sources = []
     for directory in directories:
-        lines = runs.ResultsLog(directory / INTERACTIONS).records()
+        lines = runs.ResultsLog(directory / INTERACTIONS).records()[:limit]
         scenes = sorted({line["scene_index"] for line in lines})
         for index in scenes:
             for folder in ("frames", "inputs"):
@@ -84,10 +86,10 @@ def manifest(directories: list[Path]) -> Body:
     counts["positive_rate"] = round(counts["positives"] / max(counts["proposals"], 1), 4)
     counts["executed_positive_rate"] = round(counts["executed_positives"] / max(counts["executed"], 1), 4)
     return {"format": MANIFEST_FORMAT, "version": "1.0", "sha256": digest.hexdigest(), "sources": sources,
-            "counts": counts, "hash_order": __doc__.split("\n\n")[1].replace("\n", " ")}
+            "limit": limit, "counts": counts, "hash_order": __doc__.split("\n\n")[1].replace("\n", " ")}
 
 
-def load_dense_data(directories: list[Path]) -> "Dataset":
+def load_dense_data(directories: list[Path], limit: int | None = None) -> "Dataset":
     """Every proposal of every labelled frame as a training set (singulate/train.Dataset); its
     digest is the data set manifest's."""
     from singulate.train import Dataset
@@ -95,7 +97,7 @@ def load_dense_data(directories: list[Path]) -> "Dataset":
     inputs, labels, lines, per_directory = [], [], [], []
     for directory in directories:
         frames = positives = 0
-        for line, x, y in dense_frames(directory):
+        for line, x, y in dense_frames(directory, limit):
             inputs.append(x)
             labels.append(y)
             executed = line["proposal"]["index"]
@@ -110,4 +112,4 @@ def load_dense_data(directories: list[Path]) -> "Dataset":
                               "policy": json.loads((directory / COLLECTION).read_text())["policy"], "dense": True})
     label_array = np.concatenate(labels).astype(np.float32)
     return Dataset(np.concatenate(inputs).astype(np.uint8), label_array, np.array([line["split"] for line in lines]),
-                   lines, manifest(directories)["sha256"], per_directory)
+                   lines, manifest(directories, limit)["sha256"], per_directory)

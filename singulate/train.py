@@ -119,7 +119,7 @@ def train(options: TrainOptions) -> Body:
     if options.dense:
         from singulate.dense import load_dense_data
 
-        data = load_dense_data(options.data)
+        data = load_dense_data(options.data, options.limit)
     else:
         data = load_data(options.data, options.limit)
     train_idx = np.flatnonzero(data.split == "train")
@@ -187,6 +187,7 @@ def train(options: TrainOptions) -> Body:
         "command": "singulate train --data " + " ".join(str(d) for d in options.data) + f" --out {options.out}"
                    + (f" --epochs {options.epochs}" if options.epochs != 25 else "")
                    + (f" --seed {options.seed}" if options.seed else "")
+                   + (f" --limit {options.limit}" if options.limit else "")
                    + (" --no-flip" if not options.flip else "") + (" --balanced" if options.balanced else "")
                    + (f" --weight-decay {options.weight_decay}" if options.weight_decay else "")
                    + (" --keep best" if options.keep == "best" else "") + (" --dense" if options.dense else ""),

@@ -10,7 +10,7 @@ Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
   with its executed label (singulate/labels.py on ground truth), as the sparse data had them;
 - ``reliability``: the probabilities in ten bins, each bin's mean probability and observed rate.
 
-    singulate validate --weights vanilla aggregated weights/dense-f1.pt --data data/dense-random-0
+    singulate dataset validate data/dense-random-0 --weights vanilla aggregated dense-f1 [--limit N]
 """
 
 from __future__ import annotations
@@ -106,20 +106,21 @@ def validation_of(net: Any, data: Any) -> Body:
                             executed, executed_labels)
 
 
-def validate(weights: list[str], directories: list[Path], plot: Path | None = None) -> Body:
+def validate(weights: list[str], directories: list[Path], plot: Path | None = None, limit: int | None = None) -> Body:
     """Each weights' figures on the validation split of the dense ``directories``."""
     from shared.push_net import load_network
     from singulate.dense import load_dense_data
 
-    data = load_dense_data(directories)
+    data = load_dense_data(directories, limit)
     results = {name: validation_of(load_network(name)[0], data) for name in weights}
     if plot is not None:
         plot_reliability(results, plot)
     return {"dataset": data.digest, "directories": [str(d) for d in directories], "weights": results}
 
 
-def main(weights: list[str], directories: list[Path], plot: Path | None, out: Path | None) -> None:
-    result = validate(weights, directories, plot)
+def main(weights: list[str], directories: list[Path], plot: Path | None, out: Path | None,
+         limit: int | None = None) -> None:
+    result = validate(weights, directories, plot, limit)
     text = json.dumps(result, indent=1)
     if out is not None:
         out.write_text(text + "\n")
