@@ -101,7 +101,7 @@ def validation_of(net: Any, data: Any) -> Body:
     val = np.flatnonzero(data.split == "val")
     frames = np.array([f"{data.lines[i]['trial_id']}#{data.lines[i]['push']}" for i in val])
     executed = np.array([data.lines[i]["executed"] for i in val], bool)
-    executed_labels = np.array([data.lines[i].get("executed_label", data.labels[i]) for i in val], np.float64)
+    executed_labels = np.array([data.lines[i]["executed_label"] for i in val], np.float64)
     return dense_validation(probabilities(net, data.inputs[val]), data.labels[val].astype(np.float64), frames,
                             executed, executed_labels)
 
