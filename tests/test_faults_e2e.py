@@ -26,7 +26,8 @@ from zenoh_helpers import processes_of
 
 pytestmark = pytest.mark.e2e
 
-# the child killed a second after each trial's first reset ("" : none)
+# the child killed as soon as each trial's first reset is reported ("" : none): before its first plan
+# is asked for (a two-box trial can end after one push in under a second, before a later kill lands)
 # (the sink first, so the trials after it show that simrobot, never restarted, logs to the new sink)
 KILLS = {"faults/0": "rerun", "faults/1": "planner", "faults/2": "orchestrator", "faults/3": "router",
          "faults/4": ""}
@@ -59,7 +60,7 @@ def test_killed_parts_are_restarted_and_every_trial_ends_once(tmp_path):
             child = KILLS.get(event["trial_id"])
             if event["event"] == "reset" and child and event["trial_id"] not in kills:
                 kills[event["trial_id"]] = 0.0
-                threading.Timer(1.0, lambda: kills.__setitem__(event["trial_id"], stack.kill(child))).start()
+                threading.Timer(0.0, lambda: kills.__setitem__(event["trial_id"], stack.kill(child))).start()
 
         with open_session(stack.session_config) as session:
             sub = session.declare_subscriber(stack.session_config.keys.progress, on_progress)
