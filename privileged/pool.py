@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -39,19 +39,33 @@ class LabelPool:
     def label(self, scene_key: str, scene: Body, physx: bytes, proposals: list[Proposal],
               targets: list[int | None], stances: list[Stance | None] | None = None, later: bool = True
               ) -> list[Body]:
+        return self.submit(scene_key, scene, physx, proposals, targets, stances, later)()
+
+    def submit(self, scene_key: str, scene: Body, physx: bytes, proposals: list[Proposal],
+               targets: list[int | None], stances: list[Stance | None] | None = None, later: bool = True
+               ) -> Callable[[], list[Body]]:
+        """``label`` started in the workers; the returned call waits for its outcomes. The caller
+        goes on meanwhile (the collector runs the trial's next push while a frame is labelled)."""
         items = list(zip(range(len(proposals)), proposals, targets, stances or [None] * len(proposals)))
         chunks = [items[k::self.workers] for k in range(self.workers)]   # interleaved: even work
         tasks = [(scene_key, scene, physx, chunk, later) for chunk in chunks if chunk]
-        done = self.pool.map(_label_chunk, tasks) if self.pool else [_label_chunk(t) for t in tasks]
-        out: list[Body] = [{}] * len(proposals)
-        for i, body in (pair for chunk in done for pair in chunk):
-            out[i] = body
-        return out
+        if self.pool is None:
+            done = [_label_chunk(t) for t in tasks]
+            return lambda: _in_order(done, len(proposals))
+        pending = self.pool.map_async(_label_chunk, tasks)
+        return lambda: _in_order(pending.get(), len(proposals))
 
     def close(self) -> None:
         if self.pool is not None:
             self.pool.terminate()
             self.pool.join()
+
+
+def _in_order(done: list[list[tuple[int, Body]]], n: int) -> list[Body]:
+    out: list[Body] = [{}] * n
+    for i, body in (pair for chunk in done for pair in chunk):
+        out[i] = body
+    return out
 
 
 def proposals_of(columns: Body) -> list[Proposal]:

@@ -23,10 +23,11 @@ import json
 import logging
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import zenoh
@@ -122,6 +123,7 @@ class Labeller:
         self.inputs: list[np.ndarray] = []
         self.scenes: dict[str, list[np.ndarray]] = {"segments": [], "grey": [], "pushed_grey": []}
         self.proposals: dict[str, list[np.ndarray]] = {"pixel": [], "angle": [], "segment": [], "score": []}
+        self.pending: list[tuple[int, Callable[[], dict[str, np.ndarray]]]] = []
         if dense is not None:
             self.proposals |= {name: [] for name in DENSE_COLUMNS}
 
@@ -143,13 +145,8 @@ class Labeller:
         for name in ("pixel", "angle", "segment"):   # all of the frame's, to study its ranking later
             self.proposals[name].append(np.asarray(props[name]))
         self.proposals["score"].append(np.asarray(outcome.scores, np.float32))
-        extra: Body = {}
-        if self.dense is not None:
-            columns = self.dense.frame(f["frame_id"], props, p["segments"], labels)
-            for name, values in columns.items():
-                self.proposals[name].append(values)
-            extra = {"dense": {"proposals": len(columns["label"]), "positives": int(columns["label"].sum())},
-                     "counterfactual_label": bool(columns["label"][k])}
+        if self.dense is not None:   # labelled in the workers while the trial goes on; see finish()
+            self.pending.append((k, self.dense.frame(f["frame_id"], props, p["segments"], labels)))
         self.lines.append({
             "index": self.next, "trial_id": self.trial_id, "scene_index": self.index, "push": outcome.push,
             "split": split_of(self.trial_id), "policy": self.policy, "frame_id": f["frame_id"],
@@ -159,12 +156,23 @@ class Labeller:
                          "direction": np.round(props["direction"][k], 5).tolist(),
                          "length": round(float(props["length"][k]), 4), "segment": int(props["segment"][k])},
             "score": round(float(outcome.scores[k]), 5), "proposals": len(props["angle"]),
-            "executed": bool(outcome.executed.get("ok")), "segment_share": share, **label, **extra,
+            "executed": bool(outcome.executed.get("ok")), "segment_share": share, **label,
         })
         self.next += 1
 
+    def finish(self) -> None:
+        """Waits for the frames' dense labels and adds them, in push order, to the columns and lines."""
+        for line, (k, outcome) in zip(self.lines, self.pending):
+            columns = outcome()
+            for name, values in columns.items():
+                self.proposals[name].append(values)
+            line |= {"dense": {"proposals": len(columns["label"]), "positives": int(columns["label"].sum())},
+                     "counterfactual_label": bool(columns["label"][k])}
+        self.pending = []
+
     def write(self, out: Path) -> None:
         """The trial's arrays first (atomically), then its lines: a line never names a missing file."""
+        self.finish()
         if not self.lines:
             return
         counts = [len(a) for a in self.proposals["angle"]]
@@ -186,16 +194,22 @@ class DenseLabels:
         self.session, self.keys, self.scene, self.pool = session, keys, scene, pool
         self.key = scene["name"]
 
-    def frame(self, frame_id: str, props: Body, segments: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:
+    def frame(self, frame_id: str, props: Body, segments: np.ndarray, labels: np.ndarray
+              ) -> Callable[[], dict[str, np.ndarray]]:
+        """Starts labelling the frame (its state is fetched now); the returned call waits for the columns."""
         state = request(self.session, self.keys.ground_truth_state, PHYSICS_STATE_REQUEST, {"frame_id": frame_id},
                         PHYSICS_STATE, timeout=30.0)
         proposals = proposals_of(props)
-        outcomes = self.pool.label(self.key, self.scene, state["physx"].tobytes(), proposals,
+        pending = self.pool.submit(self.key, self.scene, state["physx"].tobytes(), proposals,
                                    targets(proposals, segments, labels), later=False)
-        return {"label": np.array([bool(o["label"]) for o in outcomes], np.uint8),
-                "failed": np.array([failed_bits(o) for o in outcomes], np.uint8),
-                "off_table": np.array([len(o["off_table"]) for o in outcomes], np.uint8),
-                "others_moved": np.array([len(o.get("others_moved", [])) for o in outcomes], np.uint8)}
+
+        def columns() -> dict[str, np.ndarray]:
+            outcomes = pending()
+            return {"label": np.array([bool(o["label"]) for o in outcomes], np.uint8),
+                    "failed": np.array([failed_bits(o) for o in outcomes], np.uint8),
+                    "off_table": np.array([len(o["off_table"]) for o in outcomes], np.uint8),
+                    "others_moved": np.array([len(o.get("others_moved", [])) for o in outcomes], np.uint8)}
+        return columns
 
 
 def _save(target: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -232,6 +246,7 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
     with connect(config, NEED, env=ranker_env(ranker, options.weights)) as session:
         ports = ZenohPorts(session, config.keys)
         truth = Latest(session, config.keys.ground_truth_frame, GROUND_TRUTH)
+        store = _Store(out, trials, document, sitting, began, have, options.interactions)
         try:
             while have + collected < options.interactions:
                 scene = scene_for(index, options.seed)
@@ -239,17 +254,12 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
                 labeller = Labeller(truth, {o["name"]: o for o in scene["objects"]}, table_top_height(scene),
                                     scene["name"], index, options.policy, have + collected, dense)
                 record = _collect_scene(ports, scene, index, options, labeller)
-                trials.append(record)
                 collected += len(labeller.lines)
                 positives += sum(line["label"] for line in labeller.lines)
-                minutes = (time.perf_counter() - began) / 60.0
-                sys.stderr.write(f"{scene['name']}: {record['termination']} after {record['pushes']} pushes, "
-                                 f"{sum(line['label'] for line in labeller.lines)} positive; {have + collected}/"
-                                 f"{options.interactions} interactions, {collected / minutes:.1f} per minute\n")
+                store.after(labeller, record, collected, positives)   # while the next scene runs
                 index += 1
-                sitting.update(_figures(collected, positives, began, have) | {"ranker": record["ranker"]})
-                (out / COLLECTION).write_text(json.dumps(document, indent=1) + "\n")
         finally:
+            store.join()
             truth.close()
             ports.close()
             if pool is not None:
@@ -260,7 +270,7 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
 
 
 def _collect_scene(ports: ZenohPorts, scene: Body, index: int, options: CollectOptions, labeller: Labeller) -> Body:
-    """One scene's trial, its pushes stored; returns its record."""
+    """One scene's trial, its pushes labelled (dense labels may still be under way); returns its record."""
     (options.out / "scenes" / f"{index:05d}.json").write_text(json.dumps(scene) + "\n")
     record = run_trial(ports, TrialSpec(trial_id=scene["name"], scene=scene, experiment="collect",
                                         method=options.policy, step=1000 * index, seed=options.seed,
@@ -268,10 +278,50 @@ def _collect_scene(ports: ZenohPorts, scene: Body, index: int, options: CollectO
     if record["termination"] == "aborted":   # the pushes before it are whole: kept
         log.error("scene %s aborted after %d pushes: %s (the next scene follows)", scene["name"],
                   record["pushes"], record["reason"])
-    labeller.write(options.out)
     record["ranker"] = dict(ports.ranker)   # the policy that answered, with its weights' sha256
     record["interactions"] = len(labeller.lines)
     return record
+
+
+class _Store:
+    """Writes each scene on a thread of its own, in scene order: its frame's dense labels finish in the
+    workers while the next scene's trial runs. A scene counts as collected once its record is written."""
+
+    def __init__(self, out: Path, trials: runs.ResultsLog, document: Body, sitting: Body, began: float, have: int,
+                 wanted: int):
+        self.out, self.trials, self.document, self.sitting = out, trials, document, sitting
+        self.began, self.have, self.wanted = began, have, wanted
+        self.thread: threading.Thread | None = None
+        self.error: BaseException | None = None
+
+    def after(self, labeller: Labeller, record: Body, collected: int, positives: int) -> None:
+        self.join()
+        self.thread = threading.Thread(target=self._write, args=(labeller, record, collected, positives))
+        self.thread.start()
+
+    def join(self) -> None:
+        if self.thread is not None:
+            self.thread.join()
+            self.thread = None
+        if self.error is not None:
+            error, self.error = self.error, None
+            raise error
+
+    def _write(self, labeller: Labeller, record: Body, collected: int, positives: int) -> None:
+        try:
+            labeller.write(self.out)
+            self.trials.append(record)
+            sys.stderr.write(f"{record['trial_id']}: {record['termination']} after {record['pushes']} pushes, "
+                             f"{sum(line['label'] for line in labeller.lines)} positive; {self.have + collected}/"
+                             f"{self.wanted} interactions, {collected / _minutes(self.began):.1f} per minute\n")
+            self.sitting.update(_figures(collected, positives, self.began, self.have) | {"ranker": record["ranker"]})
+            (self.out / COLLECTION).write_text(json.dumps(self.document, indent=1) + "\n")
+        except BaseException as exc:   # raised again on the collector's thread at the next join
+            self.error = exc
+
+
+def _minutes(began: float) -> float:
+    return max((time.perf_counter() - began) / 60.0, 1e-9)
 
 
 def _figures(collected: int, positives: int, began: float, have: int) -> Body:

@@ -54,9 +54,9 @@ def test_a_dense_collection_labels_every_proposal_of_its_frames(stack, tmp_path)
     data = load_dense_data([out])
     assert data.inputs.shape == (n, 64, 64) and data.labels.sum() == frames["proposal_label"].sum()
     assert data.digest == document["sha256"] and sum(line["executed"] for line in data.lines) == 1
-    again = tmp_path / "again"       # the same seed again: the same data, to the hash
+    again = tmp_path / "again"       # the same seed again, labelled by two workers while it goes on: the same hash
     collect(stack.session_config, CollectOptions(policy="random", interactions=1, out=again, dense=True, max_pushes=1,
-                                                 workers=1))
+                                                 workers=2))
     assert manifest([again])["sha256"] == document["sha256"]
 
 

@@ -2,7 +2,10 @@ import json
 
 import pytest
 
-from services.simrobot.scenegen import check_clutter
+import numpy as np
+
+from services.simrobot.scenegen import check_clutter, touch_distance
+from shared.geometry import min_distance
 from shared.scene import SCENES_ROOT, SceneError, load_scene, validate_scene
 
 SETS = {"exp1": (25, 4), "exp2": (10, 6), "exp3": (20, 6), "exp4": (10, 8)}
@@ -89,3 +92,15 @@ def test_shipped_meshes_are_the_generators_and_wind_outward(name):
     assert np.allclose(shipped_v, vertices, atol=1e-6) and (shipped_f == faces).all()
     a, b, c = (vertices[faces[:, k]] for k in range(3))
     assert float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6 > 0  # signed volume
+
+
+def test_the_touch_distance_is_exact_within_its_bound_and_above_it_beyond():
+    rng = np.random.default_rng(0)
+    for k in range(200):
+        a = rng.random((300, 3)) * 0.05
+        b = rng.random((200, 3)) * 0.05 + np.array([rng.uniform(0.0, 0.07), rng.uniform(-0.01, 0.01), 0.0])
+        exact, fast = min_distance(a, b), touch_distance(a, b, 0.005)
+        if exact <= 0.005:
+            assert fast == pytest.approx(exact, abs=1e-12), k
+        else:
+            assert fast > 0.005, k

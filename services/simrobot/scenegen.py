@@ -148,6 +148,19 @@ def _herd(sim: Simulation, seconds: float, accel: float = 7.0) -> None:
         sim.step()
 
 
+def touch_distance(a: np.ndarray, b: np.ndarray, within: float) -> float:
+    """``min_distance(a, b)`` where it is at most ``within``; otherwise some distance above ``within``.
+    Only points within ``within`` of the other set's bounding box can be that close, and in a draw's
+    check (the slow part of generating a scene) the distance is only compared with TOUCH."""
+    lo_a, hi_a, lo_b, hi_b = a.min(0), a.max(0), b.min(0), b.max(0)
+    gap = float(np.linalg.norm(np.maximum(0.0, np.maximum(lo_a - hi_b, lo_b - hi_a))))
+    a_near = a[((a >= lo_b - within) & (a <= hi_b + within)).all(1)]
+    b_near = b[((b >= lo_a - within) & (b <= hi_a + within)).all(1)]
+    if gap > within or len(a_near) == 0 or len(b_near) == 0:
+        return max(gap, float(np.nextafter(within, 1.0)))
+    return min_distance(a_near, b_near)
+
+
 def check_clutter(scene: dict[str, Any], want_stacked: bool) -> str | None:
     """Why a settled scene is not a valid cluttered start, or None."""
     top = TABLE["height"]
@@ -165,10 +178,10 @@ def check_clutter(scene: dict[str, Any], want_stacked: bool) -> str | None:
     dist = np.full((n, n), np.inf)
     for i in range(n):
         for j in range(i + 1, n):
-            dist[i, j] = dist[j, i] = min_distance(clouds[i], clouds[j])
+            dist[i, j] = dist[j, i] = touch_distance(clouds[i], clouds[j], TOUCH)
     for i in range(n):
         if dist[i].min() > TOUCH:
-            return f"{scene['objects'][i]['name']} touches nothing ({dist[i].min() * 100:.1f} cm away)"
+            return f"{scene['objects'][i]['name']} touches nothing (over {TOUCH * 100:.1f} cm away)"
     if want_stacked and not any(low > top + 0.01 for low in lows):
         return "no object stayed stacked"
     # every object touches another, so none is singulated; the pile must also be one cluster
