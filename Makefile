@@ -17,6 +17,7 @@ $(STAMP): pyproject.toml scripts/ensure_vulkan.sh
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
 	$(PY) -c "import cv2, sapien, zenoh, rerun, ompl, pr2_ikfast, scipy, matplotlib, torch"
+	$(VENV)/bin/ruff --version
 	touch $(STAMP)
 
 # one 4-object trial with the best ranker available; prints the record and how to open the recording
@@ -24,6 +25,7 @@ demo: $(STAMP)
 	$(VENV)/bin/singulate trial --scene $(SCENE) --ranker $(RANKER) $(DEMO_ARGS)
 
 test: $(STAMP)
+	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q
 
 snapshot: $(STAMP)

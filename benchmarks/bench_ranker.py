@@ -110,7 +110,8 @@ def main() -> None:
         validation[name] = {"sha256": digest, "all": figures, "by_policy": rows}
         print(f"{name} ({resolve_weights(name).name}, sha256 {digest[:12]}): validation {figures['n']} pushes "
               f"({int(data.labels[val].sum())} positive): accuracy {figures['accuracy']:.3f}, average precision "
-              f"{figures['average_precision']:.3f}, precision {figures['precision']:.3f}, recall {figures['recall']:.3f}"
+              f"{figures['average_precision']:.3f}, precision {figures['precision']:.3f}, "
+              f"recall {figures['recall']:.3f}"
               + "".join(f"; {p}: acc {r['accuracy']:.3f} AP {r['average_precision']:.3f} (n {r['n']})"
                         for p, r in rows.items()))
     print(json.dumps({"benchmark": "ranker", "proposals": args.proposals, "threads": torch.get_num_threads(),

@@ -10,8 +10,9 @@ times of a trial (its reset left out) over its pushes: each push gets its frame 
 perceived, ranked, planned, executed and settled, and checked by the referee. ``transport`` is
 what the wall time of each request has beyond the work its service reports: encoding, routing,
 decoding. ``wall`` is each trial's wall time less its reset, over its pushes; the overhead ratio
-is the Zenoh wall time per push over the in-process one. The paths of the two runs differ a little (OMPL is randomised), so per push times are
-compared, not trial totals. Prints the figures, then one line of JSON.
+is the Zenoh wall time per push over the in-process one. The paths of the two runs differ a
+little (OMPL is randomised), so per push times are compared, not trial totals. Prints the
+figures, then one line of JSON.
 """
 
 from __future__ import annotations

@@ -4,9 +4,10 @@
 
 A private stack (router and the five services, no Rerun sink) runs the first N scenes of
 scenes/exp1..exp4 through ``singulate bench``'s own trial loop. K trials, drawn with the seed,
-each get one SIGKILL of a service (the five in a shuffled turn, so five faults kill each once), 0.2 to 3 s after the trial's reset, so it
-lands in the middle of a push. The stack restarts the killed service; the orchestrator (or, for
-the orchestrator itself, the bench) aborts the attempt, waits and runs the trial again.
+each get one SIGKILL of a service (the five in a shuffled turn, so five faults kill each once),
+0.2 to 3 s after the trial's reset, so it lands in the middle of a push. The stack restarts the
+killed service; the orchestrator (or, for the orchestrator itself, the bench) aborts the attempt,
+waits and runs the trial again.
 
 After each trial the harness asks simrobot for the ground truth itself (its own query, not the
 orchestrator's) and compares it with the record: every final pose within 1 mm, and the success

@@ -68,8 +68,8 @@ def sampled(waypoints: list[tuple[np.ndarray, float]], dt: float) -> np.ndarray:
 class Counterfactual:
     """A physics copy of one scene in which any proposal can be pushed from a packed state."""
 
-    def __init__(self, scene: Body, config: PlannerConfig | None = None, rules: LabelRules = LabelRules()):
-        self.scene, self.config, self.rules = scene, config or PlannerConfig(), rules
+    def __init__(self, scene: Body, config: PlannerConfig | None = None, rules: LabelRules | None = None):
+        self.scene, self.config, self.rules = scene, config or PlannerConfig(), rules or LabelRules()
         self.table_top = table_top_height(scene)
         self.specs = {o["name"]: o for o in scene["objects"]}
         self._fresh()
@@ -193,9 +193,10 @@ class Counterfactual:
         return int(((nearest >= SUCCESS_DISTANCE) & on_table).sum())
 
 
-def targets(proposals: list[Proposal], segments: np.ndarray, labels: np.ndarray, rules: LabelRules = LabelRules()
+def targets(proposals: list[Proposal], segments: np.ndarray, labels: np.ndarray, rules: LabelRules | None = None
             ) -> list[int | None]:
     """The object each proposal's segment lies on (ground-truth label image), or None."""
+    rules = rules or LabelRules()
     found: dict[int, int | None] = {}
     for p in proposals:
         if p.segment not in found:

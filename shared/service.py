@@ -199,7 +199,8 @@ class Service:
                 return
             except Exception as exc:  # a validation bug must still end in a rejection, not a dead lane
                 self.log.exception("decoding on %s failed", inp.key)
-                report = self.report_error(inp.key, inp.schema.name, f"could not be decoded: {type(exc).__name__}: {exc}")
+                why = f"could not be decoded: {type(exc).__name__}: {exc}"
+                report = self.report_error(inp.key, inp.schema.name, why)
                 if query is not None:
                     query.reply_err(report)
                 return

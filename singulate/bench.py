@@ -22,10 +22,10 @@ from shared.protocol import new_run_id
 from shared.scene import load_scene, perturb_scene
 from shared.session import SessionConfig
 from shared.wire import WireError
+from singulate import runs
 from singulate.client import connect, implementations_alive
 from singulate.compose import REPO_ROOT
 from singulate.launcher import PRIVILEGED_RANKERS
-from singulate import runs
 
 log = logging.getLogger("singulate")
 
@@ -176,11 +176,12 @@ def run_trials(session: zenoh.Session, config: SessionConfig, options: BenchOpti
             aborted.append(record | {"scene_file": scene_files[record["trial_id"]], "attempt": attempt})
 
     watch = watch or AliveWatch(session, keys)
-    subs = [session.declare_subscriber(keys.progress, on_progress), session.declare_subscriber(keys.attempt, on_attempt)]
+    subs = [session.declare_subscriber(keys.progress, on_progress),
+            session.declare_subscriber(keys.attempt, on_attempt)]
     step = 1000 * len(done)
     ranker_seen = None
     try:
-        for path, scene in todo:
+        for _path, scene in todo:
             record = _trial_until_final(session, keys, options, scene, step, watch, aborted, scene_files, earlier)
             results.append(record)
             step += 1000

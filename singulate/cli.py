@@ -371,7 +371,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the last epoch's weights, or the epoch of least validation loss")
     tr.set_defaults(func=cmd_train)
 
-    report = sub.add_parser("report", help="table.md (all rows) and a success-vs-pushes plot per experiment of run directories")
+    report = sub.add_parser("report", help="table.md (all rows) and a success-vs-pushes plot per experiment "
+                                           "of run directories")
     report.add_argument("runs", nargs="+", help="run directories (several methods share one plot)")
     report.add_argument("--out", required=True)
     report.set_defaults(func=cmd_report)
@@ -408,7 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--limit", type=int, help="only the first N interactions of each directory")
     check.set_defaults(func=cmd_dataset_validate)
 
-    scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command", required=True)
+    scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command",
+                                                                                      required=True)
     gen = scenes.add_parser("generate", help="settled cluttered scenes from a seed")
     gen.add_argument("--set", required=True, help="name of the set, e.g. exp1")
     gen.add_argument("--count", type=int, required=True)

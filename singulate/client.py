@@ -11,8 +11,8 @@ from urllib.parse import quote
 
 import zenoh
 
-from shared.keys import Keys
 from shared.client import request
+from shared.keys import Keys
 from shared.messages import ACK, FRAME, PROPOSALS, RESET_REQUEST
 from shared.session import SessionConfig, open_session
 from shared.wire import Schema, WireError

@@ -13,13 +13,16 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any, Iterator
+from typing import TYPE_CHECKING, Any, Iterator
 
 import numpy as np
 
 from shared.push_input import SceneImage, encode
 from singulate import runs
 from singulate.collect import COLLECTION, INTERACTIONS
+
+if TYPE_CHECKING:
+    from singulate.train import Dataset
 
 Body = dict[str, Any]
 MANIFEST_FORMAT = "singulate/dataset_manifest"

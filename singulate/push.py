@@ -16,7 +16,12 @@ import numpy as np
 
 from shared.client import request
 from shared.messages import (
-    EXECUTE_REPLY, EXECUTE_REQUEST, GROUND_TRUTH, GROUND_TRUTH_REQUEST, PLAN_REPLY, PLAN_REQUEST,
+    EXECUTE_REPLY,
+    EXECUTE_REQUEST,
+    GROUND_TRUTH,
+    GROUND_TRUTH_REQUEST,
+    PLAN_REPLY,
+    PLAN_REQUEST,
 )
 from shared.scene import load_scene
 from shared.session import SessionConfig

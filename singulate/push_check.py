@@ -18,7 +18,6 @@ from services.simrobot.sim import Frame, Simulation
 from shared.robot import pr2
 from singulate.evaluation import EFFECT_ANGLE, EFFECT_DISTANCE, centred_push_scores, push_effect
 
-
 CLEAN_DISTURBANCE = 0.01  # m another object may move before the push part begins
 
 

@@ -156,7 +156,8 @@ def train(options: TrainOptions) -> Body:
         if options.keep == "best" and val and val["loss"] <= min(h["val"]["loss"] for h in history):
             best = {name: t.clone() for name, t in net.state_dict().items()}
             entry["kept"] = True
-        sys.stderr.write(f"epoch {epoch:2d}: train loss {entry['train']['loss']:.4f} acc {entry['train']['accuracy']:.3f}"
+        sys.stderr.write(f"epoch {epoch:2d}: train loss {entry['train']['loss']:.4f} "
+                         f"acc {entry['train']['accuracy']:.3f}"
                          f" | val loss {val.get('loss', float('nan')):.4f} acc {val.get('accuracy', float('nan')):.3f}"
                          f" AP {val.get('average_precision', float('nan')):.3f}\n")
     options.out.parent.mkdir(parents=True, exist_ok=True)

@@ -14,18 +14,31 @@ import pytest
 import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from zenoh_helpers import receive
 
 from services.orchestrator.trial import Observation, plan_request, rank_request
 from shared.client import request
 from shared.messages import (
-    ABORT_REQUEST, CAPTURE_REQUEST, ERROR_REPORT, EXECUTE_REQUEST, FRAME, GROUND_TRUTH, GROUND_TRUTH_REQUEST, PLAN_REPLY,
-    PLAN_REQUEST, PROPOSALS, RANK_REPLY, RANK_REQUEST, RESET_REQUEST, TRIAL_RECORD, TRIAL_REQUEST,
+    ABORT_REQUEST,
+    CAPTURE_REQUEST,
+    ERROR_REPORT,
+    EXECUTE_REQUEST,
+    FRAME,
+    GROUND_TRUTH,
+    GROUND_TRUTH_REQUEST,
+    PLAN_REPLY,
+    PLAN_REQUEST,
+    PROPOSALS,
+    RANK_REPLY,
+    RANK_REQUEST,
+    RESET_REQUEST,
+    TRIAL_RECORD,
+    TRIAL_REQUEST,
 )
 from shared.robot import pr2
 from shared.scene import SCENES_ROOT, load_scene
 from shared.wire import MAX_MESSAGE_BYTES, WireError
 from singulate.client import reset_and_perceive
-from zenoh_helpers import receive
 
 pytestmark = pytest.mark.e2e
 

@@ -30,7 +30,7 @@ def test_compose_services_are_what_the_launcher_runs():
 
 def test_compose_services_reach_the_router_by_its_service_name():
     compose = read_compose()
-    for name, spec in compose["services"].items():
+    for spec in compose["services"].values():
         if spec["labels"]["singulate.kind"] == "service":
             assert spec["environment"]["SINGULATE_ZENOH_CONNECT"] == "tcp/router:7447"
             assert "router" in spec["depends_on"]

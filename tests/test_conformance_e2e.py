@@ -7,10 +7,10 @@ import sys
 import time
 from pathlib import Path
 
+import conformance_fakes as fakes
 import numpy as np
 import pytest
 
-import conformance_fakes as fakes
 from shared.keys import Keys
 from shared.messages import FRAME
 from shared.robot import pr2

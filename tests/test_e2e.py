@@ -10,6 +10,7 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
+from zenoh_helpers import processes_of, receive
 
 from shared.client import RequestError, request
 from shared.messages import (
@@ -31,7 +32,6 @@ from singulate.client import MessageWaiter, frame_waiter
 from singulate.compose import REPO_ROOT
 from singulate.launcher import Stack, StackOptions, free_port
 from singulate.snapshot import snapshot
-from zenoh_helpers import processes_of, receive
 
 pytestmark = pytest.mark.e2e
 SCENE = load_scene(SCENES_ROOT / "exp1" / "000.json")

@@ -14,6 +14,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from zenoh_helpers import processes_of
 
 from shared.messages import PROGRESS
 from shared.scene import load_scene
@@ -22,7 +23,6 @@ from singulate import runs
 from singulate.bench import ROLES, BenchOptions, run_trials
 from singulate.compose import REPO_ROOT
 from singulate.launcher import Stack, StackOptions, free_port, rerun_executable
-from zenoh_helpers import processes_of
 
 pytestmark = pytest.mark.e2e
 

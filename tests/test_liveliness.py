@@ -31,7 +31,8 @@ def test_a_lost_token_is_a_loss_even_after_the_service_is_back():
         assert watch.lost_since(["ranker"], began) is None
         assert watch.lost_since(["planner"], time.monotonic()) is None   # only losses after the mark
         kept = []   # a token dropped is a token undeclared
-        back = threading.Timer(0.2, lambda: kept.append(session.liveliness().declare_token(KEYS.alive("planner", "ompl"))))
+        token = KEYS.alive("planner", "ompl")
+        back = threading.Timer(0.2, lambda: kept.append(session.liveliness().declare_token(token)))
         back.start()
         assert watch.wait_up(["planner"], timeout=5.0)
         assert watch.lost_since(["planner"], began) == loss                  # still on record

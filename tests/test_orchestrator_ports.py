@@ -12,6 +12,7 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
+from zenoh_helpers import receive
 
 from services.orchestrator.service import OrchestratorService
 from services.orchestrator.trial import Observation, PortError
@@ -19,7 +20,6 @@ from shared.liveliness import Loss
 from shared.messages import ERROR_REPORT, EXECUTE_REPLY, PLAN_REPLY, RANK_REPLY
 from shared.scene import load_scene
 from shared.session import SessionConfig
-from zenoh_helpers import receive
 
 ROOT = Path(__file__).resolve().parent.parent
 M = 3   # proposals of the frame

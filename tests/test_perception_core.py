@@ -8,9 +8,8 @@ import pytest
 from services.perception.config import PerceptionConfig
 from services.perception.core import perceive
 from services.perception.proposals import spread_order
-from shared.geometry import project
 from services.perception.table import PerceptionError, fit_table
-from shared.geometry import back_project, inside_convex, near_capsules
+from shared.geometry import back_project, inside_convex, near_capsules, project
 from singulate.evaluation import score_segments
 
 TABLE_Z = 0.72

@@ -10,17 +10,23 @@ import cv2
 import numpy as np
 import pytest
 import zenoh
+from zenoh_helpers import receive
 
 from shared.client import request
 from shared.messages import (
-    ACK, CAPTURE_REQUEST, ERROR_REPORT, FRAME, GROUND_TRUTH, GROUND_TRUTH_REQUEST, PROPOSALS,
+    ACK,
+    CAPTURE_REQUEST,
+    ERROR_REPORT,
+    FRAME,
+    GROUND_TRUTH,
+    GROUND_TRUTH_REQUEST,
+    PROPOSALS,
 )
 from shared.protocol import FrameIds
 from shared.scene import SCENES_ROOT, load_scene
 from singulate.client import MessageWaiter, reset_and_perceive
 from singulate.compose import REPO_ROOT
 from singulate.evaluation import covered_objects, object_surface
-from zenoh_helpers import receive
 
 pytestmark = pytest.mark.e2e
 

@@ -5,10 +5,9 @@ import numpy as np
 import pytest
 
 from services.perception.core import perceive
-from shared.geometry import project
 from services.simrobot.sim import Simulation
+from shared.geometry import back_project, project
 from shared.messages import ROBOT_LABEL
-from shared.geometry import back_project
 from shared.robot import pr2
 from shared.scene import SCENES_ROOT, load_scene, table_top_height
 from singulate.evaluation import covered_objects, object_surface, score_segments

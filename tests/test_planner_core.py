@@ -9,12 +9,18 @@ from services.planner import ik, motion
 from services.planner.checker import ArmChecker
 from services.planner.config import PlannerConfig
 from services.planner.core import CODES, Line, plan_proposal, plan_ranked
-from shared.seeding import request_seed
 from services.planner.stances import Stance, lead, parse, rotation
 from services.planner.world import (
-    Clearance, PlanningError, World, build_world, check_hull, check_plane, toward_the_robot,
+    Clearance,
+    PlanningError,
+    World,
+    build_world,
+    check_hull,
+    check_plane,
+    toward_the_robot,
 )
 from shared.robot import pr2
+from shared.seeding import request_seed
 
 TABLE_Z = 0.72
 UP = np.array([0.0, 0.0, 1.0])
@@ -33,7 +39,9 @@ def box_cloud(centre, size, spacing=0.01) -> np.ndarray:
     return grid + np.asarray(centre)
 
 
-def world_of(cloud=np.zeros((0, 3)), config=PlannerConfig()) -> World:
+def world_of(cloud: np.ndarray | None = None, config: PlannerConfig | None = None) -> World:
+    cloud = np.zeros((0, 3)) if cloud is None else cloud
+    config = config or PlannerConfig()
     return World(UP, -TABLE_Z, check_hull(HULL, config.hull_margin), cloud, Clearance(cloud))
 
 
@@ -154,7 +162,8 @@ def test_the_checker_names_what_a_configuration_hits():
     assert len(low) and all(checker.problem(q).startswith("table: ") for q in low)
     # the same over no table (the hull far away) is free of the table
     beside = World(UP, -TABLE_Z, check_hull(HULL + [3.0, 0.0, 0.0], 0.0), np.zeros((0, 3)), Clearance(np.zeros((0, 3))))
-    assert not any((ArmChecker("left", beside, JOINTS, PlannerConfig()).problem(q) or "").startswith("table") for q in low)
+    off_table = ArmChecker("left", beside, JOINTS, PlannerConfig())
+    assert not any((off_table.problem(q) or "").startswith("table") for q in low)
     # a box of cloud around the fingertips: a collision for the reach, not for the push
     T[:3, 3] = [0.6, 0.2, TABLE_Z + 0.06]
     up_high = ik.sample("left", T, JOINTS["torso_lift_joint"], q_home, 12)

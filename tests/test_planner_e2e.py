@@ -13,22 +13,30 @@ import msgpack
 import numpy as np
 import pytest
 
+from services.planner.config import PlannerConfig
+from services.planner.core import CODES, plan_ranked
+from services.planner.world import build_world
 from services.simrobot.scenegen import single_object_scene
 from shared.client import RequestError, request
 from shared.messages import (
-    ABORT_REQUEST, ACK, CAPTURE_REQUEST, ERROR_REPORT, EXECUTE_REPLY, EXECUTE_REQUEST, GROUND_TRUTH, GROUND_TRUTH_REQUEST,
-    PLAN_REPLY, PLAN_REQUEST,
+    ABORT_REQUEST,
+    ACK,
+    CAPTURE_REQUEST,
+    ERROR_REPORT,
+    EXECUTE_REPLY,
+    EXECUTE_REQUEST,
+    GROUND_TRUTH,
+    GROUND_TRUTH_REQUEST,
+    PLAN_REPLY,
+    PLAN_REQUEST,
 )
-from services.planner.config import PlannerConfig
-from services.planner.core import CODES, plan_ranked
-from shared.seeding import frame_seed
-from services.planner.world import build_world
 from shared.robot import pr2
 from shared.scene import save_scene
+from shared.seeding import frame_seed
 from singulate.client import frame_waiter, reset_and_perceive
 from singulate.compose import REPO_ROOT
-from singulate.launcher import free_port
 from singulate.evaluation import EFFECT_ANGLE, EFFECT_DISTANCE, centred_push_scores, push_effect
+from singulate.launcher import free_port
 
 pytestmark = pytest.mark.e2e
 PLAN_TIMEOUT = 30.0

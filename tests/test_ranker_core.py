@@ -5,10 +5,10 @@ import math
 
 import numpy as np
 import pytest
+from test_perception_core import TABLE_Z, K, T, render
 
 from services.ranker import baseline as bl
 from services.ranker.rankers import RANKERS, make_ranker
-from test_perception_core import K, T, TABLE_Z, render
 
 PLANE = bl.plane_frame(np.array([0.0, 0.0, 1.0]), -TABLE_Z)
 

@@ -8,8 +8,17 @@ import numpy as np
 import pytest
 
 from services.simrobot.sim import Simulation
-from shared.scene import (PERTURB_FRICTION, PERTURB_SHIFT, PERTURB_YAW, SCENES_ROOT, SceneError, load_scene,
-                          mesh_path, perturb_scene, validate_scene)
+from shared.scene import (
+    PERTURB_FRICTION,
+    PERTURB_SHIFT,
+    PERTURB_YAW,
+    SCENES_ROOT,
+    SceneError,
+    load_scene,
+    mesh_path,
+    perturb_scene,
+    validate_scene,
+)
 from shared.seeding import frame_seed, request_seed
 
 

@@ -162,7 +162,8 @@ def test_the_final_record_of_a_rerun_trial_lists_every_aborted_attempt_in_order(
     options = bench.BenchOptions(experiment=1, scenes=bench.experiment_scenes(1, 1), ranker="m", out=tmp_path)
     (final,) = bench.run_trials(Session(), SessionConfig(), options, tmp_path, watch=_AlwaysUp())
     assert final["termination"] == "success" and final["attempt"] == 3
-    assert final["reruns"] == [{"attempt": 1, "termination": "aborted", "reason": "ranker refused"}, lost | {"attempt": 2}]
+    first = {"attempt": 1, "termination": "aborted", "reason": "ranker refused"}
+    assert final["reruns"] == [first, lost | {"attempt": 2}]
     aborted = runs.ResultsLog(tmp_path / runs.ABORTED).records()
     assert [(a["attempt"], a["reason"]) for a in aborted] == [(1, "ranker refused"), (2, "planner lost")]
     assert runs.ResultsLog(tmp_path / runs.RESULTS).records() == [final]

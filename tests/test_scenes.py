@@ -1,8 +1,7 @@
 import json
 
-import pytest
-
 import numpy as np
+import pytest
 
 from services.simrobot.scenegen import check_clutter, touch_distance
 from shared.geometry import min_distance
@@ -48,7 +47,8 @@ def _good():
     (lambda s: s["objects"][0]["pose"].update(quaternion=[1, 1, 0, 0]), "unit quaternion"),
     (lambda s: s["objects"][0]["pose"].update(position=[0, float("nan"), 0]), "finite numbers"),
     (lambda s: s["objects"][2].update(name=s["objects"][0]["name"]), "appears twice"),
-    (lambda s: s["objects"].append({**s["objects"][0], "name": "m", "shape": "mesh", "mesh": "meshes/nope.obj"}), "does not exist"),
+    (lambda s: s["objects"].append({**s["objects"][0], "name": "m", "shape": "mesh", "mesh": "meshes/nope.obj"}),
+     "does not exist"),
     (lambda s: s.update(objects=[]), "non-empty list"),
 ])
 def test_bad_scenes_get_a_clear_error(mutate, needle):

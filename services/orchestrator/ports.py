@@ -19,8 +19,19 @@ from shared.client import POLL_S, RequestAborted, RequestError, request
 from shared.keys import Keys
 from shared.liveliness import LOSS_GRACE_S, AliveWatch, Loss
 from shared.messages import (
-    EXECUTE_REPLY, EXECUTE_REQUEST, FRAME, GROUND_TRUTH, GROUND_TRUTH_REQUEST, PLAN_REPLY, PLAN_REQUEST, PROGRESS,
-    PROPOSALS, RANK_REPLY, RANK_REQUEST, RESET_REQUEST, ACK,
+    ACK,
+    EXECUTE_REPLY,
+    EXECUTE_REQUEST,
+    FRAME,
+    GROUND_TRUTH,
+    GROUND_TRUTH_REQUEST,
+    PLAN_REPLY,
+    PLAN_REQUEST,
+    PROGRESS,
+    PROPOSALS,
+    RANK_REPLY,
+    RANK_REQUEST,
+    RESET_REQUEST,
 )
 from shared.wire import Schema, WireError
 

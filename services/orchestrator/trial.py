@@ -165,7 +165,8 @@ def run_trial(ports: Ports, spec: TrialSpec, on_push: Callable[[PushOutcome], No
         "scene": scene["name"], "experiment": spec.experiment, "method": spec.method, "n_objects": n,
         "budget": budget, "stopping_rule": "referee" if spec.referee_stop else "robot",
         "success": False, "pushes": 0, "termination": None, "reason": "",
-        "initial_min_distance": None, "initial_success": False, "after_push": [], "success_after_push": [], "min_distance_after_push": [],
+        "initial_min_distance": None, "initial_success": False, "after_push": [], "success_after_push": [],
+        "min_distance_after_push": [],
         "time": {}, "final_poses": {}, "started": started, "seed": spec.seed,
     }
     stage_time: dict[str, float] = {}

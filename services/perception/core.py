@@ -12,6 +12,7 @@ from services.perception.segmentation import segment
 from services.perception.table import PerceptionError, Table, fit_table
 from shared.geometry import Capsule, back_project, back_project_pixels, near_capsules, project
 
+
 @dataclass(frozen=True)
 class Perception:
     table: Table

@@ -3,9 +3,9 @@ and the proposals as arrows, and the table plane's hull in 3D (base_footprint)."
 
 from __future__ import annotations
 
-import numpy as np
-
 import colorsys
+
+import numpy as np
 
 from services.perception.core import Perception
 from shared.viz import Viz

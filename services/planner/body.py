@@ -15,6 +15,7 @@ import numpy as np
 
 from shared.robot import pr2
 
+
 def _along(xs: np.ndarray, y: float = 0.0) -> np.ndarray:
     return np.column_stack([xs, np.full(len(xs), y)])
 

@@ -10,9 +10,18 @@ from __future__ import annotations
 import numpy as np
 
 from services.planner.body import (
-    BOX_CENTRE_X, BOX_HALVES, BOX_PARTS, CYLINDER_PARTS, PARTS, SPHERE_PART, SPHERE_RADII, TOOL_MASK, body_boxes,
+    BOX_CENTRE_X,
+    BOX_HALVES,
+    BOX_PARTS,
+    CYLINDER_PARTS,
+    PARTS,
+    SPHERE_PART,
+    SPHERE_RADII,
+    TOOL_MASK,
+    body_boxes,
     self_check_mask,
-    sphere_centres, table_clearances,
+    sphere_centres,
+    table_clearances,
 )
 from services.planner.config import PlannerConfig
 from services.planner.world import World

@@ -37,8 +37,8 @@ from services.planner.motion import plan_joint_path, straight_path_free, time_pa
 from services.planner.stances import DOWN_PITCH, FINGER_CENTRE_X, FINGER_HALVES, Stance, lead, rotation
 from services.planner.world import PlanningError, World
 from shared.protocol import is_positive
-from shared.seeding import stable_hash
 from shared.robot import pr2
+from shared.seeding import stable_hash
 
 JOINT_WEIGHTS = np.array([2.0, 2.0, 1.5, 1.0, 0.5, 0.5, 0.3])  # proximal joints move more mass
 

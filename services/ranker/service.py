@@ -32,9 +32,9 @@ class RankerService(Service):
         scores = np.clip(scores, 0.0, 1.0)
         elapsed = time.perf_counter() - began
         trial = body["trial"]
+        positives = int((scores >= positive_threshold()).sum())
         self.log.info("trial %s push %d, frame %s: %d proposals, best %.2f, %d positive, %.0f ms", trial["trial_id"],
-                      trial["push"], body["frame_id"], m, scores.max(initial=0.0), int((scores >= positive_threshold()).sum()),
-                      1000 * elapsed)
+                      trial["push"], body["frame_id"], m, scores.max(initial=0.0), positives, 1000 * elapsed)
         self._log(body, scores)
         return RANK_REPLY, {"frame_id": body["frame_id"], "scores": scores, "elapsed": elapsed,
                             "implementation": self.ranker.name, "weights_sha256": self.ranker.weights_sha256}

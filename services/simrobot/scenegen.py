@@ -40,7 +40,8 @@ TEST_OBJECTS: list[dict[str, Any]] = [
     {"name": "butter", "shape": "box", "size": [0.11, 0.065, 0.05], "mass": 0.25, "color": [0.95, 0.9, 0.5]},
     {"name": "hex_box", "shape": "mesh", "mesh": "meshes/test_hex_box.obj", "mass": 0.2, "color": [0.2, 0.6, 0.3]},
     {"name": "wedge", "shape": "mesh", "mesh": "meshes/test_wedge.obj", "mass": 0.2, "color": [1.0, 0.8, 0.3]},
-    {"name": "spray_bottle", "shape": "cylinder", "radius": 0.03, "height": 0.14, "mass": 0.3, "color": [0.3, 0.7, 0.9]},
+    {"name": "spray_bottle", "shape": "cylinder", "radius": 0.03, "height": 0.14, "mass": 0.3,
+     "color": [0.3, 0.7, 0.9]},
     {"name": "cereal_box", "shape": "box", "size": [0.16, 0.06, 0.12], "mass": 0.3, "color": [0.9, 0.4, 0.1]},
     {"name": "jar", "shape": "cylinder", "radius": 0.05, "height": 0.07, "mass": 0.3, "color": [0.6, 0.3, 0.2]},
 ]
@@ -64,11 +65,13 @@ def draw_objects(family: str, n: int, rng: np.random.Generator) -> list[dict[str
         for k in range(n):
             kind = rng.choice(["box", "cylinder", "mesh"], p=[0.5, 0.3, 0.2])
             obj: dict[str, Any] = {"name": f"train_{kind}_{k}", "shape": str(kind),
-                                   "mass": float(rng.uniform(0.08, 0.5)), "color": rng.uniform(0.1, 0.95, 3).round(3).tolist()}
+                                   "mass": float(rng.uniform(0.08, 0.5)),
+                                   "color": rng.uniform(0.1, 0.95, 3).round(3).tolist()}
             if kind == "box":
                 obj["size"] = rng.uniform([0.04, 0.04, 0.03], [0.18, 0.12, 0.12]).round(3).tolist()
             elif kind == "cylinder":
-                obj.update(radius=round(float(rng.uniform(0.025, 0.055)), 3), height=round(float(rng.uniform(0.04, 0.13)), 3))
+                radius = round(float(rng.uniform(0.025, 0.055)), 3)   # drawn before the height: seeded order
+                obj.update(radius=radius, height=round(float(rng.uniform(0.04, 0.13)), 3))
             else:
                 obj.update(mesh=TRAIN_MESHES[int(rng.integers(len(TRAIN_MESHES)))],
                            scale=[round(float(rng.uniform(0.8, 1.3)), 3)] * 3)

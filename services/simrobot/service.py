@@ -16,8 +16,17 @@ import numpy as np
 from services.simrobot.sim import CameraConfig, Frame, Simulation
 from services.simrobot.viz import SimViz
 from shared.messages import (
-    ABORT_REQUEST, ACK, CAPTURE_REQUEST, EXECUTE_REPLY, EXECUTE_REQUEST, FRAME, GROUND_TRUTH,
-    GROUND_TRUTH_REQUEST, PHYSICS_STATE, PHYSICS_STATE_REQUEST, RESET_REQUEST,
+    ABORT_REQUEST,
+    ACK,
+    CAPTURE_REQUEST,
+    EXECUTE_REPLY,
+    EXECUTE_REQUEST,
+    FRAME,
+    GROUND_TRUTH,
+    GROUND_TRUTH_REQUEST,
+    PHYSICS_STATE,
+    PHYSICS_STATE_REQUEST,
+    RESET_REQUEST,
 )
 from shared.protocol import FrameIds
 from shared.robot import pr2
@@ -25,7 +34,6 @@ from shared.scene import SceneError, object_extent, validate_scene
 from shared.service import Body, Rejected, Service
 from shared.session import SessionConfig
 from shared.wire import Schema
-
 
 STATES_KEPT = 8   # frames whose physics state the privileged key still serves
 

@@ -20,7 +20,6 @@ from shared.messages import ROBOT_LABEL
 from shared.robot import pr2
 from shared.scene import mesh_path, validate_scene
 
-
 ROBOT_COLLISION_GROUP_BIT = 1  # a bit shared by every robot shape in collision group 2: no self collision
 
 
@@ -393,7 +392,8 @@ class Simulation:
                 lagging_since = t if lagging_since is None else lagging_since
                 if t - lagging_since > cfg.tracking_patience:
                     self._hold()
-                    return ExecutionResult(False, error=f"tracking failed: {err:.2f} rad from the target at t={t:.2f} s",
+                    why = f"tracking failed: {err:.2f} rad from the target at t={t:.2f} s"
+                    return ExecutionResult(False, error=why,
                                            max_tracking_error=worst, table_contacts=sorted(touched))
             else:
                 lagging_since = None

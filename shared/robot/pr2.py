@@ -152,7 +152,8 @@ def _link(name: str, mass: float, shapes: tuple[Shape, ...] = (), color: str = "
              f'<inertia ixx="{ixx:.6g}" ixy="0" ixz="0" iyy="{iyy:.6g}" iyz="0" izz="{izz:.6g}"/></inertial>']
     for s in shapes:
         geo = _geometry(s.kind, s.dims)
-        parts.append(f'<visual>{_origin(s.xyz, s.rpy)}{geo}<material name="{name}_mat"><color rgba="{color}"/></material></visual>')
+        material = f'<material name="{name}_mat"><color rgba="{color}"/></material>'
+        parts.append(f'<visual>{_origin(s.xyz, s.rpy)}{geo}{material}</visual>')
         parts.append(f'<collision>{_origin(s.xyz, s.rpy)}{geo}</collision>')
     parts.append("</link>")
     return "".join(parts)
@@ -169,7 +170,8 @@ def _joint(name: str, kind: str, parent: str, child: str, xyz=(0.0, 0.0, 0.0),
         if lim.continuous:
             parts.append(f'<limit effort="{lim.effort}" velocity="{lim.velocity}"/>')
         else:
-            parts.append(f'<limit lower="{lim.lower}" upper="{lim.upper}" effort="{lim.effort}" velocity="{lim.velocity}"/>')
+            parts.append(f'<limit lower="{lim.lower}" upper="{lim.upper}" effort="{lim.effort}" '
+                         f'velocity="{lim.velocity}"/>')
     parts.append("</joint>")
     return "".join(parts)
 

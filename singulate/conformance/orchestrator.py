@@ -14,7 +14,17 @@ from shared.keys import Keys
 from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
 from shared.wire import WireError
 from singulate.conformance.common import (
-    Body, Check, Tap, bad_input_checks, call, liveliness, newer_minor, refused, skipped, verdict, warn,
+    Body,
+    Check,
+    Tap,
+    bad_input_checks,
+    call,
+    liveliness,
+    newer_minor,
+    refused,
+    skipped,
+    verdict,
+    warn,
 )
 from singulate.conformance.synthetic import bad_scene, two_boxes_scene
 

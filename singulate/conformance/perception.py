@@ -15,8 +15,18 @@ from shared.keys import Keys
 from shared.messages import FRAME, PROPOSALS
 from shared.protocol import FrameIds
 from singulate.conformance.common import (
-    LIMITS, Body, Check, Tap, errors_tap, liveliness, newer_minor, other_major, rejected, report_problems,
-    verdict, wrong_schema,
+    LIMITS,
+    Body,
+    Check,
+    Tap,
+    errors_tap,
+    liveliness,
+    newer_minor,
+    other_major,
+    rejected,
+    report_problems,
+    verdict,
+    wrong_schema,
 )
 from singulate.conformance.synthetic import BOXES, TABLE_Z, bare_table, project, synthetic_frame
 

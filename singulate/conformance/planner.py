@@ -16,7 +16,16 @@ from shared.messages import FRAME, PLAN_REPLY, PLAN_REQUEST
 from shared.protocol import FrameIds, positive_threshold
 from shared.wire import WireError
 from singulate.conformance.common import (
-    Body, Check, ask, bad_input_checks, decode, envelope, liveliness, newer_minor, refused, verdict,
+    Body,
+    Check,
+    ask,
+    bad_input_checks,
+    decode,
+    envelope,
+    liveliness,
+    newer_minor,
+    refused,
+    verdict,
     wire_array,
 )
 from singulate.conformance.synthetic import TABLE_HULL, TABLE_Z, synthetic_frame

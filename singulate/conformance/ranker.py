@@ -12,7 +12,14 @@ from shared.keys import Keys
 from shared.messages import RANK_REPLY, RANK_REQUEST
 from shared.wire import WireError
 from singulate.conformance.common import (
-    Body, Check, ask, bad_input_checks, decode, liveliness, newer_minor, verdict,
+    Body,
+    Check,
+    ask,
+    bad_input_checks,
+    decode,
+    liveliness,
+    newer_minor,
+    verdict,
 )
 from singulate.conformance.synthetic import synthetic_request
 

@@ -10,11 +10,25 @@ import zenoh
 from shared.client import RequestError, request
 from shared.keys import Keys
 from shared.messages import (
-    ABORT_REQUEST, ACK, CAPTURE_REQUEST, GROUND_TRUTH, GROUND_TRUTH_REQUEST, RESET_REQUEST,
+    ABORT_REQUEST,
+    ACK,
+    CAPTURE_REQUEST,
+    GROUND_TRUTH,
+    GROUND_TRUTH_REQUEST,
+    RESET_REQUEST,
 )
 from shared.wire import WireError
 from singulate.conformance.common import (
-    Body, Check, bad_input_checks, liveliness, newer_minor, other_major, refused, skipped, verdict, wrong_schema,
+    Body,
+    Check,
+    bad_input_checks,
+    liveliness,
+    newer_minor,
+    other_major,
+    refused,
+    skipped,
+    verdict,
+    wrong_schema,
 )
 from singulate.conformance.frames import frame_problems, framed
 from singulate.conformance.motion import MOTION_CHECKS, motion_checks
