@@ -58,6 +58,12 @@ class Rejected(Exception):
 
 
 @dataclass
+class _Refusal:
+    """A bad input or a failed handler: its error report, already published (a query gets it too)."""
+    report: bytes
+
+
+@dataclass
 class _Input:
     key: str
     schema: Schema
@@ -190,36 +196,32 @@ class Service:
 
     def _dispatch(self, inp: _Input, payload: bytes, query: zenoh.Query | None) -> None:
         try:
-            try:
-                body = inp.schema.decode(payload, inp.key)
-            except WireError as exc:
-                report = self.report_error(exc.key, exc.schema, exc.reason)
-                if query is not None:
-                    query.reply_err(report)
+            outcome = self._handle(inp, payload)
+            if query is None:
                 return
-            except Exception as exc:  # a validation bug must still end in a rejection, not a dead lane
-                self.log.exception("decoding on %s failed", inp.key)
-                why = f"could not be decoded: {type(exc).__name__}: {exc}"
-                report = self.report_error(inp.key, inp.schema.name, why)
-                if query is not None:
-                    query.reply_err(report)
-                return
-            try:
-                result = inp.handler(body, inp.key)
-            except Rejected as exc:
-                report = self.report_error(inp.key, inp.schema.name, str(exc))
-                if query is not None:
-                    query.reply_err(report)
-                return
-            except Exception as exc:  # a bug or a failed dependency: report, keep serving
-                self.log.exception("handler for %s failed", inp.key)
-                report = self.report_error(inp.key, inp.schema.name, f"{type(exc).__name__}: {exc}")
-                if query is not None:
-                    query.reply_err(report)
-                return
-            if query is not None:
-                schema, reply = result
+            if isinstance(outcome, _Refusal):
+                query.reply_err(outcome.report)
+            else:
+                schema, reply = outcome
                 query.reply(inp.key, schema.encode(reply))
         finally:
             if query is not None:
                 query.drop()
+
+    def _handle(self, inp: _Input, payload: bytes) -> "tuple | _Refusal":
+        """The handler's result, or the refusal reported (and answered) for a bad input or a failure."""
+        try:
+            body = inp.schema.decode(payload, inp.key)
+        except WireError as exc:
+            return _Refusal(self.report_error(exc.key, exc.schema, exc.reason))
+        except Exception as exc:  # a validation bug must still end in a rejection, not a dead lane
+            self.log.exception("decoding on %s failed", inp.key)
+            return _Refusal(self.report_error(inp.key, inp.schema.name,
+                                              f"could not be decoded: {type(exc).__name__}: {exc}"))
+        try:
+            return inp.handler(body, inp.key)
+        except Rejected as exc:
+            return _Refusal(self.report_error(inp.key, inp.schema.name, str(exc)))
+        except Exception as exc:  # a bug or a failed dependency: report, keep serving
+            self.log.exception("handler for %s failed", inp.key)
+            return _Refusal(self.report_error(inp.key, inp.schema.name, f"{type(exc).__name__}: {exc}"))

@@ -28,6 +28,16 @@ from shared.protocol import run_id
 
 log = logging.getLogger("viz")
 
+ARROW_PIXELS = 28.0   # drawn length of a push proposal's arrow in the image, wherever it is drawn
+
+
+def arrow_vectors(angle: Any) -> Any:
+    """(N, 2) float32 image vectors of proposal arrows at ``angle`` (rad, image x toward image y)."""
+    import numpy as np
+
+    angle = np.asarray(angle, np.float64)
+    return (ARROW_PIXELS * np.column_stack([np.cos(angle), np.sin(angle)])).astype(np.float32)
+
 CHECK_S = 2.0   # how often the watcher flushes (which is how a severed connection shows)
 
 TIMELINE = "trial_time"

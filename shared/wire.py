@@ -286,10 +286,6 @@ class Schema:
             raise WireError(key, self.name, problem)
         return body
 
-    @property
-    def version_text(self) -> str:
-        return f"{self.version[0]}.{self.version[1]}"
-
 
 def peek(payload: bytes, key: str = "?") -> dict[str, Any]:
     """Unpack the envelope without validating the body (schema name, version, raw body)."""

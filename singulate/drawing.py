@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-ARROW_PIXELS = 28
+from shared.viz import arrow_vectors
 
 
 def segment_colours(count: int) -> np.ndarray:
@@ -28,8 +28,8 @@ def draw_overlay(rgb: np.ndarray, segments: np.ndarray, pixel: np.ndarray, angle
     tint = colours[segments]
     on = segments > 0
     image[on] = (0.55 * image[on] + 0.45 * tint[on]).astype(np.uint8)
-    for (u, v), a, s in zip(pixel.tolist(), angle.tolist(), segment.tolist()):
-        tip = (int(round(u + ARROW_PIXELS * np.cos(a))), int(round(v + ARROW_PIXELS * np.sin(a))))
+    for (u, v), (du, dv), s in zip(pixel.tolist(), arrow_vectors(angle).tolist(), segment.tolist()):
+        tip = (int(round(u + du)), int(round(v + dv)))
         colour = tuple(int(c) for c in colours[s]) if s < len(colours) else (255, 255, 255)
         cv2.arrowedLine(image, (u, v), tip, (0, 0, 0), 3, cv2.LINE_AA, tipLength=0.3)
         cv2.arrowedLine(image, (u, v), tip, colour, 1, cv2.LINE_AA, tipLength=0.3)

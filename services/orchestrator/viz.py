@@ -20,11 +20,10 @@ import numpy as np
 
 from services.orchestrator.referee import SUCCESS_DISTANCE
 from shared.protocol import positive_threshold
-from shared.viz import Viz, blueprint, has_inputs, score_colors
+from shared.viz import Viz, arrow_vectors, blueprint, has_inputs, score_colors
 
 log = logging.getLogger("orchestrator")
 Body = dict[str, Any]
-ARROW_PIXELS = 28.0   # as perception draws its proposals
 TOP = 5               # proposals labelled with their rank and score
 REFUSED_COLOR = [230, 60, 220]
 CHOSEN_COLOR = [255, 255, 255]
@@ -159,9 +158,7 @@ def _codes(refused: list[Body]) -> str:
 
 
 def _arrows(p: Body) -> tuple[np.ndarray, np.ndarray]:
-    angle = np.asarray(p["angle"], dtype=np.float64)
-    return (np.asarray(p["pixel"], dtype=np.float32),
-            ARROW_PIXELS * np.column_stack([np.cos(angle), np.sin(angle)]).astype(np.float32))
+    return np.asarray(p["pixel"], dtype=np.float32), arrow_vectors(p["angle"])
 
 
 def legend(rr: Any) -> Any:

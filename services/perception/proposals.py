@@ -33,10 +33,6 @@ class Proposals:
     def __len__(self) -> int:
         return len(self.angle)
 
-    def select(self, keep: np.ndarray) -> "Proposals":
-        return Proposals(self.pixel[keep], self.angle[keep], self.start[keep], self.direction[keep],
-                         self.length[keep], self.segment[keep])
-
     @staticmethod
     def empty() -> "Proposals":
         return Proposals(np.zeros((0, 2), np.int32), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)),

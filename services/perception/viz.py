@@ -8,9 +8,8 @@ import colorsys
 import numpy as np
 
 from services.perception.core import Perception
-from shared.viz import Viz
+from shared.viz import Viz, arrow_vectors
 
-ARROW_PIXELS = 28.0  # drawn length of a proposal arrow in the image
 SEGMENT_CLASSES = 1024   # segment labels given a colour; 0 (no segment: background, table) is transparent
 
 
@@ -41,8 +40,7 @@ class PerceptionViz:
         v.log("image/rgb", rr.Image(frame["rgb"]).compress(jpeg_quality=80))
         v.log("image/segments", rr.SegmentationImage(result.segments, opacity=0.5))
         p = result.proposals
-        vectors = ARROW_PIXELS * np.column_stack([np.cos(p.angle), np.sin(p.angle)])
-        v.log("image/proposals", rr.Arrows2D(origins=p.pixel.astype(np.float32), vectors=vectors,
+        v.log("image/proposals", rr.Arrows2D(origins=p.pixel.astype(np.float32), vectors=arrow_vectors(p.angle),
                                              class_ids=p.segment))
         hull = result.table.hull
         v.log("world/table_hull", rr.LineStrips3D([np.vstack([hull, hull[:1]])], colors=[[40, 200, 90]]))

@@ -11,7 +11,7 @@ from shared.messages import RANK_REPLY, RANK_REQUEST
 from shared.protocol import positive_threshold
 from shared.service import Body, Rejected, Service
 from shared.session import SessionConfig
-from shared.viz import Viz, score_colors
+from shared.viz import Viz, arrow_vectors, score_colors
 
 
 class RankerService(Service):
@@ -46,9 +46,8 @@ class RankerService(Service):
 
         p = body["proposals"]
         colors = score_colors(scores)
-        vectors = 28.0 * np.column_stack([np.cos(p["angle"]), np.sin(p["angle"])])
-        self.viz.log("image/scores", rr.Arrows2D(origins=p["pixel"].astype(np.float32), vectors=vectors,
-                                                 colors=colors))
+        self.viz.log("image/scores", rr.Arrows2D(origins=p["pixel"].astype(np.float32),
+                                                 vectors=arrow_vectors(p["angle"]), colors=colors))
         self.viz.log("world/scores", rr.Arrows3D(origins=p["start"], vectors=p["direction"] * p["length"][:, None],
                                                  colors=colors))
         inputs = getattr(self.ranker, "last_inputs", None)
