@@ -200,9 +200,11 @@ def cmd_collect(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from singulate.train import TrainOptions, train
 
-    options = TrainOptions(data=[Path(d) for d in args.data], out=Path(args.out), epochs=args.epochs,
-                           seed=args.seed, limit=args.limit, flip=not args.no_flip, balanced=args.balanced,
-                           weight_decay=args.weight_decay, keep=args.keep, dense=args.dense)
+    given = {"epochs": args.epochs, "seed": args.seed, "limit": args.limit, "weight_decay": args.weight_decay,
+             "keep": args.keep}
+    options = TrainOptions(data=[Path(d) for d in args.data], out=Path(args.out), flip=not args.no_flip,
+                           balanced=args.balanced, dense=args.dense,
+                           **{name: value for name, value in given.items() if value is not None})
     try:
         result = train(options)
     except (ValueError, OSError) as exc:
@@ -359,16 +361,17 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", help="train the Push-CNN on collected data (the paper's settings)")
     tr.add_argument("--data", nargs="+", required=True, help="data directories of singulate collect")
     tr.add_argument("--out", required=True, help="weights file (.pt); its manifest goes beside it (.json)")
-    tr.add_argument("--epochs", type=int, default=25)
-    tr.add_argument("--seed", type=int, default=0)
+    # no defaults here: an option not given keeps singulate/train.TrainOptions' default
+    tr.add_argument("--epochs", type=int, help="passes over the data (default 25)")
+    tr.add_argument("--seed", type=int, help="torch and shuffling seed (default 0)")
     tr.add_argument("--limit", type=int, help="use only the first N interactions of each directory")
     tr.add_argument("--no-flip", action="store_true", help="no mirroring of inputs about the push line")
     tr.add_argument("--balanced", action="store_true", help="weigh positives by negatives / positives")
     tr.add_argument("--dense", action="store_true",
                     help="train on every proposal's counterfactual label (data of collect --dense)")
-    tr.add_argument("--weight-decay", type=float, default=0.0, help="Adam's L2 penalty")
-    tr.add_argument("--keep", choices=("last", "best"), default="last",
-                    help="the last epoch's weights, or the epoch of least validation loss")
+    tr.add_argument("--weight-decay", type=float, help="Adam's L2 penalty (default 0)")
+    tr.add_argument("--keep", choices=("last", "best"),
+                    help="the last epoch's weights (default), or the epoch of least validation loss")
     tr.set_defaults(func=cmd_train)
 
     report = sub.add_parser("report", help="table.md (all rows) and a success-vs-pushes plot per experiment "

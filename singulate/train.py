@@ -113,6 +113,22 @@ def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray) -> Body:
             "predicted_positive": int(predicted.sum()), "n": int(len(p))}
 
 
+# the options that have a flag on ``singulate train`` (a bool's flag turns it from its default)
+FLAGS = {"epochs": "--epochs", "seed": "--seed", "limit": "--limit", "flip": "--no-flip", "balanced": "--balanced",
+         "weight_decay": "--weight-decay", "keep": "--keep", "dense": "--dense"}
+
+
+def command_line(options: TrainOptions) -> str:
+    """The ``singulate train`` command that gives these options: only what differs from the defaults."""
+    defaults = TrainOptions(data=[], out=Path())
+    parts = ["singulate train --data", *(str(d) for d in options.data), "--out", str(options.out)]
+    for name, flag in FLAGS.items():
+        value = getattr(options, name)
+        if value != getattr(defaults, name):
+            parts += [flag] if isinstance(value, bool) else [flag, str(value)]
+    return " ".join(parts)
+
+
 def train(options: TrainOptions) -> Body:
     began = time.perf_counter()
     torch.manual_seed(options.seed)
@@ -185,13 +201,7 @@ def train(options: TrainOptions) -> Body:
                      if k not in ("data", "out")} | {"optimiser": "Adam(betas=(0.9, 0.999), eps=1e-8)",
                                                      "loss": "binary cross-entropy", "init": "uniform",
                                                      "positive_weight": weight},
-        "command": "singulate train --data " + " ".join(str(d) for d in options.data) + f" --out {options.out}"
-                   + (f" --epochs {options.epochs}" if options.epochs != 25 else "")
-                   + (f" --seed {options.seed}" if options.seed else "")
-                   + (f" --limit {options.limit}" if options.limit else "")
-                   + (" --no-flip" if not options.flip else "") + (" --balanced" if options.balanced else "")
-                   + (f" --weight-decay {options.weight_decay}" if options.weight_decay else "")
-                   + (" --keep best" if options.keep == "best" else "") + (" --dense" if options.dense else ""),
+        "command": command_line(options),
         "commit": runs.git_commit(), "torch": torch.__version__, "created": time.time(),
         "history": history, "summary": summary,
     }

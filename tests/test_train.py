@@ -8,7 +8,7 @@ import pytest
 
 from shared.push_net import load_network, probabilities
 from singulate.collect import split_of
-from singulate.train import TrainOptions, average_precision, load_data, train
+from singulate.train import TrainOptions, average_precision, command_line, load_data, train
 
 
 def fake_collection(directory, n_scenes=40, pushes=6, seed=0):
@@ -93,3 +93,16 @@ def evaluate_weights(net, directory):
     data = load_data([directory])
     val = data.split == "val"
     return evaluate(net, data.inputs[val], data.labels[val])["loss"]
+
+
+@pytest.mark.parametrize("changes", [{}, {"epochs": 3, "seed": 2, "limit": 50, "flip": False, "balanced": True,
+                                      "weight_decay": 1e-4, "keep": "best", "dense": True}])
+def test_the_recorded_command_gives_the_same_options_again(monkeypatch, tmp_path, changes):
+    from singulate import cli
+    from singulate import train as train_module
+
+    options = TrainOptions(data=[tmp_path / "a", tmp_path / "b"], out=tmp_path / "w.pt", **changes)
+    seen = []
+    monkeypatch.setattr(train_module, "train", lambda o: seen.append(o) or {"summary": {}})
+    args = cli.build_parser().parse_args(command_line(options).split()[1:])
+    assert args.func(args) == 0 and seen == [options]
