@@ -24,10 +24,10 @@ import torch
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from services.perception.codec import proposals_body  # noqa: E402
 from services.perception.core import perceive  # noqa: E402
-from services.perception.service import proposals_body  # noqa: E402
 from services.ranker.rankers import RankerOptions, make_ranker  # noqa: E402
-from services.simrobot.service import frame_body  # noqa: E402
+from services.simrobot.codec import frame_body  # noqa: E402
 from services.simrobot.sim import Simulation  # noqa: E402
 from shared.push_input import encode_frame  # noqa: E402
 from shared.push_net import load_network, resolve_weights  # noqa: E402

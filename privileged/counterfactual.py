@@ -27,9 +27,9 @@ from services.simrobot.sim import Simulation
 from shared.geometry import convex_distance, convex_vertices, pose_matrix, transform_points
 from shared.robot import pr2
 from shared.scene import table_top_height
+from shared.wire import Body
 from singulate.labels import LabelRules, label_push, pushed_object
 
-Body = dict[str, Any]
 UP = np.array([0.0, 0.0, 1.0])
 PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the floor
 SETTLE_S = 3.0                          # as simrobot after a motion

@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
 from privileged.counterfactual import Counterfactual, Proposal
 from services.planner.stances import Stance
+from shared.wire import Body
 
-Body = dict[str, Any]
 _copies: dict[str, Counterfactual] = {}   # per worker: scene key -> its physics copy
 
 

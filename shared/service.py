@@ -20,9 +20,8 @@ import zenoh
 
 from shared.messages import ERROR_REPORT
 from shared.session import SessionConfig, open_session
-from shared.wire import Schema, WireError
+from shared.wire import Body, Schema, WireError
 
-Body = dict[str, Any]
 MessageHandler = Callable[[Body, str], None]
 QueryHandler = Callable[[Body, str], tuple[Schema, Body]]
 

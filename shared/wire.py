@@ -19,6 +19,8 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import msgpack
 import numpy as np
 
+Body = dict[str, Any]   # a message body, or any record built like one: field name -> value
+
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 
 

@@ -27,7 +27,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 import zenoh
@@ -42,6 +42,7 @@ from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST
 from shared.push_input import ENCODING_VERSION, encode, scene_image
 from shared.scene import table_top_height
 from shared.session import SessionConfig
+from shared.wire import Body
 from singulate import runs
 from singulate.bench import ranker_env
 from singulate.client import connect
@@ -49,7 +50,6 @@ from singulate.labels import LabelRules, label_push, pushed_object, rules_docume
 
 log = logging.getLogger("singulate")
 
-Body = dict[str, Any]
 FORMAT = "singulate/collection"
 VERSION = "1.0"
 OBJECTS = (3, 8)          # objects per generated scene, uniform

@@ -18,13 +18,13 @@ from typing import TYPE_CHECKING, Any, Iterator
 import numpy as np
 
 from shared.push_input import SceneImage, encode
+from shared.wire import Body
 from singulate import runs
 from singulate.collect import COLLECTION, INTERACTIONS
 
 if TYPE_CHECKING:
     from singulate.train import Dataset
 
-Body = dict[str, Any]
 MANIFEST_FORMAT = "singulate/dataset_manifest"
 
 

@@ -9,21 +9,21 @@ from typing import Any
 import numpy as np
 
 from services.orchestrator.trial import Observation, plan_request, rank_request
+from services.perception.codec import proposals_body
 from services.perception.config import PerceptionConfig
 from services.perception.core import perceive
-from services.perception.service import proposals_body
+from services.planner.codec import reply_body
 from services.planner.config import PlannerConfig
 from services.planner.core import plan_ranked
-from services.planner.service import reply_body
 from services.planner.world import build_world
 from services.ranker.rankers import Ranker
-from services.simrobot.service import frame_body, run_motion
+from services.simrobot.codec import frame_body
+from services.simrobot.motion import run_motion
 from services.simrobot.sim import Simulation
 from shared.protocol import FrameIds
 from shared.robot import pr2
 from shared.seeding import frame_seed
-
-Body = dict[str, Any]
+from shared.wire import Body
 
 
 class InProcessPorts:

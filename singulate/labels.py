@@ -15,13 +15,11 @@ of them); a segment on no object (or on the robot) makes the push negative.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
 
 import numpy as np
 
 from services.orchestrator.referee import FALLEN_DEPTH, SUCCESS_DISTANCE, pairwise_distances
-
-Body = dict[str, Any]
+from shared.wire import Body
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,6 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -24,10 +23,9 @@ from torch import nn
 
 from shared.push_input import ENCODING_VERSION, as_network_input
 from shared.push_net import ARCHITECTURE, new_network, probabilities, sha256_of
+from shared.wire import Body
 from singulate import runs
 from singulate.collect import INTERACTIONS
-
-Body = dict[str, Any]
 
 
 @dataclass

@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
+from shared.wire import Body
 from singulate.train import average_precision
 
-Body = dict[str, Any]
 BINS = 10
 
 

@@ -9,7 +9,7 @@ import logging
 import threading
 import time
 from collections import OrderedDict
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 import zenoh
@@ -33,11 +33,10 @@ from shared.messages import (
     RANK_REQUEST,
     RESET_REQUEST,
 )
-from shared.wire import Schema, WireError
+from shared.wire import Body, Schema, WireError
 
 log = logging.getLogger("orchestrator")
 
-Body = dict[str, Any]
 KEPT = 8          # proposals kept by frame id
 FRAMES_KEPT = 2   # 3.6 MB each; a trial only ever waits for the frame its last reset or push made
 TRIAL_ROLES = ("simrobot", "perception", "ranker", "planner")   # what a trial cannot go on without

@@ -13,15 +13,14 @@ import re
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 
 from services.orchestrator.referee import Check, check_singulation, push_budget
 from shared.protocol import is_positive
 from shared.scene import table_top_height
-
-Body = dict[str, Any]
+from shared.wire import Body
 
 RECORD_VERSION = "1.0"
 TERMINATIONS = ("success", "budget", "no_positive_proposal", "no_plan", "aborted")

@@ -21,9 +21,9 @@ import numpy as np
 from services.orchestrator.referee import SUCCESS_DISTANCE
 from shared.protocol import positive_threshold
 from shared.viz import Viz, arrow_vectors, blueprint, has_inputs, score_colors
+from shared.wire import Body
 
 log = logging.getLogger("orchestrator")
-Body = dict[str, Any]
 TOP = 5               # proposals labelled with their rank and score
 REFUSED_COLOR = [230, 60, 220]
 CHOSEN_COLOR = [255, 255, 255]

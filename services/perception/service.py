@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
+from services.perception.codec import proposals_body
 from services.perception.config import PerceptionConfig
-from services.perception.core import Perception, perceive
-from services.perception.proposals import Proposals
+from services.perception.core import perceive
 from services.perception.table import PerceptionError
 from services.perception.viz import PerceptionViz
 from shared.messages import FRAME, PROPOSALS
@@ -31,8 +29,7 @@ class PerceptionService(Service):
     def handle_frame(self, frame: Body, key: str) -> None:
         began = time.perf_counter()
         joints = dict(zip(frame["joint_names"], frame["joint_positions"].tolist()))
-        # a robot that reports its arm joints gets them masked out; one that does not, nothing
-        robot = pr2.arm_capsules(joints) if set(pr2.arm_joints("left") + pr2.arm_joints("right")) <= set(joints) else []
+        robot = pr2.reported_arm_capsules(joints)
         try:
             seed = frame_seed(self.settings.seed, frame.get("context"), frame["depth"], joints, "perception")
             result = perceive(frame["rgb"], frame["depth"], frame["K"], frame["T_base_camera"],
@@ -45,22 +42,3 @@ class PerceptionService(Service):
         self.log.info("frame %s: %d segments, %d proposals in %.0f ms", frame["frame_id"],
                       len(result.segment_ids), len(result.proposals), 1000 * elapsed)
         self.viz.log(frame, result)
-
-
-def proposals_body(frame: Body, result: Perception | None, elapsed: float, error: str | None = None) -> Body:
-    """The singulate/proposals body of a frame: perception's result, or the error that stopped it."""
-    proposals = result.proposals if result is not None else Proposals.empty()
-    body: Body = {
-        "frame_id": frame["frame_id"], "stamp": frame["stamp"],
-        "width": frame["width"], "height": frame["height"],
-        "K": frame["K"], "T_base_camera": frame["T_base_camera"],
-        "proposals": {"pixel": proposals.pixel, "angle": proposals.angle, "start": proposals.start,
-                      "direction": proposals.direction, "length": proposals.length,
-                      "segment": proposals.segment},
-        "elapsed": elapsed, "error": error, "context": frame.get("context"),
-    }
-    if result is not None:
-        t = result.table
-        body["table"] = {"normal": t.normal, "offset": t.offset, "hull": t.hull}
-        body["segments"] = result.segments.astype(np.int32, copy=False)
-    return body

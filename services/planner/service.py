@@ -9,6 +9,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from services.planner.codec import reply_body
 from services.planner.config import PlannerConfig
 from services.planner.core import PlanResult, plan_ranked
 from services.planner.viz import PlannerViz
@@ -87,8 +88,7 @@ class PlannerService(Service):
         """The collision world of a frame and table (the last one is kept: plans often repeat)."""
         key = (frame.frame_id, float(table["offset"]), table["normal"].tobytes(), table["hull"].tobytes())
         if self._world is None or self._world[0] != key:
-            robot = pr2.arm_capsules(frame.joints) if set(pr2.arm_joints("left") + pr2.arm_joints("right")) \
-                <= set(frame.joints) else []
+            robot = pr2.reported_arm_capsules(frame.joints)
             world = build_world(frame.depth, frame.K, frame.T_base_camera, table["normal"], float(table["offset"]),
                                 table["hull"], robot, self.settings)
             self._world = (key, world)
@@ -105,23 +105,3 @@ class PlannerService(Service):
         else:
             self.log.info("frame %s: no plan (%s; %d tried, %.2f s)", frame.frame_id, result.reason,
                           len(result.attempts), result.elapsed)
-
-
-def reply_body(frame_id: str, result: PlanResult) -> Body:
-    body: Body = {
-        "ok": result.plan is not None, "frame_id": frame_id, "elapsed": result.elapsed,
-        "attempts": [{"proposal": a.index, "score": a.score, "ok": a.ok, "arm": a.arm, "reason": a.reason[:4000],
-                      "code": a.code, "stance": a.stance, "elapsed": a.elapsed} for a in result.attempts],
-        "safety_stop": result.safety_stop,
-    }
-    if result.plan is None:
-        body["reason"] = result.reason[:4000]
-        return body
-    plan = result.plan
-    body["proposal"] = result.index
-    body["push_length"] = plan.length
-    body["trajectory"] = {
-        "arm": plan.arm, "joint_names": plan.joint_names,
-        "parts": [{"name": part.name, "times": part.times, "positions": part.positions} for part in plan.parts],
-    }
-    return body

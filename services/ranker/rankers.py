@@ -10,17 +10,17 @@ from __future__ import annotations
 import logging
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
 from services.ranker import baseline as bl
 from services.ranker.clearance import blocked
 from shared.seeding import request_seed
+from shared.wire import Body
 
 log = logging.getLogger("ranker")
 
-Body = dict[str, Any]
 
 
 @dataclass(frozen=True)

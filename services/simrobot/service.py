@@ -9,10 +9,12 @@ from __future__ import annotations
 import threading
 import time
 from collections import OrderedDict
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
+from services.simrobot.codec import frame_body
+from services.simrobot.motion import run_motion
 from services.simrobot.sim import CameraConfig, Frame, Simulation
 from services.simrobot.viz import SimViz
 from shared.messages import (
@@ -159,38 +161,3 @@ class SimRobotService(Service):
             })
         return {"frame_id": frame_id, "scene": self.sim.scene_doc["name"], "stamp": self.sim.time,
                 "objects": objects, "labels": labels}
-
-
-def frame_body(frame: Frame, frame_id: str, scene: str, context: Body | None) -> Body:
-    """The singulate/frame body of a rendered frame."""
-    return {
-        "frame_id": frame_id, "scene": scene, "stamp": frame.stamp,
-        "width": frame.rgb.shape[1], "height": frame.rgb.shape[0],
-        "rgb": frame.rgb, "depth": frame.depth, "K": frame.K, "T_base_camera": frame.T_base_camera,
-        "joint_names": frame.joint_names, "joint_positions": frame.joint_positions, "context": context,
-    }
-
-
-def run_motion(sim: Simulation, body: Body, abort: threading.Event | None = None,
-               observe: Callable[[], None] | None = None) -> Body:
-    """Track an execute request's parts in order, then go home (unless aborted): the reply's
-    ok, failed_part, error, max_tracking_error and table_contacts. The joints are already checked."""
-    arm = body["arm"]
-    expected = pr2.arm_joints(arm)
-    order = [body["joint_names"].index(n) for n in expected]
-    reply: Body = {"ok": True, "max_tracking_error": 0.0}
-    touched: set[str] = set()
-    for part in body["parts"]:
-        result = sim.track(expected, part["times"], part["positions"][:, order], abort, observe=observe)
-        reply["max_tracking_error"] = max(reply["max_tracking_error"], result.max_tracking_error)
-        touched.update(result.table_contacts)
-        if not result.ok:
-            reply.update(ok=False, failed_part=part["name"], error=result.error)
-            break
-    if reply.get("error") != "aborted":  # an aborted arm stays where it stopped
-        home = sim.go_home(arm, observe=observe)
-        touched.update(home.table_contacts)
-        if not home.ok and reply["ok"]:
-            reply.update(ok=False, failed_part="home", error=home.error)
-    reply["table_contacts"] = sorted(touched)
-    return reply

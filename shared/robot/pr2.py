@@ -317,3 +317,12 @@ def arm_capsules(joints: dict[str, float]) -> list[tuple[np.ndarray, np.ndarray,
         k = arm_keypoints(arm, joints)
         capsules += [(k[a], k[b], r) for a, b, r in _SEGMENT_RADII]
     return capsules
+
+
+def reported_arm_capsules(joints: dict[str, float]) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """``arm_capsules`` of a frame's joints when the robot reports every arm joint; otherwise none.
+    A robot that reports its arms gets them masked out of perception and planning; one that does
+    not (a replacement driver), nothing."""
+    if set(arm_joints("left") + arm_joints("right")) <= set(joints):
+        return arm_capsules(joints)
+    return []

@@ -10,7 +10,7 @@ import queue
 import sys
 import time
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
 import msgpack
 import numpy as np
@@ -19,10 +19,8 @@ import zenoh
 from shared.client import RequestError
 from shared.keys import Keys
 from shared.messages import ACK, ERROR_REPORT
-from shared.wire import Schema, WireError
+from shared.wire import Body, Schema, WireError
 from singulate.client import implementations_alive
-
-Body = dict[str, Any]
 
 UNKNOWN_FIELD = "conformance_unknown_field"
 

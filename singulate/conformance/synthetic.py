@@ -4,13 +4,11 @@ over a smaller view, and small scene documents. All built from ``shared/`` alone
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from shared.robot import pr2
-
-Body = dict[str, Any]
+from shared.wire import Body
 
 TABLE_Z = 0.72                    # m: the synthetic table's top in base_footprint
 CAMERA_XYZ = (0.55, 0.0, 1.5)     # the synthetic camera, looking straight down
