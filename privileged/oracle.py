@@ -29,6 +29,7 @@ import hashlib
 import json
 import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -37,8 +38,9 @@ from privileged.pool import LabelPool, proposals_of
 from services.orchestrator.referee import SUCCESS_DISTANCE
 from shared.client import RequestError, request
 from shared.messages import PHYSICS_STATE, PHYSICS_STATE_REQUEST, RANK_REPLY, RANK_REQUEST
-from shared.service import Body, Service, setup_logging
-from shared.session import SessionConfig, add_session_args, session_config_from_args
+from shared.runner import ServiceEntry, run_service
+from shared.service import Body, Service
+from shared.session import SessionConfig
 from shared.wire import WireError
 
 IMPLEMENTATION = "oracle-privileged-ground-truth"   # singulate.bench.implementation_of("oracle")
@@ -107,15 +109,21 @@ def _scene_key(scene: Body) -> str:
     return hashlib.sha256(json.dumps(scene, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(prog="privileged.oracle", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--workers", type=int, default=None, help="counterfactual processes (default: CPU count)")
-    add_session_args(parser)
-    args = parser.parse_args()
-    setup_logging()
-    OracleRanker(session_config_from_args(args), args.workers).run()
-    return 0
+@dataclass(frozen=True)
+class OracleSettings:
+    workers: int = 0   # counterfactual processes (0: the CPU count)
+
+
+def _flags(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--workers", type=int, help="counterfactual processes (default: CPU count)")
+
+
+ENTRY = ServiceEntry("ranker", OracleSettings, lambda config, settings: OracleRanker(config, settings.workers or None),
+                     description=__doc__, flags=_flags)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_service(ENTRY, argv)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import queue
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Iterable
 
 import zenoh
 
@@ -71,3 +71,18 @@ def request(session: zenoh.Session, key: str, schema: Schema, body: dict[str, An
     if waited < timeout - 0.5:   # the query ended early: no queryable, or it went away
         raise RequestError(key, f"no reply: nothing serves this key (the query ended after {waited:.1f} s)")
     raise RequestError(key, f"no reply: it did not answer within {timeout:.1f} s")
+
+
+def settings_in_use(session: zenoh.Session, keys: Any, roles: Iterable[str], timeout: float = 5.0) -> dict[str, Any]:
+    """Each role's ``NS/config/ROLE`` reply: {implementation, settings}, or {error} where the role
+    does not answer (a replacement service may not serve it)."""
+    from shared.messages import CONFIG_REQUEST, SERVICE_CONFIG
+
+    found: dict[str, Any] = {}
+    for role in roles:
+        try:
+            reply = request(session, keys.config(role), CONFIG_REQUEST, {}, SERVICE_CONFIG, timeout=timeout)
+            found[role] = {"implementation": reply["implementation"], "settings": dict(reply["settings"])}
+        except (RequestError, WireError) as exc:
+            found[role] = {"error": str(exc)}
+    return found

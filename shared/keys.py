@@ -106,6 +106,10 @@ class Keys:
     def all_errors(self) -> str:
         return self._k("errors", "*")
 
+    def config(self, role: str) -> str:
+        """Queryable: the settings a service runs with (shared/runner.run_service)."""
+        return self._k("config", role)
+
     def alive(self, role: str, implementation: str) -> str:
         return self._k("alive", role, implementation)
 

@@ -385,5 +385,12 @@ PROGRESS = Schema(
     ),
 )
 
+# The settings a service runs with, on NS/config/ROLE (field names and values of its settings dataclass)
+CONFIG_REQUEST = Schema("singulate/config_request", (1, 0), struct())
+SERVICE_CONFIG = Schema(
+    "singulate/service_config", (1, 0),
+    struct(role=Str(max_len=64), implementation=Str(max_len=256), settings=Map()),
+)
+
 # A trial record (one line of results.jsonl) is plain JSON; docs/protocol.md lists its fields.
 TRIAL_RECORD = Schema("singulate/trial_record", (1, 0), Map())

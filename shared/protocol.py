@@ -10,16 +10,24 @@ import time
 DEFAULT_POSITIVE_THRESHOLD = 0.5
 
 
+POSITIVE_THRESHOLD_ENV = "SINGULATE_POSITIVE_THRESHOLD"   # the documented alias of each service's setting
+
+
 def positive_threshold() -> float:
-    """A proposal is "positive" when its score p >= this (SINGULATE_POSITIVE_THRESHOLD)."""
-    value = float(os.environ.get("SINGULATE_POSITIVE_THRESHOLD", DEFAULT_POSITIVE_THRESHOLD))
-    if not 0.0 <= value <= 1.0:
-        raise ValueError(f"SINGULATE_POSITIVE_THRESHOLD={value} is outside [0, 1]")
+    """The threshold this process was started with: SINGULATE_POSITIVE_THRESHOLD, else the default.
+    Read once, where a process builds its settings; a proposal is "positive" when its score p >= it."""
+    value = float(os.environ.get(POSITIVE_THRESHOLD_ENV, DEFAULT_POSITIVE_THRESHOLD))
+    check_threshold(value, POSITIVE_THRESHOLD_ENV)
     return value
 
 
-def is_positive(score: float, threshold: float | None = None) -> bool:
-    return score >= (positive_threshold() if threshold is None else threshold)
+def check_threshold(value: float, what: str = "positive_threshold") -> None:
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{what}={value} is outside [0, 1]")
+
+
+def is_positive(score: float, threshold: float) -> bool:
+    return score >= threshold
 
 
 def run_id() -> str:

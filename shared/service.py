@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 import zenoh
 
-from shared.messages import ERROR_REPORT
+from shared.messages import CONFIG_REQUEST, ERROR_REPORT, SERVICE_CONFIG
 from shared.session import SessionConfig, open_session
 from shared.wire import Body, Schema, WireError
 
@@ -128,6 +128,12 @@ class Service:
         target = self._lane(lane)
         self._declared.append(self.session.declare_subscriber(
             key, lambda sample: target.push(inp, sample.payload.to_bytes(), None)))
+
+    def serve_settings(self, settings: Body) -> None:
+        """Answer ``NS/config/ROLE`` with the settings in use, on a lane of its own (never behind work)."""
+        reply = {"role": self.role, "implementation": self.implementation, "settings": settings}
+        self.on_query(self.keys.config(self.role), CONFIG_REQUEST, lambda body, key: (SERVICE_CONFIG, reply),
+                      lane="config")
 
     def on_query(self, key: str, schema: Schema, handler: QueryHandler, lane: str = "main") -> None:
         inp = _Input(key, schema, handler, newest_only=False)

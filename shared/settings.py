@@ -11,12 +11,13 @@ import yaml
 T = TypeVar("T")
 
 
-def settings_from_mapping(cls: type[T], values: Any, what: str) -> T:
-    """``cls`` with the fields named in ``values`` overridden; unknown names and bad values are errors."""
+def overrides_from_mapping(cls: type, values: Any, what: str) -> dict[str, Any]:
+    """The fields named in ``values``, each converted to its field's type; unknown names and bad
+    values are errors."""
     if not isinstance(values, dict):
         raise ValueError(f"expected a map of setting names to values, got {type(values).__name__}")
     current = cls()
-    known = sorted(f.name for f in fields(cls))  # type: ignore[arg-type]
+    known = sorted(f.name for f in fields(cls))
     unknown = sorted(set(values) - set(known))
     if unknown:
         raise ValueError(f"unknown {what} settings {unknown}; known: {known}")
@@ -31,13 +32,25 @@ def settings_from_mapping(cls: type[T], values: Any, what: str) -> T:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and value != int(value)):
             raise ValueError(f"{what} setting {name} must be {kind.__name__}, got {value!r}")
         converted[name] = kind(value)
-    return cls(**converted)
+    return converted
+
+
+def settings_from_mapping(cls: type[T], values: Any, what: str) -> T:
+    """``cls`` with the fields named in ``values`` overridden; unknown names and bad values are errors."""
+    return cls(**overrides_from_mapping(cls, values, what))
+
+
+def overrides_from_yaml(cls: type, path: str | Path, what: str) -> dict[str, Any]:
+    """The overrides of a YAML file; every failure is a ValueError naming the file."""
+    try:
+        values = yaml.safe_load(Path(path).read_text()) or {}
+        overrides = overrides_from_mapping(cls, values, what)
+        cls(**overrides)   # the dataclass's own checks, on these values
+        return overrides
+    except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
+        raise ValueError(f"cannot use {path}: {exc}") from None
 
 
 def settings_from_yaml(cls: type[T], path: str | Path, what: str) -> T:
     """Settings from a YAML file of overrides; every failure is a ValueError naming the file."""
-    try:
-        values = yaml.safe_load(Path(path).read_text()) or {}
-        return settings_from_mapping(cls, values, what)
-    except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
-        raise ValueError(f"cannot use {path}: {exc}") from None
+    return cls(**overrides_from_yaml(cls, path, what))

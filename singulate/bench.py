@@ -14,7 +14,7 @@ from typing import Any, Callable
 
 import zenoh
 
-from shared.client import RequestError, request
+from shared.client import RequestError, request, settings_in_use
 from shared.keys import Keys
 from shared.liveliness import LOSS_GRACE_S, AliveWatch
 from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
@@ -284,7 +284,7 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
                   "privileged": options.ranker in PRIVILEGED_RANKERS,   # ground truth ranks the pushes
                   "ranker": options.ranker, "weights": options.weights,
                   "referee_stop": options.referee_stop, "scenes": [str(p) for p in options.scenes],
-                  "retries": options.retries, "namespace": config.namespace, "settings": default_settings()}
+                  "retries": options.retries, "namespace": config.namespace, "settings": protocol_settings()}
     runs.write_manifest(run_dir, run_config)
     done = runs.finished_trials(run_dir)
     if all(load_scene(path)["name"] in done for path in options.scenes):
@@ -294,6 +294,7 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
         with connect(config, ROLES, run_dir if recording else None, env=ranker_env(options.ranker, options.weights),
                      recording=recording, viewer=options.viewer) as session:
             _check_ranker(session, config, options.ranker)
+            _record_settings(session, config.keys, run_dir)
             run_trials(session, config, options, run_dir)
     runs.write_report([run_dir], run_dir)
     return run_dir, runs.final_records(run_dir)
@@ -313,23 +314,31 @@ def bench_seeds(config: SessionConfig, options: BenchOptions, seeds: list[int]) 
     return root, result
 
 
-def default_settings() -> dict[str, Any]:
-    """The protocol's constants and the services' default configurations in this checkout (a
-    service started with its own --config file logs that it overrides them)."""
-    from dataclasses import asdict
-
+def protocol_settings() -> dict[str, Any]:
+    """The protocol's constants in this checkout; each service's settings in use join them once
+    the stack answers (``_record_settings``)."""
     from services.orchestrator import referee
-    from services.perception.config import PerceptionConfig
-    from services.planner.config import PlannerConfig
     from services.ranker import baseline
-    from shared.protocol import positive_threshold
 
     return {
         "protocol": {"success_distance": referee.SUCCESS_DISTANCE, "budget_factor": referee.BUDGET_FACTOR,
-                     "fallen_depth": referee.FALLEN_DEPTH, "positive_threshold": positive_threshold()},
-        "perception": asdict(PerceptionConfig()), "planner": asdict(PlannerConfig()),
+                     "fallen_depth": referee.FALLEN_DEPTH},
         "baseline": {"free_space_scale": baseline.FREE_SPACE_SCALE, "match_distance": baseline.MATCH_DISTANCE},
     }
+
+
+def _record_settings(session: zenoh.Session, keys: Keys, run_dir: Path) -> None:
+    """The settings each service of the joined stack runs with (NS/config/ROLE), into the manifest;
+    a warning where the services that apply the positive threshold disagree on it."""
+    in_use = settings_in_use(session, keys, ROLES)
+    thresholds = {role: found["settings"]["positive_threshold"] for role, found in in_use.items()
+                  if "positive_threshold" in found.get("settings", {})}
+    if len(set(thresholds.values())) > 1:
+        log.warning("the services disagree on the positive threshold: %s", thresholds)
+    for role, found in in_use.items():
+        if "error" in found:
+            log.warning("%s does not say which settings it runs with: %s", role, found["error"])
+    runs.update_manifest(run_dir, {"settings": protocol_settings() | in_use})
 
 
 def _recording_name(run_dir: Path) -> str:

@@ -39,6 +39,7 @@ from services.orchestrator.trial import PushOutcome, TrialSpec, run_trial
 from shared.client import request
 from shared.keys import Keys
 from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST
+from shared.protocol import positive_threshold
 from shared.push_input import ENCODING_VERSION, encode, scene_image
 from shared.scene import table_top_height
 from shared.session import SessionConfig
@@ -274,7 +275,8 @@ def _collect_scene(ports: ZenohPorts, scene: Body, index: int, options: CollectO
     (options.out / "scenes" / f"{index:05d}.json").write_text(json.dumps(scene) + "\n")
     record = run_trial(ports, TrialSpec(trial_id=scene["name"], scene=scene, experiment="collect",
                                         method=options.policy, step=1000 * index, seed=options.seed,
-                                        max_pushes=options.max_pushes), on_push=labeller)
+                                        max_pushes=options.max_pushes, positive_threshold=positive_threshold()),
+                       on_push=labeller)
     if record["termination"] == "aborted":   # the pushes before it are whole: kept
         log.error("scene %s aborted after %d pushes: %s (the next scene follows)", scene["name"],
                   record["pushes"], record["reason"])

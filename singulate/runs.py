@@ -119,11 +119,16 @@ def write_manifest(run_dir: Path, config: dict[str, Any]) -> dict[str, Any]:
 
 def set_manifest_ranker(run_dir: Path, ranker: dict[str, Any]) -> None:
     """Record which ranker implementation answered (and its weights' sha256), as the trials saw it."""
+    update_manifest(run_dir, {"ranker": ranker})
+
+
+def update_manifest(run_dir: Path, fields: dict[str, Any]) -> None:
+    """Set these fields of the run's manifest (nothing where it has none)."""
     path = run_dir / MANIFEST
     if not path.exists():
         return
     manifest = json.loads(path.read_text())
-    manifest["ranker"] = ranker
+    manifest.update(fields)
     path.write_text(json.dumps(manifest, indent=1))
 
 

@@ -45,9 +45,9 @@ def test_frame_ids_are_unique_across_instances():
 
 
 def test_positive_threshold(monkeypatch):
-    assert positive_threshold() == 0.5 and is_positive(0.5) and not is_positive(0.49)
+    assert positive_threshold() == 0.5 and is_positive(0.5, 0.5) and not is_positive(0.49, 0.5)
     monkeypatch.setenv("SINGULATE_POSITIVE_THRESHOLD", "0.7")
-    assert not is_positive(0.6)
+    assert positive_threshold() == 0.7 and not is_positive(0.6, positive_threshold())
     monkeypatch.setenv("SINGULATE_POSITIVE_THRESHOLD", "2")
     with pytest.raises(ValueError):
         positive_threshold()

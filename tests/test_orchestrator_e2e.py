@@ -137,6 +137,11 @@ def test_singulate_trial_records_every_service_on_trial_time(tmp_path):
     assert_valid_record(record, two_boxes())
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["ranker"]["implementation"] == "baseline" and manifest["config"]["ranker"] == "baseline"
+    in_use = manifest["settings"]   # what each service of the stack said it runs with, on NS/config/ROLE
+    assert {"simrobot", "perception", "ranker", "planner", "orchestrator"} <= set(in_use)
+    assert in_use["ranker"]["settings"]["impl"] == "baseline" and in_use["planner"]["settings"]["max_attempts"] == 20
+    assert in_use["simrobot"]["settings"]["width"] == 960
+    assert in_use["orchestrator"]["implementation"] == "paper-protocol"
     entities = _entities_on_trial_time(out / "recording.rrd")
     for wanted in ("/simrobot/world/camera/rgb", "/simrobot/world/camera/depth", "/perception/image/segments",
                    "/ranker/image/scores", "/planner/world/tool_path", "/orchestrator/min_distance",

@@ -1,25 +1,29 @@
-"""orchestrator: ``python -m services.orchestrator [zenoh session flags]``."""
+"""orchestrator: ``python -m services.orchestrator [--config FILE.yaml] [zenoh session flags]``."""
 
 from __future__ import annotations
 
-import argparse
 import sys
 
+from services.orchestrator.config import ENV, OrchestratorSettings
 from shared.memory import pin_mmap_threshold
-from shared.service import setup_logging
-from shared.session import add_session_args, session_config_from_args
+from shared.runner import ServiceEntry, run_service
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(prog="orchestrator", description=__doc__)
-    add_session_args(parser)
-    args = parser.parse_args()
-    setup_logging()
-    pin_mmap_threshold()   # it holds frames, proposals and ground truth of every push: flat memory over long runs
+def _build(config, settings: OrchestratorSettings):
     from services.orchestrator.service import OrchestratorService
 
-    OrchestratorService(session_config_from_args(args)).run()
-    return 0
+    return OrchestratorService(config, settings)
+
+
+def _before(settings: OrchestratorSettings) -> None:
+    pin_mmap_threshold()   # it holds frames, proposals and ground truth of every push: flat memory over long runs
+
+
+ENTRY = ServiceEntry("orchestrator", OrchestratorSettings, _build, description=__doc__, env=ENV, before=_before)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_service(ENTRY, argv)
 
 
 if __name__ == "__main__":

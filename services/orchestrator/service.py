@@ -8,6 +8,7 @@ to be back and runs the trial again from its starting scene. The reply is the on
 
 from __future__ import annotations
 
+from services.orchestrator.config import OrchestratorSettings
 from services.orchestrator.ports import TRIAL_ROLES, ZenohPorts
 from services.orchestrator.trial import PortError, TrialSpec, run_trial
 from services.orchestrator.viz import TrialViz, VizPorts
@@ -26,9 +27,10 @@ MAX_RERUNS = 5           # reruns of one trial after lost services, before it en
 class OrchestratorService(Service):
     role = "orchestrator"
 
-    def __init__(self, config: SessionConfig):
+    def __init__(self, config: SessionConfig, settings: OrchestratorSettings | None = None):
         super().__init__(config, implementation="paper-protocol")
-        self.viz = TrialViz()
+        self.settings = settings or OrchestratorSettings()
+        self.viz = TrialViz(threshold=self.settings.positive_threshold)
         self.watch = AliveWatch(self.session, self.keys, on_change=self._on_alive_change)
         self.ports = ZenohPorts(self.session, self.keys, on_progress=self.viz.progress, watch=self.watch,
                                 on_reject=lambda exc: self.report_error(exc.key, exc.schema, exc.reason))
@@ -52,7 +54,8 @@ class OrchestratorService(Service):
             raise Rejected(str(exc)) from None
         spec = TrialSpec(trial_id=body["trial_id"], scene=scene, experiment=body["experiment"],
                          method=body["method"], referee_stop=body["referee_stop"], max_pushes=body.get("max_pushes"),
-                         step=body.get("step") or 0, seed=body.get("seed") or 0)
+                         step=body.get("step") or 0, seed=body.get("seed") or 0,
+                         positive_threshold=self.settings.positive_threshold)
         reruns: list[Body] = []
         while True:
             if not self.watch.wait_up(TRIAL_ROLES, SERVICE_WAIT_S, stop=self.stopping, who=f"trial {spec.trial_id}"):

@@ -18,7 +18,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from services.orchestrator.referee import Check, check_singulation, push_budget
-from shared.protocol import is_positive
+from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, is_positive
 from shared.scene import table_top_height
 from shared.wire import Body
 
@@ -56,6 +56,7 @@ class TrialSpec:
     max_pushes: int | None = None
     step: int = 0           # first value of the run's push timeline for this trial
     seed: int = 0           # the run's --seed: every frame's context carries it (docs/protocol.md, Seeds)
+    positive_threshold: float = DEFAULT_POSITIVE_THRESHOLD   # no score >= it ends the trial; only those are planned
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,8 @@ def _push_entry(push: int, observation: Observation, k: int, score: float, plan:
     }
 
 
-def plan_positives(ports: Ports, observation: Observation, scores: np.ndarray, stage_time: dict[str, float]) -> Body:
+def plan_positives(ports: Ports, observation: Observation, scores: np.ndarray, stage_time: dict[str, float],
+                   threshold: float = DEFAULT_POSITIVE_THRESHOLD) -> Body:
     """Ask for plans until one comes back or every positive proposal was tried: the planner tries
     a bounded number per request, so each new request leaves out the ones already tried."""
     left = np.array(scores, dtype=np.float64)
@@ -131,11 +133,11 @@ def plan_positives(ports: Ports, observation: Observation, scores: np.ndarray, s
         if plan["ok"] or not tried:
             break
         left[tried] = 0.0
-        if not any(is_positive(float(s)) for s in left):
+        if not any(is_positive(float(s), threshold) for s in left):
             break
     plan["attempts"] = attempts
     if not plan["ok"]:
-        positives = sum(is_positive(float(s)) for s in scores)
+        positives = sum(is_positive(float(s), threshold) for s in scores)
         plan["reason"] = f"none of the {positives} positive proposals has a plan ({len(attempts)} tried): " \
                          + reason_summary(attempts)
     return plan
@@ -211,10 +213,10 @@ def run_trial(ports: Ports, spec: TrialSpec, on_push: Callable[[PushOutcome], No
                 trial["previous"] = previous
             scores, timing = ports.rank(observation, trial)
             _add(stage_time, timing)
-            if not any(is_positive(float(s)) for s in scores):
+            if not any(is_positive(float(s), spec.positive_threshold) for s in scores):
                 record["termination"] = "no_positive_proposal"
                 break
-            plan = plan_positives(ports, observation, scores, stage_time)
+            plan = plan_positives(ports, observation, scores, stage_time, spec.positive_threshold)
             if not plan["ok"]:
                 record["termination"] = "no_plan"
                 record["reason"] = plan.get("reason") or ""

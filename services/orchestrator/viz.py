@@ -19,7 +19,7 @@ from typing import Any, Callable
 import numpy as np
 
 from services.orchestrator.referee import SUCCESS_DISTANCE
-from shared.protocol import positive_threshold
+from shared.protocol import DEFAULT_POSITIVE_THRESHOLD
 from shared.viz import Viz, arrow_vectors, blueprint, has_inputs, score_colors
 from shared.wire import Body
 
@@ -43,7 +43,8 @@ def _step(observation: Any) -> dict | None:
 
 
 class TrialViz:
-    def __init__(self, viz: Viz | None = None):
+    def __init__(self, viz: Viz | None = None, threshold: float = DEFAULT_POSITIVE_THRESHOLD):
+        self.threshold = threshold   # the orchestrator's: what counts as positive in the summary
         # the implementation the blueprint is made for: first the stack's (``singulate up --ranker``
         # sets it), so a recording holds one blueprint; a rank reply from another one corrects it
         self.ranker: str | None = os.environ.get("SINGULATE_RANKER") or None
@@ -94,7 +95,7 @@ class TrialViz:
         self.viz.log("image/why/top", rr.Arrows2D(
             origins=origins[top], vectors=vectors[top], colors=score_colors(scores[top]), radii=2.0,
             labels=[f"#{rank[k]} {scores[k]:.2f}" for k in top], show_labels=True))
-        positive = int((scores >= positive_threshold()).sum())
+        positive = int((scores >= self.threshold).sum())
         self._summary(rr, f"push {int(trial.get('push') or 0) + 1}: {len(scores)} proposals, {positive} positive, "
                           f"best {scores.max(initial=0.0):.2f}; planning ...")
 

@@ -2,33 +2,23 @@
 
 from __future__ import annotations
 
-import argparse
-import logging
 import sys
 
-from services.planner.config import PlannerConfig
-from shared.service import setup_logging
-from shared.session import add_session_args, session_config_from_args
-from shared.settings import settings_from_yaml
+from services.planner.config import ENV, PlannerConfig
+from shared.runner import ServiceEntry, run_service
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(prog="planner", description=__doc__)
-    parser.add_argument("--config", help="YAML map of PlannerConfig fields to override")
-    add_session_args(parser)
-    args = parser.parse_args()
-    setup_logging()
-    settings = PlannerConfig()
-    if args.config:
-        try:
-            settings = settings_from_yaml(PlannerConfig, args.config, "planner")
-        except ValueError as exc:
-            logging.getLogger("planner").error("--config: %s", exc)
-            return 2
+def _build(config, settings: PlannerConfig):
     from services.planner.service import PlannerService  # OMPL loads only once flags parse
 
-    PlannerService(session_config_from_args(args), settings).run()
-    return 0
+    return PlannerService(config, settings)
+
+
+ENTRY = ServiceEntry("planner", PlannerConfig, _build, description=__doc__, env=ENV)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_service(ENTRY, argv)
 
 
 if __name__ == "__main__":

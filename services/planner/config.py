@@ -6,7 +6,10 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from services.planner.stances import Stance, parse_all
+from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, POSITIVE_THRESHOLD_ENV
 from shared.settings import settings_from_mapping
+
+ENV = {"positive_threshold": POSITIVE_THRESHOLD_ENV}   # settings field -> its environment alias
 
 # fingers down at every 45 degrees of yaw (wide side first), then tilted and sideways sweeps, then
 # the fingertips leading at the old pitches: "yaw,pitch" in degrees, tried in this order
@@ -19,6 +22,7 @@ class PlannerConfig:
     # which proposals are tried, and how much work each may cost (counted, not timed: a plan does
     # not depend on the machine's load)
     max_attempts: int = 20             # positive proposals tried, in rank order
+    positive_threshold: float = DEFAULT_POSITIVE_THRESHOLD   # a proposal is positive when its score >= this
     ik_budget: int = 12000             # ikfast solves per proposal, both arms together
     check_budget: int = 60000          # configurations checked per proposal (OMPL's included)
     motion_checks: int = 6000          # ... of which one LBKPIECE1 joint motion may use
@@ -72,10 +76,12 @@ class PlannerConfig:
         non_negative = ("pre_push_gap", "min_push_length", "max_end_x", "max_end_y", "back_off", "lift_clearance",
                         "finger_height", "retract_lift", "robot_margin", "approach_clearance",
                         "cloud_margin", "table_margin", "hull_margin", "body_margin", "min_obstacle_height", "seed",
-                        "table_back_to_x")
+                        "table_back_to_x", "positive_threshold")
         bad = [f.name for f in fields(self) if f.type != "str" and f.name not in non_negative
                and not getattr(self, f.name) > 0]
         bad += [name for name in non_negative if getattr(self, name) < 0]
+        if not 0.0 <= self.positive_threshold <= 1.0:
+            bad.append("positive_threshold")
         if self.check_resolution >= 0.1 or self.joint_speed_fraction > 1.0 or self.motion_checks > self.check_budget:
             bad.append("check_resolution / joint_speed_fraction / motion_checks")
         try:

@@ -496,6 +496,7 @@ def plan_ranked(starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
     began = time.perf_counter()
     request, deadline = [config.request_checks], began + config.safety_time
     order = np.argsort(-np.asarray(scores), kind="stable")
+    threshold = config.positive_threshold if threshold is None else threshold
     positives = [int(i) for i in order if is_positive(float(scores[i]), threshold)][: config.max_attempts]
     result = PlanResult(None, None)
     if not positives:

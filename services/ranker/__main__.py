@@ -1,4 +1,5 @@
-"""ranker: ``python -m services.ranker [--impl NAME] [--weights FILE] [zenoh session flags]``.
+"""ranker: ``python -m services.ranker [--impl NAME] [--weights FILE] [--seed S] [--config FILE.yaml]
+[zenoh session flags]``.
 
 NAME defaults to $SINGULATE_RANKER, else ``baseline``; ``singulate up --ranker NAME`` sets it.
 """
@@ -6,33 +7,31 @@ NAME defaults to $SINGULATE_RANKER, else ``baseline``; ``singulate up --ranker N
 from __future__ import annotations
 
 import argparse
-import logging
-import os
 import sys
 
+from services.ranker.config import ENV, RankerSettings
 from services.ranker.rankers import RANKERS, RankerOptions, make_ranker
-from shared.service import setup_logging
-from shared.session import add_session_args, session_config_from_args
+from shared.runner import ServiceEntry, run_service
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(prog="ranker", description=__doc__)
-    parser.add_argument("--impl", default=os.environ.get("SINGULATE_RANKER", "baseline"),
-                        help=f"one of {sorted(RANKERS)}")
-    parser.add_argument("--weights", default=os.environ.get("SINGULATE_RANKER_WEIGHTS") or None)
-    parser.add_argument("--seed", type=int, default=0)
-    add_session_args(parser)
-    args = parser.parse_args()
-    setup_logging()
-    try:
-        ranker = make_ranker(args.impl, RankerOptions(weights=args.weights, seed=args.seed))
-    except (ValueError, OSError, RuntimeError) as exc:  # RuntimeError: unusable weights
-        logging.getLogger("ranker").error("%s", exc)
-        return 2
+def _flags(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--impl", help=f"one of {sorted(RANKERS)} (default $SINGULATE_RANKER, else baseline)")
+    parser.add_argument("--weights", help="a learned ranker's weights (default $SINGULATE_RANKER_WEIGHTS)")
+    parser.add_argument("--seed", type=int, help="mixed into a random ranker's draws (default 0)")
+
+
+def _build(config, settings: RankerSettings):
+    ranker = make_ranker(settings.impl, RankerOptions(weights=settings.weights or None, seed=settings.seed))
     from services.ranker.service import RankerService
 
-    RankerService(session_config_from_args(args), ranker).run()
-    return 0
+    return RankerService(config, ranker, threshold=settings.positive_threshold)
+
+
+ENTRY = ServiceEntry("ranker", RankerSettings, _build, description=__doc__, env=ENV, flags=_flags)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_service(ENTRY, argv)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ import numpy as np
 
 from services.ranker.rankers import Ranker
 from shared.messages import RANK_REPLY, RANK_REQUEST
-from shared.protocol import positive_threshold
+from shared.protocol import DEFAULT_POSITIVE_THRESHOLD
 from shared.service import Body, Rejected, Service
 from shared.session import SessionConfig
 from shared.viz import Viz, arrow_vectors, score_colors
@@ -17,9 +17,10 @@ from shared.viz import Viz, arrow_vectors, score_colors
 class RankerService(Service):
     role = "ranker"
 
-    def __init__(self, config: SessionConfig, ranker: Ranker):
+    def __init__(self, config: SessionConfig, ranker: Ranker, threshold: float = DEFAULT_POSITIVE_THRESHOLD):
         super().__init__(config, implementation=ranker.name)
         self.ranker = ranker
+        self.threshold = threshold   # counted as positive in the log
         self.viz = Viz("ranker")
         self.on_query(self.keys.rank, RANK_REQUEST, self.handle_rank)
 
@@ -32,7 +33,7 @@ class RankerService(Service):
         scores = np.clip(scores, 0.0, 1.0)
         elapsed = time.perf_counter() - began
         trial = body["trial"]
-        positives = int((scores >= positive_threshold()).sum())
+        positives = int((scores >= self.threshold).sum())
         self.log.info("trial %s push %d, frame %s: %d proposals, best %.2f, %d positive, %.0f ms", trial["trial_id"],
                       trial["push"], body["frame_id"], m, scores.max(initial=0.0), positives, 1000 * elapsed)
         self._log(body, scores)

@@ -1,29 +1,35 @@
-"""simrobot: ``python -m services.simrobot [--width W --height H] [zenoh session flags]``."""
+"""simrobot: ``python -m services.simrobot [--width W --height H] [--settle-time S] [--config FILE.yaml]
+[zenoh session flags]``."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
-from services.simrobot.sim import CameraConfig
-from shared.service import setup_logging
-from shared.session import add_session_args, session_config_from_args
+from services.simrobot.config import SimRobotSettings
+from shared.runner import ServiceEntry, run_service
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(prog="simrobot", description=__doc__)
-    parser.add_argument("--width", type=int, default=960)
-    parser.add_argument("--height", type=int, default=540)
-    parser.add_argument("--settle-time", type=float, default=3.0, help="max seconds of settling after a motion")
-    add_session_args(parser)
-    args = parser.parse_args()
-    setup_logging()
+def _flags(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--width", type=int, help="camera image width, px (default 960)")
+    parser.add_argument("--height", type=int, help="camera image height, px (default 540)")
+    parser.add_argument("--settle-time", type=float, help="max seconds of settling after a motion (default 3)")
+
+
+def _build(config, settings: SimRobotSettings):
     from services.simrobot.service import SimRobotService  # SAPIEN loads only once flags parse
+    from services.simrobot.sim import CameraConfig
 
-    service = SimRobotService(session_config_from_args(args),
-                              CameraConfig(width=args.width, height=args.height),
-                              settle_time=args.settle_time)
-    service.run()
+    return SimRobotService(config, CameraConfig(width=settings.width, height=settings.height),
+                           settle_time=settings.settle_time)
+
+
+ENTRY = ServiceEntry("simrobot", SimRobotSettings, _build, description=__doc__, flags=_flags)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_service(ENTRY, argv)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
