@@ -28,6 +28,17 @@ LOSS_GRACE_S = 1.0
 
 
 @dataclass(frozen=True)
+class RerunPolicy:
+    """One rule for a trial whose attempt was lost with a service, wherever it runs again (the
+    orchestrator for the services it calls, the bench for the orchestrator itself)."""
+    wait_s: float = 900.0      # how long a trial waits for the lost service to come back
+    max_reruns: int = 5        # attempts run again after lost services, before the trial ends aborted
+
+
+RERUNS = RerunPolicy()
+
+
+@dataclass(frozen=True)
 class Loss:
     role: str
     implementation: str

@@ -132,36 +132,40 @@ def validate_scene(scene: Any, source: str = "scene") -> dict[str, Any]:
         raise SceneError(f"{source}: objects must be a non-empty list")
     names: set[str] = set()
     for i, obj in enumerate(objects):
-        where = f"{source}: objects[{i}]"
-        if not isinstance(obj, dict):
-            raise SceneError(f"{where}: expected an object")
-        name = obj.get("name")
-        if not isinstance(name, str) or not name:
-            raise SceneError(f"{where}.name: must be a non-empty string")
-        if name in names:
-            raise SceneError(f"{where}.name: {name!r} appears twice")
-        names.add(name)
-        shape = obj.get("shape")
-        if shape == "box":
-            _numbers(obj.get("size"), 3, f"{where}.size", positive=True)
-        elif shape == "cylinder":
-            _number(obj.get("radius"), f"{where}.radius", 0.0, 1.0)
-            _number(obj.get("height"), f"{where}.height", 0.0, 1.0)
-        elif shape == "mesh":
-            if not isinstance(obj.get("mesh"), str):
-                raise SceneError(f"{where}.mesh: must be a path to an .obj file")
-            if "mesh_obj" in obj:
-                _mesh_text(obj["mesh_obj"], where)
-            elif not mesh_path(obj).is_file():
-                raise SceneError(f"{where}.mesh: {mesh_path(obj)} does not exist (and no mesh_obj is inlined)")
-            _numbers(obj.get("scale", [1.0, 1.0, 1.0]), 3, f"{where}.scale", positive=True)
-        else:
-            raise SceneError(f"{where}.shape: {shape!r} is not one of {list(SHAPES)}")
-        _number(obj.get("mass"), f"{where}.mass", 0.0, 50.0)
-        _number(obj.get("friction", 0.5), f"{where}.friction", 0.0, 5.0, strict_lo=False)
-        _color(obj.get("color", [0.5, 0.5, 0.5]), f"{where}.color")
-        _pose(obj.get("pose"), f"{where}.pose")
+        _check_object(obj, f"{source}: objects[{i}]", names)
     return scene
+
+
+def _check_object(obj: Any, where: str, names: set[str]) -> None:
+    """One object of a scene's list; ``names`` gathers the names seen so far (each must be unique)."""
+    if not isinstance(obj, dict):
+        raise SceneError(f"{where}: expected an object")
+    name = obj.get("name")
+    if not isinstance(name, str) or not name:
+        raise SceneError(f"{where}.name: must be a non-empty string")
+    if name in names:
+        raise SceneError(f"{where}.name: {name!r} appears twice")
+    names.add(name)
+    shape = obj.get("shape")
+    if shape == "box":
+        _numbers(obj.get("size"), 3, f"{where}.size", positive=True)
+    elif shape == "cylinder":
+        _number(obj.get("radius"), f"{where}.radius", 0.0, 1.0)
+        _number(obj.get("height"), f"{where}.height", 0.0, 1.0)
+    elif shape == "mesh":
+        if not isinstance(obj.get("mesh"), str):
+            raise SceneError(f"{where}.mesh: must be a path to an .obj file")
+        if "mesh_obj" in obj:
+            _mesh_text(obj["mesh_obj"], where)
+        elif not mesh_path(obj).is_file():
+            raise SceneError(f"{where}.mesh: {mesh_path(obj)} does not exist (and no mesh_obj is inlined)")
+        _numbers(obj.get("scale", [1.0, 1.0, 1.0]), 3, f"{where}.scale", positive=True)
+    else:
+        raise SceneError(f"{where}.shape: {shape!r} is not one of {list(SHAPES)}")
+    _number(obj.get("mass"), f"{where}.mass", 0.0, 50.0)
+    _number(obj.get("friction", 0.5), f"{where}.friction", 0.0, 5.0, strict_lo=False)
+    _color(obj.get("color", [0.5, 0.5, 0.5]), f"{where}.color")
+    _pose(obj.get("pose"), f"{where}.pose")
 
 
 def load_scene(path: str | Path) -> dict[str, Any]:

@@ -14,9 +14,10 @@ from typing import Any, Callable
 
 import zenoh
 
+from services.orchestrator.trial import TrialSpec, aborted_record
 from shared.client import RequestError, request, settings_in_use
 from shared.keys import Keys
-from shared.liveliness import LOSS_GRACE_S, AliveWatch
+from shared.liveliness import LOSS_GRACE_S, RERUNS, AliveWatch
 from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
 from shared.protocol import new_run_id
 from shared.scene import load_scene, perturb_scene
@@ -31,8 +32,6 @@ log = logging.getLogger("singulate")
 
 ROLES = ("simrobot", "perception", "ranker", "planner", "orchestrator")
 TRIAL_TIMEOUT = 3600.0   # s: one trial, every push and every wait for a lost service included
-ORCHESTRATOR_WAIT_S = 900.0   # how long a trial waits for the orchestrator to come back
-MAX_LOST_RERUNS = 5
 
 
 @dataclass
@@ -206,14 +205,15 @@ def _trial_until_final(session: zenoh.Session, keys: Keys, options: BenchOptions
                        watch: AliveWatch, aborted: runs.ResultsLog, scene_files: dict[str, str],
                        earlier: dict[str, int]) -> dict[str, Any]:
     """One trial's final record: an attempt lost with the orchestrator runs again once it is back
-    (``MAX_LOST_RERUNS`` at most); any other abort is a try (``options.retries`` more). Attempts
-    are numbered in order, whoever ran them again; ``reruns`` lists the aborted ones before."""
+    (``RERUNS.max_reruns`` at most, the orchestrator's own rule for the services it calls); any other
+    abort is a try (``options.retries`` more). Attempts are numbered in order, whoever ran them
+    again; ``reruns`` lists the aborted ones before."""
     tries = lost = 0
     reruns: list[dict[str, Any]] = []
     while True:
         earlier[scene["name"]] = len(reruns)
-        if not watch.wait_up(("orchestrator",), ORCHESTRATOR_WAIT_S, who=f"trial {scene['name']}"):
-            record = _aborted(scene, options, f"the orchestrator was not up within {ORCHESTRATOR_WAIT_S:.0f} s")
+        if not watch.wait_up(("orchestrator",), RERUNS.wait_s, who=f"trial {scene['name']}"):
+            record = _aborted(scene, options, f"the orchestrator was not up within {RERUNS.wait_s:.0f} s")
             record["missing"] = "orchestrator"
         else:
             record = _trial(session, keys, options, scene, step, watch)
@@ -223,7 +223,7 @@ def _trial_until_final(session: zenoh.Session, keys: Keys, options: BenchOptions
             return record
         aborted.append(record)
         reruns.append(_rerun(record))
-        if record.get("missing") == "orchestrator" and lost < MAX_LOST_RERUNS:
+        if record.get("missing") == "orchestrator" and lost < RERUNS.max_reruns:
             lost += 1
             log.error("trial %s aborted: %s; it runs again when the orchestrator is back", scene["name"],
                       record["reason"])
@@ -249,10 +249,9 @@ def _numbered(entries: list[dict[str, Any]], before: int) -> list[dict[str, Any]
 
 
 def _aborted(scene: dict[str, Any], options: BenchOptions, reason: str) -> dict[str, Any]:
-    return {"format": "singulate/trial_record", "trial_id": scene["name"], "scene": scene["name"],
-            "experiment": options.set_name, "method": options.method, "seed": options.seed,
-            "n_objects": len(scene["objects"]), "termination": "aborted", "reason": reason, "success": False,
-            "pushes": 0, "time": {"total": 0.0}}
+    spec = TrialSpec(trial_id=scene["name"], scene=scene, experiment=options.set_name, method=options.method,
+                     referee_stop=options.referee_stop, seed=options.seed)
+    return aborted_record(spec, reason)
 
 
 def _trial(session: zenoh.Session, keys: Keys, options: BenchOptions, scene: dict[str, Any], step: int,

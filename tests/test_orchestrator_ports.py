@@ -114,7 +114,7 @@ def test_reruns_after_lost_services_are_numbered_and_the_reply_is_not_one_of_the
     scene = load_scene(ROOT / "scenes/exp1/000.json")
     _, record = service.handle_trial({"trial_id": "t", "experiment": "", "method": "m", "scene": scene,
                                       "referee_stop": True}, service.keys.trial)
-    n = orchestrator.MAX_RERUNS
+    n = orchestrator.RERUNS.max_reruns
     assert [p["attempt"] for p in published] == [r["attempt"] for r in record["reruns"]] == list(range(1, n + 1))
     assert record["reruns"][0] == {"attempt": 1, "termination": "aborted", "reason": "planner lost",
                                    "missing": "planner", "lost_at": 100.0}

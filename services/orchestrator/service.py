@@ -10,18 +10,15 @@ from __future__ import annotations
 
 from services.orchestrator.config import OrchestratorSettings
 from services.orchestrator.ports import TRIAL_ROLES, ZenohPorts
-from services.orchestrator.trial import PortError, TrialSpec, run_trial
+from services.orchestrator.trial import TrialSpec, aborted_record, run_trial
 from services.orchestrator.viz import TrialViz, VizPorts
 from shared.client import RequestError, request
-from shared.liveliness import AliveWatch
+from shared.liveliness import RERUNS, AliveWatch
 from shared.messages import ABORT_REQUEST, ACK, TRIAL_RECORD, TRIAL_REQUEST
 from shared.scene import SceneError, validate_scene
 from shared.service import Body, Rejected, Service
 from shared.session import SessionConfig
 from shared.wire import WireError
-
-SERVICE_WAIT_S = 900.0   # how long a trial waits for a lost service to come back
-MAX_RERUNS = 5           # reruns of one trial after lost services, before it ends aborted
 
 
 class OrchestratorService(Service):
@@ -58,9 +55,9 @@ class OrchestratorService(Service):
                          positive_threshold=self.settings.positive_threshold)
         reruns: list[Body] = []
         while True:
-            if not self.watch.wait_up(TRIAL_ROLES, SERVICE_WAIT_S, stop=self.stopping, who=f"trial {spec.trial_id}"):
+            if not self.watch.wait_up(TRIAL_ROLES, RERUNS.wait_s, stop=self.stopping, who=f"trial {spec.trial_id}"):
                 missing = self.watch.missing(TRIAL_ROLES)
-                record = run_trial(_Unavailable(missing), spec)   # an aborted record, in the usual shape
+                record = aborted_record(spec, f"{', '.join(missing)} did not come back within {RERUNS.wait_s:.0f} s")
                 record["missing"] = missing[0] if missing else ""
                 break
             self.ports.ranker = {}
@@ -70,7 +67,7 @@ class OrchestratorService(Service):
             if loss is None:
                 break
             record |= {"missing": loss.role, "lost_at": round(loss.at, 4)}
-            attempt, given_up = len(reruns) + 1, len(reruns) >= MAX_RERUNS
+            attempt, given_up = len(reruns) + 1, len(reruns) >= RERUNS.max_reruns
             self.log.error("trial %s attempt %d aborted: %s", spec.trial_id, attempt, record["reason"])
             if not given_up:   # the last aborted attempt is the reply itself, not one of its reruns
                 self._publish_attempt(record | {"attempt": attempt})
@@ -95,16 +92,3 @@ class OrchestratorService(Service):
             request(self.session, self.keys.abort, ABORT_REQUEST, {}, ACK, timeout=2.0)
         except (RequestError, WireError) as exc:
             self.log.info("abort of the robot's motion not answered: %s", exc)
-
-
-class _Unavailable:
-    """Ports of a trial that cannot start: services missing. ``run_trial`` records it aborted."""
-
-    def __init__(self, missing: list[str]):
-        self.why = f"{', '.join(missing)} did not come back within {SERVICE_WAIT_S:.0f} s"
-
-    def reset(self, scene: Body, context: Body):
-        raise PortError(self.why)
-
-    def progress(self, event: Body) -> None:
-        pass

@@ -152,99 +152,145 @@ def reason_summary(attempts: list[Body], most: int = 5) -> str:
     return "; ".join(f"{n} x {why}" for why, n in counts.most_common(most))
 
 
-def run_trial(ports: Ports, spec: TrialSpec, on_push: Callable[[PushOutcome], None] | None = None) -> Body:
-    """Run one trial to its end; returns its record (docs/protocol.md, singulate/trial_record).
-    ``on_push`` sees each executed push with the ground truth around it."""
-    began, started = time.perf_counter(), time.time()
+def new_record(spec: TrialSpec, started: float | None = None) -> Body:
+    """A trial record as it starts (docs/protocol.md, singulate/trial_record): no push yet."""
     scene = spec.scene
-    specs = {o["name"]: o for o in scene["objects"]}
-    table_top = table_top_height(scene)
     n = len(scene["objects"])
-    budget = spec.max_pushes if spec.max_pushes is not None else push_budget(n)
-    record: Body = {
+    return {
         "format": "singulate/trial_record", "version": RECORD_VERSION, "trial_id": spec.trial_id,
         "scene": scene["name"], "experiment": spec.experiment, "method": spec.method, "n_objects": n,
-        "budget": budget, "stopping_rule": "referee" if spec.referee_stop else "robot",
+        "budget": spec.max_pushes if spec.max_pushes is not None else push_budget(n),
+        "stopping_rule": "referee" if spec.referee_stop else "robot",
         "success": False, "pushes": 0, "termination": None, "reason": "",
         "initial_min_distance": None, "initial_success": False, "after_push": [], "success_after_push": [],
         "min_distance_after_push": [],
-        "time": {}, "final_poses": {}, "started": started, "seed": spec.seed,
+        "time": {}, "final_poses": {}, "started": time.time() if started is None else started, "seed": spec.seed,
     }
-    stage_time: dict[str, float] = {}
-    step = spec.step
 
-    def context(push: int) -> Body:
-        return {"trial_id": spec.trial_id, "push": push, "step": step, "seed": spec.seed}
 
-    def referee() -> tuple[Check, list[Body]]:
-        objects, timing = ports.ground_truth()
+def aborted_record(spec: TrialSpec, reason: str) -> Body:
+    """The record of a trial that could not run at all (a service missing, the orchestrator lost)."""
+    return new_record(spec) | {"termination": "aborted", "reason": reason, "time": {"total": 0.0},
+                               "finished": time.time()}
+
+
+class _TrialRun:
+    """One trial's state between its named steps (``run_trial``)."""
+
+    def __init__(self, ports: Ports, spec: TrialSpec, on_push: Callable[[PushOutcome], None] | None):
+        self.ports, self.spec, self.on_push = ports, spec, on_push
+        self.began = time.perf_counter()
+        self.record = new_record(spec)
+        self.budget = self.record["budget"]
+        self.specs = {o["name"]: o for o in spec.scene["objects"]}
+        self.table_top = table_top_height(spec.scene)
+        self.stage_time: dict[str, float] = {}
+        self.step = spec.step
+        self.previous: Body | None = None   # the last push's frame and proposal, for the ranker
+
+    def context(self, push: int) -> Body:
+        return {"trial_id": self.spec.trial_id, "push": push, "step": self.step, "seed": self.spec.seed}
+
+    def referee(self) -> tuple[Check, list[Body]]:
+        objects, timing = self.ports.ground_truth()
         t = time.perf_counter()
-        result = check_singulation(objects, specs, table_top)
-        _add(stage_time, timing)
-        _add(stage_time, {"referee": time.perf_counter() - t})
+        result = check_singulation(objects, self.specs, self.table_top)
+        _add(self.stage_time, timing)
+        _add(self.stage_time, {"referee": time.perf_counter() - t})
         return result, objects
 
-    def report(event: str, text: str, check: Check | None = None) -> None:
+    def report(self, event: str, text: str, check: Check | None = None) -> None:
         # "chosen" is for the local hook only (not part of singulate/trial_progress)
-        ports.progress({"trial_id": spec.trial_id, "push": record["pushes"], "budget": budget, "event": event,
-                        "text": text, "min_distance": None if check is None else _distance(check.min_distance),
-                        "step": step, "chosen": record["after_push"][-1] if event == "pushed" else None})
+        record = self.record
+        self.ports.progress({"trial_id": self.spec.trial_id, "push": record["pushes"], "budget": self.budget,
+                             "event": event, "text": text,
+                             "min_distance": None if check is None else _distance(check.min_distance),
+                             "step": self.step, "chosen": record["after_push"][-1] if event == "pushed" else None})
 
-    try:
-        observation = ports.reset(scene, context(0))
-        _add(stage_time, observation.timing)
-        check, objects = referee()
-        record["initial_min_distance"] = _distance(check.min_distance)
-        record["initial_success"] = check.success
-        report("reset", f"{scene['name']}: {n} objects, budget {budget}", check)
-        previous: Body | None = None
+    def start(self) -> tuple[Observation, Check, list[Body]]:
+        """Reset to the scene and check its start."""
+        scene = self.spec.scene
+        observation = self.ports.reset(scene, self.context(0))
+        _add(self.stage_time, observation.timing)
+        check, objects = self.referee()
+        self.record["initial_min_distance"] = _distance(check.min_distance)
+        self.record["initial_success"] = check.success
+        self.report("reset", f"{scene['name']}: {len(scene['objects'])} objects, budget {self.budget}", check)
+        return observation, check, objects
+
+    def stop_before_ranking(self, check: Check) -> str | None:
+        if self.spec.referee_stop and check.success:
+            return "success"
+        return "budget" if self.record["pushes"] >= self.budget else None
+
+    def rank(self, observation: Observation) -> np.ndarray:
+        proposals = observation.proposals
+        if proposals.get("error"):
+            raise PortError(f"perception could not use frame {proposals['frame_id']}: {proposals['error']}")
+        trial = {"trial_id": self.spec.trial_id, "push": self.record["pushes"], "step": self.step,
+                 "seed": self.spec.seed}
+        if self.previous is not None:
+            trial["previous"] = self.previous
+        scores, timing = self.ports.rank(observation, trial)
+        _add(self.stage_time, timing)
+        return scores
+
+    def push(self, observation: Observation, scores: np.ndarray, plan: Body, objects: list[Body]
+             ) -> tuple[Observation, Check, list[Body]]:
+        """Execute the planned push, check its outcome and record it; returns the next state."""
+        record, k = self.record, int(plan["proposal"])
+        self.step += 1
+        executed, next_observation, timing = self.ports.execute(plan["trajectory"], self.context(record["pushes"] + 1))
+        _add(self.stage_time, timing)
+        _add(self.stage_time, next_observation.timing)
+        record["pushes"] += 1
+        check, after = self.referee()
+        if self.on_push is not None:
+            self.on_push(PushOutcome(record["pushes"], observation, k, scores, objects, after, executed))
+        record["after_push"].append(_push_entry(record["pushes"], observation, k, scores[k], plan, executed, check))
+        record["success_after_push"].append(check.success)
+        record["min_distance_after_push"].append(_distance(check.min_distance))
+        self.previous = {"frame_id": observation.frame["frame_id"], "proposal": k}
+        self.report("pushed", f"push {record['pushes']}/{self.budget}: proposal {k} (score {scores[k]:.2f}), "
+                              f"min distance {100 * check.min_distance:.1f} cm", check)
+        return next_observation, check, after
+
+    def pushes(self) -> None:
+        """Push until the referee, the budget, the scores or the planner end the trial."""
+        threshold, record = self.spec.positive_threshold, self.record
+        observation, check, objects = self.start()
         while True:
-            if spec.referee_stop and check.success:
-                record["termination"] = "success"
+            stop = self.stop_before_ranking(check)
+            if stop:
+                record["termination"] = stop
                 break
-            if record["pushes"] >= budget:
-                record["termination"] = "budget"
-                break
-            proposals = observation.proposals
-            if proposals.get("error"):
-                raise PortError(f"perception could not use frame {proposals['frame_id']}: {proposals['error']}")
-            trial = {"trial_id": spec.trial_id, "push": record["pushes"], "step": step, "seed": spec.seed}
-            if previous is not None:
-                trial["previous"] = previous
-            scores, timing = ports.rank(observation, trial)
-            _add(stage_time, timing)
-            if not any(is_positive(float(s), spec.positive_threshold) for s in scores):
+            scores = self.rank(observation)
+            if not any(is_positive(float(s), threshold) for s in scores):
                 record["termination"] = "no_positive_proposal"
                 break
-            plan = plan_positives(ports, observation, scores, stage_time, spec.positive_threshold)
+            plan = plan_positives(self.ports, observation, scores, self.stage_time, threshold)
             if not plan["ok"]:
-                record["termination"] = "no_plan"
-                record["reason"] = plan.get("reason") or ""
+                record["termination"], record["reason"] = "no_plan", plan.get("reason") or ""
                 break
-            k = int(plan["proposal"])
-            step += 1
-            executed, next_observation, timing = ports.execute(plan["trajectory"], context(record["pushes"] + 1))
-            _add(stage_time, timing)
-            _add(stage_time, next_observation.timing)
-            record["pushes"] += 1
-            before = objects
-            check, objects = referee()
-            if on_push is not None:
-                on_push(PushOutcome(record["pushes"], observation, k, scores, before, objects, executed))
-            record["after_push"].append(_push_entry(record["pushes"], observation, k, scores[k], plan, executed,
-                                                    check))
-            record["success_after_push"].append(check.success)
-            record["min_distance_after_push"].append(_distance(check.min_distance))
-            previous = {"frame_id": observation.frame["frame_id"], "proposal": k}
-            observation = next_observation
-            report("pushed", f"push {record['pushes']}/{budget}: proposal {k} (score {scores[k]:.2f}), "
-                             f"min distance {100 * check.min_distance:.1f} cm", check)
+            observation, check, objects = self.push(observation, scores, plan, objects)
         record["success"] = check.success
         record["final_poses"] = _poses(objects)
+
+    def finish(self) -> Body:
+        record = self.record
+        record["time"] = {name: round(seconds, 4) for name, seconds in self.stage_time.items()} | \
+            {"total": round(time.perf_counter() - self.began, 3)}
+        record["finished"] = time.time()
+        self.report("ended", f"{record['termination']}: success {record['success']} after {record['pushes']} pushes")
+        return record
+
+
+def run_trial(ports: Ports, spec: TrialSpec, on_push: Callable[[PushOutcome], None] | None = None) -> Body:
+    """Run one trial to its end; returns its record (docs/protocol.md, singulate/trial_record).
+    ``on_push`` sees each executed push with the ground truth around it."""
+    trial = _TrialRun(ports, spec, on_push)
+    try:
+        trial.pushes()
     except PortError as exc:
-        record["termination"], record["reason"], record["success"] = "aborted", str(exc), False
-    record["time"] = {name: round(seconds, 4) for name, seconds in stage_time.items()} | \
-        {"total": round(time.perf_counter() - began, 3)}
-    record["finished"] = time.time()
-    report("ended", f"{record['termination']}: success {record['success']} after {record['pushes']} pushes")
-    return record
+        trial.record.update(termination="aborted", reason=str(exc), success=False)
+    return trial.finish()

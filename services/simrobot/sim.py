@@ -45,7 +45,7 @@ class ExecutionConfig:
     damping: float = 200.0
     tracking_tolerance: float = 0.35   # rad: farther than this from the target for too long fails
     tracking_patience: float = 0.6     # s
-    settle_time: float = 0.3           # s holding the last point of each part
+    hold_time: float = 0.3             # s holding the last point of each part (not the scene's settling)
     velocity_margin: float = 1.05      # allowed factor over the PR2 velocity limits
     # 1/s on every object's spin: stands in for rolling resistance, which PhysX does not model (a
     # tipped bottle or can otherwise rolls on at constant speed until it falls off the table), and
@@ -368,7 +368,7 @@ class Simulation:
         worst, lagging_since = 0.0, None
         touched: set[str] = set()
         t, steps = 0.0, 0
-        while t <= duration + cfg.settle_time:
+        while t <= duration + cfg.hold_time:
             if abort is not None and abort.is_set():
                 self._hold()
                 return ExecutionResult(False, error="aborted", max_tracking_error=worst, table_contacts=sorted(touched))
