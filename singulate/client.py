@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import time
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -12,10 +11,10 @@ from urllib.parse import quote
 import zenoh
 
 from shared.client import request
+from shared.frames import FrameSubscription
 from shared.keys import Keys
 from shared.messages import ACK, FRAME, PROPOSALS, RESET_REQUEST
 from shared.session import SessionConfig, open_session
-from shared.wire import Schema, WireError
 from singulate.launcher import Stack, StackOptions, port_open
 
 log = logging.getLogger("singulate")
@@ -81,41 +80,14 @@ def _local_router_port(config: SessionConfig) -> int | None:
     return None
 
 
-class MessageWaiter:
-    """Subscribes to a key before a request is sent, then hands back the message of one frame id."""
-
-    def __init__(self, session: zenoh.Session, key: str, schema: Schema):
-        self.key, self.schema = key, schema
-        self.sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(16))
-
-    def wait(self, frame_id: str, timeout: float = 30.0) -> dict:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            sample = self.sub.try_recv()
-            if sample is None:
-                time.sleep(0.005)
-                continue
-            try:
-                message = self.schema.decode(sample.payload.to_bytes(), self.key)
-            except WireError as exc:
-                log.warning("%s", exc)
-                continue
-            if message["frame_id"] == frame_id:
-                return message
-        raise TimeoutError(f"no {self.schema.name} for frame {frame_id} on {self.key} within {timeout:.0f} s")
-
-    def close(self) -> None:
-        self.sub.undeclare()
-
-
-def frame_waiter(session: zenoh.Session, keys: Keys) -> MessageWaiter:
-    return MessageWaiter(session, keys.frame, FRAME)
+def frame_waiter(session: zenoh.Session, keys: Keys) -> FrameSubscription:
+    return FrameSubscription(session, keys.frame, FRAME, kept=16)
 
 
 def reset_and_perceive(session: zenoh.Session, keys: Keys, scene: dict, timeout: float = 120.0) -> tuple[dict, dict]:
     """Reset the robot to a scene; (the frame it published, perception's message for that frame)."""
     frames = frame_waiter(session, keys)
-    results = MessageWaiter(session, keys.proposals, PROPOSALS)
+    results = FrameSubscription(session, keys.proposals, PROPOSALS, kept=16)
     try:
         ack = request(session, keys.reset, RESET_REQUEST, {"scene": scene}, ACK, timeout=timeout)
         if not ack["ok"]:

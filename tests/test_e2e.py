@@ -13,6 +13,7 @@ import zenoh
 from zenoh_helpers import processes_of, receive
 
 from shared.client import RequestError, request
+from shared.frames import FrameSubscription
 from shared.messages import (
     ABORT_REQUEST,
     ACK,
@@ -28,7 +29,7 @@ from shared.messages import (
 from shared.robot import pr2
 from shared.scene import SCENES_ROOT, load_scene
 from shared.session import open_session
-from singulate.client import MessageWaiter, frame_waiter
+from singulate.client import frame_waiter
 from singulate.compose import REPO_ROOT
 from singulate.launcher import Stack, StackOptions, free_port
 from singulate.snapshot import snapshot
@@ -186,7 +187,7 @@ def test_an_outside_service_takes_the_place_of_a_skipped_one(tmp_path):
                 time.sleep(0.2)
             assert "simrobot" in stack.roles_alive()
             with open_session(stack.session_config) as s:
-                results = MessageWaiter(s, stack.session_config.keys.proposals, PROPOSALS)
+                results = FrameSubscription(s, stack.session_config.keys.proposals, PROPOSALS)
                 ack, frame = _reset(s, stack.session_config.keys)
                 result = results.wait(ack["frame_id"])
                 results.close()

@@ -13,6 +13,7 @@ import zenoh
 from zenoh_helpers import receive
 
 from shared.client import request
+from shared.frames import FrameSubscription
 from shared.messages import (
     ACK,
     CAPTURE_REQUEST,
@@ -24,7 +25,7 @@ from shared.messages import (
 )
 from shared.protocol import FrameIds
 from shared.scene import SCENES_ROOT, load_scene
-from singulate.client import MessageWaiter, reset_and_perceive
+from singulate.client import reset_and_perceive
 from singulate.compose import REPO_ROOT
 from singulate.evaluation import covered_objects, object_surface
 
@@ -53,7 +54,7 @@ def _fake_frame(depth, frame_id):
 
 def test_an_unusable_frame_is_reported_and_perception_goes_on(session, keys):
     reports = session.declare_subscriber(keys.errors("perception"), zenoh.handlers.FifoChannel(16))
-    results = MessageWaiter(session, keys.proposals, PROPOSALS)
+    results = FrameSubscription(session, keys.proposals, PROPOSALS)
     time.sleep(0.3)
     publish = session.declare_publisher(keys.frame)
     fake_id = FrameIds("fake").next()

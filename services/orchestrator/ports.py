@@ -6,16 +6,15 @@ killed planner aborts the trial in milliseconds, not at the end of a request's t
 from __future__ import annotations
 
 import logging
-import threading
 import time
-from collections import OrderedDict
 from typing import Callable
 
 import numpy as np
 import zenoh
 
 from services.orchestrator.trial import Observation, PortError, plan_request, rank_request
-from shared.client import POLL_S, RequestAborted, RequestError, request
+from shared.client import RequestAborted, RequestError, request
+from shared.frames import FrameSubscription
 from shared.keys import Keys
 from shared.liveliness import LOSS_GRACE_S, AliveWatch, Loss
 from shared.messages import (
@@ -51,45 +50,20 @@ class ServiceLost(PortError):
                          f"went away at {time.strftime('%H:%M:%S', time.localtime(loss.at))}")
 
 
-class Latest:
-    """Messages of one key kept by frame id (the last few), decoded on arrival."""
+class Latest(FrameSubscription):
+    """Messages of one key kept by frame id (shared/frames); a wait that runs out is a PortError."""
 
     def __init__(self, session: zenoh.Session, key: str, schema: Schema,
                  on_reject: Callable[[WireError], None] | None = None, kept: int = KEPT):
-        self.key, self.schema, self.on_reject, self.kept = key, schema, on_reject, kept
-        self._items: OrderedDict[str, Body] = OrderedDict()
-        self._changed = threading.Condition()
-        self._sub = session.declare_subscriber(key, self._on_sample)
+        super().__init__(session, key, schema, kept, on_reject)
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        try:
-            body = self.schema.decode(sample.payload.to_bytes(), self.key)
-        except WireError as exc:
-            if self.on_reject is not None:
-                self.on_reject(exc)
-            else:
-                log.warning("%s", exc)
-            return
-        with self._changed:
-            self._items[body["frame_id"]] = body
-            while len(self._items) > self.kept:
-                self._items.popitem(last=False)
-            self._changed.notify_all()
-
-    def wait(self, frame_id: str, timeout: float, lost: Callable[[str], None] = lambda during: None) -> Body:
+    def wait(self, frame_id: str, timeout: float = 30.0, lost: Callable[[str], None] | None = None) -> Body:
         """The message of ``frame_id``; ``lost`` is called while waiting and raises to give up."""
-        deadline = time.monotonic() + timeout
-        with self._changed:
-            while frame_id not in self._items:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise PortError(f"no {self.schema.name} for frame {frame_id} on {self.key} within {timeout:.0f} s")
-                lost(f"the wait for {self.schema.name} of frame {frame_id}")
-                self._changed.wait(min(POLL_S, left))
-            return self._items[frame_id]
-
-    def close(self) -> None:
-        self._sub.undeclare()
+        during = f"the wait for {self.schema.name} of frame {frame_id}"
+        try:
+            return super().wait(frame_id, timeout, None if lost is None else lambda: lost(during))
+        except TimeoutError as exc:
+            raise PortError(str(exc)) from None
 
 
 class ZenohPorts:

@@ -3,8 +3,6 @@ reach-push-retract trajectory or the reason each proposal tried has none."""
 
 from __future__ import annotations
 
-import threading
-from collections import OrderedDict
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -14,6 +12,7 @@ from services.planner.config import PlannerConfig
 from services.planner.core import PlanResult, plan_ranked
 from services.planner.viz import PlannerViz
 from services.planner.world import PlanningError, World, build_world
+from shared.frames import FrameBuffer
 from shared.messages import FRAME, PLAN_REPLY, PLAN_REQUEST
 from shared.robot import pr2
 from shared.seeding import frame_seed
@@ -42,8 +41,7 @@ class PlannerService(Service):
         self.settings = settings or PlannerConfig()
         self.frame_wait = frame_wait
         self.viz = PlannerViz()
-        self._frames: OrderedDict[str, SensedFrame] = OrderedDict()
-        self._frames_changed = threading.Condition()
+        self._frames: FrameBuffer[SensedFrame] = FrameBuffer(FRAMES_KEPT)
         self._world: tuple[tuple, World] | None = None
         # frames decode on their own lane, so a long plan never delays the next frame
         self.on_message(self.keys.frame, FRAME, self.handle_frame, newest_only=True, lane="frames")
@@ -53,20 +51,16 @@ class PlannerService(Service):
         joints = dict(zip(frame["joint_names"], frame["joint_positions"].tolist()))
         sensed = SensedFrame(frame["frame_id"], frame["stamp"], frame["depth"], frame["K"],
                              frame["T_base_camera"], joints, frame.get("context"))
-        with self._frames_changed:
-            self._frames[sensed.frame_id] = sensed
-            while len(self._frames) > FRAMES_KEPT:
-                self._frames.popitem(last=False)
-            self._frames_changed.notify_all()
+        self._frames.put(sensed.frame_id, sensed)
         self.viz.new_frame(sensed.context)
 
     def frame(self, frame_id: str) -> SensedFrame:
         """The frame of that id, waiting ``frame_wait`` for one that is still on its way."""
-        with self._frames_changed:
-            if not self._frames_changed.wait_for(lambda: frame_id in self._frames, self.frame_wait):
-                raise Rejected(f"frame {frame_id!r} was not received on {self.keys.frame} "
-                               f"(the planner keeps the last {FRAMES_KEPT} frames)")
-            return self._frames[frame_id]
+        sensed = self._frames.wait(frame_id, self.frame_wait)
+        if sensed is None:
+            raise Rejected(f"frame {frame_id!r} was not received on {self.keys.frame} "
+                           f"(the planner keeps the last {FRAMES_KEPT} frames)")
+        return sensed
 
     def handle_plan(self, body: Body, key: str) -> tuple:
         frame = self.frame(body["frame_id"])
