@@ -2,9 +2,10 @@
 
 A service declares ``<ns>/alive/<role>/<implementation>`` while it runs. The token vanishes the
 moment its session ends (a crash, a kill, a lost router), so a watcher learns of a lost service
-within milliseconds instead of waiting for a request to time out. ``AliveWatch`` keeps the roles
-that are up and a log of every loss, so a caller can ask "was one of these lost since t?" even
-when the service has already come back.
+within milliseconds instead of waiting for a request to time out. The one place to ask who is
+up: ``implementations_alive`` / ``roles_alive`` query once; ``AliveWatch`` keeps the roles that
+are up and a log of every loss, so a caller can ask "was one of these lost since t?" even when the
+service has already come back.
 """
 
 from __future__ import annotations
@@ -36,6 +37,22 @@ class RerunPolicy:
 
 
 RERUNS = RerunPolicy()
+
+
+def implementations_alive(session: zenoh.Session, keys: Keys, timeout: float = 2.0) -> set[tuple[str, str]]:
+    """(role, implementation) of every service whose liveliness token is up now: one query, for a
+    tool that asks once (a service that follows losses keeps an ``AliveWatch``)."""
+    alive = set()
+    for reply in session.liveliness().get(keys.all_alive, timeout=timeout):
+        if reply.ok is not None:
+            parsed = keys.parse_alive(str(reply.ok.key_expr))
+            if parsed:
+                alive.add(parsed)
+    return alive
+
+
+def roles_alive(session: zenoh.Session, keys: Keys, timeout: float = 2.0) -> set[str]:
+    return {role for role, _ in implementations_alive(session, keys, timeout)}
 
 
 @dataclass(frozen=True)

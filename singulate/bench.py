@@ -17,14 +17,14 @@ import zenoh
 from services.orchestrator.trial import TrialSpec, aborted_record
 from shared.client import RequestError, request, settings_in_use
 from shared.keys import Keys
-from shared.liveliness import LOSS_GRACE_S, RERUNS, AliveWatch
+from shared.liveliness import LOSS_GRACE_S, RERUNS, AliveWatch, implementations_alive
 from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
 from shared.protocol import new_run_id
 from shared.scene import load_scene, perturb_scene
 from shared.session import SessionConfig
 from shared.wire import WireError
 from singulate import runs
-from singulate.client import connect, implementations_alive
+from singulate.client import connect
 from singulate.compose import REPO_ROOT
 from singulate.launcher import PRIVILEGED_RANKERS
 

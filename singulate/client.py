@@ -13,26 +13,12 @@ import zenoh
 from shared.client import request
 from shared.frames import FrameSubscription
 from shared.keys import Keys
+from shared.liveliness import roles_alive
 from shared.messages import ACK, FRAME, PROPOSALS, RESET_REQUEST
 from shared.session import SessionConfig, open_session
 from singulate.launcher import Stack, StackOptions, port_open
 
 log = logging.getLogger("singulate")
-
-
-def implementations_alive(session: zenoh.Session, keys: Keys, timeout: float = 2.0) -> set[tuple[str, str]]:
-    """(role, implementation) of every service whose liveliness token is up."""
-    alive = set()
-    for reply in session.liveliness().get(keys.all_alive, timeout=timeout):
-        if reply.ok is not None:
-            parsed = keys.parse_alive(str(reply.ok.key_expr))
-            if parsed:
-                alive.add(parsed)
-    return alive
-
-
-def roles_alive(session: zenoh.Session, keys: Keys, timeout: float = 2.0) -> set[str]:
-    return {role for role, _ in implementations_alive(session, keys, timeout)}
 
 
 @contextmanager

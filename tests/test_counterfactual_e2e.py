@@ -67,7 +67,7 @@ def test_the_oracle_passes_the_ranker_checks_and_says_it_is_privileged(stack, se
     import time
 
     from shared.keys import Keys
-    from singulate.client import implementations_alive
+    from shared.liveliness import implementations_alive
     from singulate.conformance import check_role, report
 
     keys = Keys("oracle-conformance")

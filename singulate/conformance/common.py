@@ -18,9 +18,9 @@ import zenoh
 
 from shared.client import RequestError
 from shared.keys import Keys
+from shared.liveliness import implementations_alive
 from shared.messages import ACK, ERROR_REPORT
 from shared.wire import Body, Schema, WireError
-from singulate.client import implementations_alive
 
 UNKNOWN_FIELD = "conformance_unknown_field"
 
