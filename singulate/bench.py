@@ -16,6 +16,7 @@ import zenoh
 
 from services.orchestrator.trial import TrialSpec, aborted_record
 from shared.client import RequestError, request, settings_in_use
+from shared.experiments import experiment
 from shared.keys import Keys
 from shared.liveliness import LOSS_GRACE_S, RERUNS, AliveWatch, implementations_alive
 from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
@@ -54,7 +55,7 @@ class BenchOptions:
 
             self.weights = DEFAULT_WEIGHTS
         if not self.set_name and self.experiment:
-            self.set_name = f"exp{self.experiment}"
+            self.set_name = experiment(self.experiment).name
 
     @property
     def method(self) -> str:
@@ -65,10 +66,13 @@ class BenchOptions:
         return f"{self.ranker}-{Path(self.weights).stem}" if self.weights else self.ranker
 
 
-def experiment_scenes(experiment: int, trials: int | None = None) -> list[Path]:
-    scenes = sorted((REPO_ROOT / "scenes" / f"exp{experiment}").glob("*.json"))
-    if not scenes:
-        raise ValueError(f"experiment {experiment} has no scenes under scenes/exp{experiment}/")
+def experiment_scenes(number: int, trials: int | None = None) -> list[Path]:
+    """The shipped scenes of an experiment of the registry (shared/experiments.py), the first ``trials``."""
+    e = experiment(number)
+    scenes = sorted((REPO_ROOT / "scenes" / e.name).glob("*.json"))
+    if len(scenes) != e.scenes:
+        raise ValueError(f"{e.name} has {len(scenes)} scenes under scenes/{e.name}/, not the {e.scenes} of its "
+                         f"recipe (singulate scenes generate --experiment {number})")
     return scenes[:trials] if trials else scenes
 
 

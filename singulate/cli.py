@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Callable
 from urllib.parse import quote
 
+from shared.experiments import EXPERIMENTS, experiment
 from shared.service import setup_logging
 from shared.session import add_session_args, session_config_from_args
 
@@ -266,8 +267,17 @@ def cmd_conformance(args: argparse.Namespace) -> int:
 def cmd_scenes_generate(args: argparse.Namespace) -> int:
     from services.simrobot.scenegen import generate_set
 
-    for path in generate_set(args.set, args.count, args.out, seed=args.seed, n_objects=args.objects,
-                             family=args.family):
+    recipe = {"set": None, "count": None, "objects": None, "family": "test", "seed": 0}
+    if args.experiment:
+        e = experiment(args.experiment)
+        recipe = {"set": e.name, "count": e.scenes, "objects": e.objects, "family": e.family, "seed": e.seed}
+    recipe |= {name: getattr(args, name) for name in recipe if getattr(args, name) is not None}
+    missing = [f"--{name}" for name in ("set", "count", "objects") if recipe[name] is None]
+    if missing:
+        log.error("scenes generate needs --experiment N or %s", ", ".join(missing))
+        return 2
+    for path in generate_set(recipe["set"], recipe["count"], args.out, seed=recipe["seed"],
+                             n_objects=recipe["objects"], family=recipe["family"]):
         print(path)
     return 0
 
@@ -334,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="run a scene set (a shipped experiment or your own); results.jsonl, "
                                          "table.md, a plot")
     which = bench.add_mutually_exclusive_group(required=True)
-    which.add_argument("--experiment", type=int, choices=(1, 2, 3, 4), help="a shipped set: scenes/expN/")
+    which.add_argument("--experiment", type=int, choices=sorted(EXPERIMENTS), help="a shipped set: scenes/expN/")
     which.add_argument("--scenes", metavar="DIR_OR_GLOB",
                        help="any scene set: a folder of scene files (*.json), or a glob of them")
     bench.add_argument("--trials", type=int, help="only the first N scenes")
@@ -415,11 +425,14 @@ def build_parser() -> argparse.ArgumentParser:
     scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command",
                                                                                       required=True)
     gen = scenes.add_parser("generate", help="settled cluttered scenes from a seed")
-    gen.add_argument("--set", required=True, help="name of the set, e.g. exp1")
-    gen.add_argument("--count", type=int, required=True)
-    gen.add_argument("--objects", type=int, required=True)
-    gen.add_argument("--family", choices=("test", "test-sponges", "train"), default="test")
-    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--experiment", type=int, choices=sorted(EXPERIMENTS),
+                     help="a shipped experiment's set from its recipe (shared/experiments.py); the flags below "
+                          "override it")
+    gen.add_argument("--set", help="name of the set, e.g. exp1")
+    gen.add_argument("--count", type=int)
+    gen.add_argument("--objects", type=int)
+    gen.add_argument("--family", choices=("test", "test-sponges", "train"))
+    gen.add_argument("--seed", type=int)
     gen.add_argument("--out", default="scenes")
     gen.set_defaults(func=cmd_scenes_generate)
     val = scenes.add_parser("validate", help="check scene files")

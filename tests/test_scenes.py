@@ -104,3 +104,22 @@ def test_the_touch_distance_is_exact_within_its_bound_and_above_it_beyond():
             assert fast == pytest.approx(exact, abs=1e-12), k
         else:
             assert fast > 0.005, k
+
+
+def test_the_experiment_registry_describes_the_shipped_sets():
+    from shared.experiments import EXPERIMENTS
+    from singulate.bench import experiment_scenes
+
+    for number, e in EXPERIMENTS.items():
+        files = experiment_scenes(number)
+        assert len(files) == e.scenes and all(f.parent.name == e.name for f in files)
+        assert all(len(load_scene(f)["objects"]) == e.objects for f in files)
+
+
+def test_scenes_generate_follows_an_experiments_recipe(tmp_path):
+    from singulate.cli import main
+
+    assert main(["scenes", "generate", "--experiment", "2", "--count", "1", "--out", str(tmp_path)]) == 0
+    (made,) = sorted((tmp_path / "exp2").glob("*.json"))
+    assert len(load_scene(made)["objects"]) == 6
+    assert main(["scenes", "generate", "--count", "1", "--out", str(tmp_path)]) == 2   # no set, no objects
