@@ -392,5 +392,25 @@ SERVICE_CONFIG = Schema(
     struct(role=Str(max_len=64), implementation=Str(max_len=256), settings=Map()),
 )
 
-# A trial record (one line of results.jsonl) is plain JSON; docs/protocol.md lists its fields.
-TRIAL_RECORD = Schema("singulate/trial_record", (1, 0), Map())
+# A trial record (one line of results.jsonl): plain JSON; docs/protocol.md lists its fields. Those
+# every record has are checked; the rest (what a trial did, and what bench or collect add) pass as
+# they are.
+TERMINATIONS = ("success", "budget", "no_positive_proposal", "no_plan", "aborted")
+TRIAL_RECORD = Schema(
+    "singulate/trial_record", (1, 0),
+    struct(
+        open=True,
+        optional=("budget", "stopping_rule", "reason", "initial_min_distance", "initial_success", "after_push",
+                  "success_after_push", "time", "final_poses", "started", "finished",
+                  "seed", "ranker", "reruns", "missing", "lost_at", "attempt", "scene_file"),
+        format=Str(max_len=64), trial_id=Str(max_len=256), scene=Str(max_len=256), experiment=Str(max_len=256),
+        method=Str(max_len=256), n_objects=Int(lo=0, hi=1000), success=Bool(), pushes=Int(lo=0, hi=10_000),
+        termination=Str(max_len=64, choices=TERMINATIONS), budget=Int(lo=0, hi=10_000), stopping_rule=Str(max_len=64),
+        reason=Str(max_len=1_000_000), initial_min_distance=Float(), initial_success=Bool(),
+        after_push=ListOf(Map(), max_len=10_000), success_after_push=ListOf(Bool(), max_len=10_000),
+        time=Map(), final_poses=Map(),
+        started=Float(), finished=Float(), seed=Int(lo=0, hi=2**63), ranker=Map(),
+        reruns=ListOf(Map(), max_len=1000), missing=Str(max_len=64), lost_at=Float(), attempt=Int(lo=1, hi=1000),
+        scene_file=Str(max_len=4096),
+    ),
+)

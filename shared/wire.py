@@ -210,6 +210,7 @@ class Map(Spec):
 class Struct(Spec):
     fields: Mapping[str, Spec]
     optional: frozenset[str] = field(default_factory=frozenset)
+    open: bool = False   # keep fields it does not declare as they are (a record others add to)
 
     def _walk(self, value: Any, path: str, convert: str) -> dict[str, Any]:
         if not isinstance(value, Mapping):
@@ -219,24 +220,29 @@ class Struct(Spec):
             sub = f"{path}.{name}" if path else name
             if name not in value or value[name] is None:
                 if name in self.optional:
-                    out[name] = None
+                    if name in value or not self.open:   # an open struct leaves an absent field absent
+                        out[name] = None
                     continue
                 raise _Invalid(sub, "missing")
             out[name] = getattr(spec, convert)(value[name], sub)
+        if self.open:
+            out |= {name: v for name, v in value.items() if name not in self.fields}
         return out
 
     def check(self, value: Any, path: str) -> None:
         self._walk(value, path, "check")
 
     def to_wire(self, value: Any, path: str) -> Any:
-        return {k: v for k, v in self._walk(value, path, "to_wire").items() if v is not None}
+        """Fields that are None are left out (the reader sees None again), but an open struct's
+        go as they are: a record is read back with the same fields."""
+        return {k: v for k, v in self._walk(value, path, "to_wire").items() if v is not None or self.open}
 
     def from_wire(self, value: Any, path: str) -> Any:
         return self._walk(value, path, "from_wire")
 
 
-def struct(optional: Iterable[str] = (), **fields: Spec) -> Struct:
-    return Struct(fields, frozenset(optional))
+def struct(optional: Iterable[str] = (), open: bool = False, **fields: Spec) -> Struct:
+    return Struct(fields, frozenset(optional), open)
 
 
 def _shape_text(shape: tuple[int | None, ...]) -> str:

@@ -113,3 +113,17 @@ def test_execute_request_cross_checks_shapes_and_times():
 def test_sender_bugs_raise_on_encode():
     with pytest.raises(ValueError, match="missing"):
         ACK.encode({})
+
+
+def test_the_trial_record_checks_its_fields_and_keeps_the_rest():
+    from services.orchestrator.trial import TrialSpec, aborted_record
+    from shared.messages import TRIAL_RECORD
+    from shared.scene import SCENES_ROOT, load_scene
+
+    record = aborted_record(TrialSpec("t", load_scene(SCENES_ROOT / "exp1" / "000.json"), "exp1", "m"), "why")
+    record |= {"interactions": 3, "missing": None, "min_distance_after_push": [None, 0.01]}   # others add fields
+    assert TRIAL_RECORD.decode(TRIAL_RECORD.encode(record)) == record
+    for bad, why in ((record | {"termination": "gave_up"}, "not one of"), (record | {"pushes": -1}, "pushes"),
+                     ({k: v for k, v in record.items() if k != "trial_id"}, "trial_id: missing")):
+        with pytest.raises(ValueError, match=why):
+            TRIAL_RECORD.encode(bad)
