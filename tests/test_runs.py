@@ -11,7 +11,8 @@ from singulate import bench, runs
 
 
 def _record(trial_id, success=True, pushes=3, termination="success", after=(False, False, True)):
-    return {"format": "singulate/trial_record", "trial_id": trial_id, "scene": trial_id, "experiment": "exp1", "method": "m", "n_objects": 4,
+    return {"format": "singulate/trial_record", "trial_id": trial_id, "scene": trial_id, "experiment": "exp1",
+            "method": "m", "n_objects": 4,
             "budget": 6, "success": success, "pushes": pushes, "termination": termination,
             "success_after_push": list(after), "initial_success": False, "time": {"total": 1.0}}
 
