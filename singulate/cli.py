@@ -187,7 +187,10 @@ def cmd_collect(args: argparse.Namespace) -> int:
         return 2
     options = CollectOptions(policy=args.policy, interactions=args.interactions, out=Path(args.out),
                              weights=args.weights, seed=args.seed, dense=args.dense, max_pushes=args.max_pushes,
-                             workers=args.workers)
+                             workers=args.workers, verdicts=args.verdicts)
+    if args.verdicts and not args.dense:
+        log.error("--verdicts needs --dense")
+        return 2
     try:
         code, figures = _run_tool(lambda: collect(session_config_from_args(args), options))
     except ValueError as exc:
@@ -365,6 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="also label every proposal of every frame by counterfactual push (privileged)")
     coll.add_argument("--max-pushes", type=int, help="pushes per scene at most (default: the budget)")
     coll.add_argument("--workers", type=int, help="counterfactual processes with --dense (default: CPU count)")
+    coll.add_argument("--verdicts", action="store_true",
+                      help="with --dense: the planner's verdict on each proposal of held-out scenes' frames")
     add_session_args(coll)
     coll.set_defaults(func=cmd_collect)
 

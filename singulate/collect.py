@@ -36,9 +36,10 @@ from privileged.counterfactual import targets
 from privileged.pool import LabelPool, proposals_of
 from services.orchestrator.ports import Latest, ZenohPorts
 from services.orchestrator.trial import PushOutcome, TrialSpec, run_trial
+from services.planner.core import CODES as PLANNER_CODES
 from shared.client import request
 from shared.keys import Keys
-from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST
+from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST, PLAN_REPLY, PLAN_REQUEST
 from shared.protocol import positive_threshold
 from shared.push_input import ENCODING_VERSION, encode, scene_image
 from shared.scene import table_top_height
@@ -70,6 +71,7 @@ class CollectOptions:
     dense: bool = False              # also label every proposal of every frame by counterfactual push
     max_pushes: int | None = None    # per scene (default: the trial's budget); fewer: more scenes
     workers: int | None = None       # counterfactual processes (default: the CPU count)
+    verdicts: bool = False           # with dense: also the planner's verdict on each proposal of held-out scenes
 
 
 FAILED_BITS = ("on_an_object", "singulated", "one_object_moved", "near_centre", "not_already_singulated")
@@ -100,11 +102,11 @@ def _check_collection(out: Path, options: CollectOptions) -> Body:
     wanted = {"format": FORMAT, "version": VERSION, "policy": options.policy, "weights": options.weights,
               "seed": options.seed, "encoding": ENCODING_VERSION, "object_family": FAMILY,
               "objects": list(OBJECTS), "label_rules": rules_document(), "dense": options.dense,
-              "max_pushes": options.max_pushes}
+              "max_pushes": options.max_pushes, "verdicts": options.verdicts}
     if path.exists():
         document = json.loads(path.read_text())
-        defaults = {"dense": False, "max_pushes": None}   # collections made before dense labels
-        for key in ("policy", "weights", "seed", "encoding", "label_rules", "dense", "max_pushes"):
+        defaults = {"dense": False, "max_pushes": None, "verdicts": False}   # collections made before these
+        for key in ("policy", "weights", "seed", "encoding", "label_rules", "dense", "max_pushes", "verdicts"):
             if document.get(key, defaults.get(key)) != wanted[key]:
                 raise ValueError(f"{out} was collected with {key} {document.get(key)!r}, not {wanted[key]!r}: "
                                  f"use another --out")
@@ -126,7 +128,7 @@ class Labeller:
         self.proposals: dict[str, list[np.ndarray]] = {"pixel": [], "angle": [], "segment": [], "score": []}
         self.pending: list[tuple[int, Callable[[], dict[str, np.ndarray]]]] = []
         if dense is not None:
-            self.proposals |= {name: [] for name in DENSE_COLUMNS}
+            self.proposals |= {name: [] for name in dense.columns}
 
     def __call__(self, outcome: PushOutcome) -> None:
         f, p = outcome.observation.frame, outcome.observation.proposals
@@ -147,7 +149,7 @@ class Labeller:
             self.proposals[name].append(np.asarray(props[name]))
         self.proposals["score"].append(np.asarray(outcome.scores, np.float32))
         if self.dense is not None:   # labelled in the workers while the trial goes on; see finish()
-            self.pending.append((k, self.dense.frame(f["frame_id"], props, p["segments"], labels)))
+            self.pending.append((k, self.dense.frame(f["frame_id"], p, labels, split_of(self.trial_id))))
         self.lines.append({
             "index": self.next, "trial_id": self.trial_id, "scene_index": self.index, "push": outcome.push,
             "split": split_of(self.trial_id), "policy": self.policy, "frame_id": f["frame_id"],
@@ -187,30 +189,56 @@ class Labeller:
 DENSE_COLUMNS = ("label", "failed", "off_table", "others_moved")
 
 
+# a proposal's planner verdict in a dense frame: its index here (255: not asked)
+VERDICTS = ("plan", *PLANNER_CODES, "no_plan")
+NOT_ASKED = 255
+
+
 class DenseLabels:
     """Every proposal of a frame labelled by counterfactual push from simrobot's physics state of
-    that frame (privileged/counterfactual.py), as columns for the frame's npz."""
+    that frame (privileged/counterfactual.py), as columns for the frame's npz; with ``verdicts``,
+    also the planner's verdict on each proposal alone, on the frames of held-out scenes."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, scene: Body, pool: LabelPool):
-        self.session, self.keys, self.scene, self.pool = session, keys, scene, pool
+    def __init__(self, session: zenoh.Session, keys: Keys, scene: Body, pool: LabelPool, verdicts: bool = False):
+        self.session, self.keys, self.scene, self.pool, self.verdicts = session, keys, scene, pool, verdicts
         self.key = scene["name"]
+        self.columns = DENSE_COLUMNS + (("verdict",) if verdicts else ())
 
-    def frame(self, frame_id: str, props: Body, segments: np.ndarray, labels: np.ndarray
-              ) -> Callable[[], dict[str, np.ndarray]]:
-        """Starts labelling the frame (its state is fetched now); the returned call waits for the columns."""
+    def frame(self, frame_id: str, seen: Body, labels: np.ndarray, split: str) -> Callable[[], dict[str, np.ndarray]]:
+        """Starts labelling the frame (its state is fetched now), asks the planner where wanted; the
+        returned call waits for the columns."""
         state = request(self.session, self.keys.ground_truth_state, PHYSICS_STATE_REQUEST, {"frame_id": frame_id},
                         PHYSICS_STATE, timeout=30.0)
-        proposals = proposals_of(props)
+        proposals = proposals_of(seen["proposals"])
         pending = self.pool.submit(self.key, self.scene, state["physx"].tobytes(), proposals,
-                                   targets(proposals, segments, labels), later=False)
+                                   targets(proposals, seen["segments"], labels), later=False)
+        verdicts = None
+        if self.verdicts:   # while the workers label
+            verdicts = self.planner_verdicts(seen) if split == "val" else np.full(len(proposals), NOT_ASKED, np.uint8)
 
         def columns() -> dict[str, np.ndarray]:
             outcomes = pending()
-            return {"label": np.array([bool(o["label"]) for o in outcomes], np.uint8),
-                    "failed": np.array([failed_bits(o) for o in outcomes], np.uint8),
-                    "off_table": np.array([len(o["off_table"]) for o in outcomes], np.uint8),
-                    "others_moved": np.array([len(o.get("others_moved", [])) for o in outcomes], np.uint8)}
+            out = {"label": np.array([bool(o["label"]) for o in outcomes], np.uint8),
+                   "failed": np.array([failed_bits(o) for o in outcomes], np.uint8),
+                   "off_table": np.array([len(o["off_table"]) for o in outcomes], np.uint8),
+                   "others_moved": np.array([len(o.get("others_moved", [])) for o in outcomes], np.uint8)}
+            return out | ({"verdict": verdicts} if verdicts is not None else {})
         return columns
+
+    def planner_verdicts(self, seen: Body) -> np.ndarray:
+        """Each proposal asked of the planner alone (the only positive score, one attempt)."""
+        columns = {name: seen["proposals"][name] for name in ("start", "direction", "length")}
+        out = np.full(len(columns["length"]), NOT_ASKED, np.uint8)
+        for i in range(len(out)):
+            scores = np.zeros(len(out))
+            scores[i] = 1.0
+            reply = request(self.session, self.keys.plan, PLAN_REQUEST,
+                            {"frame_id": seen["frame_id"], "table": seen["table"], "proposals": columns,
+                             "scores": scores, "max_attempts": 1}, PLAN_REPLY, timeout=120.0)
+            code = "plan" if reply["ok"] else next((a.get("code") for a in reply["attempts"] if a.get("code")),
+                                                   "no_plan")
+            out[i] = VERDICTS.index(code) if code in VERDICTS else VERDICTS.index("no_plan")
+        return out
 
 
 def _save(target: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -251,7 +279,7 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
         try:
             while have + collected < options.interactions:
                 scene = scene_for(index, options.seed)
-                dense = DenseLabels(session, config.keys, scene, pool) if pool is not None else None
+                dense = DenseLabels(session, config.keys, scene, pool, options.verdicts) if pool is not None else None
                 labeller = Labeller(truth, {o["name"]: o for o in scene["objects"]}, table_top_height(scene),
                                     scene["name"], index, options.policy, have + collected, dense)
                 record = _collect_scene(ports, scene, index, options, labeller)

@@ -28,9 +28,10 @@ if TYPE_CHECKING:
 MANIFEST_FORMAT = "singulate/dataset_manifest"
 
 
-def dense_frames(directory: Path, limit: int | None = None) -> Iterator[tuple[Body, np.ndarray, np.ndarray]]:
-    """(interaction line, inputs (P, 64, 64) uint8, labels (P,) uint8) of each labelled frame
-    (of the first ``limit`` interactions only, where given)."""
+def dense_frames(directory: Path, limit: int | None = None
+                 ) -> Iterator[tuple[Body, np.ndarray, np.ndarray, np.ndarray | None]]:
+    """(interaction line, inputs (P, 64, 64) uint8, labels (P,) uint8, planner verdicts (P,) uint8 or
+    None) of each labelled frame (of the first ``limit`` interactions only, where given)."""
     lines = runs.ResultsLog(directory / INTERACTIONS).records()[:limit]
     by_scene: dict[int, list[Body]] = {}
     for line in lines:
@@ -48,7 +49,8 @@ def dense_frames(directory: Path, limit: int | None = None) -> Iterator[tuple[Bo
                                arrays["pushed_grey"][row])
             inputs = encode(scene, arrays["proposal_pixel"][rows], arrays["proposal_angle"][rows],
                             arrays["proposal_segment"][rows])
-            yield line, inputs, arrays["proposal_label"][rows]
+            verdicts = arrays["proposal_verdict"][rows] if "proposal_verdict" in arrays else None
+            yield line, inputs, arrays["proposal_label"][rows], verdicts
 
 
 def _hash_arrays(digest: Any, path: Path) -> None:
@@ -100,13 +102,13 @@ def load_dense_data(directories: list[Path], limit: int | None = None) -> "Datas
     inputs, labels, lines, per_directory = [], [], [], []
     for directory in directories:
         frames = positives = 0
-        for line, x, y in dense_frames(directory, limit):
+        for line, x, y, verdicts in dense_frames(directory, limit):
             inputs.append(x)
             labels.append(y)
             executed = line["proposal"]["index"]
             lines += [{"trial_id": line["trial_id"], "split": line["split"], "push": line["push"],
-                       "proposal": k, "executed": k == executed,
-                       "executed_label": bool(line["label"])} for k in range(len(y))]
+                       "proposal": k, "executed": k == executed, "executed_label": bool(line["label"]),
+                       "verdict": None if verdicts is None else int(verdicts[k])} for k in range(len(y))]
             frames += 1
             positives += int(y.sum())
         n = sum(len(y) for y in labels) - sum(d["used"] for d in per_directory)

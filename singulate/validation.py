@@ -4,8 +4,10 @@ proposal of every frame of the validation scenes (the split is by scene, ``colle
 Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
 - ``average_precision`` over every proposal, beside the set's positive rate (AP's chance level);
 - ``top1``: over the frames where any proposal singulates in the counterfactual, the share whose
-  highest-scored proposal does (the planner's verdict is not part of a dense frame, so this is
-  over all proposals, executable or not);
+  highest-scored proposal does, executable or not;
+- ``top1_executable``: the same where the planner's verdict on each proposal is in the data
+  (``collect --verdicts``: frames of held-out scenes), for the highest-scored proposal that has a
+  plan, counted over the frames where any proposal singulates;
 - ``executed_average_precision``: AP over the pushes the collecting policy really executed, each
   with its executed label (singulate/labels.py on ground truth), as the sparse data had them;
 - ``reliability``: the probabilities in ten bins, each bin's mean probability and observed rate.
@@ -38,6 +40,20 @@ def frame_top1(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray) -> tu
     return hits, counted
 
 
+def frame_top1_executable(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray, planned: np.ndarray,
+                          asked: np.ndarray) -> tuple[int, int]:
+    """(hits, frames with a positive) over the frames with verdicts: frames where the best-scored
+    proposal that has a plan is positive."""
+    hits = counted = 0
+    for frame in np.unique(frames[asked]):
+        rows = np.flatnonzero(frames == frame)
+        if labels[rows].any():
+            counted += 1
+            ok = rows[planned[rows]]
+            hits += bool(len(ok)) and bool(labels[ok[np.argmax(scores[ok])]])
+    return hits, counted
+
+
 def reliability(scores: np.ndarray, labels: np.ndarray, bins: int = BINS) -> list[Body]:
     """Per probability bin [k/bins, (k+1)/bins): count, mean probability, observed positive rate."""
     which = np.minimum((scores * bins).astype(int), bins - 1)
@@ -57,11 +73,19 @@ def expected_calibration_error(bins: list[Body]) -> float:
 
 
 def dense_validation(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray, executed: np.ndarray,
-                     executed_labels: np.ndarray) -> Body:
-    """The figures of the module's docstring, for the validation rows given."""
+                     executed_labels: np.ndarray, verdicts: np.ndarray | None = None) -> Body:
+    """The figures of the module's docstring, for the validation rows given (``verdicts``: each
+    row's planner verdict, ``collect.VERDICTS`` index or 255 where not asked)."""
     hits, counted = frame_top1(scores, labels, frames)
     bins = reliability(scores, labels)
-    return {"proposals": int(len(labels)), "frames": int(len(np.unique(frames))),
+    executable: Body = {"top1_executable": None, "top1_executable_hits": 0, "frames_with_verdicts": 0}
+    if verdicts is not None and (verdicts != 255).any():
+        asked = verdicts != 255
+        e_hits, e_counted = frame_top1_executable(scores, labels, frames, verdicts == 0, asked)
+        executable = {"top1_executable": round(e_hits / e_counted, 4) if e_counted else None,
+                      "top1_executable_hits": e_hits, "frames_with_verdicts": int(len(np.unique(frames[asked]))),
+                      "planned_share": round(float((verdicts[asked] == 0).mean()), 4)}
+    return executable | {"proposals": int(len(labels)), "frames": int(len(np.unique(frames))),
             "positive_rate": round(float(labels.mean()), 4) if len(labels) else None,
             "average_precision": round(average_precision(scores, labels), 4),
             "top1": round(hits / counted, 4) if counted else None, "top1_hits": hits, "frames_with_positive": counted,
@@ -102,8 +126,10 @@ def validation_of(net: Any, data: Any) -> Body:
     frames = np.array([f"{data.lines[i]['trial_id']}#{data.lines[i]['push']}" for i in val])
     executed = np.array([data.lines[i]["executed"] for i in val], bool)
     executed_labels = np.array([data.lines[i]["executed_label"] for i in val], np.float64)
+    verdicts = np.array([255 if data.lines[i].get("verdict") is None else data.lines[i]["verdict"] for i in val],
+                        np.int64)
     return dense_validation(probabilities(net, data.inputs[val]), data.labels[val].astype(np.float64), frames,
-                            executed, executed_labels)
+                            executed, executed_labels, verdicts)
 
 
 def validate(weights: list[str], directories: list[Path], plot: Path | None = None, limit: int | None = None) -> Body:
@@ -124,6 +150,7 @@ def main(weights: list[str], directories: list[Path], plot: Path | None, out: Pa
     text = json.dumps(result, indent=1)
     if out is not None:
         out.write_text(text + "\n")
-    summary = {name: {k: r[k] for k in ("average_precision", "top1", "executed_average_precision", "positive_rate",
+    summary = {name: {k: r[k] for k in ("average_precision", "top1", "top1_executable", "executed_average_precision",
+                                          "positive_rate",
                                           "proposals", "frames")} for name, r in result["weights"].items()}
     print(json.dumps(summary))

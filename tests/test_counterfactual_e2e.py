@@ -84,3 +84,13 @@ def test_the_oracle_passes_the_ranker_checks_and_says_it_is_privileged(stack, se
     finally:
         oracle.terminate()
         oracle.wait(timeout=20)
+
+
+def test_the_planners_verdict_on_each_proposal_alone(stack, session, keys):
+    from singulate.collect import VERDICTS, DenseLabels
+
+    scene = load_scene(SCENES_ROOT / "exp1" / "002.json")
+    _, seen = reset_and_perceive(session, keys, scene)
+    verdicts = DenseLabels(session, keys, scene, pool=None, verdicts=True).planner_verdicts(seen)
+    assert len(verdicts) == len(seen["proposals"]["length"]) and (verdicts < len(VERDICTS)).all()
+    assert (verdicts == VERDICTS.index("plan")).any(), "some proposal of a 4-object pile has a plan"

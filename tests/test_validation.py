@@ -30,3 +30,17 @@ def test_dense_validation_executed_ap_uses_executed_labels():
     assert result["executed_average_precision"] == 1.0   # the executed positive scored highest of the two
     assert result["top1"] == 0.5 and result["positive_rate"] == 0.5
     assert result["average_precision"] == round((1 / 2 + 2 / 4) / 2, 4)
+
+
+def test_top1_executable_takes_the_best_proposal_that_has_a_plan():
+    from singulate.validation import frame_top1_executable
+
+    scores = np.array([0.9, 0.5, 0.1, 0.8, 0.3, 0.7, 0.2])
+    labels = np.array([0, 1, 0, 1, 0, 0, 1])
+    frames = np.array(["a", "a", "a", "b", "b", "c", "c"])
+    planned = np.array([False, True, True, False, True, True, True])   # a: the top one has no plan
+    asked = np.array([True] * 5 + [False] * 2)                          # c: no verdicts
+    assert frame_top1_executable(scores, labels, frames, planned, asked) == (1, 2)   # a hit, b missed
+    result = dense_validation(scores, labels.astype(float), frames, np.zeros(7, bool), np.zeros(7),
+                              np.where(asked, np.where(planned, 0, 3), 255))
+    assert result["top1_executable"] == 0.5 and result["frames_with_verdicts"] == 2
