@@ -17,24 +17,8 @@ from hypothesis import strategies as st
 from zenoh_helpers import receive
 
 from services.orchestrator.trial import Observation, plan_request, rank_request
+from shared import messages as msg
 from shared.client import request
-from shared.messages import (
-    ABORT_REQUEST,
-    CAPTURE_REQUEST,
-    ERROR_REPORT,
-    EXECUTE_REQUEST,
-    FRAME,
-    GROUND_TRUTH,
-    GROUND_TRUTH_REQUEST,
-    PLAN_REPLY,
-    PLAN_REQUEST,
-    PROPOSALS,
-    RANK_REPLY,
-    RANK_REQUEST,
-    RESET_REQUEST,
-    TRIAL_RECORD,
-    TRIAL_REQUEST,
-)
 from shared.robot import pr2
 from shared.scene import SCENES_ROOT, load_scene
 from shared.wire import MAX_MESSAGE_BYTES, WireError
@@ -156,7 +140,7 @@ def _answer(session, key: str, payload: bytes) -> tuple[int, int]:
         else:
             raw = reply.err.payload.to_bytes()
             assert raw != b"Timeout", f"{key} did not answer within {ANSWER_S} s"
-            ERROR_REPORT.decode(raw, key)
+            msg.ERROR_REPORT.decode(raw, key)
             err += 1
     return ok, err
 
@@ -190,18 +174,18 @@ def _wave() -> dict:
 @given(data=st.data())
 def test_simrobot_queries_survive_bad_payloads(session, keys, which, data):
     key, schema, body = {
-        "reset": (keys.reset, RESET_REQUEST, {"scene": SCENE}),
-        "capture": (keys.capture, CAPTURE_REQUEST, {}),
-        "execute": (keys.execute, EXECUTE_REQUEST, _wave()),
-        "ground_truth": (keys.ground_truth_query, GROUND_TRUTH_REQUEST, {}),
-        "abort": (keys.abort, ABORT_REQUEST, {}),
+        "reset": (keys.reset, msg.RESET_REQUEST, {"scene": SCENE}),
+        "capture": (keys.capture, msg.CAPTURE_REQUEST, {}),
+        "execute": (keys.execute, msg.EXECUTE_REQUEST, _wave()),
+        "ground_truth": (keys.ground_truth_query, msg.GROUND_TRUTH_REQUEST, {}),
+        "abort": (keys.abort, msg.ABORT_REQUEST, {}),
     }[which]
     _fuzz_query(session, key, schema, _valid(schema, body), data)
 
 
 def test_simrobot_serves_after_bad_payloads(session, keys):
     frame, proposals = reset_and_perceive(session, keys, SCENE)
-    truth = request(session, keys.ground_truth_query, GROUND_TRUTH_REQUEST, {}, GROUND_TRUTH)
+    truth = request(session, keys.ground_truth_query, msg.GROUND_TRUTH_REQUEST, {}, msg.GROUND_TRUTH)
     assert frame["scene"] == SCENE["name"] and proposals["frame_id"] == frame["frame_id"]
     assert [o["name"] for o in truth["objects"]] == [o["name"] for o in SCENE["objects"]]
 
@@ -210,12 +194,12 @@ def test_simrobot_serves_after_bad_payloads(session, keys):
 @given(data=st.data())
 def test_ranker_survives_bad_payloads(session, keys, perceived, data):
     body = rank_request(perceived, {"trial_id": "fuzz", "push": 0, "step": 0})
-    _fuzz_query(session, keys.rank, RANK_REQUEST, _valid(RANK_REQUEST, body), data)
+    _fuzz_query(session, keys.rank, msg.RANK_REQUEST, _valid(msg.RANK_REQUEST, body), data)
 
 
 def test_ranker_serves_after_bad_payloads(session, keys, perceived):
     body = rank_request(perceived, {"trial_id": "fuzz", "push": 0, "step": 0})
-    reply = request(session, keys.rank, RANK_REQUEST, body, RANK_REPLY, timeout=60)
+    reply = request(session, keys.rank, msg.RANK_REQUEST, body, msg.RANK_REPLY, timeout=60)
     assert reply["frame_id"] == perceived.frame["frame_id"]
     assert reply["scores"].shape == perceived.proposals["proposals"]["angle"].shape
 
@@ -229,12 +213,12 @@ def _plan_body(perceived):
 @PROPERTY
 @given(data=st.data())
 def test_planner_survives_bad_payloads(session, keys, perceived, data):
-    _fuzz_query(session, keys.plan, PLAN_REQUEST, _valid(PLAN_REQUEST, _plan_body(perceived)), data)
+    _fuzz_query(session, keys.plan, msg.PLAN_REQUEST, _valid(msg.PLAN_REQUEST, _plan_body(perceived)), data)
 
 
 def test_planner_serves_after_bad_payloads(session, keys):
     fresh = Observation(*reset_and_perceive(session, keys, SCENE))   # its frame is the planner's latest
-    reply = request(session, keys.plan, PLAN_REQUEST, _plan_body(fresh), PLAN_REPLY, timeout=120)
+    reply = request(session, keys.plan, msg.PLAN_REQUEST, _plan_body(fresh), msg.PLAN_REPLY, timeout=120)
     assert reply["frame_id"] == fresh.frame["frame_id"] and reply["attempts"]
 
 
@@ -246,11 +230,11 @@ def _trial_body():
 @PROPERTY
 @given(data=st.data())
 def test_orchestrator_survives_bad_payloads(session, keys, data):
-    _fuzz_query(session, keys.trial, TRIAL_REQUEST, _valid(TRIAL_REQUEST, _trial_body()), data)
+    _fuzz_query(session, keys.trial, msg.TRIAL_REQUEST, _valid(msg.TRIAL_REQUEST, _trial_body()), data)
 
 
 def test_orchestrator_serves_after_bad_payloads(session, keys):
-    record = request(session, keys.trial, TRIAL_REQUEST, _trial_body(), TRIAL_RECORD, timeout=300)
+    record = request(session, keys.trial, msg.TRIAL_REQUEST, _trial_body(), msg.TRIAL_RECORD, timeout=300)
     assert record["termination"] == "budget" and record["pushes"] == 0, record["reason"]
 
 
@@ -268,7 +252,7 @@ def reports(session, stack):
 def _reporters(reports, timeout: float = 10.0) -> dict[str, set[str]]:
     """The roles that reported, by the key of what they rejected."""
     found: dict[str, set[str]] = {}
-    for report in receive(reports, ERROR_REPORT, 4096, timeout=timeout):
+    for report in receive(reports, msg.ERROR_REPORT, 4096, timeout=timeout):
         found.setdefault(report["key"], set()).add(report["role"])
     return found
 
@@ -276,14 +260,14 @@ def _reporters(reports, timeout: float = 10.0) -> dict[str, set[str]]:
 @PROPERTY
 @given(data=st.data())
 def test_frame_subscribers_survive_bad_frames(session, keys, perceived, reports, data):
-    session.put(keys.frame, data.draw(bad_payloads(FRAME.encode(perceived.frame))))
+    session.put(keys.frame, data.draw(bad_payloads(msg.FRAME.encode(perceived.frame))))
     time.sleep(0.02)
 
 
 @PROPERTY
 @given(data=st.data())
 def test_the_orchestrator_survives_bad_proposals(session, keys, perceived, reports, data):
-    session.put(keys.proposals, data.draw(bad_payloads(PROPOSALS.encode(perceived.proposals))))
+    session.put(keys.proposals, data.draw(bad_payloads(msg.PROPOSALS.encode(perceived.proposals))))
     time.sleep(0.02)
 
 
@@ -299,7 +283,7 @@ def test_bad_publications_were_reported_and_everything_still_serves(session, key
 def test_an_oversized_payload_is_refused_by_size(session, keys):
     ok, err = _answer(session, keys.rank, b"\x00" * (MAX_MESSAGE_BYTES + 1))
     assert (ok, err) == (0, 1)
-    reason = ERROR_REPORT.decode(next(iter(session.get(keys.rank, payload=b"\x00" * (MAX_MESSAGE_BYTES + 1),
+    reason = msg.ERROR_REPORT.decode(next(iter(session.get(keys.rank, payload=b"\x00" * (MAX_MESSAGE_BYTES + 1),
                                                        timeout=ANSWER_S))).err.payload.to_bytes())["reason"]
     assert "more than" in reason
 
@@ -307,5 +291,5 @@ def test_an_oversized_payload_is_refused_by_size(session, keys):
 def test_a_scene_with_an_unknown_mesh_is_refused(session, keys):
     scene = copy.deepcopy(SCENE)
     scene["objects"][0] = dict(scene["objects"][0], shape="mesh", mesh="meshes/not_there.obj")
-    ok, err = _answer(session, keys.reset, RESET_REQUEST.encode({"scene": scene}))
+    ok, err = _answer(session, keys.reset, msg.RESET_REQUEST.encode({"scene": scene}))
     assert (ok, err) == (0, 1)

@@ -12,20 +12,9 @@ import pytest
 import zenoh
 from zenoh_helpers import processes_of, receive
 
+from shared import messages as msg
 from shared.client import RequestError, request
 from shared.frames import FrameSubscription
-from shared.messages import (
-    ABORT_REQUEST,
-    ACK,
-    CAPTURE_REQUEST,
-    ERROR_REPORT,
-    EXECUTE_REPLY,
-    EXECUTE_REQUEST,
-    GROUND_TRUTH,
-    GROUND_TRUTH_REQUEST,
-    PROPOSALS,
-    RESET_REQUEST,
-)
 from shared.robot import pr2
 from shared.scene import SCENES_ROOT, load_scene
 from shared.session import open_session
@@ -41,7 +30,7 @@ SCENE = load_scene(SCENES_ROOT / "exp1" / "000.json")
 def _reset(session, keys):
     waiter = frame_waiter(session, keys)
     try:
-        ack = request(session, keys.reset, RESET_REQUEST, {"scene": SCENE}, ACK, timeout=120)
+        ack = request(session, keys.reset, msg.RESET_REQUEST, {"scene": SCENE}, msg.ACK, timeout=120)
         return ack, waiter.wait(ack["frame_id"])
     finally:
         waiter.close()
@@ -62,13 +51,13 @@ def test_reset_sends_a_frame_that_decodes(session, keys):
 
 
 def test_frame_ids_differ_across_requests(session, keys):
-    first = request(session, keys.capture, CAPTURE_REQUEST, {}, ACK)["frame_id"]
-    second = request(session, keys.capture, CAPTURE_REQUEST, {}, ACK)["frame_id"]
+    first = request(session, keys.capture, msg.CAPTURE_REQUEST, {}, msg.ACK)["frame_id"]
+    second = request(session, keys.capture, msg.CAPTURE_REQUEST, {}, msg.ACK)["frame_id"]
     assert first != second
 
 
 def test_ground_truth_names_every_object(session, keys):
-    truth = request(session, keys.ground_truth_query, GROUND_TRUTH_REQUEST, {}, GROUND_TRUTH)
+    truth = request(session, keys.ground_truth_query, msg.GROUND_TRUTH_REQUEST, {}, msg.GROUND_TRUTH)
     assert [o["name"] for o in truth["objects"]] == [o["name"] for o in SCENE["objects"]]
     for obj, spec in zip(truth["objects"], SCENE["objects"]):
         assert np.linalg.norm(obj["position"] - spec["pose"]["position"]) < 0.01  # settled start
@@ -80,16 +69,16 @@ def test_bad_input_is_reported_and_the_service_keeps_serving(session, keys):
     # not msgpack
     with pytest.raises(RequestError, match="not msgpack"):
         for reply in session.get(keys.reset, payload=b"\x00\xffjunk", timeout=10):
-            raise RequestError(keys.reset, ERROR_REPORT.decode(reply.err.payload.to_bytes())["reason"])
+            raise RequestError(keys.reset, msg.ERROR_REPORT.decode(reply.err.payload.to_bytes())["reason"])
     # a future major version
     future = msgpack.packb({"schema": "singulate/reset_request", "version": [9, 0], "body": {}})
     for reply in session.get(keys.reset, payload=future, timeout=10):
-        assert "version 9.0 is not supported" in ERROR_REPORT.decode(reply.err.payload.to_bytes())["reason"]
+        assert "version 9.0 is not supported" in msg.ERROR_REPORT.decode(reply.err.payload.to_bytes())["reason"]
     # a scene that fails validation
     broken = dict(SCENE, objects=[dict(SCENE["objects"][0], mass=-1)])
     with pytest.raises(RequestError, match="objects\\[0\\].mass"):
-        request(session, keys.reset, RESET_REQUEST, {"scene": broken}, ACK)
-    seen = receive(reports, ERROR_REPORT, 3, timeout=5)
+        request(session, keys.reset, msg.RESET_REQUEST, {"scene": broken}, msg.ACK)
+    seen = receive(reports, msg.ERROR_REPORT, 3, timeout=5)
     reports.undeclare()
     assert len(seen) == 3 and all(r["role"] == "simrobot" and r["key"] == keys.reset for r in seen)
     ack, frame = _reset(session, keys)  # still serving
@@ -105,12 +94,12 @@ def _arm_request(arm, positions, duration=2.0):
 def test_execute_tracks_with_physics_and_returns_home(session, keys):
     home = pr2.home_pose("left")
     raised = home + np.array([-0.4, 0.2, 0.0, 0.5, 0.0, 0.2, 0.0])
-    reply = request(session, keys.execute, EXECUTE_REQUEST, _arm_request("left", [home, raised, home]),
-                    EXECUTE_REPLY, timeout=60)
+    reply = request(session, keys.execute, msg.EXECUTE_REQUEST, _arm_request("left", [home, raised, home]),
+                    msg.EXECUTE_REPLY, timeout=60)
     assert reply["ok"], reply
     assert reply["max_tracking_error"] < 0.2
     waiter = frame_waiter(session, keys)
-    frame_id = request(session, keys.capture, CAPTURE_REQUEST, {}, ACK)["frame_id"]
+    frame_id = request(session, keys.capture, msg.CAPTURE_REQUEST, {}, msg.ACK)["frame_id"]
     frame = waiter.wait(frame_id)
     waiter.close()
     q = dict(zip(frame["joint_names"], frame["joint_positions"]))
@@ -121,13 +110,13 @@ def test_execute_refuses_limits_and_says_which_part(session, keys):
     home = pr2.home_pose("right")
     beyond = home.copy()
     beyond[3] = 0.5  # elbow flex upper limit is 0
-    reply = request(session, keys.execute, EXECUTE_REQUEST, _arm_request("right", [home, beyond]),
-                    EXECUTE_REPLY, timeout=60)
+    reply = request(session, keys.execute, msg.EXECUTE_REQUEST, _arm_request("right", [home, beyond]),
+                    msg.EXECUTE_REPLY, timeout=60)
     assert not reply["ok"] and reply["failed_part"] == "wave" and "r_elbow_flex_joint" in reply["error"]
     with pytest.raises(RequestError, match="7 joints of the left arm"):
         bad = _arm_request("left", [home, home])
         bad["joint_names"] = pr2.arm_joints("right")
-        request(session, keys.execute, EXECUTE_REQUEST, bad, EXECUTE_REPLY)
+        request(session, keys.execute, msg.EXECUTE_REQUEST, bad, msg.EXECUTE_REPLY)
 
 
 def test_abort_stops_a_running_execution(session, keys):
@@ -135,11 +124,11 @@ def test_abort_stops_a_running_execution(session, keys):
     slow = home + np.array([-0.6, 0.3, 0.0, 0.6, 0.0, 0.3, 0.0])
     # physics runs faster than real time: a motion of 200 simulated seconds is still running
     start = time.monotonic()
-    replies = session.get(keys.execute, payload=EXECUTE_REQUEST.encode(_arm_request("left", [home, slow, home], 200.0)),
-                          timeout=120)
+    payload = msg.EXECUTE_REQUEST.encode(_arm_request("left", [home, slow, home], 200.0))
+    replies = session.get(keys.execute, payload=payload, timeout=120)
     time.sleep(0.5)
-    assert request(session, keys.abort, ABORT_REQUEST, {}, ACK)["ok"]
-    reply = EXECUTE_REPLY.decode(next(iter(replies)).ok.payload.to_bytes())
+    assert request(session, keys.abort, msg.ABORT_REQUEST, {}, msg.ACK)["ok"]
+    reply = msg.EXECUTE_REPLY.decode(next(iter(replies)).ok.payload.to_bytes())
     assert not reply["ok"] and reply["error"] == "aborted" and reply["frame_id"]
     assert time.monotonic() - start < 20
 
@@ -187,7 +176,7 @@ def test_an_outside_service_takes_the_place_of_a_skipped_one(tmp_path):
                 time.sleep(0.2)
             assert "simrobot" in stack.roles_alive()
             with open_session(stack.session_config) as s:
-                results = FrameSubscription(s, stack.session_config.keys.proposals, PROPOSALS)
+                results = FrameSubscription(s, stack.session_config.keys.proposals, msg.PROPOSALS)
                 ack, frame = _reset(s, stack.session_config.keys)
                 result = results.wait(ack["frame_id"])
                 results.close()

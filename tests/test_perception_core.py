@@ -10,6 +10,7 @@ from services.perception.core import perceive
 from services.perception.proposals import spread_order
 from services.perception.table import PerceptionError, fit_table
 from shared.geometry import back_project, inside_convex, near_capsules, project
+from shared.settings import settings_from_mapping
 from singulate.evaluation import score_segments
 
 TABLE_Z = 0.72
@@ -207,12 +208,12 @@ def test_unusable_frames_raise_a_clear_error(change, message):
 
 
 def test_config_overrides_are_checked():
-    assert PerceptionConfig.from_mapping({"max_proposals": 50}).max_proposals == 50
+    assert settings_from_mapping(PerceptionConfig, {"max_proposals": 50}, "perception").max_proposals == 50
     with pytest.raises(ValueError, match="unknown perception settings"):
-        PerceptionConfig.from_mapping({"max_proposal": 50})
+        settings_from_mapping(PerceptionConfig, {"max_proposal": 50}, "perception")
     with pytest.raises(ValueError, match="max_proposals must be int"):
-        PerceptionConfig.from_mapping({"max_proposals": [1]})
+        settings_from_mapping(PerceptionConfig, {"max_proposals": [1]}, "perception")
     with pytest.raises(ValueError, match="out of range: push_length"):
-        PerceptionConfig.from_mapping({"push_length": 0})
+        settings_from_mapping(PerceptionConfig, {"push_length": 0}, "perception")
     with pytest.raises(ValueError, match="expected a map"):
-        PerceptionConfig.from_mapping(["push_length", 0.1])
+        settings_from_mapping(PerceptionConfig, ["push_length", 0.1], "perception")

@@ -21,6 +21,7 @@ from services.planner.world import (
 )
 from shared.robot import pr2
 from shared.seeding import request_seed
+from shared.settings import settings_from_mapping
 
 TABLE_Z = 0.72
 UP = np.array([0.0, 0.0, 1.0])
@@ -50,15 +51,16 @@ def test_settings_are_checked_and_stances_parse_in_order():
     stances = config.stance_list()
     assert stances[0] == DOWN and len(stances) == len(config.stances.split())
     assert parse("-90,40") == Stance(-math.pi / 2, math.radians(40))
-    assert PlannerConfig.from_mapping({"max_attempts": 5, "stances": "0,90"}).stance_list() == [DOWN]
+    overridden = settings_from_mapping(PlannerConfig, {"max_attempts": 5, "stances": "0,90"}, "planner")
+    assert overridden.stance_list() == [DOWN]
     with pytest.raises(ValueError, match="unknown planner settings"):
-        PlannerConfig.from_mapping({"max_attempt": 5})
+        settings_from_mapping(PlannerConfig, {"max_attempt": 5}, "planner")
     with pytest.raises(ValueError, match="out of range: check_budget"):
         PlannerConfig(check_budget=0)
     with pytest.raises(ValueError, match="stances"):
         PlannerConfig(stances="0,120")
     with pytest.raises(ValueError, match="must be str"):
-        PlannerConfig.from_mapping({"stances": 5})
+        settings_from_mapping(PlannerConfig, {"stances": 5}, "planner")
 
 
 def test_stances_hold_the_fingers_as_named_and_the_pre_push_pose_stands_just_behind():

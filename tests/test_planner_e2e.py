@@ -17,19 +17,8 @@ from services.planner.config import PlannerConfig
 from services.planner.core import CODES, plan_ranked
 from services.planner.world import build_world
 from services.simrobot.scenegen import single_object_scene
+from shared import messages as msg
 from shared.client import RequestError, request
-from shared.messages import (
-    ABORT_REQUEST,
-    ACK,
-    CAPTURE_REQUEST,
-    ERROR_REPORT,
-    EXECUTE_REPLY,
-    EXECUTE_REQUEST,
-    GROUND_TRUTH,
-    GROUND_TRUTH_REQUEST,
-    PLAN_REPLY,
-    PLAN_REQUEST,
-)
 from shared.robot import pr2
 from shared.scene import save_scene
 from shared.seeding import frame_seed
@@ -52,14 +41,14 @@ def _plan_request(frame, proposals, scores=None, **extra):
 
 
 def _object_position(session, keys):
-    truth = request(session, keys.ground_truth_query, GROUND_TRUTH_REQUEST, {}, GROUND_TRUTH)
+    truth = request(session, keys.ground_truth_query, msg.GROUND_TRUTH_REQUEST, {}, msg.GROUND_TRUTH)
     return truth["objects"][0]["position"]
 
 
 def test_a_planned_push_moves_the_object(session, keys):
     frame, proposals = reset_and_perceive(session, keys, single_object_scene("single/e2e", seed=1))
     before = _object_position(session, keys)
-    reply = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals), PLAN_REPLY,
+    reply = request(session, keys.plan, msg.PLAN_REQUEST, _plan_request(frame, proposals), msg.PLAN_REPLY,
                     timeout=PLAN_TIMEOUT)
     assert reply["ok"], reply
     assert reply["attempts"][-1]["ok"] and reply["attempts"][-1]["proposal"] == reply["proposal"]
@@ -71,7 +60,7 @@ def test_a_planned_push_moves_the_object(session, keys):
             q, t = part["positions"][:, j], part["times"]
             assert limit.continuous or (limit.lower - 1e-9 <= q.min() and q.max() <= limit.upper + 1e-9)
             assert (np.abs(np.diff(q)) <= limit.velocity * np.diff(t) + 1e-9).all()
-    executed = request(session, keys.execute, EXECUTE_REQUEST, trajectory, EXECUTE_REPLY, timeout=120)
+    executed = request(session, keys.execute, msg.EXECUTE_REQUEST, trajectory, msg.EXECUTE_REPLY, timeout=120)
     assert executed["ok"], executed
     assert executed["table_contacts"] == []
     distance, angle = push_effect(before, _object_position(session, keys),
@@ -85,7 +74,7 @@ def test_an_unreachable_proposal_gets_no_plan_and_its_reason(session, keys):
            "direction": np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), "length": np.array([0.2, 0.2])}
     body = {"frame_id": frame["frame_id"], "table": proposals["table"], "proposals": far,
             "scores": np.array([0.9, 0.1])}  # the second is not positive: never tried
-    reply = request(session, keys.plan, PLAN_REQUEST, body, PLAN_REPLY, timeout=PLAN_TIMEOUT)
+    reply = request(session, keys.plan, msg.PLAN_REQUEST, body, msg.PLAN_REPLY, timeout=PLAN_TIMEOUT)
     assert not reply["ok"] and reply["trajectory"] is None
     assert [a["proposal"] for a in reply["attempts"]] == [0]
     assert "out of reach" in reply["attempts"][0]["reason"], reply
@@ -110,7 +99,7 @@ def test_one_proposal_per_request_over_the_protocol_plans_as_the_core_does_and_r
     for i in range(count):
         scores = np.zeros(len(p["length"]))
         scores[i] = 1.0
-        reply = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals, scores), PLAN_REPLY,
+        reply = request(session, keys.plan, msg.PLAN_REQUEST, _plan_request(frame, proposals, scores), msg.PLAN_REPLY,
                         timeout=PLAN_TIMEOUT)
         core = plan_ranked(p["start"], p["direction"], p["length"], scores, world, joints, config, seed=seed)
         assert reply["ok"] == (core.plan is not None), (i, reply["attempts"], core.attempts)
@@ -123,7 +112,7 @@ def test_one_proposal_per_request_over_the_protocol_plans_as_the_core_does_and_r
     planned = [(scores, reply) for scores, reply in replies if reply["ok"]]
     assert planned and len(planned) < count            # a pile: some pushes can be made, some cannot
     scores, first = planned[0]
-    again = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals, scores), PLAN_REPLY,
+    again = request(session, keys.plan, msg.PLAN_REQUEST, _plan_request(frame, proposals, scores), msg.PLAN_REPLY,
                     timeout=PLAN_TIMEOUT)
     for a, b in zip(first["trajectory"]["parts"], again["trajectory"]["parts"]):
         np.testing.assert_array_equal(a["positions"], b["positions"])
@@ -132,43 +121,43 @@ def test_one_proposal_per_request_over_the_protocol_plans_as_the_core_does_and_r
 def test_bad_plan_requests_are_refused_and_the_planner_goes_on(session, keys):
     frame, proposals = reset_and_perceive(session, keys, single_object_scene("single/e2e", seed=2))
     with pytest.raises(RequestError, match="not received"):
-        request(session, keys.plan, PLAN_REQUEST, dict(_plan_request(frame, proposals), frame_id="no.such.frame"),
-                PLAN_REPLY, timeout=PLAN_TIMEOUT)
+        request(session, keys.plan, msg.PLAN_REQUEST, dict(_plan_request(frame, proposals), frame_id="no.such.frame"),
+                msg.PLAN_REPLY, timeout=PLAN_TIMEOUT)
     upside_down = dict(proposals["table"], normal=-proposals["table"]["normal"])
     with pytest.raises(RequestError, match="does not point up"):
-        request(session, keys.plan, PLAN_REQUEST, dict(_plan_request(frame, proposals), table=upside_down),
-                PLAN_REPLY, timeout=PLAN_TIMEOUT)
+        request(session, keys.plan, msg.PLAN_REQUEST, dict(_plan_request(frame, proposals), table=upside_down),
+                msg.PLAN_REPLY, timeout=PLAN_TIMEOUT)
     # a score out of [0, 1], which our own encoder would refuse to send
-    envelope = msgpack.unpackb(PLAN_REQUEST.encode(_plan_request(frame, proposals)))
+    envelope = msgpack.unpackb(msg.PLAN_REQUEST.encode(_plan_request(frame, proposals)))
     scores = envelope["body"]["scores"]
     scores["data"] = np.full(len(proposals["proposals"]["length"]), 2.0).tobytes()
     replies = list(session.get(keys.plan, payload=msgpack.packb(envelope), timeout=PLAN_TIMEOUT))
     assert replies and replies[0].err is not None
-    assert "scores must lie in [0, 1]" in ERROR_REPORT.decode(replies[0].err.payload.to_bytes())["reason"]
-    reply = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals), PLAN_REPLY,
+    assert "scores must lie in [0, 1]" in msg.ERROR_REPORT.decode(replies[0].err.payload.to_bytes())["reason"]
+    reply = request(session, keys.plan, msg.PLAN_REQUEST, _plan_request(frame, proposals), msg.PLAN_REPLY,
                     timeout=PLAN_TIMEOUT)
     assert reply["ok"], reply
 
 
 def test_an_abort_stops_a_planned_motion_where_it_is(session, keys):
     frame, proposals = reset_and_perceive(session, keys, single_object_scene("single/e2e", seed=1))
-    reply = request(session, keys.plan, PLAN_REQUEST, _plan_request(frame, proposals), PLAN_REPLY,
+    reply = request(session, keys.plan, msg.PLAN_REQUEST, _plan_request(frame, proposals), msg.PLAN_REPLY,
                     timeout=PLAN_TIMEOUT)
     assert reply["ok"], reply
     slow = dict(reply["trajectory"])  # 200 times slower: physics outruns the clock otherwise
     slow["parts"] = [dict(part, times=part["times"] * 200.0) for part in slow["parts"]]
     result = {}
     runner = threading.Thread(target=lambda: result.update(
-        request(session, keys.execute, EXECUTE_REQUEST, slow, EXECUTE_REPLY, timeout=120)))
+        request(session, keys.execute, msg.EXECUTE_REQUEST, slow, msg.EXECUTE_REPLY, timeout=120)))
     frames = frame_waiter(session, keys)
     try:
         runner.start()
         time.sleep(1.0)
-        assert request(session, keys.abort, ABORT_REQUEST, {}, ACK)["ok"]
+        assert request(session, keys.abort, msg.ABORT_REQUEST, {}, msg.ACK)["ok"]
         runner.join(60)
         assert result and not result["ok"] and result["error"] == "aborted" and result["failed_part"] == "reach"
         stopped = frames.wait(result["frame_id"])
-        later = frames.wait(request(session, keys.capture, CAPTURE_REQUEST, {}, ACK)["frame_id"])
+        later = frames.wait(request(session, keys.capture, msg.CAPTURE_REQUEST, {}, msg.ACK)["frame_id"])
     finally:
         frames.close()
     arm = pr2.arm_joints(slow["arm"])

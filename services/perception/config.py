@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
-
-from shared.settings import settings_from_mapping
 
 
 @dataclass(frozen=True)
@@ -60,8 +57,3 @@ class PerceptionConfig:
             bad.append("max_height")
         if bad:
             raise ValueError(f"perception settings out of range: {', '.join(bad)}")
-
-    @classmethod
-    def from_mapping(cls, values: Any) -> "PerceptionConfig":
-        """Overrides by field name (e.g. from a YAML file); unknown names and bad values are errors."""
-        return settings_from_mapping(cls, values, "perception")

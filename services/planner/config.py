@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Any
 
 from services.planner.stances import Stance, parse_all
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, POSITIVE_THRESHOLD_ENV
-from shared.settings import settings_from_mapping
 
 ENV = {"positive_threshold": POSITIVE_THRESHOLD_ENV}   # settings field -> its environment alias
 
@@ -91,10 +89,6 @@ class PlannerConfig:
             bad.append("stances (\"yaw,pitch\" in degrees, space-separated)")
         if bad:
             raise ValueError(f"planner settings out of range: {', '.join(bad)}")
-
-    @classmethod
-    def from_mapping(cls, values: Any) -> "PlannerConfig":
-        return settings_from_mapping(cls, values, "planner")
 
     def stance_list(self) -> list[Stance]:
         """The stances to try, in order; pitches lie in (0, 90] degrees."""
