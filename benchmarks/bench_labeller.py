@@ -11,7 +11,7 @@ of wall time; then, apart and at their own rate (one process), the planner's ver
 proposal alone (a plan, or the refusal's reason code). Agreement: the planner plans the proposals
 in the stand-in ranking's order (pushes through their segment's centroid first, as ``singulate
 push``) and the first with a plan is executed by the arm with physics, then labelled from ground
-truth by singulate/labels.py as the collector does; its counterfactual label, with the plan's
+truth by shared/push_cnn/labels.py as the collector does; its counterfactual label, with the plan's
 stance, is computed from the packed state of its frame before it. Prints one JSON line with
 ``labels_per_minute``, ``executed``, ``executed_positive``, the confusion matrix (counterfactual
 vs executed), ``kappa`` (Cohen's), ``positive_recall`` (executed positives the counterfactual
@@ -35,10 +35,10 @@ from privileged.pool import LabelPool  # noqa: E402
 from services.planner.config import PlannerConfig  # noqa: E402
 from services.planner.core import Budget, plan_proposal, plan_ranked, proposal_seed  # noqa: E402
 from services.simrobot.sim import Simulation  # noqa: E402
+from shared.push_cnn.labels import label_push  # noqa: E402
 from shared.scene import table_top_height  # noqa: E402
 from shared.seeding import request_seed  # noqa: E402
 from singulate.collect import scene_for  # noqa: E402
-from singulate.labels import label_push  # noqa: E402
 from singulate.push_check import Observation, PushOutcome, execute, observe  # noqa: E402
 
 

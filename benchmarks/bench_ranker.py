@@ -29,11 +29,11 @@ from services.perception.core import perceive  # noqa: E402
 from services.ranker.rankers import RankerOptions, make_ranker  # noqa: E402
 from services.simrobot.codec import frame_body  # noqa: E402
 from services.simrobot.sim import Simulation  # noqa: E402
-from shared.push_input import encode_frame  # noqa: E402
-from shared.push_net import load_network, resolve_weights  # noqa: E402
+from shared.push_cnn.input import encode_frame  # noqa: E402
+from shared.push_cnn.network import load_network, resolve_weights  # noqa: E402
+from shared.push_cnn.training import evaluate, load_data  # noqa: E402
 from shared.robot import pr2  # noqa: E402
 from singulate.collect import scene_for  # noqa: E402
-from singulate.train import evaluate, load_data  # noqa: E402
 
 TARGET_MS = 50.0
 

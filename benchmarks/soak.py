@@ -37,11 +37,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from services.orchestrator.referee import check_singulation  # noqa: E402
 from shared.client import RequestError, request  # noqa: E402
 from shared.messages import GROUND_TRUTH, GROUND_TRUTH_REQUEST, PROGRESS  # noqa: E402
 from shared.scene import load_scene, table_top_height  # noqa: E402
 from shared.session import open_session  # noqa: E402
+from shared.singulation import check_singulation  # noqa: E402
 from singulate import runs  # noqa: E402
 from singulate.bench import ROLES, BenchOptions, ranker_env, run_trials  # noqa: E402
 from singulate.compose import REPO_ROOT  # noqa: E402

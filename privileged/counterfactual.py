@@ -1,6 +1,6 @@
 """Counterfactual pushes (privileged: reads ground truth). From a frame's exact physics state,
 each proposal is pushed in a physics copy, as the robot would push it, and labelled by the four
-criteria of ``singulate/labels.py``. No rendering; numpy in, numpy out.
+criteria of ``shared/push_cnn/labels.py``. No rendering; numpy in, numpy out.
 
 "As the robot would": the closed gripper (the planner's palm and finger boxes) is a kinematic
 body moved along the tool path of a push-repertoire stance: from ``approach_rise`` above the
@@ -18,17 +18,17 @@ from typing import Any
 import numpy as np
 import sapien
 
-from services.orchestrator.referee import FALLEN_DEPTH, SUCCESS_DISTANCE
 from services.planner.body import BOX_CENTRE_X, BOX_HALVES, BOX_PARTS
 from services.planner.config import PlannerConfig
 from services.planner.core import Line
 from services.planner.stances import Stance, parse_all
 from services.simrobot.sim import Simulation
 from shared.geometry import convex_distance, convex_vertices, pose_matrix, transform_points
+from shared.push_cnn.labels import LabelRules, label_push, pushed_object
 from shared.robot import pr2
 from shared.scene import table_top_height
+from shared.singulation import FALLEN_DEPTH, SUCCESS_DISTANCE
 from shared.wire import Body
-from singulate.labels import LabelRules, label_push, pushed_object
 
 UP = np.array([0.0, 0.0, 1.0])
 PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the floor
@@ -126,7 +126,7 @@ class Counterfactual:
 
     def label(self, physx: bytes, proposal: Proposal, target: int | None, stance: Stance | None = None,
               later: bool = True) -> Body:
-        """The proposal's counterfactual label (singulate/labels.py; ``target``: the index of the
+        """The proposal's counterfactual label (shared/push_cnn/labels.py; ``target``: the index of the
         object its segment lies on, see ``targets``) and what else the push did; ``later``: also
         ``off_table_later`` (LATER_S more settling, which the oracle needs and a data set does not:
         it doubles a label's physics)."""

@@ -35,12 +35,12 @@ import numpy as np
 
 from privileged.counterfactual import targets
 from privileged.pool import LabelPool, proposals_of
-from services.orchestrator.referee import SUCCESS_DISTANCE
 from shared.client import RequestError, request
 from shared.messages import PHYSICS_STATE, PHYSICS_STATE_REQUEST, RANK_REPLY, RANK_REQUEST
 from shared.runner import ServiceEntry, run_service
 from shared.service import Body, Service
 from shared.session import SessionConfig
+from shared.singulation import SUCCESS_DISTANCE
 from shared.wire import WireError
 
 IMPLEMENTATION = "oracle-privileged-ground-truth"   # singulate.bench.implementation_of("oracle")

@@ -51,7 +51,7 @@ class BenchOptions:
 
     def __post_init__(self) -> None:
         if self.ranker == "cnn" and not self.weights:
-            from shared.push_net import DEFAULT_WEIGHTS
+            from shared.push_cnn.network import DEFAULT_WEIGHTS
 
             self.weights = DEFAULT_WEIGHTS
         if not self.set_name and self.experiment:
@@ -320,8 +320,8 @@ def bench_seeds(config: SessionConfig, options: BenchOptions, seeds: list[int]) 
 def protocol_settings() -> dict[str, Any]:
     """The protocol's constants in this checkout; each service's settings in use join them once
     the stack answers (``_record_settings``)."""
-    from services.orchestrator import referee
     from services.ranker import baseline
+    from shared import singulation as referee
 
     return {
         "protocol": {"success_distance": referee.SUCCESS_DISTANCE, "budget_factor": referee.BUDGET_FACTOR,

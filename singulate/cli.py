@@ -202,7 +202,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from singulate.train import TrainOptions, train
+    from shared.push_cnn.training import TrainOptions, train
 
     given = {"epochs": args.epochs, "seed": args.seed, "limit": args.limit, "weight_decay": args.weight_decay,
              "keep": args.keep}
@@ -219,7 +219,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_dataset_validate(args: argparse.Namespace) -> int:
-    from shared.push_net import WeightsError
+    from shared.push_cnn.network import WeightsError
     from singulate import validation
 
     try:
@@ -232,7 +232,7 @@ def cmd_dataset_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_dataset_manifest(args: argparse.Namespace) -> int:
-    from singulate.dense import manifest
+    from shared.push_cnn.dense import manifest
 
     try:
         document = manifest([Path(d) for d in args.data], args.limit)
@@ -376,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", help="train the Push-CNN on collected data (the paper's settings)")
     tr.add_argument("--data", nargs="+", required=True, help="data directories of singulate collect")
     tr.add_argument("--out", required=True, help="weights file (.pt); its manifest goes beside it (.json)")
-    # no defaults here: an option not given keeps singulate/train.TrainOptions' default
+    # no defaults here: an option not given keeps shared/push_cnn/training.TrainOptions' default
     tr.add_argument("--epochs", type=int, help="passes over the data (default 25)")
     tr.add_argument("--seed", type=int, help="torch and shuffling seed (default 0)")
     tr.add_argument("--limit", type=int, help="use only the first N interactions of each directory")
@@ -419,7 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
     man.add_argument("--limit", type=int, help="only the first N interactions of each directory")
     man.set_defaults(func=cmd_dataset_manifest)
     check = data.add_parser("validate", help="held-out validation of Push-CNN weights on dense data: AP, top-1, "
-                                             "AP on executed pushes, reliability (singulate/validation.py)")
+                                             "AP on executed pushes, reliability (shared/push_cnn/validation.py)")
     check.add_argument("data", nargs="+", help="dense data directories (their validation scenes are used)")
     check.add_argument("--weights", nargs="+", required=True, help="vanilla, aggregated or weights files")
     check.add_argument("--plot", help="reliability plot (.png)")

@@ -4,13 +4,13 @@ training object family only.
 
 The collector runs the trial protocol itself (services/orchestrator/trial.py, referee stop on):
 the ranker is ``random`` or ``cnn`` (the policy), every executed push is labelled from ground
-truth (singulate/labels.py) and stored with its push-centric input. Layout (docs/push_cnn.md):
+truth (shared/push_cnn/labels.py) and stored with its push-centric input. Layout (docs/push_cnn.md):
 
   DIR/collection.json    policy, seed, encoding, label rules, one entry per sitting
   DIR/trials.jsonl       one trial record per generated scene (appended, fsynced)
   DIR/interactions.jsonl one line per labelled push (appended, fsynced, after its trial's arrays)
   DIR/inputs/NNNNN.npz   a trial's inputs: ``inputs`` uint8 (P, 64, 64), row p for its push p + 1
-  DIR/frames/NNNNN.npz   the scene images they came from (shared/push_input.SceneImage), to re-encode
+  DIR/frames/NNNNN.npz   the scene images they came from (shared/push_cnn/input.SceneImage), to re-encode
   DIR/scenes/NNNNN.json  the generated scene
 
 Running it again with the same DIR continues with the next scene until N interactions are in.
@@ -41,14 +41,15 @@ from shared.client import request
 from shared.keys import Keys
 from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST, PLAN_REPLY, PLAN_REQUEST
 from shared.protocol import positive_threshold
-from shared.push_input import ENCODING_VERSION, encode, scene_image
+from shared.push_cnn.dense import COLLECTION, INTERACTIONS, TRIALS
+from shared.push_cnn.input import ENCODING_VERSION, encode, scene_image
+from shared.push_cnn.labels import LabelRules, label_push, pushed_object, rules_document
 from shared.scene import table_top_height
 from shared.session import SessionConfig
 from shared.wire import Body
 from singulate import runs
 from singulate.bench import ranker_env
 from singulate.client import connect
-from singulate.labels import LabelRules, label_push, pushed_object, rules_document
 
 log = logging.getLogger("singulate")
 
@@ -58,7 +59,6 @@ OBJECTS = (3, 8)          # objects per generated scene, uniform
 FAMILY = "train"
 VALIDATION_SHARE = 0.2    # of the scenes (not of the pushes): held out by scene
 NEED = ("simrobot", "perception", "ranker", "planner")
-INTERACTIONS, TRIALS, COLLECTION = "interactions.jsonl", "trials.jsonl", "collection.json"
 
 
 @dataclass

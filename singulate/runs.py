@@ -6,17 +6,15 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import platform
 import statistics
-import subprocess
 import sys
 import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Iterable
 
-from singulate.compose import REPO_ROOT
+from shared.records import Record, ResultsLog, git_commit  # noqa: F401 (runs.ResultsLog, runs.git_commit)
 
 log = logging.getLogger("singulate")
 
@@ -25,62 +23,11 @@ ABORTED = "aborted.jsonl"
 MANIFEST = "manifest.json"
 PACKAGES = ("numpy", "scipy", "sapien", "eclipse-zenoh", "rerun-sdk", "ompl", "pr2-ikfast", "msgpack", "torch",
             "opencv-python")
-Record = dict[str, Any]
-
-
-class ResultsLog:
-    """Append-only JSON lines. A line cut short by a crash is reported and skipped, never lost
-    silently: it was a trial that had not finished, so it runs again."""
-
-    def __init__(self, path: Path):
-        self.path = path
-
-    def records(self) -> list[Record]:
-        if not self.path.exists():
-            return []
-        out = []
-        with open(self.path) as fh:
-            for number, line in enumerate(fh, 1):
-                if not line.strip():
-                    continue
-                try:
-                    out.append(json.loads(line))
-                except json.JSONDecodeError as exc:
-                    log.warning("%s line %d is not a whole record (%s): skipped", self.path, number, exc)
-        return out
-
-    def append(self, record: Record) -> None:
-        self.extend([record])
-
-    def extend(self, records: list[Record]) -> None:
-        """Append lines in one write and one fsync."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        line = "".join(json.dumps(r, separators=(",", ":"), allow_nan=False) + "\n" for r in records)
-        with open(self.path, "a+b") as fh:
-            fh.seek(0, os.SEEK_END)
-            if fh.tell():  # a crash may have left a partial last line: start a fresh one
-                fh.seek(-1, os.SEEK_END)
-                if fh.read(1) != b"\n":
-                    fh.write(b"\n")
-            fh.write(line.encode())
-            fh.flush()
-            os.fsync(fh.fileno())
 
 
 def finished_trials(run_dir: Path) -> dict[str, Record]:
     """Trials of the run that ended (any termination but aborted), by trial id."""
     return {r["trial_id"]: r for r in ResultsLog(run_dir / RESULTS).records() if r.get("termination") != "aborted"}
-
-
-def git_commit() -> str:
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
-                               capture_output=True, text=True).stdout.strip()
-        return head + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def package_versions() -> dict[str, str]:

@@ -1,8 +1,8 @@
-"""The pre-push clearance estimate (services/ranker/clearance.py) on a synthetic top-down frame."""
+"""The pre-push clearance estimate (shared/push_cnn/clearance.py) on a synthetic top-down frame."""
 
 import numpy as np
 
-from services.ranker.clearance import STANDOFF, blocked
+from shared.push_cnn.clearance import STANDOFF, blocked
 
 H, W = 200, 320
 K = np.array([[200.0, 0, W / 2], [0, 200.0, H / 2], [0, 0, 1]])

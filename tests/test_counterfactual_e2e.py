@@ -11,10 +11,10 @@ import pytest
 from privileged.counterfactual import Counterfactual
 from shared.client import RequestError, request
 from shared.messages import GROUND_TRUTH, GROUND_TRUTH_REQUEST, PHYSICS_STATE, PHYSICS_STATE_REQUEST
+from shared.push_cnn.dense import load_dense_data, manifest
 from shared.scene import SCENES_ROOT, load_scene
 from singulate.client import reset_and_perceive
 from singulate.collect import CollectOptions, collect
-from singulate.dense import load_dense_data, manifest
 
 pytestmark = pytest.mark.e2e
 

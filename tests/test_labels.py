@@ -1,8 +1,8 @@
-"""The labeller's four criteria (singulate/labels.py) on hand-made ground truth."""
+"""The labeller's four criteria (shared/push_cnn/labels.py) on hand-made ground truth."""
 
 import numpy as np
 
-from singulate.labels import LabelRules, label_push, pushed_object
+from shared.push_cnn.labels import LabelRules, label_push, pushed_object
 
 BOX = {"shape": "box", "size": [0.06, 0.06, 0.06]}
 SPECS = {name: {"name": name, **BOX} for name in ("a", "b", "c")}

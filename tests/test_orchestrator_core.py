@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from services.orchestrator.referee import check_singulation, pairwise_distances, push_budget
 from services.orchestrator.trial import Observation, PortError, TrialSpec, reason_summary, run_trial
 from shared.geometry import yaw_quat
+from shared.singulation import check_singulation, pairwise_distances, push_budget
 
 TABLE_TOP = 0.72
 

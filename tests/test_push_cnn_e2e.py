@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shared.push_net import load_network
+from shared.push_cnn.network import load_network
 from singulate.bench import ranker_env
 from singulate.conformance import check_ranker, report
 

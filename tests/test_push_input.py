@@ -1,9 +1,9 @@
-"""The Push-CNN's input encoding (shared/push_input.py) on a synthetic top-down frame."""
+"""The Push-CNN's input encoding (shared/push_cnn/input.py) on a synthetic top-down frame."""
 
 import numpy as np
 import pytest
 
-from shared import push_input as pi
+from shared.push_cnn import input as pi
 
 H, W = 200, 320
 K = np.array([[200.0, 0, W / 2], [0, 200.0, H / 2], [0, 0, 1]])

@@ -1,4 +1,4 @@
-"""The Push-CNN's shape, initialisation and guarded loading (shared/push_net.py)."""
+"""The Push-CNN's shape, initialisation and guarded loading (shared/push_cnn/network.py)."""
 
 import json
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from shared import push_net
-from shared.push_input import ENCODING_VERSION
+from shared.push_cnn import network as push_net
+from shared.push_cnn.input import ENCODING_VERSION
 
 
 def test_one_probability_per_input_and_seeded_init():

@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from shared.push_net import load_network, probabilities
+from shared.push_cnn.network import load_network, probabilities
+from shared.push_cnn.training import TrainOptions, average_precision, command_line, load_data, train
 from singulate.collect import split_of
-from singulate.train import TrainOptions, average_precision, command_line, load_data, train
 
 
 def fake_collection(directory, n_scenes=40, pushes=6, seed=0):
@@ -88,7 +88,7 @@ def test_keep_best_keeps_the_epoch_of_least_validation_loss(tmp_path):
 
 
 def evaluate_weights(net, directory):
-    from singulate.train import evaluate
+    from shared.push_cnn.training import evaluate
 
     data = load_data([directory])
     val = data.split == "val"
@@ -98,8 +98,8 @@ def evaluate_weights(net, directory):
 @pytest.mark.parametrize("changes", [{}, {"epochs": 3, "seed": 2, "limit": 50, "flip": False, "balanced": True,
                                       "weight_decay": 1e-4, "keep": "best", "dense": True}])
 def test_the_recorded_command_gives_the_same_options_again(monkeypatch, tmp_path, changes):
+    from shared.push_cnn import training as train_module
     from singulate import cli
-    from singulate import train as train_module
 
     options = TrainOptions(data=[tmp_path / "a", tmp_path / "b"], out=tmp_path / "w.pt", **changes)
     seen = []

@@ -1,8 +1,8 @@
-"""Held-out validation figures of singulate/validation.py on hand-made scores."""
+"""Held-out validation figures of shared/push_cnn/validation.py on hand-made scores."""
 
 import numpy as np
 
-from singulate.validation import dense_validation, expected_calibration_error, frame_top1, reliability
+from shared.push_cnn.validation import dense_validation, expected_calibration_error, frame_top1, reliability
 
 
 def test_top1_counts_only_frames_with_a_positive():
@@ -33,7 +33,7 @@ def test_dense_validation_executed_ap_uses_executed_labels():
 
 
 def test_top1_executable_takes_the_best_proposal_that_has_a_plan():
-    from singulate.validation import frame_top1_executable
+    from shared.push_cnn.validation import frame_top1_executable
 
     scores = np.array([0.9, 0.5, 0.1, 0.8, 0.3, 0.7, 0.2])
     labels = np.array([0, 1, 0, 1, 0, 0, 1])

@@ -17,9 +17,9 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from services.orchestrator.referee import Check, check_singulation, push_budget
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, is_positive
 from shared.scene import table_top_height
+from shared.singulation import Check, check_singulation, push_budget
 from shared.wire import Body
 
 RECORD_VERSION = "1.0"

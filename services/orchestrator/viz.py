@@ -18,8 +18,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from services.orchestrator.referee import SUCCESS_DISTANCE
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD
+from shared.singulation import SUCCESS_DISTANCE
 from shared.viz import Viz, arrow_vectors, blueprint, has_inputs, score_colors
 from shared.wire import Body
 

@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from services.ranker import baseline as bl
-from services.ranker.clearance import blocked
+from shared.push_cnn.clearance import blocked
 from shared.seeding import request_seed
 from shared.wire import Body
 
@@ -134,21 +134,21 @@ PRIOR_LIMITS = (0.001, 0.999)
 
 @register("cnn")
 class CnnRanker(Ranker):
-    """The Push-CNN (shared/push_net.py): every proposal's push-centric input (shared/push_input.py)
+    """The Push-CNN (shared/push_cnn/network.py): every proposal's push-centric input (shared/push_cnn/input.py)
     built in one step, all scored in one forward pass. ``--weights vanilla|aggregated|PATH``.
 
     The score is the network's probability p corrected for its training set's positive rate
     pi (a tenth of random pushes singulate): s = p (1 - pi) / (p (1 - pi) + (1 - p) pi), the
     probability had positives and negatives been equally common. The order is p's; a proposal
     is positive (s >= 0.5) when p >= pi, a push likelier to singulate than a random one. A
-    proposal whose gripper would have to stand inside another object (services/ranker/clearance.py)
+    proposal whose gripper would have to stand inside another object (shared/push_cnn/clearance.py)
     scores 0: the network only ever saw pushes the robot could execute."""
 
     TOP_LOGGED = 8
 
     def __init__(self, options: RankerOptions):
         super().__init__(options)
-        from shared.push_net import DEFAULT_WEIGHTS, load_network  # torch is only needed by this ranker
+        from shared.push_cnn.network import DEFAULT_WEIGHTS, load_network  # torch is only needed by this ranker
 
         self.net, self.weights_sha256, self.manifest = load_network(options.weights or DEFAULT_WEIGHTS)
         rate = float(self.manifest["dataset"]["positive_rate"])
@@ -162,8 +162,8 @@ class CnnRanker(Ranker):
                  self.prior)
 
     def rank(self, request: Body) -> np.ndarray:
-        from shared.push_input import encode_frame
-        from shared.push_net import probabilities
+        from shared.push_cnn.input import encode_frame
+        from shared.push_cnn.network import probabilities
 
         images = encode_frame(request["segments"], request["depth"], request["K"], request["T_base_camera"],
                               request["table"], request["proposals"])

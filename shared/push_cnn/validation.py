@@ -9,7 +9,7 @@ Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
   (``collect --verdicts``: frames of held-out scenes), for the highest-scored proposal that has a
   plan, counted over the frames where any proposal singulates;
 - ``executed_average_precision``: AP over the pushes the collecting policy really executed, each
-  with its executed label (singulate/labels.py on ground truth), as the sparse data had them;
+  with its executed label (shared/push_cnn/labels.py on ground truth), as the sparse data had them;
 - ``reliability``: the probabilities in ten bins, each bin's mean probability and observed rate.
 
     singulate dataset validate data/dense-random-0 --weights vanilla aggregated dense-f1 [--limit N]
@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from shared.push_cnn.training import average_precision
 from shared.wire import Body
-from singulate.train import average_precision
 
 BINS = 10
 
@@ -119,8 +119,8 @@ def plot_reliability(results: dict[str, Body], out: Path) -> None:
 
 
 def validation_of(net: Any, data: Any) -> Body:
-    """The figures of ``net`` on the validation rows of a dense data set (singulate/train.Dataset)."""
-    from shared.push_net import probabilities
+    """The figures of ``net`` on the validation rows of a dense data set (shared/push_cnn/training.Dataset)."""
+    from shared.push_cnn.network import probabilities
 
     val = np.flatnonzero(data.split == "val")
     frames = np.array([f"{data.lines[i]['trial_id']}#{data.lines[i]['push']}" for i in val])
@@ -134,8 +134,8 @@ def validation_of(net: Any, data: Any) -> Body:
 
 def validate(weights: list[str], directories: list[Path], plot: Path | None = None, limit: int | None = None) -> Body:
     """Each weights' figures on the validation split of the dense ``directories``."""
-    from shared.push_net import load_network
-    from singulate.dense import load_dense_data
+    from shared.push_cnn.dense import load_dense_data
+    from shared.push_cnn.network import load_network
 
     data = load_dense_data(directories, limit)
     results = {name: validation_of(load_network(name)[0], data) for name in weights}

@@ -17,22 +17,23 @@ from typing import TYPE_CHECKING, Any, Iterator
 
 import numpy as np
 
-from shared.push_input import SceneImage, encode
+from shared import records
+from shared.push_cnn.input import SceneImage, encode
 from shared.wire import Body
-from singulate import runs
-from singulate.collect import COLLECTION, INTERACTIONS
 
 if TYPE_CHECKING:
-    from singulate.train import Dataset
+    from shared.push_cnn.training import Dataset
 
 MANIFEST_FORMAT = "singulate/dataset_manifest"
+# a collection's files (docs/push_cnn.md, Data): written by singulate collect, read here
+INTERACTIONS, TRIALS, COLLECTION = "interactions.jsonl", "trials.jsonl", "collection.json"
 
 
 def dense_frames(directory: Path, limit: int | None = None
                  ) -> Iterator[tuple[Body, np.ndarray, np.ndarray, np.ndarray | None]]:
     """(interaction line, inputs (P, 64, 64) uint8, labels (P,) uint8, planner verdicts (P,) uint8 or
     None) of each labelled frame (of the first ``limit`` interactions only, where given)."""
-    lines = runs.ResultsLog(directory / INTERACTIONS).records()[:limit]
+    lines = records.ResultsLog(directory / INTERACTIONS).records()[:limit]
     by_scene: dict[int, list[Body]] = {}
     for line in lines:
         by_scene.setdefault(line["scene_index"], []).append(line)
@@ -69,7 +70,7 @@ def manifest(directories: list[Path], limit: int | None = None) -> Body:
               "counterfactual_agree": 0, "val_frames": 0}
     sources = []
     for directory in directories:
-        lines = runs.ResultsLog(directory / INTERACTIONS).records()[:limit]
+        lines = records.ResultsLog(directory / INTERACTIONS).records()[:limit]
         scenes = sorted({line["scene_index"] for line in lines})
         for index in scenes:
             for folder in ("frames", "inputs"):
@@ -95,9 +96,9 @@ def manifest(directories: list[Path], limit: int | None = None) -> Body:
 
 
 def load_dense_data(directories: list[Path], limit: int | None = None) -> "Dataset":
-    """Every proposal of every labelled frame as a training set (singulate/train.Dataset); its
+    """Every proposal of every labelled frame as a training set (shared/push_cnn/training.Dataset); its
     digest is the data set manifest's."""
-    from singulate.train import Dataset
+    from shared.push_cnn.training import Dataset
 
     inputs, labels, lines, per_directory = [], [], [], []
     for directory in directories:

@@ -18,10 +18,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from shared.push_input import ENCODING_VERSION, INPUT_SIZE, as_network_input
+from shared.push_cnn.input import ENCODING_VERSION, INPUT_SIZE, as_network_input
 
 ARCHITECTURE = "push-cnn-1"   # bump when the layers change: old weights then refuse to load
-WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
+WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "weights"
 NAMED_WEIGHTS = ("vanilla", "aggregated", "dense-f1")
 DEFAULT_WEIGHTS = "dense-f1"   # --ranker cnn without --weights: chosen by held-out validation alone
 

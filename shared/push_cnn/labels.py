@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from services.orchestrator.referee import FALLEN_DEPTH, SUCCESS_DISTANCE, pairwise_distances
+from shared.singulation import FALLEN_DEPTH, SUCCESS_DISTANCE, pairwise_distances
 from shared.wire import Body
 
 

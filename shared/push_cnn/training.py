@@ -21,11 +21,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from shared.push_input import ENCODING_VERSION, as_network_input
-from shared.push_net import ARCHITECTURE, new_network, probabilities, sha256_of
+from shared import records
+from shared.push_cnn.dense import INTERACTIONS
+from shared.push_cnn.input import ENCODING_VERSION, as_network_input
+from shared.push_cnn.network import ARCHITECTURE, new_network, probabilities, sha256_of
 from shared.wire import Body
-from singulate import runs
-from singulate.collect import INTERACTIONS
 
 
 @dataclass
@@ -57,7 +57,7 @@ class Dataset:
 def load_data(directories: list[Path], limit: int | None = None) -> Dataset:
     inputs, lines, per_directory = [], [], []
     for directory in directories:
-        found = runs.ResultsLog(directory / INTERACTIONS).records()
+        found = records.ResultsLog(directory / INTERACTIONS).records()
         if not found:
             raise ValueError(f"{directory} holds no interactions ({directory / INTERACTIONS})")
         found = found[:limit] if limit else found
@@ -131,7 +131,7 @@ def train(options: TrainOptions) -> Body:
     began = time.perf_counter()
     torch.manual_seed(options.seed)
     if options.dense:
-        from singulate.dense import load_dense_data
+        from shared.push_cnn.dense import load_dense_data
 
         data = load_dense_data(options.data, options.limit)
     else:
@@ -200,11 +200,11 @@ def train(options: TrainOptions) -> Body:
                                                      "loss": "binary cross-entropy", "init": "uniform",
                                                      "positive_weight": weight},
         "command": command_line(options),
-        "commit": runs.git_commit(), "torch": torch.__version__, "created": time.time(),
+        "commit": records.git_commit(), "torch": torch.__version__, "created": time.time(),
         "history": history, "summary": summary,
     }
     if options.dense and len(val_idx):
-        from singulate.validation import validation_of
+        from shared.push_cnn.validation import validation_of
 
         manifest["validation"] = summary["validation"] = validation_of(net, data)
     options.out.with_suffix(".json").write_text(json.dumps(manifest, indent=1) + "\n")
