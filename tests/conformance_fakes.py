@@ -133,8 +133,9 @@ def orchestrator(config: SessionConfig) -> Fake:
         body = _body(payload)
         trial_id = str(body.get("trial_id", "?"))
         progress.put(PROGRESS.encode({"trial_id": trial_id, "push": 3, "budget": 1, "event": "ended", "text": "x"}))
-        return TRIAL_RECORD.encode({"format": "singulate/trial_record", "version": "1.0", "trial_id": trial_id,
-                                    "pushes": 3, "budget": 1, "termination": "done", "time": {},
-                                    "started": time.time()})
+        record = {"format": "singulate/trial_record", "version": "1.0", "trial_id": trial_id, "pushes": 3,
+                  "budget": 1, "termination": "done", "time": {}, "started": time.time()}
+        # by hand: the schema would refuse to encode it
+        return msgpack.packb({"schema": TRIAL_RECORD.name, "version": list(TRIAL_RECORD.version), "body": record})
 
     return fake.serve(fake.keys.trial, answer).alive("orchestrator")

@@ -12,7 +12,7 @@ import zenoh
 from shared.client import RequestError
 from shared.keys import Keys
 from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
-from shared.wire import WireError
+from shared.wire import Schema, WireError, struct
 from singulate.conformance.common import (
     Body,
     Check,
@@ -29,6 +29,8 @@ from singulate.conformance.common import (
 from singulate.conformance.synthetic import bad_scene, two_boxes_scene
 
 ROLE = "orchestrator"
+# the reply read as any map, so that every problem of a record is named, not only its first
+ANY_RECORD = Schema(TRIAL_RECORD.name, TRIAL_RECORD.version, struct(open=True))
 TRIAL_S = 900.0   # s a one-push trial may take (the bench waits 3600 s for a whole one)
 TERMINATIONS = ("success", "budget", "no_positive_proposal", "no_plan", "aborted")   # docs/protocol.md
 TRIAL_CHECKS = ("a trial request (of a newer minor, with a field it does not know) for at most one push on two "
@@ -66,6 +68,10 @@ def record_problems(record: Body, body: Body) -> list[str]:
             "experiment": body["experiment"], "method": body["method"], "n_objects": len(scene["objects"]),
             "budget": body["max_pushes"], "stopping_rule": "referee"}
     problems = [f"{k} {record.get(k)!r}, not {v!r}" for k, v in want.items() if record.get(k) != v]
+    try:   # the declared fields, as the bench reads them
+        TRIAL_RECORD.encode(record)
+    except ValueError as exc:
+        problems.append(str(exc))
     if str(record.get("version", "")).split(".")[0] != "1":
         problems.append(f"version {record.get('version')!r}, not 1.x")
     if record.get("termination") not in TERMINATIONS or record.get("termination") == "aborted":
@@ -101,7 +107,7 @@ def _trial(session: zenoh.Session, keys: Keys) -> list[Check]:
     body = trial_body(two_boxes_scene())
     with Tap(session, keys.progress, PROGRESS) as progress:
         try:
-            record = call(session, keys.trial, newer_minor(TRIAL_REQUEST, body), TRIAL_RECORD, TRIAL_S)
+            record = call(session, keys.trial, newer_minor(TRIAL_REQUEST, body), ANY_RECORD, TRIAL_S)
         except (RequestError, WireError) as exc:
             return [Check(TRIAL_CHECKS[0], False, str(exc)), Check(TRIAL_CHECKS[1], False, "no trial")]
         progress.wait(lambda e: e["trial_id"] == body["trial_id"] and e["event"] == "ended", 5.0)
