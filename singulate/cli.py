@@ -219,8 +219,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_dataset_validate(args: argparse.Namespace) -> int:
+    from shared.push_cnn import validation
     from shared.push_cnn.network import WeightsError
-    from singulate import validation
 
     try:
         validation.main(args.weights, [Path(d) for d in args.data], Path(args.plot) if args.plot else None,

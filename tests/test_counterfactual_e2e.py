@@ -58,6 +58,9 @@ def test_a_dense_collection_labels_every_proposal_of_its_frames(stack, tmp_path)
     collect(stack.session_config, CollectOptions(policy="random", interactions=1, out=again, dense=True, max_pushes=1,
                                                  workers=2))
     assert manifest([again])["sha256"] == document["sha256"]
+    from singulate.cli import main  # the command line's way to the held-out figures
+    assert main(["dataset", "validate", str(out), "--weights", "dense-f1", "--out", str(tmp_path / "v.json")]) == 0
+    assert "dense-f1" in json.loads((tmp_path / "v.json").read_text())["weights"]
 
 
 def test_the_oracle_passes_the_ranker_checks_and_says_it_is_privileged(stack, session):
