@@ -62,8 +62,9 @@ def resolve_settings(entry: ServiceEntry[S], args: argparse.Namespace, flagged: 
     return replace(settings, **given) if given else settings
 
 
-def run_service(entry: ServiceEntry[S], argv: list[str] | None = None) -> int:
-    """Parse the flags, build the settings and the service, and serve until stopped."""
+def build_parser(entry: ServiceEntry[S]) -> tuple[argparse.ArgumentParser, list[str]]:
+    """The service's parser (``--config``, its own flags, the session flags) and the settings
+    fields its own flags set."""
     parser = argparse.ArgumentParser(prog=entry.role, description=entry.description)
     parser.add_argument("--config", help=f"YAML map of {entry.settings.__name__} fields to override")
     before = len(parser._actions)
@@ -71,6 +72,12 @@ def run_service(entry: ServiceEntry[S], argv: list[str] | None = None) -> int:
         entry.flags(parser)
     flagged = [action.dest for action in parser._actions[before:]]
     add_session_args(parser)
+    return parser, flagged
+
+
+def run_service(entry: ServiceEntry[S], argv: list[str] | None = None) -> int:
+    """Parse the flags, build the settings and the service, and serve until stopped."""
+    parser, flagged = build_parser(entry)
     args = parser.parse_args(argv)
     setup_logging()
     log = logging.getLogger(entry.role)

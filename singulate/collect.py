@@ -25,7 +25,7 @@ import os
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -72,6 +72,7 @@ class CollectOptions:
     max_pushes: int | None = None    # per scene (default: the trial's budget); fewer: more scenes
     workers: int | None = None       # counterfactual processes (default: the CPU count)
     verdicts: bool = False           # with dense: also the planner's verdict on each proposal of held-out scenes
+    positive_threshold: float = field(default_factory=positive_threshold)   # read once, as the services do
 
 
 FAILED_BITS = ("on_an_object", "singulated", "one_object_moved", "near_centre", "not_already_singulated")
@@ -303,7 +304,7 @@ def _collect_scene(ports: ZenohPorts, scene: Body, index: int, options: CollectO
     (options.out / "scenes" / f"{index:05d}.json").write_text(json.dumps(scene) + "\n")
     record = run_trial(ports, TrialSpec(trial_id=scene["name"], scene=scene, experiment="collect",
                                         method=options.policy, step=1000 * index, seed=options.seed,
-                                        max_pushes=options.max_pushes, positive_threshold=positive_threshold()),
+                                        max_pushes=options.max_pushes, positive_threshold=options.positive_threshold),
                        on_push=labeller)
     if record["termination"] == "aborted":   # the pushes before it are whole: kept
         log.error("scene %s aborted after %d pushes: %s (the next scene follows)", scene["name"],

@@ -1,44 +1,39 @@
 """shared/runner: where a service's settings come from (defaults < environment alias < --config <
 its own flags), and that a bad value anywhere is a clear error, not a crash."""
 
-import argparse
-
 import pytest
 
 from services.perception.__main__ import main as perception_main
 from services.planner.config import PlannerConfig
 from services.ranker.__main__ import ENTRY as RANKER
 from services.simrobot.__main__ import ENTRY as SIMROBOT
-from shared.runner import resolve_settings
+from shared.runner import build_parser, resolve_settings
 
 
-def _args(parser_flags, argv):
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--config")
-    before = len(parser._actions)
-    parser_flags(parser)
-    return parser.parse_args(argv), [a.dest for a in parser._actions[before:]]
+def _args(entry, argv):
+    parser, flagged = build_parser(entry)
+    return parser.parse_args(argv), flagged
 
 
 def test_each_source_overrides_the_one_before(monkeypatch, tmp_path):
     monkeypatch.delenv("SINGULATE_RANKER_WEIGHTS", raising=False)
     monkeypatch.delenv("SINGULATE_POSITIVE_THRESHOLD", raising=False)
     monkeypatch.setenv("SINGULATE_RANKER", "random")
-    args, flagged = _args(RANKER.flags, [])
+    args, flagged = _args(RANKER, [])
     assert resolve_settings(RANKER, args, flagged).impl == "random"          # the alias over the default
     config = tmp_path / "ranker.yaml"
     config.write_text("impl: cnn\nseed: 4\npositive_threshold: 0.3\n")
-    args, flagged = _args(RANKER.flags, ["--config", str(config)])
+    args, flagged = _args(RANKER, ["--config", str(config)])
     settings = resolve_settings(RANKER, args, flagged)
     assert (settings.impl, settings.seed, settings.positive_threshold) == ("cnn", 4, 0.3)   # the file over it
-    args, flagged = _args(RANKER.flags, ["--config", str(config), "--impl", "baseline"])
+    args, flagged = _args(RANKER, ["--config", str(config), "--impl", "baseline"])
     assert resolve_settings(RANKER, args, flagged).impl == "baseline"        # a flag over the file
     assert resolve_settings(RANKER, args, flagged).seed == 4
 
 
 def test_bad_settings_name_where_they_came_from(monkeypatch, tmp_path):
     monkeypatch.setenv("SINGULATE_POSITIVE_THRESHOLD", "lots")
-    args, flagged = _args(RANKER.flags, [])
+    args, flagged = _args(RANKER, [])
     with pytest.raises(ValueError, match="SINGULATE_POSITIVE_THRESHOLD"):
         resolve_settings(RANKER, args, flagged)
     monkeypatch.setenv("SINGULATE_POSITIVE_THRESHOLD", "1.5")
@@ -47,7 +42,7 @@ def test_bad_settings_name_where_they_came_from(monkeypatch, tmp_path):
     monkeypatch.delenv("SINGULATE_POSITIVE_THRESHOLD")
     config = tmp_path / "simrobot.yaml"
     config.write_text("widht: 320\n")
-    args, flagged = _args(SIMROBOT.flags, ["--config", str(config)])
+    args, flagged = _args(SIMROBOT, ["--config", str(config)])
     with pytest.raises(ValueError, match=r"simrobot.yaml.*unknown simrobot settings \['widht'\]"):
         resolve_settings(SIMROBOT, args, flagged)
 
