@@ -341,8 +341,7 @@ def check_scores(body: dict[str, Any]) -> str | None:
 
 
 RANK_REPLY = Schema(
-    "singulate/rank_reply",
-    (1, 0),
+    "singulate/rank_reply", (1, 0),
     struct(
         optional=("implementation", "weights_sha256"),
         frame_id=Str(max_len=256),

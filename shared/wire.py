@@ -42,6 +42,13 @@ class _Invalid(Exception):
 # ---------------------------------------------------------------- field specs
 
 
+def _expect(value: Any, types: type | tuple[type, ...], what: str, path: str) -> None:
+    """Raise unless ``value`` is one of ``types`` (a bool is never taken for a number)."""
+    taken_for_a_number = isinstance(value, bool) and types is not bool
+    if taken_for_a_number or not isinstance(value, types):
+        raise _Invalid(path, f"expected {what}, got {type(value).__name__}")
+
+
 class Spec:
     def to_wire(self, value: Any, path: str) -> Any:
         self.check(value, path)
@@ -61,19 +68,25 @@ class Str(Spec):
     choices: tuple[str, ...] = ()
 
     def check(self, value: Any, path: str) -> None:
-        if not isinstance(value, str):
-            raise _Invalid(path, f"expected a string, got {type(value).__name__}")
+        _expect(value, str, "a string", path)
         if len(value) > self.max_len:
             raise _Invalid(path, f"string longer than {self.max_len}")
         if self.choices and value not in self.choices:
             raise _Invalid(path, f"{value!r} is not one of {list(self.choices)}")
 
 
-@dataclass(frozen=True)
-class Bool(Spec):
+class _TypeOnly(Spec):
+    """A value checked by its Python type alone."""
+    types: type | tuple[type, ...]
+    what: str
+
     def check(self, value: Any, path: str) -> None:
-        if not isinstance(value, bool):
-            raise _Invalid(path, f"expected a bool, got {type(value).__name__}")
+        _expect(value, self.types, self.what, path)
+
+
+@dataclass(frozen=True)
+class Bool(_TypeOnly):
+    types, what = bool, "a bool"
 
 
 @dataclass(frozen=True)
@@ -82,8 +95,7 @@ class Int(Spec):
     hi: int | None = None
 
     def check(self, value: Any, path: str) -> None:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise _Invalid(path, f"expected an integer, got {type(value).__name__}")
+        _expect(value, int, "an integer", path)
         if (self.lo is not None and value < self.lo) or (self.hi is not None and value > self.hi):
             raise _Invalid(path, f"{value} outside [{self.lo}, {self.hi}]")
 
@@ -94,8 +106,7 @@ class Float(Spec):
     hi: float | None = None
 
     def check(self, value: Any, path: str) -> None:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise _Invalid(path, f"expected a number, got {type(value).__name__}")
+        _expect(value, (int, float), "a number", path)
         if not math.isfinite(value):
             raise _Invalid(path, f"{value} is not finite")
         if (self.lo is not None and value < self.lo) or (self.hi is not None and value > self.hi):
@@ -132,8 +143,7 @@ class Array(Spec):
             raise _Invalid(path, "contains NaN or infinite values")
 
     def check(self, value: Any, path: str) -> None:
-        if not isinstance(value, np.ndarray):
-            raise _Invalid(path, f"expected a numpy array, got {type(value).__name__}")
+        _expect(value, np.ndarray, "a numpy array", path)
         self._check_array(value, path)
 
     def to_wire(self, value: Any, path: str) -> Any:
@@ -180,8 +190,7 @@ class ListOf(Spec):
     min_len: int = 0
 
     def _items(self, value: Any, path: str) -> Sequence[Any]:
-        if not isinstance(value, (list, tuple)):
-            raise _Invalid(path, f"expected a list, got {type(value).__name__}")
+        _expect(value, (list, tuple), "a list", path)
         if not self.min_len <= len(value) <= self.max_len:
             raise _Invalid(path, f"{len(value)} items, allowed {self.min_len}..{self.max_len}")
         return value
@@ -198,12 +207,9 @@ class ListOf(Spec):
 
 
 @dataclass(frozen=True)
-class Map(Spec):
+class Map(_TypeOnly):
     """A free-form map (validated elsewhere, e.g. a scene document)."""
-
-    def check(self, value: Any, path: str) -> None:
-        if not isinstance(value, Mapping):
-            raise _Invalid(path, f"expected a map, got {type(value).__name__}")
+    types, what = Mapping, "a map"
 
 
 @dataclass(frozen=True)
@@ -213,8 +219,7 @@ class Struct(Spec):
     open: bool = False   # keep fields it does not declare as they are (a record others add to)
 
     def _walk(self, value: Any, path: str, convert: str) -> dict[str, Any]:
-        if not isinstance(value, Mapping):
-            raise _Invalid(path, f"expected a map, got {type(value).__name__}")
+        _expect(value, Mapping, "a map", path)
         out: dict[str, Any] = {}
         for name, spec in self.fields.items():
             sub = f"{path}.{name}" if path else name

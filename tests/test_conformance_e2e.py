@@ -32,6 +32,12 @@ def outcome(checks: list[Check], start: str) -> Check:
     return found[0]
 
 
+def failed(checks: list[Check], start: str, *details: str) -> bool:
+    """Whether that check failed, saying each of ``details`` in its detail."""
+    found = outcome(checks, start)
+    return not found.ok and all(d in found.detail for d in details)
+
+
 @pytest.fixture()
 def fake(stack, monkeypatch):
     """Builds fakes on the stack's router (closed afterwards); the checks wait less for them."""
@@ -103,50 +109,41 @@ def test_the_outside_ranker_example_passes_the_ranker_checks(stack, session):
 def test_the_ranker_checks_fail_on_scores_outside_0_1_and_a_wrong_message_answered(session, fake):
     checks = check_role("ranker", session, fake(fakes.ranker).keys)
     assert outcome(checks, "liveliness").ok
-    valid = outcome(checks, "a valid request gets one score")
-    assert not valid.ok and "scores must lie in [0, 1]" in valid.detail
-    wrong = outcome(checks, "a message of another schema")
-    assert not wrong.ok and "ok reply" in wrong.detail
-    assert not outcome(checks, "it still ranks").ok
+    assert failed(checks, "a valid request gets one score", "scores must lie in [0, 1]")
+    assert failed(checks, "a message of another schema", "ok reply")
+    assert failed(checks, "it still ranks")
 
 
 def test_the_perception_checks_fail_on_proposals_naming_another_frame(session, fake):
     checks = check_role("perception", session, fake(fakes.perception).keys)
     assert outcome(checks, "liveliness").ok
-    answered = outcome(checks, "a frame on")
-    assert not answered.ok and "no singulate/proposals for frame" in answered.detail
-    assert not outcome(checks, "its table is the frame's table").ok
-    assert not outcome(checks, "a message of another schema").ok   # it reports no error
-    assert not outcome(checks, "it still answers frames").ok
+    assert failed(checks, "a frame on", "no singulate/proposals for frame")
+    assert failed(checks, "its table is the frame's table")
+    assert failed(checks, "a message of another schema")   # it reports no error
+    assert failed(checks, "it still answers frames")
 
 
 def test_the_planner_checks_fail_on_a_trajectory_out_of_the_joint_limits(session, fake):
     checks = check_role("planner", session, fake(fakes.planner).keys)
     assert outcome(checks, "a plan request on a frame it received").ok
-    trajectory = outcome(checks, "its trajectory")
-    assert not trajectory.ok and "l_elbow_flex_joint reaches" in trajectory.detail
-    assert "outside its limits" in trajectory.detail and "velocity limit" in trajectory.detail
-    nothing = outcome(checks, "no positive score")
-    assert not nothing.ok and "was planned" in nothing.detail
-    assert not outcome(checks, "a request naming a frame it never received").ok
+    assert failed(checks, "its trajectory", "l_elbow_flex_joint reaches", "outside its limits", "velocity limit")
+    assert failed(checks, "no positive score", "was planned")
+    assert failed(checks, "a request naming a frame it never received")
 
 
 def test_the_simrobot_checks_fail_on_no_token_no_frame_and_a_bad_scene_accepted(session, fake):
     checks = check_role("simrobot", session, fake(fakes.simrobot).keys)
-    assert not outcome(checks, "liveliness").ok
-    reset = outcome(checks, "a reset to a one-box scene")
-    assert not reset.ok and "names no frame" in reset.detail
-    bad = outcome(checks, "a reset to a scene that fails validation")
-    assert not bad.ok and "ok reply" in bad.detail
+    assert failed(checks, "liveliness")
+    assert failed(checks, "a reset to a one-box scene", "names no frame")
+    assert failed(checks, "a reset to a scene that fails validation", "ok reply")
     assert outcome(checks, "ground truth").skipped   # nothing serves it: as for a real robot
-    assert not outcome(checks, "a message of another schema on fake-simrobot/robot/execute").ok
+    assert failed(checks, "a message of another schema on fake-simrobot/robot/execute")
 
 
 def test_the_orchestrator_checks_fail_on_a_record_over_its_budget(session, fake, capsys):
     checks = check_role("orchestrator", session, fake(fakes.orchestrator).keys, allow_motion=True)
     assert "WARNING" in capsys.readouterr().err
     assert outcome(checks, "liveliness token").ok
-    record = outcome(checks, TRIAL_CHECKS[0])
-    assert not record.ok and "pushes 3 with a budget of 1" in record.detail and "'done'" in record.detail
-    assert not outcome(checks, TRIAL_CHECKS[1]).ok   # "ended" without "reset" first
-    assert not outcome(checks, "a trial request whose scene fails validation").ok
+    assert failed(checks, TRIAL_CHECKS[0], "pushes 3 with a budget of 1", "'done'")
+    assert failed(checks, TRIAL_CHECKS[1])   # "ended" without "reset" first
+    assert failed(checks, "a trial request whose scene fails validation")
