@@ -1,5 +1,6 @@
 """The layout's rules that code review would otherwise have to remember."""
 
+import ast
 import subprocess
 import sys
 
@@ -12,3 +13,12 @@ def test_the_in_process_pipeline_imports_no_zenoh_adapter():
     out = subprocess.run([sys.executable, "-c", probe], cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_no_function_in_services_or_shared_is_over_60_lines():
+    long = []
+    for path in sorted([*(REPO_ROOT / "services").rglob("*.py"), *(REPO_ROOT / "shared").rglob("*.py")]):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno >= 60:
+                long.append(f"{path.relative_to(REPO_ROOT)}:{node.lineno} {node.name}")
+    assert not long, long

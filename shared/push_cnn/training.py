@@ -127,15 +127,44 @@ def command_line(options: TrainOptions) -> str:
     return " ".join(parts)
 
 
-def train(options: TrainOptions) -> Body:
-    began = time.perf_counter()
-    torch.manual_seed(options.seed)
+def _load(options: TrainOptions):
     if options.dense:
         from shared.push_cnn.dense import load_dense_data
 
-        data = load_dense_data(options.data, options.limit)
-    else:
-        data = load_data(options.data, options.limit)
+        return load_dense_data(options.data, options.limit)
+    return load_data(options.data, options.limit)
+
+
+def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.Module, x_all: torch.Tensor,
+                 y_all: torch.Tensor, train_idx: np.ndarray, options: TrainOptions, rng: np.random.Generator) -> None:
+    net.train()
+    order = rng.permutation(train_idx)
+    for start in range(0, len(order), options.batch):
+        batch = order[start:start + options.batch]
+        x = x_all[batch]
+        if options.flip:   # rows are across the push: flipping them mirrors the scene about its line
+            flip = torch.from_numpy(rng.random(len(batch)) < 0.5)
+            x = torch.where(flip[:, None, None, None], x.flip(2), x)
+        optimiser.zero_grad()
+        loss = loss_fn(net(x), y_all[batch])
+        loss.backward()
+        optimiser.step()
+
+
+def _report_epoch(entry: Body) -> None:
+    val = entry["val"] or {}
+    sys.stderr.write(f"epoch {entry['epoch']:2d}: train loss {entry['train']['loss']:.4f} "
+                     f"acc {entry['train']['accuracy']:.3f}"
+                     f" | val loss {val.get('loss', float('nan')):.4f} acc {val.get('accuracy', float('nan')):.3f}"
+                     f" AP {val.get('average_precision', float('nan')):.3f}\n")
+
+
+def train(options: TrainOptions) -> Body:
+    """Train a network on ``options.data``; writes the weights, their manifest and curves, and
+    returns the manifest."""
+    began = time.perf_counter()
+    torch.manual_seed(options.seed)
+    data = _load(options)
     train_idx = np.flatnonzero(data.split == "train")
     val_idx = np.flatnonzero(data.split == "val")
     if len(train_idx) == 0:
@@ -151,47 +180,44 @@ def train(options: TrainOptions) -> Body:
     y_all = torch.from_numpy(data.labels)
     history: list[Body] = []
     for epoch in range(1, options.epochs + 1):
-        net.train()
-        order = rng.permutation(train_idx)
-        for start in range(0, len(order), options.batch):
-            batch = order[start:start + options.batch]
-            x = x_all[batch]
-            if options.flip:   # rows are across the push: flipping them mirrors the scene about its line
-                flip = torch.from_numpy(rng.random(len(batch)) < 0.5)
-                x = torch.where(flip[:, None, None, None], x.flip(2), x)
-            optimiser.zero_grad()
-            loss = loss_fn(net(x), y_all[batch])
-            loss.backward()
-            optimiser.step()
+        _train_epoch(net, optimiser, loss_fn, x_all, y_all, train_idx, options, rng)
         entry = {"epoch": epoch, "train": evaluate(net, data.inputs[train_idx], data.labels[train_idx]),
                  "val": evaluate(net, data.inputs[val_idx], data.labels[val_idx]) if len(val_idx) else None}
         history.append(entry)
-        val = entry["val"] or {}
-        if options.keep == "best" and val and val["loss"] <= min(h["val"]["loss"] for h in history):
+        if options.keep == "best" and entry["val"] and entry["val"]["loss"] <= min(h["val"]["loss"] for h in history):
             best = {name: t.clone() for name, t in net.state_dict().items()}
             entry["kept"] = True
-        sys.stderr.write(f"epoch {epoch:2d}: train loss {entry['train']['loss']:.4f} "
-                         f"acc {entry['train']['accuracy']:.3f}"
-                         f" | val loss {val.get('loss', float('nan')):.4f} acc {val.get('accuracy', float('nan')):.3f}"
-                         f" AP {val.get('average_precision', float('nan')):.3f}\n")
+        _report_epoch(entry)
     options.out.parent.mkdir(parents=True, exist_ok=True)
     if options.keep == "best" and len(val_idx):
         net.load_state_dict(best)
     torch.save(net.state_dict(), options.out)
-    final = next((h for h in reversed(history) if h.get("kept")), history[-1]) if options.keep == "best" \
-        else history[-1]
+    manifest = _manifest(options, data, history, weight, train_idx, val_idx, time.perf_counter() - began)
+    if options.dense and len(val_idx):
+        from shared.push_cnn.validation import validation_of
+
+        manifest["validation"] = manifest["summary"]["validation"] = validation_of(net, data)
+    options.out.with_suffix(".json").write_text(json.dumps(manifest, indent=1) + "\n")
+    plot_curves(history, options.out.with_suffix(".curves.png"), options.out.stem)
+    return manifest
+
+
+def _manifest(options: TrainOptions, data, history: list[Body], weight: float, train_idx: np.ndarray,
+              val_idx: np.ndarray, seconds: float) -> Body:
+    kept = [h for h in history if h.get("kept")] if options.keep == "best" else []
+    final = kept[-1] if kept else history[-1]
+    labels = data.labels
     summary = {"weights": str(options.out), "sha256": sha256_of(options.out), "epoch": final["epoch"],
-               "interactions": len(data.labels),
-               "positives": int(data.labels.sum()), "train": final["train"], "val": final["val"],
-               "seconds": round(time.perf_counter() - began, 1)}
-    manifest = {
+               "interactions": len(labels), "positives": int(labels.sum()), "train": final["train"],
+               "val": final["val"], "seconds": round(seconds, 1)}
+    return {
         "format": "singulate/weights_manifest", "version": "1.0", "file": options.out.name,
         "sha256": summary["sha256"], "architecture": ARCHITECTURE, "encoding": ENCODING_VERSION,
         "dataset": {
-            "sha256": data.digest, "interactions": len(data.labels), "positives": int(data.labels.sum()),
-            "positive_rate": round(float(data.labels.mean()), 4),
-            "train": {"n": int(len(train_idx)), "positives": int(data.labels[train_idx].sum())},
-            "val": {"n": int(len(val_idx)), "positives": int(data.labels[val_idx].sum()),
+            "sha256": data.digest, "interactions": len(labels), "positives": int(labels.sum()),
+            "positive_rate": round(float(labels.mean()), 4),
+            "train": {"n": int(len(train_idx)), "positives": int(labels[train_idx].sum())},
+            "val": {"n": int(len(val_idx)), "positives": int(labels[val_idx].sum()),
                     "scenes": sorted({data.lines[i]["trial_id"] for i in val_idx})},
             "directories": data.per_directory,
         },
@@ -203,13 +229,6 @@ def train(options: TrainOptions) -> Body:
         "commit": records.git_commit(), "torch": torch.__version__, "created": time.time(),
         "history": history, "summary": summary,
     }
-    if options.dense and len(val_idx):
-        from shared.push_cnn.validation import validation_of
-
-        manifest["validation"] = summary["validation"] = validation_of(net, data)
-    options.out.with_suffix(".json").write_text(json.dumps(manifest, indent=1) + "\n")
-    plot_curves(history, options.out.with_suffix(".curves.png"), options.out.stem)
-    return manifest
 
 
 def plot_curves(history: list[Body], out: Path, title: str) -> None:
