@@ -33,25 +33,13 @@ def _percentiles(values: list[float]) -> dict[str, float]:
     return {"p50": round(float(np.percentile(values, 50)), 2), "p95": round(float(np.percentile(values, 95)), 2)}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--frames", type=int, default=40)
-    parser.add_argument("--width", type=int, default=960)
-    parser.add_argument("--height", type=int, default=540)
-    args = parser.parse_args()
-
-    port = free_port()
-    router = open_session(SessionConfig(mode="router", connect=[], listen=[f"tcp/127.0.0.1:{port}"]))
-    config = SessionConfig(connect=[f"tcp/127.0.0.1:{port}"], namespace="bench")
-    subscriber_session = open_session(config)
-    key = config.keys.frame
-
-    sent: dict[str, float] = {}
+def _receiver(session, key: str, sent: dict[str, float]) -> tuple[list[float], threading.Event, threading.Thread]:
+    """A worker that decodes each frame, as the services do, and records its latency (ms)."""
     latencies: list[float] = []
     done = threading.Event()
-    inbox = subscriber_session.declare_subscriber(key, zenoh.handlers.FifoChannel(64))
+    inbox = session.declare_subscriber(key, zenoh.handlers.FifoChannel(64))
 
-    def receive() -> None:  # decode on a worker, as the services do
+    def receive() -> None:
         while not done.is_set():
             sample = inbox.try_recv()
             if sample is None:
@@ -63,14 +51,11 @@ def main() -> None:
 
     worker = threading.Thread(target=receive, daemon=True)
     worker.start()
-    service = SimRobotService(config, CameraConfig(width=args.width, height=args.height), settle_time=1.0)
-    scene = load_scene(SCENES_ROOT / "exp1" / "000.json")
-    service.sim.load(scene)
-    service.sim.settle(1.0)
-    service.sim.render()  # the first frame compiles shaders: not counted
-    time.sleep(0.5)
+    return latencies, done, worker
 
-    # the frame id is known only inside emit_frame: stamp the send time on the id generator
+
+def _stamp_send_times(service: SimRobotService, sent: dict[str, float]) -> None:
+    """The frame id is known only inside emit_frame: stamp the send time on the id generator."""
     next_id = service.ids.next
 
     def stamped_id() -> str:
@@ -79,6 +64,39 @@ def main() -> None:
         return frame_id
 
     service.ids.next = stamped_id  # type: ignore[method-assign]
+
+
+def _report(args: argparse.Namespace, frame_times: list[float], latencies: list[float]) -> None:
+    render_publish = _percentiles(frame_times)
+    transport = _percentiles(latencies)
+    print(f"render + publish per {args.width} x {args.height} frame: p50 {render_publish['p50']} ms, "
+          f"p95 {render_publish['p95']} ms (target p50 <= 250 ms)")
+    print(f"publish -> decoded arrays: p50 {transport['p50']} ms, p95 {transport['p95']} ms "
+          f"(target p50 <= 10 ms), {len(latencies)}/{args.frames} frames received")
+    print(json.dumps({"benchmark": "frames", "width": args.width, "height": args.height, "frames": args.frames,
+                      "render_publish_ms": render_publish, "transport_ms": transport,
+                      "received": len(latencies)}))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=40)
+    parser.add_argument("--width", type=int, default=960)
+    parser.add_argument("--height", type=int, default=540)
+    args = parser.parse_args()
+
+    port = free_port()
+    router = open_session(SessionConfig(mode="router", connect=[], listen=[f"tcp/127.0.0.1:{port}"]))
+    config = SessionConfig(connect=[f"tcp/127.0.0.1:{port}"], namespace="bench")
+    subscriber_session = open_session(config)
+    sent: dict[str, float] = {}
+    latencies, done, worker = _receiver(subscriber_session, config.keys.frame, sent)
+    service = SimRobotService(config, CameraConfig(width=args.width, height=args.height), settle_time=1.0)
+    service.sim.load(load_scene(SCENES_ROOT / "exp1" / "000.json"))
+    service.sim.settle(1.0)
+    service.sim.render()  # the first frame compiles shaders: not counted
+    time.sleep(0.5)
+    _stamp_send_times(service, sent)
     frame_times: list[float] = []
     for _ in range(args.frames):
         service.sim.step(10)  # something moves between frames, as in a run
@@ -91,16 +109,7 @@ def main() -> None:
         time.sleep(0.01)
     done.set()
     worker.join()
-
-    render_publish = _percentiles(frame_times)
-    transport = _percentiles(latencies)
-    print(f"render + publish per {args.width} x {args.height} frame: p50 {render_publish['p50']} ms, "
-          f"p95 {render_publish['p95']} ms (target p50 <= 250 ms)")
-    print(f"publish -> decoded arrays: p50 {transport['p50']} ms, p95 {transport['p95']} ms "
-          f"(target p50 <= 10 ms), {len(latencies)}/{args.frames} frames received")
-    print(json.dumps({"benchmark": "frames", "width": args.width, "height": args.height, "frames": args.frames,
-                      "render_publish_ms": render_publish, "transport_ms": transport,
-                      "received": len(latencies)}))
+    _report(args, frame_times, latencies)
     service.close()
     subscriber_session.close()
     router.close()

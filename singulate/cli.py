@@ -302,7 +302,13 @@ def cmd_scenes_validate(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="singulate", description="Push-based object singulation stack.")
     sub = parser.add_subparsers(dest="command", required=True)
+    for add in (_add_up, _add_snapshot, _add_proposals, _add_push, _add_trial, _add_bench,
+                _add_collect, _add_train, _add_report, _add_conformance, _add_dataset, _add_scenes):
+        add(sub)
+    return parser
 
+
+def _add_up(sub: argparse._SubParsersAction) -> None:
     up = sub.add_parser("up", help="run the stack of compose.yaml as local processes")
     up.add_argument("--scene", help="reset to this scene file once the stack is up")
     up.add_argument("--viewer", action="store_true", help="also serve a web viewer and print how to watch live")
@@ -319,18 +325,24 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--timeout", type=float, default=180.0, help="seconds to wait for the services to come up")
     up.set_defaults(func=cmd_up)
 
+
+def _add_snapshot(sub: argparse._SubParsersAction) -> None:
     snap = sub.add_parser("snapshot", help="reset to a scene and save one frame (rgb.png, depth.npy, meta.json)")
     snap.add_argument("--scene", required=True)
     snap.add_argument("--out", required=True)
     add_session_args(snap)
     snap.set_defaults(func=cmd_snapshot)
 
+
+def _add_proposals(sub: argparse._SubParsersAction) -> None:
     props = sub.add_parser("proposals", help="reset to a scene and save perception's segments and push proposals")
     props.add_argument("--scene", required=True)
     props.add_argument("--out", required=True)
     add_session_args(props)
     props.set_defaults(func=cmd_proposals)
 
+
+def _add_push(sub: argparse._SubParsersAction) -> None:
     push = sub.add_parser("push", help="reset to a scene, plan the best-ranked push and execute it")
     push.add_argument("--scene", required=True)
     push.add_argument("--out", help="write push.json here")
@@ -338,12 +350,16 @@ def build_parser() -> argparse.ArgumentParser:
     add_session_args(push)
     push.set_defaults(func=cmd_push)
 
+
+def _add_trial(sub: argparse._SubParsersAction) -> None:
     trial = sub.add_parser("trial", help="run one singulation trial on a scene and print its record")
     trial.add_argument("--scene", required=True)
     _trial_args(trial)
     add_session_args(trial)
     trial.set_defaults(func=cmd_trial)
 
+
+def _add_bench(sub: argparse._SubParsersAction) -> None:
     bench = sub.add_parser("bench", help="run a scene set (a shipped experiment or your own); results.jsonl, "
                                          "table.md, a plot")
     which = bench.add_mutually_exclusive_group(required=True)
@@ -358,11 +374,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_session_args(bench)
     bench.set_defaults(func=cmd_bench)
 
+
+def _add_collect(sub: argparse._SubParsersAction) -> None:
     coll = sub.add_parser("collect", help="labelled push interactions for the Push-CNN (training scenes only)")
     coll.add_argument("--policy", choices=("random", "cnn"), required=True)
     coll.add_argument("--interactions", type=int, required=True, help="stop once DIR holds this many")
     coll.add_argument("--out", required=True, help="data directory; the same one again continues")
-    coll.add_argument("--weights", help="the cnn policy's weights (vanilla, aggregated or a file)")
+    coll.add_argument("--weights", help="the cnn policy's weights (a name in weights/, e.g. dense-p1, or a file)")
     coll.add_argument("--seed", type=int, default=0, help="scene generation seed")
     coll.add_argument("--dense", action="store_true",
                       help="also label every proposal of every frame by counterfactual push (privileged)")
@@ -373,6 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_session_args(coll)
     coll.set_defaults(func=cmd_collect)
 
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
     tr = sub.add_parser("train", help="train the Push-CNN on collected data (the paper's settings)")
     tr.add_argument("--data", nargs="+", required=True, help="data directories of singulate collect")
     tr.add_argument("--out", required=True, help="weights file (.pt); its manifest goes beside it (.json)")
@@ -389,12 +409,16 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the last epoch's weights (default), or the epoch of least validation loss")
     tr.set_defaults(func=cmd_train)
 
+
+def _add_report(sub: argparse._SubParsersAction) -> None:
     report = sub.add_parser("report", help="table.md (all rows) and a success-vs-pushes plot per experiment "
                                            "of run directories")
     report.add_argument("runs", nargs="+", help="run directories (several methods share one plot)")
     report.add_argument("--out", required=True)
     report.set_defaults(func=cmd_report)
 
+
+def _add_conformance(sub: argparse._SubParsersAction) -> None:
     conf = sub.add_parser(
         "conformance", help="check a running implementation of a role against the protocol",
         description="Check whatever implements ROLE on a running stack against docs/protocol.md: its liveliness "
@@ -411,6 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_session_args(conf)
     conf.set_defaults(func=cmd_conformance)
 
+
+def _add_dataset(sub: argparse._SubParsersAction) -> None:
     data = sub.add_parser("dataset", help="data sets of singulate collect").add_subparsers(dest="dataset_command",
                                                                                           required=True)
     man = data.add_parser("manifest", help="a data set's sha256 (contents in a documented order), counts, rates")
@@ -427,6 +453,8 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--limit", type=int, help="only the first N interactions of each directory")
     check.set_defaults(func=cmd_dataset_validate)
 
+
+def _add_scenes(sub: argparse._SubParsersAction) -> None:
     scenes = sub.add_parser("scenes", help="make or check scene files").add_subparsers(dest="scenes_command",
                                                                                       required=True)
     gen = scenes.add_parser("generate", help="settled cluttered scenes from a seed")
@@ -443,7 +471,6 @@ def build_parser() -> argparse.ArgumentParser:
     val = scenes.add_parser("validate", help="check scene files")
     val.add_argument("files", nargs="+")
     val.set_defaults(func=cmd_scenes_validate)
-    return parser
 
 
 def _trial_args(parser: argparse.ArgumentParser) -> None:
