@@ -15,9 +15,10 @@ def test_the_in_process_pipeline_imports_no_zenoh_adapter():
     assert out.stdout.strip() == "[]"
 
 
-def test_no_function_in_services_or_shared_is_over_60_lines():
+def test_no_function_is_over_60_lines():
     long = []
-    for path in sorted([*(REPO_ROOT / "services").rglob("*.py"), *(REPO_ROOT / "shared").rglob("*.py")]):
+    packages = ("services", "shared", "singulate", "privileged", "benchmarks")
+    for path in sorted(p for name in packages for p in (REPO_ROOT / name).rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno >= 60:
                 long.append(f"{path.relative_to(REPO_ROOT)}:{node.lineno} {node.name}")
