@@ -44,3 +44,16 @@ def test_top1_executable_takes_the_best_proposal_that_has_a_plan():
     result = dense_validation(scores, labels.astype(float), frames, np.zeros(7, bool), np.zeros(7),
                               np.where(asked, np.where(planned, 0, 3), 255))
     assert result["top1_executable"] == 0.5 and result["frames_with_verdicts"] == 2
+
+
+def test_by_frame_kind_separates_start_frames_from_frames_after_a_push():
+    from shared.push_cnn.validation import by_frame_kind
+
+    scores = np.array([0.9, 0.1, 0.2, 0.8, 0.6, 0.4])
+    labels = np.array([1.0, 0.0, 1.0, 0.0, 1.0, 0.0])
+    frames = np.array(["s#0", "s#0", "s#1", "s#1", "t#0", "t#0"])
+    pushes = np.array([0, 0, 1, 1, 0, 0])
+    kinds = by_frame_kind(scores, labels, frames, np.zeros(6, bool), np.zeros(6), None, pushes)
+    start = kinds["start"]
+    assert start["top1"] == 1.0 and start["frames"] == 2 and start["average_precision"] == 1.0
+    assert kinds["after_a_push"]["top1"] == 0.0 and kinds["after_a_push"]["frames"] == 1

@@ -10,7 +10,8 @@ Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
   plan, counted over the frames where any proposal singulates;
 - ``executed_average_precision``: AP over the pushes the collecting policy really executed, each
   with its executed label (shared/push_cnn/labels.py on ground truth), as the sparse data had them;
-- ``reliability``: the probabilities in ten bins, each bin's mean probability and observed rate.
+- ``reliability``: the probabilities in ten bins, each bin's mean probability and observed rate;
+- ``by_frame``: the main figures apart for scenes' start frames and for frames after a push.
 
     singulate dataset validate data/dense-random-0 --weights vanilla aggregated dense-f1 [--limit N]
 """
@@ -94,6 +95,25 @@ def dense_validation(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray,
             "reliability": bins, "expected_calibration_error": expected_calibration_error(bins)}
 
 
+FRAME_KINDS = {"start": lambda pushes: pushes == 0, "after_a_push": lambda pushes: pushes > 0}
+KIND_FIGURES = ("frames", "proposals", "positive_rate", "average_precision", "top1", "frames_with_positive",
+                "top1_executable", "frames_with_verdicts")
+
+
+def by_frame_kind(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray, executed: np.ndarray,
+                  executed_labels: np.ndarray, verdicts: np.ndarray | None, pushes: np.ndarray) -> Body:
+    """The main figures apart for a scene's start frames and for frames after a push (``pushes``:
+    each row's push index in its scene): a trial spends most of its pushes on the latter."""
+    out: Body = {}
+    for kind, select in FRAME_KINDS.items():
+        rows = select(pushes)
+        if rows.any():
+            sub = dense_validation(scores[rows], labels[rows], frames[rows], executed[rows], executed_labels[rows],
+                                   None if verdicts is None else verdicts[rows])
+            out[kind] = {k: sub[k] for k in KIND_FIGURES}
+    return out
+
+
 def plot_reliability(results: dict[str, Body], out: Path) -> None:
     import matplotlib
 
@@ -128,8 +148,10 @@ def validation_of(net: Any, data: Any) -> Body:
     executed_labels = np.array([data.lines[i]["executed_label"] for i in val], np.float64)
     verdicts = np.array([255 if data.lines[i].get("verdict") is None else data.lines[i]["verdict"] for i in val],
                         np.int64)
-    return dense_validation(probabilities(net, data.inputs[val]), data.labels[val].astype(np.float64), frames,
-                            executed, executed_labels, verdicts)
+    pushes = np.array([data.lines[i]["push"] for i in val], np.int64)
+    scores, labels = probabilities(net, data.inputs[val]), data.labels[val].astype(np.float64)
+    figures = dense_validation(scores, labels, frames, executed, executed_labels, verdicts)
+    return figures | {"by_frame": by_frame_kind(scores, labels, frames, executed, executed_labels, verdicts, pushes)}
 
 
 def validate(weights: list[str], directories: list[Path], plot: Path | None = None, limit: int | None = None) -> Body:
@@ -150,7 +172,9 @@ def main(weights: list[str], directories: list[Path], plot: Path | None, out: Pa
     text = json.dumps(result, indent=1)
     if out is not None:
         out.write_text(text + "\n")
-    summary = {name: {k: r[k] for k in ("average_precision", "top1", "top1_executable", "executed_average_precision",
-                                          "positive_rate",
-                                          "proposals", "frames")} for name, r in result["weights"].items()}
+    figures = ("average_precision", "top1", "top1_executable", "executed_average_precision", "positive_rate",
+               "proposals", "frames")
+    summary = {name: {k: r[k] for k in figures} | {f"{kind} AP / top-1": (f["average_precision"], f["top1"])
+                                                   for kind, f in r["by_frame"].items()}
+               for name, r in result["weights"].items()}
     print(json.dumps(summary))
