@@ -51,8 +51,8 @@ def test_by_frame_kind_separates_start_frames_from_frames_after_a_push():
 
     scores = np.array([0.9, 0.1, 0.2, 0.8, 0.6, 0.4])
     labels = np.array([1.0, 0.0, 1.0, 0.0, 1.0, 0.0])
-    frames = np.array(["s#0", "s#0", "s#1", "s#1", "t#0", "t#0"])
-    pushes = np.array([0, 0, 1, 1, 0, 0])
+    frames = np.array(["s#1", "s#1", "s#2", "s#2", "t#1", "t#1"])
+    pushes = np.array([1, 1, 2, 2, 1, 1])
     kinds = by_frame_kind(scores, labels, frames, np.zeros(6, bool), np.zeros(6), None, pushes)
     start = kinds["start"]
     assert start["top1"] == 1.0 and start["frames"] == 2 and start["average_precision"] == 1.0

@@ -95,7 +95,7 @@ def dense_validation(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray,
             "reliability": bins, "expected_calibration_error": expected_calibration_error(bins)}
 
 
-FRAME_KINDS = {"start": lambda pushes: pushes == 0, "after_a_push": lambda pushes: pushes > 0}
+FRAME_KINDS = {"start": lambda pushes: pushes == 1, "after_a_push": lambda pushes: pushes > 1}   # push 1: the first
 KIND_FIGURES = ("frames", "proposals", "positive_rate", "average_precision", "top1", "frames_with_positive",
                 "top1_executable", "frames_with_verdicts")
 
@@ -103,7 +103,7 @@ KIND_FIGURES = ("frames", "proposals", "positive_rate", "average_precision", "to
 def by_frame_kind(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray, executed: np.ndarray,
                   executed_labels: np.ndarray, verdicts: np.ndarray | None, pushes: np.ndarray) -> Body:
     """The main figures apart for a scene's start frames and for frames after a push (``pushes``:
-    each row's push index in its scene): a trial spends most of its pushes on the latter."""
+    each row's push number in its scene, 1 for the first): a trial spends most of its pushes on the latter."""
     out: Body = {}
     for kind, select in FRAME_KINDS.items():
         rows = select(pushes)
