@@ -302,7 +302,7 @@ def cmd_scenes_validate(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="singulate", description="Push-based object singulation stack.")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_up, _add_snapshot, _add_proposals, _add_push, _add_trial, _add_bench,
+    for add in (_add_up, _add_scene_tools, _add_push, _add_trial, _add_bench,
                 _add_collect, _add_train, _add_report, _add_conformance, _add_dataset, _add_scenes):
         add(sub)
     return parser
@@ -326,20 +326,16 @@ def _add_up(sub: argparse._SubParsersAction) -> None:
     up.set_defaults(func=cmd_up)
 
 
-def _add_snapshot(sub: argparse._SubParsersAction) -> None:
-    snap = sub.add_parser("snapshot", help="reset to a scene and save one frame (rgb.png, depth.npy, meta.json)")
-    snap.add_argument("--scene", required=True)
-    snap.add_argument("--out", required=True)
-    add_session_args(snap)
-    snap.set_defaults(func=cmd_snapshot)
-
-
-def _add_proposals(sub: argparse._SubParsersAction) -> None:
-    props = sub.add_parser("proposals", help="reset to a scene and save perception's segments and push proposals")
-    props.add_argument("--scene", required=True)
-    props.add_argument("--out", required=True)
-    add_session_args(props)
-    props.set_defaults(func=cmd_proposals)
+def _add_scene_tools(sub: argparse._SubParsersAction) -> None:
+    """snapshot and proposals: reset to a scene, save what one service makes of it."""
+    for name, text, func in (
+            ("snapshot", "reset to a scene and save one frame (rgb.png, depth.npy, meta.json)", cmd_snapshot),
+            ("proposals", "reset to a scene and save perception's segments and push proposals", cmd_proposals)):
+        tool = sub.add_parser(name, help=text)
+        tool.add_argument("--scene", required=True)
+        tool.add_argument("--out", required=True)
+        add_session_args(tool)
+        tool.set_defaults(func=func)
 
 
 def _add_push(sub: argparse._SubParsersAction) -> None:
