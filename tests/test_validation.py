@@ -47,7 +47,7 @@ def test_top1_executable_takes_the_best_proposal_that_has_a_plan():
 
 
 def test_by_frame_kind_separates_start_frames_from_frames_after_a_push():
-    from shared.push_cnn.validation import by_frame_kind
+    from shared.push_cnn.validation import by_frame_kind, kind_mean_average_precision
 
     scores = np.array([0.9, 0.1, 0.2, 0.8, 0.6, 0.4])
     labels = np.array([1.0, 0.0, 1.0, 0.0, 1.0, 0.0])
@@ -57,3 +57,5 @@ def test_by_frame_kind_separates_start_frames_from_frames_after_a_push():
     start = kinds["start"]
     assert start["top1"] == 1.0 and start["frames"] == 2 and start["average_precision"] == 1.0
     assert kinds["after_a_push"]["top1"] == 0.0 and kinds["after_a_push"]["frames"] == 1
+    assert kind_mean_average_precision(kinds) == round((1.0 + kinds["after_a_push"]["average_precision"]) / 2, 4)
+    assert kind_mean_average_precision({"start": start}) is None   # one kind only: no such figure

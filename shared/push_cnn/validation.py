@@ -11,7 +11,8 @@ Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
 - ``executed_average_precision``: AP over the pushes the collecting policy really executed, each
   with its executed label (shared/push_cnn/labels.py on ground truth), as the sparse data had them;
 - ``reliability``: the probabilities in ten bins, each bin's mean probability and observed rate;
-- ``by_frame``: the main figures apart for scenes' start frames and for frames after a push.
+- ``by_frame``: the main figures apart for scenes' start frames and for frames after a push, and
+  ``kind_mean_average_precision``, their two APs' mean (each kind weighs the same).
 
     singulate dataset validate data/dense-random-0 --weights vanilla aggregated dense-f1 [--limit N]
 """
@@ -151,7 +152,16 @@ def validation_of(net: Any, data: Any) -> Body:
     pushes = np.array([data.lines[i]["push"] for i in val], np.int64)
     scores, labels = probabilities(net, data.inputs[val]), data.labels[val].astype(np.float64)
     figures = dense_validation(scores, labels, frames, executed, executed_labels, verdicts)
-    return figures | {"by_frame": by_frame_kind(scores, labels, frames, executed, executed_labels, verdicts, pushes)}
+    kinds = by_frame_kind(scores, labels, frames, executed, executed_labels, verdicts, pushes)
+    return figures | {"by_frame": kinds, "kind_mean_average_precision": kind_mean_average_precision(kinds)}
+
+
+def kind_mean_average_precision(kinds: Body) -> float | None:
+    """AP averaged over the two kinds of frame, each weighing the same: the figure that picks the
+    default weights once the held-out set holds both (a start-frame majority must not decide)."""
+    if len(kinds) < len(FRAME_KINDS):
+        return None
+    return round(float(np.mean([k["average_precision"] for k in kinds.values()])), 4)
 
 
 def validate(weights: list[str], directories: list[Path], plot: Path | None = None, limit: int | None = None) -> Body:
@@ -172,8 +182,8 @@ def main(weights: list[str], directories: list[Path], plot: Path | None, out: Pa
     text = json.dumps(result, indent=1)
     if out is not None:
         out.write_text(text + "\n")
-    figures = ("average_precision", "top1", "top1_executable", "executed_average_precision", "positive_rate",
-               "proposals", "frames")
+    figures = ("kind_mean_average_precision", "average_precision", "top1", "top1_executable",
+               "executed_average_precision", "positive_rate", "proposals", "frames")
     summary = {name: {k: r[k] for k in figures} | {f"{kind} AP / top-1": (f["average_precision"], f["top1"])
                                                    for kind, f in r["by_frame"].items()}
                for name, r in result["weights"].items()}
