@@ -250,7 +250,11 @@ def cmd_dataset_manifest(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from singulate.runs import write_report
 
-    table, figures = write_report([Path(d) for d in args.runs], Path(args.out))
+    try:
+        table, figures = write_report([Path(d) for d in args.runs], Path(args.out))
+    except ValueError as e:
+        log.error("report: %s", e)
+        return 2
     print(table.read_text(), end="")
     print(f"wrote {table} and {', '.join(map(str, figures))}")
     return 0

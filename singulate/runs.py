@@ -232,6 +232,9 @@ def write_report(run_dirs: list[Path], out_dir: Path) -> tuple[Path, list[Path]]
     """table.md of one or several run directories (rows by experiment, then in the order given)
     and one success-vs-pushes plot per experiment, into ``out_dir``: ``success_vs_pushes.png``
     when the runs are of one experiment, else ``success_vs_pushes_<experiment>.png`` each."""
+    missing = [str(d) for d in run_dirs if not (d / RESULTS).is_file()]
+    if missing:   # a log file or a typo would otherwise become an empty row of 0/0
+        raise ValueError(f"not run directories (no {RESULTS} in them): {', '.join(missing)}")
     found = []
     for run_dir in run_dirs:
         records = final_records(run_dir)

@@ -119,6 +119,17 @@ def test_report_of_several_experiments_has_one_table_and_a_plot_each(tmp_path):
     assert [f.name for f in figures] == ["success_vs_pushes_exp1.png", "success_vs_pushes_exp2.png"]
 
 
+def test_report_refuses_what_is_not_a_run_directory(tmp_path, capsys):
+    from singulate.cli import main
+
+    runs.ResultsLog(tmp_path / "run" / "results.jsonl").append(_record("exp1/000"))
+    (tmp_path / "run.log").write_text("a bench log\n")
+    with pytest.raises(ValueError, match="run.log"):
+        runs.write_report([tmp_path / "run", tmp_path / "run.log"], tmp_path / "report")
+    assert main(["report", str(tmp_path / "run"), str(tmp_path / "run.log"), "--out", str(tmp_path / "r")]) == 2
+    assert not (tmp_path / "r" / "table.md").exists()
+
+
 def test_a_run_directory_refuses_another_seed(tmp_path):
     config = {"experiment": 1, "ranker": "baseline", "weights": None, "referee_stop": True, "seed": 1}
     runs.write_manifest(tmp_path, config)
