@@ -183,7 +183,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
     from singulate.collect import CollectOptions, collect
 
     if args.policy == "cnn" and not args.weights:
-        log.error("--policy cnn needs --weights (vanilla, aggregated or a file)")
+        log.error("--policy cnn needs --weights (a name in weights/, e.g. dense-f2, or a file)")
         return 2
     options = CollectOptions(policy=args.policy, interactions=args.interactions, out=Path(args.out),
                              weights=args.weights, seed=args.seed, dense=args.dense, max_pushes=args.max_pushes,
@@ -252,8 +252,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     try:
         table, figures = write_report([Path(d) for d in args.runs], Path(args.out))
-    except ValueError as e:
-        log.error("report: %s", e)
+    except ValueError as exc:
+        log.error("%s", exc)
         return 2
     print(table.read_text(), end="")
     print(f"wrote {table} and {', '.join(map(str, figures))}")

@@ -127,7 +127,7 @@ def command_line(options: TrainOptions) -> str:
     return " ".join(parts)
 
 
-def _load(options: TrainOptions):
+def _load(options: TrainOptions) -> Dataset:
     if options.dense:
         from shared.push_cnn.dense import load_dense_data
 
@@ -202,7 +202,7 @@ def train(options: TrainOptions) -> Body:
     return manifest
 
 
-def _manifest(options: TrainOptions, data, history: list[Body], weight: float, train_idx: np.ndarray,
+def _manifest(options: TrainOptions, data: Dataset, history: list[Body], weight: float, train_idx: np.ndarray,
               val_idx: np.ndarray, seconds: float) -> Body:
     kept = [h for h in history if h.get("kept")] if options.keep == "best" else []
     final = kept[-1] if kept else history[-1]
