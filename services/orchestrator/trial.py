@@ -76,6 +76,13 @@ def _add(total: dict[str, float], part: dict[str, float]) -> None:
         total[name] = total.get(name, 0.0) + seconds
 
 
+def _below(scores, threshold: float) -> str:
+    """Why no proposal counts as positive: the best score against the threshold (or no proposals)."""
+    if len(scores) == 0:
+        return "no proposals"
+    return f"best score {float(max(scores)):.3f} of {len(scores)} proposals below the threshold {threshold:.3f}"
+
+
 def _poses(objects: list[Body]) -> dict[str, Body]:
     return {o["name"]: {"position": np.asarray(o["position"]).round(5).tolist(),
                         "quaternion": np.asarray(o["quaternion"]).round(5).tolist()} for o in objects}
@@ -266,7 +273,7 @@ class _TrialRun:
                 break
             scores = self.rank(observation)
             if not any(is_positive(float(s), threshold) for s in scores):
-                record["termination"] = "no_positive_proposal"
+                record["termination"], record["reason"] = "no_positive_proposal", _below(scores, threshold)
                 break
             plan = plan_positives(self.ports, observation, scores, self.stage_time, threshold)
             if not plan["ok"]:
