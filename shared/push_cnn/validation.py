@@ -14,7 +14,7 @@ Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
 - ``by_frame``: the main figures apart for scenes' start frames and for frames after a push, and
   ``kind_mean_average_precision``, their two APs' mean (each kind weighs the same).
 
-    singulate dataset validate data/dense-random-p1 data/dense-p1-1 --weights dense-f2 dense-p1 [--limit N]
+    singulate dataset validate data/dense-random-p1 data/dense-p1-1 data/dense-f2-2 --weights dense-f3 dense-f2
 """
 
 from __future__ import annotations
