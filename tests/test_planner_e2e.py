@@ -152,7 +152,7 @@ def test_an_abort_stops_a_planned_motion_where_it_is(session, keys):
     frames = frame_waiter(session, keys)
     try:
         runner.start()
-        time.sleep(1.0)
+        time.sleep(3.0)   # 1 s left the arm within 0.05 rad of home on a loaded machine
         assert request(session, keys.abort, msg.ABORT_REQUEST, {}, msg.ACK)["ok"]
         runner.join(60)
         assert result and not result["ok"] and result["error"] == "aborted" and result["failed_part"] == "reach"
