@@ -76,7 +76,7 @@ def _add(total: dict[str, float], part: dict[str, float]) -> None:
         total[name] = total.get(name, 0.0) + seconds
 
 
-def _below(scores, threshold: float) -> str:
+def _below(scores: np.ndarray, threshold: float) -> str:
     """Why no proposal counts as positive: the best score against the threshold (or no proposals)."""
     if len(scores) == 0:
         return "no proposals"
