@@ -18,6 +18,7 @@ from shared.service import setup_logging
 from shared.session import add_session_args, session_config_from_args
 
 log = logging.getLogger("singulate")
+POLICY_WEIGHTS = "a name in weights/, e.g. dense-f3, or a .pt file"   # collect's --weights, in its help and error
 
 
 def cmd_up(args: argparse.Namespace) -> int:
@@ -183,7 +184,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
     from singulate.collect import CollectOptions, collect
 
     if args.policy == "cnn" and not args.weights:
-        log.error("--policy cnn needs --weights (a name in weights/, e.g. dense-f2, or a file)")
+        log.error("--policy cnn needs --weights (%s)", POLICY_WEIGHTS)
         return 2
     options = CollectOptions(policy=args.policy, interactions=args.interactions, out=Path(args.out),
                              weights=args.weights, seed=args.seed, dense=args.dense, max_pushes=args.max_pushes,
@@ -380,7 +381,7 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     coll.add_argument("--policy", choices=("random", "cnn"), required=True)
     coll.add_argument("--interactions", type=int, required=True, help="stop once DIR holds this many")
     coll.add_argument("--out", required=True, help="data directory; the same one again continues")
-    coll.add_argument("--weights", help="the cnn policy's weights (a name in weights/, e.g. dense-p1, or a file)")
+    coll.add_argument("--weights", help=f"the cnn policy's weights ({POLICY_WEIGHTS})")
     coll.add_argument("--seed", type=int, default=0, help="scene generation seed")
     coll.add_argument("--dense", action="store_true",
                       help="also label every proposal of every frame by counterfactual push (privileged)")

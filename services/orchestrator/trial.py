@@ -80,7 +80,7 @@ def _below(scores: np.ndarray, threshold: float) -> str:
     """Why no proposal counts as positive: the best score against the threshold (or no proposals)."""
     if len(scores) == 0:
         return "no proposals"
-    return f"best score {float(max(scores)):.3f} of {len(scores)} proposals below the threshold {threshold:.3f}"
+    return f"best score {float(np.max(scores)):.3f} of {len(scores)} proposals below the threshold {threshold:.3f}"
 
 
 def _poses(objects: list[Body]) -> dict[str, Body]:
