@@ -189,6 +189,11 @@ def cmd_collect(args: argparse.Namespace) -> int:
     options = CollectOptions(policy=args.policy, interactions=args.interactions, out=Path(args.out),
                              weights=args.weights, seed=args.seed, dense=args.dense, max_pushes=args.max_pushes,
                              workers=args.workers, verdicts=args.verdicts)
+    if args.positive_threshold is not None:
+        if not 0.0 <= args.positive_threshold <= 1.0:
+            log.error("--positive-threshold %s is outside [0, 1]", args.positive_threshold)
+            return 2
+        options.positive_threshold = args.positive_threshold
     if args.verdicts and not args.dense:
         log.error("--verdicts needs --dense")
         return 2
@@ -225,7 +230,7 @@ def cmd_dataset_validate(args: argparse.Namespace) -> int:
 
     try:
         validation.main(args.weights, [Path(d) for d in args.data], Path(args.plot) if args.plot else None,
-                        Path(args.out) if args.out else None, args.limit)
+                        Path(args.out) if args.out else None, args.limit, args.write_stop)
     except (ValueError, OSError, WeightsError) as exc:
         log.error("%s", exc)
         return 2
@@ -389,6 +394,10 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     coll.add_argument("--workers", type=int, help="counterfactual processes with --dense (default: CPU count)")
     coll.add_argument("--verdicts", action="store_true",
                       help="with --dense: the planner's verdict on each proposal of held-out scenes' frames")
+    coll.add_argument("--positive-threshold", type=float,
+                      help="the policy's positive threshold on scores (default: SINGULATE_POSITIVE_THRESHOLD, "
+                           "else 0.5); a small one, e.g. 1e-6, never stops for want of a positive proposal, "
+                           "so the frames where it would have stopped are labelled too")
     add_session_args(coll)
     coll.set_defaults(func=cmd_collect)
 
@@ -452,6 +461,8 @@ def _add_dataset(sub: argparse._SubParsersAction) -> None:
     check.add_argument("--plot", help="reliability plot (.png)")
     check.add_argument("--out", help="also write every figure here (.json)")
     check.add_argument("--limit", type=int, help="only the first N interactions of each directory")
+    check.add_argument("--write-stop", action="store_true",
+                       help="write the stop threshold the rule gives on this set into each weights' manifest")
     check.set_defaults(func=cmd_dataset_validate)
 
 

@@ -40,7 +40,7 @@ from services.planner.core import CODES as PLANNER_CODES
 from shared.client import request
 from shared.keys import Keys
 from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST, PLAN_REPLY, PLAN_REQUEST
-from shared.protocol import positive_threshold
+from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, POSITIVE_THRESHOLD_ENV, positive_threshold
 from shared.push_cnn.dense import COLLECTION, INTERACTIONS, TRIALS
 from shared.push_cnn.input import ENCODING_VERSION, encode, scene_image
 from shared.push_cnn.labels import LabelRules, label_push, pushed_object, rules_document
@@ -103,11 +103,14 @@ def _check_collection(out: Path, options: CollectOptions) -> Body:
     wanted = {"format": FORMAT, "version": VERSION, "policy": options.policy, "weights": options.weights,
               "seed": options.seed, "encoding": ENCODING_VERSION, "object_family": FAMILY,
               "objects": list(OBJECTS), "label_rules": rules_document(), "dense": options.dense,
-              "max_pushes": options.max_pushes, "verdicts": options.verdicts}
+              "max_pushes": options.max_pushes, "verdicts": options.verdicts,
+              "positive_threshold": options.positive_threshold}
     if path.exists():
         document = json.loads(path.read_text())
-        defaults = {"dense": False, "max_pushes": None, "verdicts": False}   # collections made before these
-        for key in ("policy", "weights", "seed", "encoding", "label_rules", "dense", "max_pushes", "verdicts"):
+        defaults = {"dense": False, "max_pushes": None, "verdicts": False,   # collections made before these
+                    "positive_threshold": DEFAULT_POSITIVE_THRESHOLD}
+        for key in ("policy", "weights", "seed", "encoding", "label_rules", "dense", "max_pushes", "verdicts",
+                    "positive_threshold"):
             if document.get(key, defaults.get(key)) != wanted[key]:
                 raise ValueError(f"{out} was collected with {key} {document.get(key)!r}, not {wanted[key]!r}: "
                                  f"use another --out")
@@ -273,7 +276,9 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
     collected = positives = 0
     ranker = "random" if options.policy == "random" else "cnn"
     pool = LabelPool(options.workers) if options.dense else None
-    with connect(config, NEED, env=ranker_env(ranker, options.weights)) as session:
+    # the planner plans only proposals at or above the threshold: the stack's services get the collector's
+    env = ranker_env(ranker, options.weights) | {POSITIVE_THRESHOLD_ENV: repr(options.positive_threshold)}
+    with connect(config, NEED, env=env) as session:
         ports = ZenohPorts(session, config.keys)
         truth = Latest(session, config.keys.ground_truth_frame, GROUND_TRUTH)
         store = _Store(out, trials, document, sitting, began, have, options.interactions)

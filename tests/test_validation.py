@@ -59,3 +59,33 @@ def test_by_frame_kind_separates_start_frames_from_frames_after_a_push():
     assert kinds["after_a_push"]["top1"] == 0.0 and kinds["after_a_push"]["frames"] == 1
     assert kind_mean_average_precision(kinds) == round((1.0 + kinds["after_a_push"]["average_precision"]) / 2, 4)
     assert kind_mean_average_precision({"start": start}) is None   # one kind only: no such figure
+
+
+def test_stop_threshold_lets_at_most_the_limit_of_frames_with_a_positive_stop():
+    from shared.push_cnn.validation import frame_best, stop_figures, stop_threshold
+
+    # frames 0..19 each hold a positive; frame k's best score is k / 100; frame "n" has no positive
+    scores = np.array([k / 100 for k in range(20)] + [0.01, 0.5])
+    labels = np.array([1.0] * 20 + [0.0, 0.0])
+    frames = np.array([f"f{k:02d}" for k in range(20)] + ["n", "n"])
+    best, has_positive = frame_best(scores, labels, frames)
+    assert has_positive.sum() == 20 and best[-1] == 0.5
+    assert stop_threshold(best, has_positive, 0.1) == 0.02   # 2 of 20 frames (10 %) stop below 0.02
+    assert stop_figures(best, has_positive, 0.02)["false_stop_rate"] == 0.1
+    assert stop_figures(best, has_positive, 0.021)["false_stop_rate"] == 0.15   # any higher: more than the limit
+    assert stop_figures(best, has_positive, 0.6)["stop_rate_without_positive"] == 1.0
+    assert stop_threshold(best, np.zeros_like(has_positive)) is None
+
+
+def test_stop_validation_takes_the_lower_threshold_of_the_two_kinds_of_frame():
+    from shared.push_cnn.validation import stop_validation
+
+    scores = np.array([0.30, 0.40, 0.05, 0.20])
+    labels = np.array([1.0, 1.0, 1.0, 1.0])
+    frames = np.array(["s#1", "t#1", "s#2", "t#2"])
+    pushes = np.array([1, 1, 2, 2])
+    stop = stop_validation(scores, labels, frames, pushes, current=0.1)
+    assert stop["by_frame"]["start"]["threshold"] == 0.30 and stop["by_frame"]["after_a_push"]["threshold"] == 0.05
+    assert stop["threshold"] == 0.05   # after a push the scores are lower: that kind decides
+    assert stop["by_frame"]["after_a_push"]["at_current"]["false_stop_rate"] == 0.5
+    assert stop["by_frame"]["start"]["at_threshold"]["false_stop_rate"] == 0.0

@@ -137,10 +137,11 @@ class CnnRanker(Ranker):
     """The Push-CNN (shared/push_cnn/network.py): every proposal's push-centric input (shared/push_cnn/input.py)
     built in one step, all scored in one forward pass. ``--weights vanilla|aggregated|PATH``.
 
-    The score is the network's probability p corrected for its training set's positive rate
-    pi (a tenth of random pushes singulate): s = p (1 - pi) / (p (1 - pi) + (1 - p) pi), the
-    probability had positives and negatives been equally common. The order is p's; a proposal
-    is positive (s >= 0.5) when p >= pi, a push likelier to singulate than a random one. A
+    The score is the network's probability p corrected by the weights' decision threshold t:
+    s = p (1 - t) / (p (1 - t) + (1 - p) t), monotone in p, so the order is p's, and a proposal is
+    positive (s >= 0.5) exactly when p >= t. t is the stop threshold chosen on held-out data
+    (the manifest's ``stop``, shared/push_cnn/validation.py), else the training set's positive rate
+    pi: then s is the probability had positives and negatives been equally common. A
     proposal whose gripper would have to stand inside another object (shared/push_cnn/clearance.py)
     scores 0: the network only ever saw pushes the robot could execute."""
 
@@ -148,16 +149,17 @@ class CnnRanker(Ranker):
 
     def __init__(self, options: RankerOptions):
         super().__init__(options)
-        from shared.push_cnn.network import DEFAULT_WEIGHTS, load_network  # torch is only needed by this ranker
+        # torch is only needed by this ranker
+        from shared.push_cnn.network import DEFAULT_WEIGHTS, decision_threshold, load_network
 
         self.net, self.weights_sha256, self.manifest = load_network(options.weights or DEFAULT_WEIGHTS)
-        rate = float(self.manifest["dataset"]["positive_rate"])
+        rate = decision_threshold(self.manifest)
         self.prior = min(max(rate, PRIOR_LIMITS[0]), PRIOR_LIMITS[1])
         if self.prior != rate:   # a data set of one class: the scores are of little use
-            log.warning("weights %s were trained on a positive rate of %.3f: scores corrected as for %.3f",
+            log.warning("weights %s have a decision threshold of %.3f on p: scores corrected as for %.3f",
                         options.weights, rate, self.prior)
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None   # (top inputs, their scores)
-        log.info("cnn weights %s (sha256 %s..., %d interactions, positive rate %.3f)",
+        log.info("cnn weights %s (sha256 %s..., %d interactions, positive when p >= %.4f)",
                  options.weights or DEFAULT_WEIGHTS, self.weights_sha256[:12], self.manifest["dataset"]["interactions"],
                  self.prior)
 

@@ -105,6 +105,16 @@ def read_manifest(weights: Path) -> dict[str, Any]:
         raise WeightsError(f"{weights}: its manifest {manifest} cannot be read ({exc})") from None
 
 
+def decision_threshold(manifest: dict[str, Any]) -> float:
+    """The probability at which the weights call a proposal positive: the stop threshold chosen on
+    held-out data (manifest ``stop``, ``singulate dataset validate --write-stop``), else the
+    training set's positive rate (a push likelier to singulate than a random one)."""
+    stop = manifest.get("stop") or {}
+    if stop.get("threshold") is not None:
+        return float(stop["threshold"])
+    return float(manifest["dataset"]["positive_rate"])
+
+
 def load_network(name_or_path: str) -> tuple[PushNet, str, dict[str, Any]]:
     """The network, the file's sha256 and its manifest entry; refuses a file whose sha256 or
     architecture does not match its manifest."""

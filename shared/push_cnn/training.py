@@ -194,9 +194,11 @@ def train(options: TrainOptions) -> Body:
     torch.save(net.state_dict(), options.out)
     manifest = _manifest(options, data, history, weight, train_idx, val_idx, time.perf_counter() - began)
     if options.dense and len(val_idx):
-        from shared.push_cnn.validation import validation_of
+        from shared.push_cnn.validation import stop_entry, validation_of
 
         manifest["validation"] = manifest["summary"]["validation"] = validation_of(net, data)
+        if manifest["validation"]["stop"]["threshold"] is not None:   # the ranker's decision threshold
+            manifest["stop"] = stop_entry(manifest["validation"]["stop"], data.digest, list(options.data))
     options.out.with_suffix(".json").write_text(json.dumps(manifest, indent=1) + "\n")
     plot_curves(history, options.out.with_suffix(".curves.png"), options.out.stem)
     return manifest

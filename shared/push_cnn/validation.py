@@ -12,7 +12,14 @@ Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
   with its executed label (shared/push_cnn/labels.py on ground truth), as the sparse data had them;
 - ``reliability``: the probabilities in ten bins, each bin's mean probability and observed rate;
 - ``by_frame``: the main figures apart for scenes' start frames and for frames after a push, and
-  ``kind_mean_average_precision``, their two APs' mean (each kind weighs the same).
+  ``kind_mean_average_precision``, their two APs' mean (each kind weighs the same);
+- ``stop``: the robot stops when no proposal reaches the decision threshold on p. A **false stop**
+  is a frame where some proposal singulates but none reaches it. ``threshold`` is the one the
+  rule gives (``stop_threshold``): the largest at which at most ``FALSE_STOP_LIMIT`` of the frames
+  with a singulating proposal would stop, on start frames and after a push alike (the lower of
+  the two). Beside it, each kind's false-stop rate at that threshold and at the weights' own
+  (their manifest's ``stop``, else their training positive rate), and the share of frames with no
+  singulating proposal at which the robot would stop.
 
     singulate dataset validate data/dense-random-p1 data/dense-p1-1 data/dense-f2-2 --weights dense-f3 dense-f2
 """
@@ -29,6 +36,11 @@ from shared.push_cnn.training import average_precision
 from shared.wire import Body
 
 BINS = 10
+# per frame, so that a trial of up to 11 pushes ends in a false stop in about 1 in 10 at most; fixed
+# before the frames at which a policy would stop were in any data set (collect --positive-threshold)
+FALSE_STOP_LIMIT = 0.01
+STOP_RULE = ("the largest threshold on p at which at most 1 % of the held-out frames with a singulating "
+             "proposal would stop, start frames and frames after a push each (the lower of the two)")
 
 
 def frame_top1(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray) -> tuple[int, int]:
@@ -54,6 +66,52 @@ def frame_top1_executable(scores: np.ndarray, labels: np.ndarray, frames: np.nda
             ok = rows[planned[rows]]
             hits += bool(len(ok)) and bool(labels[ok[np.argmax(scores[ok])]])
     return hits, counted
+
+
+def frame_best(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: its best score, and whether any of its proposals singulates."""
+    names, which = np.unique(frames, return_inverse=True)
+    best = np.full(len(names), -np.inf)
+    np.maximum.at(best, which, scores)
+    has_positive = np.zeros(len(names), bool)
+    has_positive[which[labels > 0]] = True
+    return best, has_positive
+
+
+def stop_threshold(best: np.ndarray, has_positive: np.ndarray, limit: float = FALSE_STOP_LIMIT) -> float | None:
+    """The largest threshold t at which at most ``limit`` of the frames with a singulating proposal
+    have no score >= t (None without such frames): the k-th lowest best score, k = floor(limit n)."""
+    ranked = np.sort(best[has_positive])
+    return float(ranked[int(limit * len(ranked))]) if len(ranked) else None
+
+
+def stop_figures(best: np.ndarray, has_positive: np.ndarray, threshold: float) -> Body:
+    """At ``threshold``: the false-stop rate, and the share of frames without a singulating proposal that stop."""
+    stops = best < threshold
+    return {"false_stop_rate": round(float(stops[has_positive].mean()), 4) if has_positive.any() else None,
+            "stop_rate_without_positive": (round(float(stops[~has_positive].mean()), 4)
+                                           if (~has_positive).any() else None)}
+
+
+def stop_validation(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray, pushes: np.ndarray,
+                    current: float | None = None) -> Body:
+    """The ``stop`` figures of the module's docstring; ``current``: the weights' own threshold on p."""
+    kinds = {}
+    for kind, select in FRAME_KINDS.items():
+        rows = select(pushes)
+        if rows.any():
+            best, has_positive = frame_best(scores[rows], labels[rows], frames[rows])
+            kinds[kind] = {"frames_with_positive": int(has_positive.sum()),
+                           "frames_without_positive": int((~has_positive).sum()),
+                           "threshold": stop_threshold(best, has_positive), "best": best, "has": has_positive}
+    chosen = [k["threshold"] for k in kinds.values() if k["threshold"] is not None]
+    threshold = round(min(chosen), 6) if chosen else None
+    for k in kinds.values():
+        best, has_positive = k.pop("best"), k.pop("has")
+        k["at_threshold"] = stop_figures(best, has_positive, threshold) if threshold is not None else None
+        k["at_current"] = stop_figures(best, has_positive, current) if current is not None else None
+    return {"rule": STOP_RULE, "limit": FALSE_STOP_LIMIT, "threshold": threshold, "current": current,
+            "by_frame": kinds}
 
 
 def reliability(scores: np.ndarray, labels: np.ndarray, bins: int = BINS) -> list[Body]:
@@ -139,8 +197,9 @@ def plot_reliability(results: dict[str, Body], out: Path) -> None:
     plt.close(fig)
 
 
-def validation_of(net: Any, data: Any) -> Body:
-    """The figures of ``net`` on the validation rows of a dense data set (shared/push_cnn/training.Dataset)."""
+def validation_of(net: Any, data: Any, current: float | None = None) -> Body:
+    """The figures of ``net`` on the validation rows of a dense data set (shared/push_cnn/training.Dataset);
+    ``current``: the weights' own stop threshold on p, if known."""
     from shared.push_cnn.network import probabilities
 
     val = np.flatnonzero(data.split == "val")
@@ -153,7 +212,8 @@ def validation_of(net: Any, data: Any) -> Body:
     scores, labels = probabilities(net, data.inputs[val]), data.labels[val].astype(np.float64)
     figures = dense_validation(scores, labels, frames, executed, executed_labels, verdicts)
     kinds = by_frame_kind(scores, labels, frames, executed, executed_labels, verdicts, pushes)
-    return figures | {"by_frame": kinds, "kind_mean_average_precision": kind_mean_average_precision(kinds)}
+    return figures | {"by_frame": kinds, "kind_mean_average_precision": kind_mean_average_precision(kinds),
+                      "stop": stop_validation(scores, labels, frames, pushes, current)}
 
 
 def kind_mean_average_precision(kinds: Body) -> float | None:
@@ -164,27 +224,62 @@ def kind_mean_average_precision(kinds: Body) -> float | None:
     return round(float(np.mean([k["average_precision"] for k in kinds.values()])), 4)
 
 
-def validate(weights: list[str], directories: list[Path], plot: Path | None = None, limit: int | None = None) -> Body:
-    """Each weights' figures on the validation split of the dense ``directories``."""
+def validate(weights: list[str], directories: list[Path], plot: Path | None = None, limit: int | None = None,
+             write_stop: bool = False) -> Body:
+    """Each weights' figures on the validation split of the dense ``directories``; with ``write_stop``,
+    each weights' manifest gets the stop threshold the rule gives on this set (``stop`` there)."""
     from shared.push_cnn.dense import load_dense_data
-    from shared.push_cnn.network import load_network
+    from shared.push_cnn.network import decision_threshold, load_network
 
     data = load_dense_data(directories, limit)
-    results = {name: validation_of(load_network(name)[0], data) for name in weights}
+    results = {}
+    for name in weights:
+        net, _, manifest = load_network(name)
+        results[name] = validation_of(net, data, decision_threshold(manifest))
+        if write_stop:
+            write_stop_threshold(name, results[name]["stop"], data.digest, directories)
     if plot is not None:
         plot_reliability(results, plot)
     return {"dataset": data.digest, "directories": [str(d) for d in directories], "weights": results}
 
 
+def write_stop_threshold(name: str, stop: Body, digest: str, directories: list[Path]) -> None:
+    """Record the rule's threshold in the weights' manifest, where the cnn ranker reads it."""
+    from shared.push_cnn.network import read_manifest, resolve_weights
+
+    if stop["threshold"] is None:
+        raise ValueError(f"{name}: no held-out frame with a singulating proposal, so no stop threshold")
+    path = resolve_weights(name)
+    manifest = read_manifest(path)
+    manifest["stop"] = stop_entry(stop, digest, directories)
+    path.with_suffix(".json").write_text(json.dumps(manifest, indent=1) + "\n")
+
+
+def stop_entry(stop: Body, digest: str, directories: list[Path]) -> Body:
+    """A manifest's ``stop``: the threshold, its rule, the held-out set it was chosen on, its figures."""
+    return {"threshold": stop["threshold"], "rule": stop["rule"], "limit": stop["limit"], "dataset": digest,
+            "directories": [str(d) for d in directories],
+            "by_frame": {kind: {k: v for k, v in f.items() if k != "at_current"}
+                         for kind, f in stop["by_frame"].items()}}
+
+
 def main(weights: list[str], directories: list[Path], plot: Path | None, out: Path | None,
-         limit: int | None = None) -> None:
-    result = validate(weights, directories, plot, limit)
+         limit: int | None = None, write_stop: bool = False) -> None:
+    result = validate(weights, directories, plot, limit, write_stop)
     text = json.dumps(result, indent=1)
     if out is not None:
         out.write_text(text + "\n")
     figures = ("kind_mean_average_precision", "average_precision", "top1", "top1_executable",
                "executed_average_precision", "positive_rate", "proposals", "frames")
     summary = {name: {k: r[k] for k in figures} | {f"{kind} AP / top-1": (f["average_precision"], f["top1"])
-                                                   for kind, f in r["by_frame"].items()}
+                                                   for kind, f in r["by_frame"].items()} | _stop_summary(r["stop"])
                for name, r in result["weights"].items()}
     print(json.dumps(summary))
+
+
+def _stop_summary(stop: Body) -> Body:
+    """The stop figures in one line each: threshold, and false-stop rates by kind at it and at the weights' own."""
+    rates = {f"{kind} false stops (rule / own)": ((f["at_threshold"] or {}).get("false_stop_rate"),
+                                                 (f["at_current"] or {}).get("false_stop_rate"))
+             for kind, f in stop["by_frame"].items()}
+    return {"stop threshold (rule / own)": (stop["threshold"], stop["current"])} | rates
