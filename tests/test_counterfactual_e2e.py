@@ -48,7 +48,8 @@ def test_a_dense_collection_labels_every_proposal_of_its_frames(stack, tmp_path)
     assert bool(frames["proposal_label"][line["proposal"]["index"]]) == line["counterfactual_label"]
     failed = frames["proposal_failed"]
     assert ((frames["proposal_label"] == 1) == (failed == 0)).all()   # positive exactly when nothing failed
-    assert json.loads((out / "collection.json").read_text())["dense"] is True
+    document = json.loads((out / "collection.json").read_text())
+    assert document["dense"] is True and document["positive_threshold"] == 0.5
     document = manifest([out])
     assert document["counts"]["proposals"] == n and document["counts"]["scenes"] == 1
     data = load_dense_data([out])
@@ -60,7 +61,8 @@ def test_a_dense_collection_labels_every_proposal_of_its_frames(stack, tmp_path)
     assert manifest([again])["sha256"] == document["sha256"]
     from singulate.cli import main  # the command line's way to the held-out figures
     assert main(["dataset", "validate", str(out), "--weights", "dense-f1", "--out", str(tmp_path / "v.json")]) == 0
-    assert "dense-f1" in json.loads((tmp_path / "v.json").read_text())["weights"]
+    figures = json.loads((tmp_path / "v.json").read_text())["weights"]["dense-f1"]
+    assert figures["stop"]["current"] == 0.0971 and "by_frame" in figures["stop"]
 
 
 def test_the_oracle_passes_the_ranker_checks_and_says_it_is_privileged(stack, session):

@@ -89,3 +89,21 @@ def test_stop_validation_takes_the_lower_threshold_of_the_two_kinds_of_frame():
     assert stop["threshold"] == 0.05   # after a push the scores are lower: that kind decides
     assert stop["by_frame"]["after_a_push"]["at_current"]["false_stop_rate"] == 0.5
     assert stop["by_frame"]["start"]["at_threshold"]["false_stop_rate"] == 0.0
+
+
+def test_a_written_stop_threshold_is_the_cnn_rankers_decision_threshold(tmp_path):
+    import shutil
+
+    from shared.push_cnn.network import WEIGHTS_DIR, decision_threshold, load_network, read_manifest
+    from shared.push_cnn.validation import stop_validation, write_stop_threshold
+
+    for suffix in (".pt", ".json"):
+        shutil.copy(WEIGHTS_DIR / f"dense-f1{suffix}", tmp_path / f"w{suffix}")
+    weights = str(tmp_path / "w.pt")
+    rate = read_manifest(tmp_path / "w.pt")["dataset"]["positive_rate"]
+    assert decision_threshold(read_manifest(tmp_path / "w.pt")) == rate   # no stop yet: the positive rate
+    # one frame, whose best score is 0.2: the robot stops below it
+    stop = stop_validation(np.array([0.03, 0.2]), np.array([1.0, 0.0]), np.array(["a#1", "a#1"]), np.array([1, 1]))
+    write_stop_threshold(weights, stop, "digest", [tmp_path / "data"])
+    _, _, manifest = load_network(weights)   # the weights file is untouched: its sha256 still matches
+    assert decision_threshold(manifest) == 0.2 and manifest["stop"]["dataset"] == "digest"
