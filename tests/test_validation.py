@@ -107,3 +107,25 @@ def test_a_written_stop_threshold_is_the_cnn_rankers_decision_threshold(tmp_path
     write_stop_threshold(weights, stop, "digest", [tmp_path / "data"])
     _, _, manifest = load_network(weights)   # the weights file is untouched: its sha256 still matches
     assert decision_threshold(manifest) == 0.2 and manifest["stop"]["dataset"] == "digest"
+
+
+def test_policy_stops_counts_frames_where_the_collecting_policy_scored_nothing_positive(tmp_path):
+    import json
+
+    from shared.push_cnn.validation import policy_stops
+
+    (tmp_path / "frames").mkdir()
+    # scene 0, two frames: push 1 (3 proposals, one singulates, best score 0.4: a false stop) and
+    # push 2 (2 proposals, none singulates, best 0.7: no stop)
+    np.savez(tmp_path / "frames" / "00000.npz", proposal_offsets=np.array([0, 3, 5]),
+             proposal_score=np.array([0.4, 0.1, 0.0, 0.7, 0.2], np.float32),
+             proposal_label=np.array([0, 1, 0, 0, 0], np.uint8))
+    lines = [{"scene_index": 0, "push": 2}, {"scene_index": 0, "push": 1}]
+    (tmp_path / "interactions.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
+    (tmp_path / "collection.json").write_text(json.dumps({"policy": "cnn", "weights": "w", "positive_threshold": 1e-6}))
+    stops = policy_stops(tmp_path)
+    assert stops["positive_threshold"] == 1e-6
+    assert stops["by_frame"]["start"] == {"frames_with_positive": 1, "false_stops": 1, "frames_without_positive": 0,
+                                          "stops": 0, "false_stop_rate": 1.0}
+    assert stops["by_frame"]["after_a_push"]["frames_without_positive"] == 1
+    assert stops["by_frame"]["after_a_push"]["stops"] == 0

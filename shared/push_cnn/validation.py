@@ -20,6 +20,8 @@ Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
   the two). Beside it, each kind's false-stop rate at that threshold and at the weights' own
   (their manifest's ``stop``, else their training positive rate), and the share of frames with no
   singulating proposal at which the robot would stop.
+- ``policy_stops``, per data directory: the collecting policy's own false stops, by the scores it
+  gave while collecting (its clearance check included) against the protocol's 0.5.
 
     singulate dataset validate data/dense-random-p1 data/dense-p1-1 data/dense-f2-2 --weights dense-f3 dense-f2
 """
@@ -32,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from shared.protocol import DEFAULT_POSITIVE_THRESHOLD
 from shared.push_cnn.training import average_precision
 from shared.wire import Body
 
@@ -224,6 +227,39 @@ def kind_mean_average_precision(kinds: Body) -> float | None:
     return round(float(np.mean([k["average_precision"] for k in kinds.values()])), 4)
 
 
+def policy_stops(directory: Path, limit: int | None = None) -> Body:
+    """The collecting policy's own stop on every frame of a dense collection (both splits), by the
+    scores it gave (``proposal_score``: the ranker's, its clearance check included) against the
+    protocol's 0.5: the share of frames with a singulating proposal where none of its scores
+    reached 0.5. Only a collection run with a small ``--positive-threshold`` holds such frames;
+    with the protocol's, the trial ended there and nothing was stored (the share is 0)."""
+    from shared import records
+    from shared.push_cnn.dense import COLLECTION, INTERACTIONS
+
+    lines = records.ResultsLog(directory / INTERACTIONS).records()[:limit]
+    counts = {kind: {"frames_with_positive": 0, "false_stops": 0, "frames_without_positive": 0, "stops": 0}
+              for kind in FRAME_KINDS}
+    for index in sorted({line["scene_index"] for line in lines}):
+        with np.load(directory / "frames" / f"{index:05d}.npz") as npz:
+            offsets, scores, labels = npz["proposal_offsets"], npz["proposal_score"], npz["proposal_label"]
+        pushes = sorted(line["push"] for line in lines if line["scene_index"] == index)
+        for row, push in enumerate(pushes):
+            rows = slice(int(offsets[row]), int(offsets[row + 1]))
+            kind = counts["start" if push == 1 else "after_a_push"]
+            stop = not len(scores[rows]) or float(np.max(scores[rows])) < DEFAULT_POSITIVE_THRESHOLD
+            if labels[rows].any():
+                kind["frames_with_positive"] += 1
+                kind["false_stops"] += stop
+            else:
+                kind["frames_without_positive"] += 1
+                kind["stops"] += stop
+    for kind in counts.values():
+        kind["false_stop_rate"] = round(kind["false_stops"] / max(kind["frames_with_positive"], 1), 4)
+    document = json.loads((directory / COLLECTION).read_text())
+    return {"policy": document["policy"], "weights": document.get("weights"),
+            "positive_threshold": document.get("positive_threshold", DEFAULT_POSITIVE_THRESHOLD), "by_frame": counts}
+
+
 def validate(weights: list[str], directories: list[Path], plot: Path | None = None, limit: int | None = None,
              write_stop: bool = False) -> Body:
     """Each weights' figures on the validation split of the dense ``directories``; with ``write_stop``,
@@ -240,7 +276,8 @@ def validate(weights: list[str], directories: list[Path], plot: Path | None = No
             write_stop_threshold(name, results[name]["stop"], data.digest, directories)
     if plot is not None:
         plot_reliability(results, plot)
-    return {"dataset": data.digest, "directories": [str(d) for d in directories], "weights": results}
+    return {"dataset": data.digest, "directories": [str(d) for d in directories], "weights": results,
+            "policy_stops": {str(d): policy_stops(d, limit) for d in directories}}
 
 
 def write_stop_threshold(name: str, stop: Body, digest: str, directories: list[Path]) -> None:
@@ -275,6 +312,9 @@ def main(weights: list[str], directories: list[Path], plot: Path | None, out: Pa
                                                    for kind, f in r["by_frame"].items()} | _stop_summary(r["stop"])
                for name, r in result["weights"].items()}
     print(json.dumps(summary))
+    print(json.dumps({"policy false stops (start, after a push)": {
+        d: (f["by_frame"]["start"]["false_stop_rate"], f["by_frame"]["after_a_push"]["false_stop_rate"])
+        for d, f in result["policy_stops"].items()}}))
 
 
 def _stop_summary(stop: Body) -> Body:
