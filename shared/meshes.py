@@ -89,13 +89,76 @@ def ellipsoid(radii: tuple[float, float, float], rings: int = 10, segments: int 
     return np.array(vertices), np.array(faces)
 
 
-# The meshes shipped in scenes/meshes/: name -> (generator, arguments). Test family first.
+def hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The convex hull of ``points``, centred on its bounding box, its faces wound counter-clockwise
+    seen from outside (see ``wedge``)."""
+    from scipy.spatial import ConvexHull
+
+    points = np.asarray(points, dtype=np.float64)
+    points = points - (points.min(axis=0) + points.max(axis=0)) / 2
+    shape = ConvexHull(points)
+    used = np.unique(shape.simplices)
+    index = {int(old): new for new, old in enumerate(used)}
+    vertices, inside = points[used], points[used].mean(axis=0)
+    faces = []
+    for a, b, c in shape.simplices:
+        face = [index[int(a)], index[int(b)], index[int(c)]]
+        normal = np.cross(vertices[face[1]] - vertices[face[0]], vertices[face[2]] - vertices[face[0]])
+        faces.append(face if normal @ (vertices[face[0]] - inside) > 0 else face[::-1])
+    return vertices, np.array(faces)
+
+
+def frustum(bottom: float, top: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """A square frustum: a ``bottom`` x ``bottom`` base, a ``top`` x ``top`` top face."""
+    corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) / 2
+    return hull(np.vstack([np.hstack([corners * bottom, np.zeros((4, 1))]),
+                           np.hstack([corners * top, np.full((4, 1), height)])]))
+
+
+def parallelogram_prism(length: float, width: float, skew: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """A prism on a parallelogram with sides ``length`` (along x) and ``width``, leaning ``skew`` rad."""
+    base = np.array([[0, 0], [length, 0], [length + width * math.sin(skew), width * math.cos(skew)],
+                     [width * math.sin(skew), width * math.cos(skew)]])
+    return hull(np.vstack([np.hstack([base, np.zeros((4, 1))]), np.hstack([base, np.full((4, 1), height)])]))
+
+
+def chamfered_box(size: tuple[float, float, float], chamfer: float) -> tuple[np.ndarray, np.ndarray]:
+    """A box whose twelve edges are cut at 45 degrees, ``chamfer`` deep."""
+    half, points = np.asarray(size) / 2, []
+    for axis in range(3):   # each corner, pulled in along two of its three axes
+        for signs in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3):
+            corner = signs * half
+            corner[[a for a in range(3) if a != axis]] -= signs[[a for a in range(3) if a != axis]] * chamfer
+            points.append(corner)
+    return hull(np.array(points))
+
+
+def dome(radii: tuple[float, float, float], rings: int = 6, segments: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """The upper half of an ellipsoid, on its flat face."""
+    points = [[0.0, 0.0, radii[2]]]
+    for r in range(rings):
+        phi = math.pi / 2 * r / rings
+        for s in range(segments):
+            th = 2 * math.pi * s / segments
+            points.append([radii[0] * math.cos(phi) * math.cos(th), radii[1] * math.cos(phi) * math.sin(th),
+                           radii[2] * math.sin(phi)])
+    return hull(np.array(points))
+
+
+# The meshes shipped in scenes/meshes/: name -> (generator, arguments). Test family first; the
+# val_ meshes are the shapes-held-out validation family's (services/simrobot/scenegen.py), which
+# neither training nor the experiments use.
 MESHES = {
     "test_hex_box": (prism, (6, 0.05, 0.06)),
     "test_wedge": (wedge, (0.12, 0.07, 0.06)),
     "train_oct_box": (prism, (8, 0.045, 0.07)),
     "train_tri_prism": (prism, (3, 0.055, 0.06)),
     "train_pebble": (ellipsoid, ((0.06, 0.04, 0.03),)),
+    "val_frustum": (frustum, (0.09, 0.05, 0.07)),
+    "val_parallelogram": (parallelogram_prism, (0.11, 0.065, 0.5, 0.05)),
+    "val_pentagon": (prism, (5, 0.045, 0.08)),
+    "val_chamfered_box": (chamfered_box, ((0.10, 0.07, 0.06), 0.015)),
+    "val_dome": (dome, ((0.055, 0.045, 0.04),)),
 }
 
 

@@ -188,7 +188,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
         return 2
     options = CollectOptions(policy=args.policy, interactions=args.interactions, out=Path(args.out),
                              weights=args.weights, seed=args.seed, dense=args.dense, max_pushes=args.max_pushes,
-                             workers=args.workers, verdicts=args.verdicts)
+                             workers=args.workers, verdicts=args.verdicts, family=args.family)
     if args.positive_threshold is not None:
         if not 0.0 <= args.positive_threshold <= 1.0:
             log.error("--positive-threshold %s is outside [0, 1]", args.positive_threshold)
@@ -388,6 +388,8 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     coll.add_argument("--out", required=True, help="data directory; the same one again continues")
     coll.add_argument("--weights", help=f"the cnn policy's weights ({POLICY_WEIGHTS})")
     coll.add_argument("--seed", type=int, default=0, help="scene generation seed")
+    coll.add_argument("--family", choices=("train", "val-shapes"), default="train",
+                      help="object family: train, or val-shapes (shapes never trained on; every scene held out)")
     coll.add_argument("--dense", action="store_true",
                       help="also label every proposal of every frame by counterfactual push (privileged)")
     coll.add_argument("--max-pushes", type=int, help="pushes per scene at most (default: the budget)")
@@ -476,7 +478,7 @@ def _add_scenes(sub: argparse._SubParsersAction) -> None:
     gen.add_argument("--set", help="name of the set, e.g. exp1")
     gen.add_argument("--count", type=int)
     gen.add_argument("--objects", type=int)
-    gen.add_argument("--family", choices=("test", "test-sponges", "train"))
+    gen.add_argument("--family", choices=("test", "test-sponges", "train", "val-shapes"))
     gen.add_argument("--seed", type=int)
     gen.add_argument("--out", default="scenes")
     gen.set_defaults(func=cmd_scenes_generate)

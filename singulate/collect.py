@@ -56,7 +56,7 @@ log = logging.getLogger("singulate")
 FORMAT = "singulate/collection"
 VERSION = "1.0"
 OBJECTS = (3, 8)          # objects per generated scene, uniform
-FAMILY = "train"
+FAMILIES = ("train", "val-shapes")   # val-shapes: shapes never trained on, every scene held out
 VALIDATION_SHARE = 0.2    # of the scenes (not of the pushes): held out by scene
 NEED = ("simrobot", "perception", "ranker", "planner")
 
@@ -73,6 +73,7 @@ class CollectOptions:
     workers: int | None = None       # counterfactual processes (default: the CPU count)
     verdicts: bool = False           # with dense: also the planner's verdict on each proposal of held-out scenes
     positive_threshold: float = field(default_factory=positive_threshold)   # read once, as the services do
+    family: str = "train"            # or val-shapes: held-out shapes, for validation only
 
 
 FAILED_BITS = ("on_an_object", "singulated", "one_object_moved", "near_centre", "not_already_singulated")
@@ -85,23 +86,25 @@ def failed_bits(outcome: Body) -> int:
 
 def split_of(trial_id: str, split_seed: int = 0) -> str:
     """"val" for a fixed fifth of the scenes, by a hash of the trial id: the same scene is in the
-    same split whatever else was collected."""
+    same split whatever else was collected. Every scene of the val-shapes family is "val"."""
+    if trial_id.startswith("val-shapes-"):
+        return "val"
     digest = hashlib.sha256(f"{split_seed}:{trial_id}".encode()).digest()
     return "val" if int.from_bytes(digest[:4], "little") / 2**32 < VALIDATION_SHARE else "train"
 
 
-def scene_for(index: int, seed: int) -> Body:
+def scene_for(index: int, seed: int, family: str = "train") -> Body:
     from services.simrobot.scenegen import generate_scene
 
     rng = np.random.default_rng([seed, index])
     n = int(rng.integers(OBJECTS[0], OBJECTS[1] + 1))
-    return generate_scene(f"train-{seed}/{index:05d}", n, FAMILY, seed=1_000_000 * (seed + 1) + index)
+    return generate_scene(f"{family}-{seed}/{index:05d}", n, family, seed=1_000_000 * (seed + 1) + index)
 
 
 def _check_collection(out: Path, options: CollectOptions) -> Body:
     path = out / COLLECTION
     wanted = {"format": FORMAT, "version": VERSION, "policy": options.policy, "weights": options.weights,
-              "seed": options.seed, "encoding": ENCODING_VERSION, "object_family": FAMILY,
+              "seed": options.seed, "encoding": ENCODING_VERSION, "object_family": options.family,
               "objects": list(OBJECTS), "label_rules": rules_document(), "dense": options.dense,
               "max_pushes": options.max_pushes, "verdicts": options.verdicts,
               "positive_threshold": options.positive_threshold}
@@ -110,7 +113,7 @@ def _check_collection(out: Path, options: CollectOptions) -> Body:
         defaults = {"dense": False, "max_pushes": None, "verdicts": False,   # collections made before these
                     "positive_threshold": DEFAULT_POSITIVE_THRESHOLD}
         for key in ("policy", "weights", "seed", "encoding", "label_rules", "dense", "max_pushes", "verdicts",
-                    "positive_threshold"):
+                    "positive_threshold", "object_family"):
             if document.get(key, defaults.get(key)) != wanted[key]:
                 raise ValueError(f"{out} was collected with {key} {document.get(key)!r}, not {wanted[key]!r}: "
                                  f"use another --out")
@@ -284,7 +287,7 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
         store = _Store(out, trials, document, sitting, began, have, options.interactions)
         try:
             while have + collected < options.interactions:
-                scene = scene_for(index, options.seed)
+                scene = scene_for(index, options.seed, options.family)
                 dense = DenseLabels(session, config.keys, scene, pool, options.verdicts) if pool is not None else None
                 labeller = Labeller(truth, {o["name"]: o for o in scene["objects"]}, table_top_height(scene),
                                     scene["name"], index, options.policy, have + collected, dense)

@@ -31,7 +31,21 @@ def test_shipped_scenes_start_cluttered(path):
 
 def test_scenes_never_use_training_objects():
     for f in SCENES_ROOT.glob("exp*/*.json"):
-        assert not any(o["name"].startswith("train") or "train_" in o.get("mesh", "") for o in load_scene(f)["objects"])
+        assert not any(o["name"].startswith(("train", "val_")) or "train_" in o.get("mesh", "")
+                       or "val_" in o.get("mesh", "") for o in load_scene(f)["objects"])
+
+
+def test_the_shapes_held_out_family_is_all_held_out_and_shares_no_mesh():
+    import numpy as np
+
+    from services.simrobot.scenegen import TEST_OBJECTS, TRAIN_MESHES, VAL_SHAPE_MESHES, draw_objects
+    from singulate.collect import split_of
+
+    objects = draw_objects("val-shapes", 40, np.random.default_rng(0))
+    assert {o["mesh"] for o in objects} == set(VAL_SHAPE_MESHES)   # every shape drawn, none other
+    assert not set(VAL_SHAPE_MESHES) & (set(TRAIN_MESHES) | {o.get("mesh") for o in TEST_OBJECTS})
+    assert all(split_of(f"val-shapes-{seed}/{i:05d}") == "val" for seed in range(3) for i in range(50))
+    assert {split_of(f"train-0/{i:05d}") for i in range(50)} == {"train", "val"}
 
 
 def _good():
@@ -78,7 +92,8 @@ def test_generation_is_seeded_and_gives_a_cluttered_start():
     assert all(o["name"].startswith("train_") for o in a["objects"])
 
 
-@pytest.mark.parametrize("name", ["test_hex_box", "test_wedge", "train_oct_box", "train_tri_prism", "train_pebble"])
+@pytest.mark.parametrize("name", ["test_hex_box", "test_wedge", "train_oct_box", "train_tri_prism", "train_pebble",
+                                  "val_frustum", "val_parallelogram", "val_pentagon", "val_chamfered_box", "val_dome"])
 def test_shipped_meshes_are_the_generators_and_wind_outward(name):
     """The renderer culls back faces: a mesh wound inward is drawn inside out (the wedge was: its
     near faces missing, its far ones seen from inside), and perception pushed at what it saw."""

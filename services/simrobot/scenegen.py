@@ -47,6 +47,11 @@ TEST_OBJECTS: list[dict[str, Any]] = [
 ]
 SPONGE = {"shape": "box", "size": [0.11, 0.075, 0.045], "mass": 0.05, "friction": 0.9, "color": [0.95, 0.85, 0.2]}
 TRAIN_MESHES = ["meshes/train_oct_box.obj", "meshes/train_tri_prism.obj", "meshes/train_pebble.obj"]
+# The shapes-held-out validation family: shapes neither training nor the experiments use, to
+# measure how the learned ranker carries to shapes it never saw (shared/meshes.py makes them)
+VAL_SHAPE_MESHES = ["meshes/val_frustum.obj", "meshes/val_parallelogram.obj", "meshes/val_pentagon.obj",
+                    "meshes/val_chamfered_box.obj", "meshes/val_dome.obj"]
+FAMILIES = ("test", "test-sponges", "train", "val-shapes")
 
 
 def draw_objects(family: str, n: int, rng: np.random.Generator) -> list[dict[str, Any]]:
@@ -76,6 +81,14 @@ def draw_objects(family: str, n: int, rng: np.random.Generator) -> list[dict[str
                 obj.update(mesh=TRAIN_MESHES[int(rng.integers(len(TRAIN_MESHES)))],
                            scale=[round(float(rng.uniform(0.8, 1.3)), 3)] * 3)
             objs.append(obj)
+        return objs
+    if family == "val-shapes":   # each a held-out shape, scaled 0.8..1.25, of random mass and colour
+        objs = []
+        for k in range(n):
+            mesh = VAL_SHAPE_MESHES[int(rng.integers(len(VAL_SHAPE_MESHES)))]
+            objs.append({"name": f"val_{Path(mesh).stem[4:]}_{k}", "shape": "mesh", "mesh": mesh,
+                         "scale": [round(float(rng.uniform(0.8, 1.25)), 3)] * 3,
+                         "mass": float(rng.uniform(0.08, 0.5)), "color": rng.uniform(0.1, 0.95, 3).round(3).tolist()})
         return objs
     raise ValueError(f"unknown object family {family!r}")
 
