@@ -41,7 +41,7 @@ from shared.client import request
 from shared.keys import Keys
 from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST, PLAN_REPLY, PLAN_REQUEST
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, POSITIVE_THRESHOLD_ENV, positive_threshold
-from shared.push_cnn.dense import COLLECTION, INTERACTIONS, TRIALS
+from shared.push_cnn.dense import COLLECTION, HELD_OUT_SHAPES, INTERACTIONS, TRAIN_FAMILY, TRIALS, family_of
 from shared.push_cnn.input import ENCODING_VERSION, encode, scene_image
 from shared.push_cnn.labels import LabelRules, label_push, pushed_object, rules_document
 from shared.scene import table_top_height
@@ -56,7 +56,6 @@ log = logging.getLogger("singulate")
 FORMAT = "singulate/collection"
 VERSION = "1.0"
 OBJECTS = (3, 8)          # objects per generated scene, uniform
-FAMILIES = ("train", "val-shapes")   # val-shapes: shapes never trained on, every scene held out
 VALIDATION_SHARE = 0.2    # of the scenes (not of the pushes): held out by scene
 NEED = ("simrobot", "perception", "ranker", "planner")
 
@@ -73,7 +72,7 @@ class CollectOptions:
     workers: int | None = None       # counterfactual processes (default: the CPU count)
     verdicts: bool = False           # with dense: also the planner's verdict on each proposal of held-out scenes
     positive_threshold: float = field(default_factory=positive_threshold)   # read once, as the services do
-    family: str = "train"            # or val-shapes: held-out shapes, for validation only
+    family: str = TRAIN_FAMILY       # or HELD_OUT_SHAPES (val-shapes): for validation only
 
 
 FAILED_BITS = ("on_an_object", "singulated", "one_object_moved", "near_centre", "not_already_singulated")
@@ -87,13 +86,13 @@ def failed_bits(outcome: Body) -> int:
 def split_of(trial_id: str, split_seed: int = 0) -> str:
     """"val" for a fixed fifth of the scenes, by a hash of the trial id: the same scene is in the
     same split whatever else was collected. Every scene of the val-shapes family is "val"."""
-    if trial_id.startswith("val-shapes-"):
+    if family_of(trial_id) == HELD_OUT_SHAPES:
         return "val"
     digest = hashlib.sha256(f"{split_seed}:{trial_id}".encode()).digest()
     return "val" if int.from_bytes(digest[:4], "little") / 2**32 < VALIDATION_SHARE else "train"
 
 
-def scene_for(index: int, seed: int, family: str = "train") -> Body:
+def scene_for(index: int, seed: int, family: str = TRAIN_FAMILY) -> Body:
     from services.simrobot.scenegen import generate_scene
 
     rng = np.random.default_rng([seed, index])

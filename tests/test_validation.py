@@ -129,3 +129,18 @@ def test_policy_stops_counts_frames_where_the_collecting_policy_scored_nothing_p
                                           "stops": 0, "false_stop_rate": 1.0}
     assert stops["by_frame"]["after_a_push"]["frames_without_positive"] == 1
     assert stops["by_frame"]["after_a_push"]["stops"] == 0
+
+
+def test_held_out_shapes_count_apart_in_the_stop_and_weigh_as_much_as_the_training_family():
+    from shared.push_cnn.dense import family_of
+    from shared.push_cnn.validation import selection_average_precision, stop_validation
+
+    assert family_of("val-shapes-0/00003") == "val-shapes" and family_of("train-2/00003") == "train"
+    scores = np.array([0.30, 0.10])
+    frames = np.array(["train-0/1#1", "val-shapes-0/1#1"])
+    stop = stop_validation(scores, np.ones(2), frames, np.array([1, 1]), families=np.array(["train", "val-shapes"]))
+    assert set(stop["by_frame"]) == {"start", "val-shapes start"}
+    assert stop["threshold"] == 0.10   # the unseen shapes score lower: they decide
+    by_family = {"train": {"kind_mean_average_precision": 0.5}, "val-shapes": {"kind_mean_average_precision": 0.3}}
+    assert selection_average_precision(by_family) == 0.4
+    assert selection_average_precision({"train": {"kind_mean_average_precision": None}}) is None

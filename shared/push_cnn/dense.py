@@ -27,6 +27,12 @@ if TYPE_CHECKING:
 MANIFEST_FORMAT = "singulate/dataset_manifest"
 # a collection's files (docs/push_cnn.md, Data): written by singulate collect, read here
 INTERACTIONS, TRIALS, COLLECTION = "interactions.jsonl", "trials.jsonl", "collection.json"
+TRAIN_FAMILY, HELD_OUT_SHAPES = "train", "val-shapes"   # object families a collection can label
+
+
+def family_of(trial_id: str) -> str:
+    """A collected scene's object family, from its name (``train-S/NNNNN``, ``val-shapes-S/NNNNN``)."""
+    return HELD_OUT_SHAPES if trial_id.startswith(f"{HELD_OUT_SHAPES}-") else TRAIN_FAMILY
 
 
 def dense_frames(directory: Path, limit: int | None = None

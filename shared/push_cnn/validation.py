@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD
+from shared.push_cnn.dense import TRAIN_FAMILY, family_of
 from shared.push_cnn.training import average_precision
 from shared.wire import Body
 
@@ -97,24 +98,28 @@ def stop_figures(best: np.ndarray, has_positive: np.ndarray, threshold: float) -
 
 
 def stop_validation(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray, pushes: np.ndarray,
-                    current: float | None = None) -> Body:
-    """The ``stop`` figures of the module's docstring; ``current``: the weights' own threshold on p."""
-    kinds = {}
-    for kind, select in FRAME_KINDS.items():
-        rows = select(pushes)
-        if rows.any():
-            best, has_positive = frame_best(scores[rows], labels[rows], frames[rows])
-            kinds[kind] = {"frames_with_positive": int(has_positive.sum()),
-                           "frames_without_positive": int((~has_positive).sum()),
-                           "threshold": stop_threshold(best, has_positive), "best": best, "has": has_positive}
-    chosen = [k["threshold"] for k in kinds.values() if k["threshold"] is not None]
+                    current: float | None = None, families: np.ndarray | None = None) -> Body:
+    """The ``stop`` figures of the module's docstring; ``current``: the weights' own threshold on p;
+    ``families``: each row's object family, each family's kinds of frame counted apart."""
+    families = np.full(len(scores), TRAIN_FAMILY) if families is None else families
+    groups = {}
+    for family in np.unique(families):
+        for kind, select in FRAME_KINDS.items():
+            rows = select(pushes) & (families == family)
+            if rows.any():
+                best, has_positive = frame_best(scores[rows], labels[rows], frames[rows])
+                groups[kind if family == TRAIN_FAMILY else f"{family} {kind}"] = {
+                    "frames_with_positive": int(has_positive.sum()),
+                    "frames_without_positive": int((~has_positive).sum()),
+                    "threshold": stop_threshold(best, has_positive), "best": best, "has": has_positive}
+    chosen = [k["threshold"] for k in groups.values() if k["threshold"] is not None]
     threshold = round(min(chosen), 6) if chosen else None
-    for k in kinds.values():
+    for k in groups.values():
         best, has_positive = k.pop("best"), k.pop("has")
         k["at_threshold"] = stop_figures(best, has_positive, threshold) if threshold is not None else None
         k["at_current"] = stop_figures(best, has_positive, current) if current is not None else None
     return {"rule": STOP_RULE, "limit": FALSE_STOP_LIMIT, "threshold": threshold, "current": current,
-            "by_frame": kinds}
+            "by_frame": groups}
 
 
 def reliability(scores: np.ndarray, labels: np.ndarray, bins: int = BINS) -> list[Body]:
@@ -212,11 +217,30 @@ def validation_of(net: Any, data: Any, current: float | None = None) -> Body:
     verdicts = np.array([255 if data.lines[i].get("verdict") is None else data.lines[i]["verdict"] for i in val],
                         np.int64)
     pushes = np.array([data.lines[i]["push"] for i in val], np.int64)
+    families = np.array([family_of(data.lines[i]["trial_id"]) for i in val])
     scores, labels = probabilities(net, data.inputs[val]), data.labels[val].astype(np.float64)
+    by_family = {}
+    for family in np.unique(families):
+        rows = families == family
+        sub = dense_validation(scores[rows], labels[rows], frames[rows], executed[rows], executed_labels[rows],
+                               verdicts[rows])
+        kinds = by_frame_kind(scores[rows], labels[rows], frames[rows], executed[rows], executed_labels[rows],
+                              verdicts[rows], pushes[rows])
+        by_family[str(family)] = {k: sub[k] for k in KIND_FIGURES} | {
+            "by_frame": kinds, "kind_mean_average_precision": kind_mean_average_precision(kinds)}
     figures = dense_validation(scores, labels, frames, executed, executed_labels, verdicts)
     kinds = by_frame_kind(scores, labels, frames, executed, executed_labels, verdicts, pushes)
     return figures | {"by_frame": kinds, "kind_mean_average_precision": kind_mean_average_precision(kinds),
-                      "stop": stop_validation(scores, labels, frames, pushes, current)}
+                      "by_family": by_family, "selection_average_precision": selection_average_precision(by_family),
+                      "stop": stop_validation(scores, labels, frames, pushes, current, families)}
+
+
+def selection_average_precision(by_family: Body) -> float | None:
+    """The figure that picks the default weights (fixed before any weights were validated on held-out
+    shapes): the kind-mean AP of each object family in the held-out set, averaged, each family
+    weighing the same; with the training family alone, its kind-mean AP."""
+    values = [f["kind_mean_average_precision"] for f in by_family.values()]
+    return None if not values or None in values else round(float(np.mean(values)), 4)
 
 
 def kind_mean_average_precision(kinds: Body) -> float | None:
@@ -306,7 +330,8 @@ def main(weights: list[str], directories: list[Path], plot: Path | None, out: Pa
     text = json.dumps(result, indent=1)
     if out is not None:
         out.write_text(text + "\n")
-    figures = ("kind_mean_average_precision", "average_precision", "top1", "top1_executable",
+    figures = ("selection_average_precision", "kind_mean_average_precision", "average_precision", "top1",
+               "top1_executable",
                "executed_average_precision", "positive_rate", "proposals", "frames")
     summary = {name: {k: r[k] for k in figures} | {f"{kind} AP / top-1": (f["average_precision"], f["top1"])
                                                    for kind, f in r["by_frame"].items()} | _stop_summary(r["stop"])
