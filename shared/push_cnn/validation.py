@@ -13,6 +13,9 @@ Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
 - ``reliability``: the probabilities in ten bins, each bin's mean probability and observed rate;
 - ``by_frame``: the main figures apart for scenes' start frames and for frames after a push, and
   ``kind_mean_average_precision``, their two APs' mean (each kind weighs the same);
+- ``by_family``: the same apart for each object family (``train``, and ``val-shapes``: shapes no
+  weights were trained on), and ``selection_average_precision``, the families' kind-mean APs
+  averaged, each family weighing the same: the figure that picks the default weights;
 - ``stop``: the robot stops when no proposal reaches the decision threshold on p. A **false stop**
   is a frame where some proposal singulates but none reaches it. ``threshold`` is the one the
   rule gives (``stop_threshold``): the largest at which at most ``FALSE_STOP_LIMIT`` of the frames
@@ -244,8 +247,8 @@ def selection_average_precision(by_family: Body) -> float | None:
 
 
 def kind_mean_average_precision(kinds: Body) -> float | None:
-    """AP averaged over the two kinds of frame, each weighing the same: the figure that picks the
-    default weights once the held-out set holds both (a start-frame majority must not decide)."""
+    """AP averaged over the two kinds of frame, each weighing the same (a start-frame majority must
+    not decide); it picked the default weights up to F3, ``selection_average_precision`` since."""
     if len(kinds) < len(FRAME_KINDS):
         return None
     return round(float(np.mean([k["average_precision"] for k in kinds.values()])), 4)
