@@ -51,7 +51,6 @@ TRAIN_MESHES = ["meshes/train_oct_box.obj", "meshes/train_tri_prism.obj", "meshe
 # measure how the learned ranker carries to shapes it never saw (shared/meshes.py makes them)
 VAL_SHAPE_MESHES = ["meshes/val_frustum.obj", "meshes/val_parallelogram.obj", "meshes/val_pentagon.obj",
                     "meshes/val_chamfered_box.obj", "meshes/val_dome.obj"]
-FAMILIES = ("test", "test-sponges", "train", "val-shapes")
 
 
 def draw_objects(family: str, n: int, rng: np.random.Generator) -> list[dict[str, Any]]:
