@@ -155,7 +155,7 @@ class ZenohPorts:
             raise self._refuse("rank", self.keys.rank, RANK_REPLY,
                                f"the reply is for frame {reply['frame_id']} with {len(scores)} scores; asked for "
                                f"frame {f['frame_id']} with {len(p['proposals']['angle'])} proposals")
-        self.ranker = {"implementation": reply.get("implementation"), "weights_sha256": reply.get("weights_sha256")}
+        self.ranker = {name: reply.get(name) for name in ("implementation", "weights_sha256", "decision_threshold")}
         return scores, {"ranking": reply["elapsed"], "transport": max(0.0, wall - reply["elapsed"])}
 
     def plan(self, observation: Observation, scores: np.ndarray) -> tuple[Body, dict[str, float]]:

@@ -32,6 +32,7 @@ class RankerOptions:
 class Ranker:
     name = "ranker"
     weights_sha256: str | None = None
+    decision_threshold: float | None = None   # a learned ranker's: the probability its score 0.5 stands for
 
     def __init__(self, options: RankerOptions):
         self.options = options
@@ -154,7 +155,7 @@ class CnnRanker(Ranker):
 
         self.net, self.weights_sha256, self.manifest = load_network(options.weights or DEFAULT_WEIGHTS)
         rate = decision_threshold(self.manifest)
-        self.prior = min(max(rate, PRIOR_LIMITS[0]), PRIOR_LIMITS[1])
+        self.prior = self.decision_threshold = min(max(rate, PRIOR_LIMITS[0]), PRIOR_LIMITS[1])
         if self.prior != rate:   # a data set of one class: the scores are of little use
             log.warning("weights %s have a decision threshold of %.3f on p: scores corrected as for %.3f",
                         options.weights, rate, self.prior)

@@ -37,8 +37,11 @@ class RankerService(Service):
         self.log.info("trial %s push %d, frame %s: %d proposals, best %.2f, %d positive, %.0f ms", trial["trial_id"],
                       trial["push"], body["frame_id"], m, scores.max(initial=0.0), positives, 1000 * elapsed)
         self._log(body, scores)
-        return RANK_REPLY, {"frame_id": body["frame_id"], "scores": scores, "elapsed": elapsed,
-                            "implementation": self.ranker.name, "weights_sha256": self.ranker.weights_sha256}
+        reply = {"frame_id": body["frame_id"], "scores": scores, "elapsed": elapsed,
+                 "implementation": self.ranker.name, "weights_sha256": self.ranker.weights_sha256}
+        if self.ranker.decision_threshold is not None:
+            reply["decision_threshold"] = self.ranker.decision_threshold
+        return RANK_REPLY, reply
 
     def _log(self, body: Body, scores: np.ndarray) -> None:
         if not self.viz.at(body["trial"], "rank"):

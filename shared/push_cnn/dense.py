@@ -94,7 +94,9 @@ def manifest(directories: list[Path], limit: int | None = None) -> Body:
         counts["scenes"] += len(scenes)
         document = json.loads((directory / COLLECTION).read_text())
         sources.append({"directory": str(directory), "policy": document["policy"], "seed": document["seed"],
-                        "dense": document.get("dense", False), "max_pushes": document.get("max_pushes")})
+                        "dense": document.get("dense", False), "max_pushes": document.get("max_pushes"),
+                        "object_family": document.get("object_family", TRAIN_FAMILY),
+                        "positive_threshold": document.get("positive_threshold", 0.5)})
     counts["positive_rate"] = round(counts["positives"] / max(counts["proposals"], 1), 4)
     counts["executed_positive_rate"] = round(counts["executed_positives"] / max(counts["executed"], 1), 4)
     return {"format": MANIFEST_FORMAT, "version": "1.0", "sha256": digest.hexdigest(), "sources": sources,
