@@ -47,10 +47,10 @@ TRAJECTORY = {"arm": "left", "joint_names": [f"j{i}" for i in range(7)],
               "parts": [{"name": "push", "times": np.array([0.0, 1.0]), "positions": np.zeros((2, 7))}]}
 
 
-def _raw_rank_reply(scores: np.ndarray) -> bytes:
+def _raw_rank_reply(scores: np.ndarray, **extra: Any) -> bytes:
     """A rank reply packed by hand, as an outside ranker would: RANK_REPLY.encode refuses bad scores."""
     array = {"dtype": scores.dtype.str, "shape": list(scores.shape), "data": scores.tobytes()}
-    body = {"frame_id": "f1", "scores": array, "elapsed": 0.001}
+    body = {"frame_id": "f1", "scores": array, "elapsed": 0.001} | extra
     return msgpack.packb({"schema": RANK_REPLY.name, "version": [1, 0], "body": body}, use_bin_type=True)
 
 
@@ -67,7 +67,8 @@ def _serve(session: zenoh.Session, key: str, payload: Callable[[], bytes]) -> An
 def test_a_refused_rank_reply_is_reported_on_the_orchestrators_errors_key(service, scores, why):
     keys = service.keys
     reports = service.session.declare_subscriber(keys.errors("orchestrator"), zenoh.handlers.FifoChannel(16))
-    replies = [_raw_rank_reply(scores), _raw_rank_reply(np.array([0.9, 0.5, 0.1]))]
+    replies = [_raw_rank_reply(scores), _raw_rank_reply(np.array([0.9, 0.5, 0.1]), implementation="cnn",
+                                                        decision_threshold=0.034)]
     ranker = _serve(service.session, keys.rank, lambda: replies.pop(0))
     with pytest.raises(PortError, match=f"rank: .*{why}"):
         service.ports.rank(_observation(), {"trial_id": "t", "push": 0})
@@ -77,6 +78,7 @@ def test_a_refused_rank_reply_is_reported_on_the_orchestrators_errors_key(servic
     assert report["reason"] and report["time"] > 0
     scores, _ = service.ports.rank(_observation(), {"trial_id": "t", "push": 1})   # still working
     assert scores.tolist() == [0.9, 0.5, 0.1]
+    assert service.ports.ranker == {"implementation": "cnn", "weights_sha256": None, "decision_threshold": 0.034}
     ranker.undeclare()
     reports.undeclare()
 
