@@ -126,7 +126,8 @@ def test_policy_stops_counts_frames_where_the_collecting_policy_scored_nothing_p
     stops = policy_stops(tmp_path)
     assert stops["positive_threshold"] == 1e-6
     assert stops["by_frame"]["start"] == {"frames_with_positive": 1, "false_stops": 1, "frames_without_positive": 0,
-                                          "stops": 0, "false_stop_rate": 1.0}
+                                          "stops": 0, "false_stop_rate": 1.0, "positives": 1,
+                                          "positives_scored_zero": 0, "false_stops_every_positive_zero": 0}
     assert stops["by_frame"]["after_a_push"]["frames_without_positive"] == 1
     assert stops["by_frame"]["after_a_push"]["stops"] == 0
 

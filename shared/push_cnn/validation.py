@@ -258,13 +258,16 @@ def policy_stops(directory: Path, limit: int | None = None) -> Body:
     """The collecting policy's own stop on every frame of a dense collection (both splits), by the
     scores it gave (``proposal_score``: the ranker's, its clearance check included) against the
     protocol's 0.5: the share of frames with a singulating proposal where none of its scores
-    reached 0.5. Only a collection run with a small ``--positive-threshold`` holds such frames;
+    reached 0.5; how many of those had every singulating proposal scored 0 (the cnn ranker's
+    clearance check: the gripper would stand inside another segment); and how many of all
+    singulating proposals were scored 0. Only a collection run with a small ``--positive-threshold`` holds such frames;
     with the protocol's, the trial ended there and nothing was stored (the share is 0)."""
     from shared import records
     from shared.push_cnn.dense import COLLECTION, INTERACTIONS
 
     lines = records.ResultsLog(directory / INTERACTIONS).records()[:limit]
-    counts = {kind: {"frames_with_positive": 0, "false_stops": 0, "frames_without_positive": 0, "stops": 0}
+    counts = {kind: {"frames_with_positive": 0, "false_stops": 0, "false_stops_every_positive_zero": 0,
+                     "frames_without_positive": 0, "stops": 0, "positives": 0, "positives_scored_zero": 0}
               for kind in FRAME_KINDS}
     for index in sorted({line["scene_index"] for line in lines}):
         with np.load(directory / "frames" / f"{index:05d}.npz") as npz:
@@ -274,9 +277,13 @@ def policy_stops(directory: Path, limit: int | None = None) -> Body:
             rows = slice(int(offsets[row]), int(offsets[row + 1]))
             kind = counts["start" if push == 1 else "after_a_push"]
             stop = not len(scores[rows]) or float(np.max(scores[rows])) < DEFAULT_POSITIVE_THRESHOLD
-            if labels[rows].any():
+            positive_scores = scores[rows][labels[rows] > 0]
+            kind["positives"] += len(positive_scores)
+            kind["positives_scored_zero"] += int((positive_scores == 0).sum())   # the clearance check's
+            if len(positive_scores):
                 kind["frames_with_positive"] += 1
                 kind["false_stops"] += stop
+                kind["false_stops_every_positive_zero"] += stop and bool((positive_scores == 0).all())
             else:
                 kind["frames_without_positive"] += 1
                 kind["stops"] += stop
