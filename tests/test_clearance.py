@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from shared.push_cnn.clearance import STANDOFF, blocked
+from shared.push_cnn.clearance import STANDOFF, blocked, segments_near
 
 H, W = 200, 320
 K = np.array([[200.0, 0, W / 2], [0, 200.0, H / 2], [0, 0, 1]])
@@ -24,6 +24,7 @@ def test_a_neighbour_behind_the_start_blocks_the_push():
     alone = np.where(segments == 2, 0, segments)
     assert not blocked(depth, K, T, alone, TABLE, proposals).any()   # its own points never block
     assert STANDOFF > 0
+    assert segments_near(depth, K, T, segments, TABLE, proposals) == [{2}, set(), set()]   # what blocks it
 
 
 def test_nothing_to_block_and_no_proposals():
@@ -34,3 +35,4 @@ def test_nothing_to_block_and_no_proposals():
     one = {"start": np.array([[0.0, 0.0, 0.04]]), "direction": np.array([[1.0, 0, 0]]),
            "segment": np.array([1]), "angle": np.zeros(1)}
     assert blocked(depth, K, T, np.zeros((H, W), np.int32), TABLE, one).tolist() == [False]
+    assert segments_near(depth, K, T, np.zeros((H, W), np.int32), TABLE, one) == [set()]
