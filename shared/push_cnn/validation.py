@@ -269,11 +269,13 @@ def policy_stops(directory: Path, limit: int | None = None) -> Body:
     counts = {kind: {"frames_with_positive": 0, "false_stops": 0, "false_stops_every_positive_zero": 0,
                      "frames_without_positive": 0, "stops": 0, "positives": 0, "positives_scored_zero": 0}
               for kind in FRAME_KINDS}
-    for index in sorted({line["scene_index"] for line in lines}):
+    by_scene: dict[int, list[int]] = {}
+    for line in lines:
+        by_scene.setdefault(line["scene_index"], []).append(line["push"])
+    for index, pushes in sorted(by_scene.items()):
         with np.load(directory / "frames" / f"{index:05d}.npz") as npz:
             offsets, scores, labels = npz["proposal_offsets"], npz["proposal_score"], npz["proposal_label"]
-        pushes = sorted(line["push"] for line in lines if line["scene_index"] == index)
-        for row, push in enumerate(pushes):
+        for row, push in enumerate(sorted(pushes)):
             rows = slice(int(offsets[row]), int(offsets[row + 1]))
             kind = counts["start" if push == 1 else "after_a_push"]
             stop = not len(scores[rows]) or float(np.max(scores[rows])) < DEFAULT_POSITIVE_THRESHOLD
