@@ -134,9 +134,9 @@ def test_budget_ends_an_unsuccessful_trial():
 
 
 def test_robot_stops_when_no_proposal_is_positive():
-    record = run_trial(FakePorts(scores=(0.3, 0.1)), TrialSpec("t4", SCENE))
+    record = run_trial(FakePorts(scores=(0.3, 0.0, 0.1)), TrialSpec("t4", SCENE))
     assert record["termination"] == "no_positive_proposal" and record["pushes"] == 0
-    assert record["reason"] == "best score 0.300 of 2 proposals below the threshold 0.500"
+    assert record["reason"] == "best score 0.300 of 3 proposals below the threshold 0.500; 1 scored 0"
 
 
 def test_every_positive_proposal_is_tried_before_no_plan():
