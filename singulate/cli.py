@@ -14,6 +14,7 @@ from typing import Any, Callable
 from urllib.parse import quote
 
 from shared.experiments import EXPERIMENTS, experiment
+from shared.protocol import check_threshold
 from shared.service import setup_logging
 from shared.session import add_session_args, session_config_from_args
 
@@ -190,8 +191,10 @@ def cmd_collect(args: argparse.Namespace) -> int:
                              weights=args.weights, seed=args.seed, dense=args.dense, max_pushes=args.max_pushes,
                              workers=args.workers, verdicts=args.verdicts, family=args.family)
     if args.positive_threshold is not None:
-        if not 0.0 <= args.positive_threshold <= 1.0:
-            log.error("--positive-threshold %s is outside [0, 1]", args.positive_threshold)
+        try:
+            check_threshold(args.positive_threshold, "--positive-threshold")
+        except ValueError as exc:
+            log.error("%s", exc)
             return 2
         options.positive_threshold = args.positive_threshold
     if args.verdicts and not args.dense:

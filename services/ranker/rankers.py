@@ -155,14 +155,14 @@ class CnnRanker(Ranker):
 
         self.net, self.weights_sha256, self.manifest = load_network(options.weights or DEFAULT_WEIGHTS)
         rate = decision_threshold(self.manifest)
-        self.prior = self.decision_threshold = min(max(rate, PRIOR_LIMITS[0]), PRIOR_LIMITS[1])
-        if self.prior != rate:   # a data set of one class: the scores are of little use
+        self.decision_threshold = min(max(rate, PRIOR_LIMITS[0]), PRIOR_LIMITS[1])
+        if self.decision_threshold != rate:   # a data set of one class: the scores are of little use
             log.warning("weights %s have a decision threshold of %.3f on p: scores corrected as for %.3f",
-                        options.weights, rate, self.prior)
+                        options.weights, rate, self.decision_threshold)
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None   # (top inputs, their scores)
         log.info("cnn weights %s (sha256 %s..., %d interactions, positive when p >= %.4f)",
                  options.weights or DEFAULT_WEIGHTS, self.weights_sha256[:12], self.manifest["dataset"]["interactions"],
-                 self.prior)
+                 self.decision_threshold)
 
     def rank(self, request: Body) -> np.ndarray:
         from shared.push_cnn.input import encode_frame
@@ -170,7 +170,7 @@ class CnnRanker(Ranker):
 
         images = encode_frame(request["segments"], request["depth"], request["K"], request["T_base_camera"],
                               request["table"], request["proposals"])
-        scores = balanced(probabilities(self.net, images), self.prior)
+        scores = balanced(probabilities(self.net, images), self.decision_threshold)
         # the network learnt from executed pushes only: p(singulate | executed). A push whose
         # pre-push point is inside another object cannot be executed, so it scores 0
         scores[blocked(request["depth"], request["K"], request["T_base_camera"], request["segments"],

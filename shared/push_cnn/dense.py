@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, Iterator
 import numpy as np
 
 from shared import records
+from shared.protocol import DEFAULT_POSITIVE_THRESHOLD
 from shared.push_cnn.input import SceneImage, encode
 from shared.wire import Body
 
@@ -96,7 +97,7 @@ def manifest(directories: list[Path], limit: int | None = None) -> Body:
         sources.append({"directory": str(directory), "policy": document["policy"], "seed": document["seed"],
                         "dense": document.get("dense", False), "max_pushes": document.get("max_pushes"),
                         "object_family": document.get("object_family", TRAIN_FAMILY),
-                        "positive_threshold": document.get("positive_threshold", 0.5)})
+                        "positive_threshold": document.get("positive_threshold", DEFAULT_POSITIVE_THRESHOLD)})
     counts["positive_rate"] = round(counts["positives"] / max(counts["proposals"], 1), 4)
     counts["executed_positive_rate"] = round(counts["executed_positives"] / max(counts["executed"], 1), 4)
     return {"format": MANIFEST_FORMAT, "version": "1.0", "sha256": digest.hexdigest(), "sources": sources,

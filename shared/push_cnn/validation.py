@@ -46,8 +46,9 @@ BINS = 10
 # per frame, so that a trial of up to 11 pushes ends in a false stop in about 1 in 10 at most; fixed
 # before the frames at which a policy would stop were in any data set (collect --positive-threshold)
 FALSE_STOP_LIMIT = 0.01
-STOP_RULE = ("the largest threshold on p at which at most 1 % of the held-out frames with a singulating "
-             "proposal would stop, start frames and frames after a push each (the lower of the two)")
+STOP_RULE = (f"the largest threshold on p at which at most {100 * FALSE_STOP_LIMIT:g} % of the held-out frames "
+             "with a singulating proposal would stop, in each object family and kind of frame (start, after a "
+             "push): the lowest of them")
 
 
 def frame_top1(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray) -> tuple[int, int]:
