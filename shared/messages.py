@@ -343,11 +343,12 @@ def check_scores(body: dict[str, Any]) -> str | None:
 RANK_REPLY = Schema(
     "singulate/rank_reply", (1, 0),
     struct(
-        optional=("implementation", "weights_sha256", "decision_threshold"),
+        optional=("implementation", "weights_sha256", "decision_threshold", "clearance_check"),
         frame_id=Str(max_len=256),
         implementation=Str(max_len=128),
         weights_sha256=Str(max_len=64),
         decision_threshold=Float(lo=0.0, hi=1.0),   # the cnn's: the p its score 0.5 stands for
+        clearance_check=Bool(),                      # the cnn's: crowded pre-push points scored 0
         scores=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),  # one per proposal
         elapsed=Float(lo=0.0),
     ),

@@ -68,7 +68,7 @@ def test_a_refused_rank_reply_is_reported_on_the_orchestrators_errors_key(servic
     keys = service.keys
     reports = service.session.declare_subscriber(keys.errors("orchestrator"), zenoh.handlers.FifoChannel(16))
     replies = [_raw_rank_reply(scores), _raw_rank_reply(np.array([0.9, 0.5, 0.1]), implementation="cnn",
-                                                        decision_threshold=0.034)]
+                                                        decision_threshold=0.034, clearance_check=False)]
     ranker = _serve(service.session, keys.rank, lambda: replies.pop(0))
     with pytest.raises(PortError, match=f"rank: .*{why}"):
         service.ports.rank(_observation(), {"trial_id": "t", "push": 0})
@@ -78,7 +78,8 @@ def test_a_refused_rank_reply_is_reported_on_the_orchestrators_errors_key(servic
     assert report["reason"] and report["time"] > 0
     scores, _ = service.ports.rank(_observation(), {"trial_id": "t", "push": 1})   # still working
     assert scores.tolist() == [0.9, 0.5, 0.1]
-    assert service.ports.ranker == {"implementation": "cnn", "weights_sha256": None, "decision_threshold": 0.034}
+    assert service.ports.ranker == {"implementation": "cnn", "weights_sha256": None, "decision_threshold": 0.034,
+                                     "clearance_check": False}
     ranker.undeclare()
     reports.undeclare()
 

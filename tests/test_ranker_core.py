@@ -123,3 +123,17 @@ def test_cnn_scores_are_balanced_by_the_training_prior():
     assert s[2] == pytest.approx(0.5) and s[0] == 0.0 and s[-1] == 1.0
     assert (np.diff(s) > 0).all() and s[1] < 0.5 < s[3]
     assert np.allclose(balanced(p, 0.5), p)
+
+
+def test_the_clearance_check_is_on_for_weights_of_executed_pushes_and_off_for_dense_ones():
+    from services.ranker.config import RankerSettings
+    from services.ranker.rankers import wants_clearance_check
+
+    sparse, dense = {"training": {"dense": False}}, {"training": {"dense": True}}
+    assert wants_clearance_check("auto", sparse) and wants_clearance_check("auto", {})   # older manifests: sparse
+    assert not wants_clearance_check("auto", dense)
+    assert wants_clearance_check("on", dense) and not wants_clearance_check("off", sparse)
+    with pytest.raises(ValueError, match="clearance must be one of"):
+        wants_clearance_check("maybe", dense)
+    with pytest.raises(ValueError, match="clearance must be one of"):
+        RankerSettings(clearance="maybe")

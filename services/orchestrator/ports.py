@@ -155,7 +155,8 @@ class ZenohPorts:
             raise self._refuse("rank", self.keys.rank, RANK_REPLY,
                                f"the reply is for frame {reply['frame_id']} with {len(scores)} scores; asked for "
                                f"frame {f['frame_id']} with {len(p['proposals']['angle'])} proposals")
-        self.ranker = {name: reply.get(name) for name in ("implementation", "weights_sha256", "decision_threshold")}
+        self.ranker = {name: reply.get(name) for name in ("implementation", "weights_sha256", "decision_threshold",
+                                                       "clearance_check")}
         return scores, {"ranking": reply["elapsed"], "transport": max(0.0, wall - reply["elapsed"])}
 
     def plan(self, observation: Observation, scores: np.ndarray) -> tuple[Body, dict[str, float]]:

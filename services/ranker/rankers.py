@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from services.ranker import baseline as bl
+from services.ranker.config import CLEARANCE_MODES
 from shared.push_cnn.clearance import blocked
 from shared.seeding import request_seed
 from shared.wire import Body
@@ -22,17 +23,18 @@ from shared.wire import Body
 log = logging.getLogger("ranker")
 
 
-
 @dataclass(frozen=True)
 class RankerOptions:
     weights: str | None = None   # a learned ranker's weight file
     seed: int = 0
+    clearance: str = "auto"      # a learned ranker's clearance check: one of CLEARANCE_MODES
 
 
 class Ranker:
     name = "ranker"
     weights_sha256: str | None = None
     decision_threshold: float | None = None   # a learned ranker's: the probability its score 0.5 stands for
+    clearance_check: bool | None = None       # a learned ranker's: crowded pre-push points score 0
 
     def __init__(self, options: RankerOptions):
         self.options = options
@@ -142,9 +144,16 @@ class CnnRanker(Ranker):
     s = p (1 - t) / (p (1 - t) + (1 - p) t), monotone in p, so the order is p's, and a proposal is
     positive (s >= 0.5) exactly when p >= t. t is the stop threshold chosen on held-out data
     (the manifest's ``stop``, shared/push_cnn/validation.py), else the training set's positive rate
-    pi: then s is the probability had positives and negatives been equally common. A
-    proposal whose gripper would have to stand inside another object (shared/push_cnn/clearance.py)
-    scores 0: the network only ever saw pushes the robot could execute."""
+    pi: then s is the probability had positives and negatives been equally common.
+
+    The clearance check (shared/push_cnn/clearance.py) scores 0 every proposal whose gripper
+    would have to stand where another object's surface is seen. Weights learnt from executed
+    pushes only know p(singulate | executed), so for them it is on. Weights learnt from dense
+    counterfactual labels (manifest ``training.dense``) saw every proposal, crowded or not, and
+    the planner's own verdict decides what can be executed (it tries the next positive): for them
+    it is off. On held-out frames with planner verdicts, half the singulating proposals it zeroed
+    had a plan (docs/results/learned_ranker.md). ``clearance`` "on" or "off" overrides.
+    """
 
     TOP_LOGGED = 8
 
@@ -159,10 +168,11 @@ class CnnRanker(Ranker):
         if self.decision_threshold != rate:   # a data set of one class: the scores are of little use
             log.warning("weights %s have a decision threshold of %.3f on p: scores corrected as for %.3f",
                         options.weights, rate, self.decision_threshold)
+        self.clearance_check = wants_clearance_check(options.clearance, self.manifest)
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None   # (top inputs, their scores)
-        log.info("cnn weights %s (sha256 %s..., %d interactions, positive when p >= %.4f)",
+        log.info("cnn weights %s (sha256 %s..., %d interactions, positive when p >= %.4f, clearance check %s)",
                  options.weights or DEFAULT_WEIGHTS, self.weights_sha256[:12], self.manifest["dataset"]["interactions"],
-                 self.decision_threshold)
+                 self.decision_threshold, "on" if self.clearance_check else "off")
 
     def rank(self, request: Body) -> np.ndarray:
         from shared.push_cnn.input import encode_frame
@@ -171,13 +181,22 @@ class CnnRanker(Ranker):
         images = encode_frame(request["segments"], request["depth"], request["K"], request["T_base_camera"],
                               request["table"], request["proposals"])
         scores = balanced(probabilities(self.net, images), self.decision_threshold)
-        # the network learnt from executed pushes only: p(singulate | executed). A push whose
-        # pre-push point is inside another object cannot be executed, so it scores 0
-        scores[blocked(request["depth"], request["K"], request["T_base_camera"], request["segments"],
-                       request["table"], request["proposals"])] = 0.0
+        if self.clearance_check:
+            scores[blocked(request["depth"], request["K"], request["T_base_camera"], request["segments"],
+                           request["table"], request["proposals"])] = 0.0
         top = np.argsort(-scores)[:self.TOP_LOGGED]
         self.last_inputs = (images[top], scores[top])
         return scores
+
+
+def wants_clearance_check(mode: str, manifest: dict) -> bool:
+    """Whether crowded pre-push points score 0: "on", "off", or "auto" (on unless the weights
+    learnt from dense counterfactual labels)."""
+    if mode not in CLEARANCE_MODES:
+        raise ValueError(f"clearance must be one of {CLEARANCE_MODES}, got {mode!r}")
+    if mode != "auto":
+        return mode == "on"
+    return not manifest.get("training", {}).get("dense", False)
 
 
 def balanced(p: np.ndarray, prior: float) -> np.ndarray:

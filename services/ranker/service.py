@@ -41,6 +41,8 @@ class RankerService(Service):
                  "implementation": self.ranker.name, "weights_sha256": self.ranker.weights_sha256}
         if self.ranker.decision_threshold is not None:
             reply["decision_threshold"] = self.ranker.decision_threshold
+        if self.ranker.clearance_check is not None:
+            reply["clearance_check"] = self.ranker.clearance_check
         return RANK_REPLY, reply
 
     def _log(self, body: Body, scores: np.ndarray) -> None:

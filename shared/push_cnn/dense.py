@@ -13,7 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterator
+from typing import TYPE_CHECKING, Any, Iterator, NamedTuple
 
 import numpy as np
 
@@ -36,10 +36,16 @@ def family_of(trial_id: str) -> str:
     return HELD_OUT_SHAPES if trial_id.startswith(f"{HELD_OUT_SHAPES}-") else TRAIN_FAMILY
 
 
-def dense_frames(directory: Path, limit: int | None = None
-                 ) -> Iterator[tuple[Body, np.ndarray, np.ndarray, np.ndarray | None]]:
-    """(interaction line, inputs (P, 64, 64) uint8, labels (P,) uint8, planner verdicts (P,) uint8 or
-    None) of each labelled frame (of the first ``limit`` interactions only, where given)."""
+class DenseFrame(NamedTuple):
+    line: Body                      # the interaction line
+    inputs: np.ndarray              # (P, 64, 64) uint8, re-encoded from the frame's images
+    labels: np.ndarray              # (P,) uint8 counterfactual labels
+    verdicts: np.ndarray | None     # (P,) uint8 planner verdicts (255: not asked), None without --verdicts
+    scores: np.ndarray              # (P,) the collecting ranker's scores
+
+
+def dense_frames(directory: Path, limit: int | None = None) -> Iterator[DenseFrame]:
+    """Each labelled frame (of the first ``limit`` interactions only, where given)."""
     lines = records.ResultsLog(directory / INTERACTIONS).records()[:limit]
     by_scene: dict[int, list[Body]] = {}
     for line in lines:
@@ -58,7 +64,7 @@ def dense_frames(directory: Path, limit: int | None = None
             inputs = encode(scene, arrays["proposal_pixel"][rows], arrays["proposal_angle"][rows],
                             arrays["proposal_segment"][rows])
             verdicts = arrays["proposal_verdict"][rows] if "proposal_verdict" in arrays else None
-            yield line, inputs, arrays["proposal_label"][rows], verdicts
+            yield DenseFrame(line, inputs, arrays["proposal_label"][rows], verdicts, arrays["proposal_score"][rows])
 
 
 def _hash_arrays(digest: Any, path: Path) -> None:
@@ -112,7 +118,7 @@ def load_dense_data(directories: list[Path], limit: int | None = None) -> "Datas
     inputs, labels, lines, per_directory = [], [], [], []
     for directory in directories:
         frames = positives = 0
-        for line, x, y, verdicts in dense_frames(directory, limit):
+        for line, x, y, verdicts, _ in dense_frames(directory, limit):
             inputs.append(x)
             labels.append(y)
             executed = line["proposal"]["index"]
