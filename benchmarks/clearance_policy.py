@@ -79,7 +79,8 @@ def main() -> None:
                           "frames_with_positive": frames, "hits": hits, "hit_rate": round(hits / max(frames, 1), 4),
                           "outcomes": {f"{kind} {o}": n for (kind, o), n in sorted(c.items())}}))
     rates = {name: {"n": plans[name], "planned": plans[f"{name}_planned"],
-                    "plan_rate": round(plans[f"{name}_planned"] / max(plans[name], 1), 4)} for name in ("blocked", "free")}
+                    "plan_rate": round(plans[f"{name}_planned"] / max(plans[name], 1), 4)}
+             for name in ("blocked", "free")}
     print(json.dumps({"singulating_proposals": rates}))
 
 
