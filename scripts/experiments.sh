@@ -3,6 +3,7 @@
 #   bash scripts/experiments.sh [OUT=runs/experiments] [LANES=2]
 #   EXPERIMENTS="1 2" METHODS="baseline random" bash scripts/experiments.sh ...   # a subset
 #   SEED=1 bash scripts/experiments.sh ...   # the run's seed (docs/protocol.md, "Seeds"; default 0)
+#   EXPERIMENTS="shapes4 shapes6" ...        # a name that is not a number: the scene set scenes/NAME
 # A method is a ranker, or ranker:weights. Each (experiment, method) is one run directory under
 # OUT, and running the script again resumes them. LANES runs go side by side, each with its own
 # private stack (namespace).
@@ -17,10 +18,15 @@ SINGULATE=".venv/bin/python -m singulate.cli"   # this checkout's code, even bes
 jobs=()
 for exp in $EXPERIMENTS; do for method in $METHODS; do jobs+=("$exp:$method"); done; done
 
-run_name() { # exp:ranker[:weights] -> expN-ranker[-weights]
+run_name() { # exp:ranker[:weights] -> expN-ranker[-weights] (SET-ranker[-weights] for a scene set)
   local exp ranker weights
   IFS=: read -r exp ranker weights <<<"$1"
-  echo "exp$exp-$ranker${weights:+-$weights}"
+  [[ $exp =~ ^[0-9]+$ ]] && exp="exp$exp"
+  echo "$exp-$ranker${weights:+-$weights}"
+}
+
+scene_args() { # a shipped experiment's number, or a scene set's name under scenes/
+  if [[ $1 =~ ^[0-9]+$ ]]; then echo "--experiment $1"; else echo "--scenes scenes/$1"; fi
 }
 
 run_lane() {
@@ -29,7 +35,8 @@ run_lane() {
     IFS=: read -r exp ranker weights <<<"${jobs[$i]}"
     name=$(run_name "${jobs[$i]}")
     echo "lane $lane: $name" >&2
-    $SINGULATE bench --experiment "$exp" --ranker "$ranker" ${weights:+--weights "$weights"} --no-recording \
+    # shellcheck disable=SC2046  # scene_args is two words
+    $SINGULATE bench $(scene_args "$exp") --ranker "$ranker" ${weights:+--weights "$weights"} --no-recording \
       --seed "$SEED" --out "$OUT/$name" --namespace "experiments$lane" >"$OUT/$name.log" 2>&1 \
       || echo "lane $lane: $name failed (see $OUT/$name.log)" >&2
   done
@@ -39,5 +46,5 @@ mkdir -p "$OUT"
 for ((lane = 0; lane < LANES; lane++)); do run_lane "$lane" & done
 wait
 dirs=()
-for d in "$OUT"/exp*/; do [[ -f $d/results.jsonl ]] && dirs+=("${d%/}"); done
+for d in "$OUT"/*/; do [[ -f $d/results.jsonl ]] && dirs+=("${d%/}"); done
 $SINGULATE report "${dirs[@]}" --out "$OUT"
