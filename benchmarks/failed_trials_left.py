@@ -6,7 +6,10 @@ For each run directory (``singulate bench --out``), every failed trial's recorde
 (the referee's ground truth, ``final_poses``) are measured as the success check does
 (shared/singulation.py): an object is singulated when its surface is at least 3 cm from every
 other object's. Prints one JSON line per run: failed trials by "singulated/objects" at the end,
-and how many ended with exactly one touching pair left (every other object singulated).
+how many ended with exactly one touching pair left (every other object singulated), and how many
+with a **stack** left: an object whose centre lies above the top of another and within that
+one's footprint, seen from above (it rests on it). Beside them, how many of all the run's trials
+started with a stack (the scene file's poses), and how many of those succeeded.
 """
 
 from __future__ import annotations
@@ -21,17 +24,37 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from scipy.spatial import ConvexHull  # noqa: E402
+
+from shared.geometry import convex_vertices, inside_convex, pose_matrix, transform_points  # noqa: E402
 from shared.scene import load_scene  # noqa: E402
 from shared.singulation import SUCCESS_DISTANCE, pairwise_distances  # noqa: E402
 
 
-def singulated_at_end(record: dict) -> tuple[int, int]:
-    """(objects singulated, objects) by the record's final poses."""
+def rests_on(upper: dict, lower: dict, specs: dict) -> bool:
+    """Whether ``upper``'s centre lies above ``lower``'s top and inside its footprint (xy)."""
+    hull = transform_points(pose_matrix(lower["position"], lower["quaternion"]), convex_vertices(specs[lower["name"]]))
+    footprint = hull[ConvexHull(hull[:, :2]).vertices, :2]   # counter-clockwise
+    centre = np.asarray(upper["position"], np.float64)
+    return bool(centre[2] > hull[:, 2].max()) and bool(inside_convex(footprint, centre[None, :2])[0])
+
+
+def stacked(objects: list[dict], specs: dict) -> bool:
+    return any(rests_on(a, b, specs) for a in objects for b in objects if a is not b)
+
+
+def stacked_at_start(record: dict) -> bool:
+    objects = load_scene(Path(record["scene_file"]))["objects"]
+    return stacked([{"name": o["name"]} | o["pose"] for o in objects], {o["name"]: o for o in objects})
+
+
+def at_end(record: dict) -> tuple[int, int, bool]:
+    """(objects singulated, objects, whether one rests on another) by the record's final poses."""
     specs = {o["name"]: o for o in load_scene(Path(record["scene_file"]))["objects"]}
     objects = [{"name": name} | pose for name, pose in record["final_poses"].items()]
     dist = pairwise_distances(objects, specs)
     np.fill_diagonal(dist, np.inf)
-    return int((dist.min(axis=1) >= SUCCESS_DISTANCE).sum()), len(objects)
+    return int((dist.min(axis=1) >= SUCCESS_DISTANCE).sum()), len(objects), stacked(objects, specs)
 
 
 def main() -> None:
@@ -39,17 +62,20 @@ def main() -> None:
     parser.add_argument("runs", nargs="+", type=Path)
     args = parser.parse_args()
     for run in args.runs:
-        left, pairs, failed = Counter(), 0, 0
+        left, starts = Counter(), Counter()
         for line in (run / "results.jsonl").read_text().splitlines():
             record = json.loads(line)
+            if stacked_at_start(record):
+                starts["trials_starting_stacked"] += 1
+                starts["of_them_successful"] += bool(record.get("success"))
             if record.get("success") or not record.get("final_poses"):
                 continue
-            singulated, n = singulated_at_end(record)
+            singulated, n, stack_left = at_end(record)
             left[f"{singulated}/{n}"] += 1
-            pairs += singulated == n - 2
-            failed += 1
-        print(json.dumps({"run": str(run), "failed": failed, "singulated_at_end": dict(sorted(left.items())),
-                          "one_touching_pair_left": pairs}))
+            starts["failed"] += 1
+            starts["one_touching_pair_left"] += singulated == n - 2
+            starts["a_stack_left"] += stack_left
+        print(json.dumps({"run": str(run), "singulated_at_end": dict(sorted(left.items()))} | dict(starts)))
 
 
 if __name__ == "__main__":
