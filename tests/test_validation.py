@@ -91,6 +91,14 @@ def test_stop_validation_takes_the_lower_threshold_of_the_two_kinds_of_frame():
     assert stop["by_frame"]["start"]["at_threshold"]["false_stop_rate"] == 0.0
 
 
+def test_the_written_stop_threshold_is_rounded_down_so_its_own_frame_does_not_stop():
+    from shared.push_cnn.validation import stop_validation
+
+    best = 0.0989158973   # the one frame's best score: rounded to 6 decimals it would be 0.098916
+    stop = stop_validation(np.array([best, 0.01]), np.array([1.0, 0.0]), np.array(["s#1", "s#1"]), np.array([1, 1]))
+    assert stop["threshold"] == 0.098915 and stop["by_frame"]["start"]["at_threshold"]["false_stop_rate"] == 0.0
+
+
 def test_a_written_stop_threshold_is_the_cnn_rankers_decision_threshold(tmp_path):
     import shutil
 

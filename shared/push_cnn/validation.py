@@ -32,6 +32,7 @@ Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -117,7 +118,8 @@ def stop_validation(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray, 
                     "frames_without_positive": int((~has_positive).sum()),
                     "threshold": stop_threshold(best, has_positive), "best": best, "has": has_positive}
     chosen = [k["threshold"] for k in groups.values() if k["threshold"] is not None]
-    threshold = round(min(chosen), 6) if chosen else None
+    # written with 6 decimals, rounded down: rounded up, the frame the threshold was taken from would stop
+    threshold = math.floor(min(chosen) * 1e6) / 1e6 if chosen else None
     for k in groups.values():
         best, has_positive = k.pop("best"), k.pop("has")
         k["at_threshold"] = stop_figures(best, has_positive, threshold) if threshold is not None else None
