@@ -2,12 +2,15 @@
 included (the ``cnn`` ranker's whole ``rank`` call), and the validation accuracy and average
 precision of the shipped weights on the held-out scenes of the collected data.
 
-    python benchmarks/bench_ranker.py [--proposals 200] [--repeat 30] [--data DIR ...]
+    python benchmarks/bench_ranker.py [--proposals 200] [--repeat 30] [--weights W ...] [--clearance auto|on|off]
+                                      [--data DIR ... | --no-validation]
 
 The frame is a generated training-family scene, rendered and perceived in this process; its
 proposals are repeated (angles jittered) up to ``--proposals``. Validation uses every scene of
 the data directories in the validation split (docs/push_cnn.md); by default the directories the
-aggregated weights were trained on. Prints the figures, then one line of JSON.
+aggregated weights were trained on. The timing is of the last ``--weights``, with the ranker's
+clearance check as ``--clearance`` says (auto: on for weights of executed pushes, off for dense
+ones). Prints the figures, then one line of JSON.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 
 from services.perception.codec import proposals_body  # noqa: E402
 from services.perception.core import perceive  # noqa: E402
+from services.ranker.config import CLEARANCE_MODES  # noqa: E402
 from services.ranker.rankers import RankerOptions, make_ranker  # noqa: E402
 from services.simrobot.codec import frame_body  # noqa: E402
 from services.simrobot.sim import Simulation  # noqa: E402
@@ -65,11 +69,13 @@ def main() -> None:
     parser.add_argument("--proposals", type=int, default=200)
     parser.add_argument("--repeat", type=int, default=30)
     parser.add_argument("--weights", nargs="+", default=["vanilla", "aggregated"])
+    parser.add_argument("--clearance", choices=CLEARANCE_MODES, default="auto")
     parser.add_argument("--data", nargs="*", help="data directories (default: the aggregated weights' own)")
+    parser.add_argument("--no-validation", action="store_true", help="the timing only")
     args = parser.parse_args()
 
     request = rank_request(args.proposals)
-    ranker = make_ranker("cnn", RankerOptions(weights=args.weights[-1]))
+    ranker = make_ranker("cnn", RankerOptions(weights=args.weights[-1], clearance=args.clearance))
     for _ in range(3):
         ranker.rank(request)
     total, inputs = [], []
@@ -85,15 +91,18 @@ def main() -> None:
     ms = {"p50": round(1000 * float(np.median(total)), 2), "p95": round(1000 * float(np.percentile(total, 95)), 2),
           "inputs_p50": round(1000 * float(np.median(inputs)), 2)}
     print(f"score {args.proposals} proposals ({request['original']} perceived, repeated), inputs included, "
+          f"{args.weights[-1]}, clearance check {'on' if ranker.clearance_check else 'off'}, "
           f"{torch.get_num_threads()} threads: p50 {ms['p50']:.1f} ms, p95 {ms['p95']:.1f} ms "
           f"(inputs alone {ms['inputs_p50']:.1f} ms; target <= {TARGET_MS:.0f} ms)")
 
-    if args.data:
+    if args.no_validation:
+        dirs = []
+    elif args.data:
         dirs = [Path(d) for d in args.data]
     else:   # the last weights' own data directories (relative ones are the repository's)
         dirs = [ROOT / d["directory"] for d in ranker.manifest["dataset"]["directories"]]
     validation = {}
-    for name in args.weights:
+    for name in args.weights if dirs else []:
         net, digest, _ = load_network(name)
         present = [d for d in dirs if (d / "interactions.jsonl").exists()]
         if not present:
@@ -115,6 +124,7 @@ def main() -> None:
               + "".join(f"; {p}: acc {r['accuracy']:.3f} AP {r['average_precision']:.3f} (n {r['n']})"
                         for p, r in rows.items()))
     print(json.dumps({"benchmark": "ranker", "proposals": args.proposals, "threads": torch.get_num_threads(),
+                      "weights": args.weights[-1], "clearance_check": ranker.clearance_check,
                       "score_ms": ms, "target_ms": TARGET_MS, "validation": validation}))
 
 
