@@ -10,6 +10,11 @@ how many ended with exactly one touching pair left (every other object singulate
 with a **stack** left: an object whose centre lies above the top of another and within that
 one's footprint, seen from above (it rests on it). Beside them, how many of all the run's trials
 started with a stack (the scene file's poses), and how many of those succeeded.
+
+``--perceive`` (privileged: renders ground truth): for each trial that ended with one touching
+pair left, the final poses are loaded into a simulation, rendered and perceived as perception
+does, and the pair counts as **seen as one** when a segment has at least a fifth of its pixels on
+each of the two objects.
 """
 
 from __future__ import annotations
@@ -57,10 +62,55 @@ def at_end(record: dict) -> tuple[int, int, bool]:
     return int((dist.min(axis=1) >= SUCCESS_DISTANCE).sum()), len(objects), stacked(objects, specs)
 
 
+MERGED_SHARE = 0.2   # of a segment's pixels on each of two objects: it covers both
+
+
+class PairLook:
+    """Re-renders a record's final poses and asks whether perception gives its touching pair one segment."""
+
+    def __init__(self):
+        from services.simrobot.sim import Simulation
+
+        self.sim = Simulation()
+
+    def seen_as_one(self, record: dict, pair: tuple[str, str]) -> bool:
+        from services.perception.core import perceive
+        from shared.robot import pr2
+
+        scene = load_scene(Path(record["scene_file"]))
+        for o in scene["objects"]:
+            o["pose"] = {key: record["final_poses"][o["name"]][key] for key in ("position", "quaternion")}
+        self.sim.load(scene)
+        self.sim.settle(0.5)
+        frame = self.sim.render()
+        joints = dict(zip(frame.joint_names, frame.joint_positions.tolist()))
+        segments = perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera,
+                            robot=pr2.arm_capsules(joints)).segments
+        names = [state["spec"]["name"] for state in self.sim.object_states()]
+        a, b = (names.index(name) + 1 for name in pair)   # label image: object index + 1
+        for segment in np.unique(segments[segments > 0]):
+            on = frame.labels[segments == segment]
+            if (on == a).mean() >= MERGED_SHARE and (on == b).mean() >= MERGED_SHARE:
+                return True
+        return False
+
+
+def touching_pair(record: dict) -> tuple[str, str]:
+    """The one touching pair of a record whose other objects are all singulated."""
+    specs = {o["name"]: o for o in load_scene(Path(record["scene_file"]))["objects"]}
+    objects = [{"name": name} | pose for name, pose in record["final_poses"].items()]
+    dist = pairwise_distances(objects, specs)
+    np.fill_diagonal(dist, np.inf)
+    i, j = np.unravel_index(np.argmin(dist), dist.shape)
+    return objects[i]["name"], objects[j]["name"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--perceive", action="store_true", help="privileged: is a last touching pair seen as one?")
     args = parser.parse_args()
+    look = PairLook() if args.perceive else None
     for run in args.runs:
         left, starts = Counter(), Counter()
         for line in (run / "results.jsonl").read_text().splitlines():
@@ -75,6 +125,8 @@ def main() -> None:
             starts["failed"] += 1
             starts["one_touching_pair_left"] += singulated == n - 2
             starts["a_stack_left"] += stack_left
+            if look is not None and singulated == n - 2:
+                starts["pair_seen_as_one_segment"] += look.seen_as_one(record, touching_pair(record))
         print(json.dumps({"run": str(run), "singulated_at_end": dict(sorted(left.items()))} | dict(starts)))
 
 
