@@ -8,8 +8,9 @@ corrected by the weights' decision threshold), the planner trying the positive o
 in rank order, at most ``PlannerConfig.max_attempts``, and the first with a plan being pushed.
 Each frame ends ``hit`` (that push singulates in the counterfactual), ``miss``, ``no_plan`` or
 ``stop`` (no positive score). A proposal is **blocked** where the collecting ranker scored it 0:
-the collections named here were made by the cnn ranker with its clearance check on, which scores
-exactly those 0. For each factor f, a blocked proposal's p is multiplied by f: 0 is the clearance
+the collections must have been made by the cnn ranker with its clearance check on (every sitting
+before the ``clearance`` setting, or one recording ``clearance_check`` true), which scores exactly
+those 0; others are refused. For each factor f, a blocked proposal's p is multiplied by f: 0 is the clearance
 check on, 1 is off. Prints one JSON line per factor (hits over the frames where some proposal
 singulates), then one with the planner's plan rate of singulating proposals, blocked and free.
 """
@@ -47,8 +48,12 @@ def outcome(p: np.ndarray, blocked: np.ndarray, frame: DenseFrame, factor: float
 
 def frames_with_verdicts(directories: list[Path]):
     for directory in directories:
-        if json.loads((directory / COLLECTION).read_text())["policy"] != "cnn":
-            raise SystemExit(f"{directory}: not collected by the cnn ranker, so its scores say nothing of clearance")
+        collection = json.loads((directory / COLLECTION).read_text())
+        # sittings before the clearance setting record no clearance_check: the check was always on
+        checked = [sitting.get("ranker", {}).get("clearance_check", True) for sitting in collection["sittings"]]
+        if collection["policy"] != "cnn" or not all(checked):
+            raise SystemExit(f"{directory}: not collected by the cnn ranker with its clearance check on, so its "
+                             "scores do not say which proposals the check blocks")
         for frame in dense_frames(directory):
             if frame.verdicts is not None and (frame.verdicts != 255).all():
                 yield frame
