@@ -64,6 +64,24 @@ def rank_request(m: int) -> dict:
             "segments": p["segments"], "proposals": tiled, "original": n}
 
 
+def timing(ranker, request: dict, repeat: int) -> dict[str, float]:
+    """p50 and p95 of the whole rank call, and p50 of the inputs alone, in ms."""
+    for _ in range(3):
+        ranker.rank(request)
+    total, inputs = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        encode_frame(request["segments"], request["depth"], request["K"], request["T_base_camera"],
+                     request["table"], request["proposals"])
+        t1 = time.perf_counter()
+        ranker.rank(request)
+        t2 = time.perf_counter()
+        inputs.append(t1 - t0)
+        total.append(t2 - t1)
+    return {"p50": round(1000 * float(np.median(total)), 2), "p95": round(1000 * float(np.percentile(total, 95)), 2),
+            "inputs_p50": round(1000 * float(np.median(inputs)), 2)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--proposals", type=int, default=200)
@@ -76,20 +94,7 @@ def main() -> None:
 
     request = rank_request(args.proposals)
     ranker = make_ranker("cnn", RankerOptions(weights=args.weights[-1], clearance=args.clearance))
-    for _ in range(3):
-        ranker.rank(request)
-    total, inputs = [], []
-    for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        encode_frame(request["segments"], request["depth"], request["K"], request["T_base_camera"],
-                     request["table"], request["proposals"])
-        t1 = time.perf_counter()
-        ranker.rank(request)
-        t2 = time.perf_counter()
-        inputs.append(t1 - t0)
-        total.append(t2 - t1)
-    ms = {"p50": round(1000 * float(np.median(total)), 2), "p95": round(1000 * float(np.percentile(total, 95)), 2),
-          "inputs_p50": round(1000 * float(np.median(inputs)), 2)}
+    ms = timing(ranker, request, args.repeat)
     print(f"score {args.proposals} proposals ({request['original']} perceived, repeated), inputs included, "
           f"{args.weights[-1]}, clearance check {'on' if ranker.clearance_check else 'off'}, "
           f"{torch.get_num_threads()} threads: p50 {ms['p50']:.1f} ms, p95 {ms['p95']:.1f} ms "

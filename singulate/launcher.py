@@ -310,12 +310,14 @@ class Stack:
             self.watch.wait_change(min(left, 0.5))
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> float:
-        """Send ``sig`` to one child (fault injection); returns the time.time() it was sent."""
+        """Send ``sig`` to one child (fault injection); returns the time.time() just before it was sent
+        (taken after, a busy machine can put the loss's detection before it)."""
         child = next((c for c in self.children if c.name == name), None)
         if child is None:
             raise KeyError(f"the stack has no child {name!r}")
+        sent = time.time()
         os.kill(child.proc.pid, sig)
-        return time.time()
+        return sent
 
     def pids(self) -> dict[str, int]:
         """The running process of each child."""
