@@ -53,12 +53,19 @@ def stacked_at_start(record: dict) -> bool:
     return stacked([{"name": o["name"]} | o["pose"] for o in objects], {o["name"]: o for o in objects})
 
 
-def at_end(record: dict) -> tuple[int, int, bool]:
-    """(objects singulated, objects, whether one rests on another) by the record's final poses."""
+def final_state(record: dict) -> tuple[list[dict], dict, np.ndarray]:
+    """The record's final objects, their specs by name, and their pairwise surface distances
+    (infinite on the diagonal)."""
     specs = {o["name"]: o for o in load_scene(Path(record["scene_file"]))["objects"]}
     objects = [{"name": name} | pose for name, pose in record["final_poses"].items()]
     dist = pairwise_distances(objects, specs)
     np.fill_diagonal(dist, np.inf)
+    return objects, specs, dist
+
+
+def at_end(record: dict) -> tuple[int, int, bool]:
+    """(objects singulated, objects, whether one rests on another) by the record's final poses."""
+    objects, specs, dist = final_state(record)
     return int((dist.min(axis=1) >= SUCCESS_DISTANCE).sum()), len(objects), stacked(objects, specs)
 
 
@@ -97,10 +104,7 @@ class PairLook:
 
 def touching_pair(record: dict) -> tuple[str, str]:
     """The one touching pair of a record whose other objects are all singulated."""
-    specs = {o["name"]: o for o in load_scene(Path(record["scene_file"]))["objects"]}
-    objects = [{"name": name} | pose for name, pose in record["final_poses"].items()]
-    dist = pairwise_distances(objects, specs)
-    np.fill_diagonal(dist, np.inf)
+    objects, _, dist = final_state(record)
     i, j = np.unravel_index(np.argmin(dist), dist.shape)
     return objects[i]["name"], objects[j]["name"]
 
@@ -112,22 +116,22 @@ def main() -> None:
     args = parser.parse_args()
     look = PairLook() if args.perceive else None
     for run in args.runs:
-        left, starts = Counter(), Counter()
+        left, counts = Counter(), Counter()
         for line in (run / "results.jsonl").read_text().splitlines():
             record = json.loads(line)
             if stacked_at_start(record):
-                starts["trials_starting_stacked"] += 1
-                starts["of_them_successful"] += bool(record.get("success"))
+                counts["trials_starting_stacked"] += 1
+                counts["of_them_successful"] += bool(record.get("success"))
             if record.get("success") or not record.get("final_poses"):
                 continue
             singulated, n, stack_left = at_end(record)
             left[f"{singulated}/{n}"] += 1
-            starts["failed"] += 1
-            starts["one_touching_pair_left"] += singulated == n - 2
-            starts["a_stack_left"] += stack_left
+            counts["failed"] += 1
+            counts["one_touching_pair_left"] += singulated == n - 2
+            counts["a_stack_left"] += stack_left
             if look is not None and singulated == n - 2:
-                starts["pair_seen_as_one_segment"] += look.seen_as_one(record, touching_pair(record))
-        print(json.dumps({"run": str(run), "singulated_at_end": dict(sorted(left.items()))} | dict(starts)))
+                counts["pair_seen_as_one_segment"] += look.seen_as_one(record, touching_pair(record))
+        print(json.dumps({"run": str(run), "singulated_at_end": dict(sorted(left.items()))} | dict(counts)))
 
 
 if __name__ == "__main__":
