@@ -1,4 +1,6 @@
-"""What failed trials leave on the table: how many objects are singulated when a trial ends unsuccessfully.
+"""What failed trials leave on the table (privileged: the referee's ground-truth final poses).
+
+How many objects are singulated when a trial ends unsuccessfully.
 
     python benchmarks/failed_trials_left.py runs/exp-f5clear/exp3-cnn-dense-f3 [RUN_DIR ...]
 
