@@ -28,7 +28,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from services.planner.config import PlannerConfig  # noqa: E402
+from services.planner.core import attempt_order  # noqa: E402
 from services.ranker.rankers import balanced  # noqa: E402
+from shared.protocol import DEFAULT_POSITIVE_THRESHOLD  # noqa: E402
 from shared.push_cnn.dense import COLLECTION, DenseFrame, dense_frames  # noqa: E402
 from shared.push_cnn.network import decision_threshold, load_network, probabilities  # noqa: E402
 
@@ -37,9 +39,8 @@ DATA = ("data/dense-p1-1", "data/dense-f2-2", "data/dense-f3-3")
 
 
 def outcome(p: np.ndarray, blocked: np.ndarray, frame: DenseFrame, factor: float, t: float, attempts: int) -> str:
-    scores = balanced(np.where(blocked, p * factor, p), t)
-    tried = np.flatnonzero(scores >= 0.5)
-    tried = tried[np.argsort(-scores[tried], kind="stable")][:attempts]
+    tried = np.array(attempt_order(balanced(np.where(blocked, p * factor, p), t), DEFAULT_POSITIVE_THRESHOLD,
+                                   attempts), dtype=np.int64)
     if not len(tried):
         return "stop"
     planned = tried[frame.verdicts[tried] == PLAN]

@@ -78,7 +78,8 @@ def _add(total: dict[str, float], part: dict[str, float]) -> None:
 
 def _below(scores: np.ndarray, threshold: float) -> str:
     """Why no proposal counts as positive: the best score against the threshold (or no proposals),
-    and how many scored 0 (the cnn ranker's score for a push the gripper could not stand behind)."""
+    and how many scored 0 (the cnn ranker's, with its clearance check on, for a push the gripper
+    could not stand behind)."""
     if len(scores) == 0:
         return "no proposals"
     return (f"best score {float(np.max(scores)):.3f} of {len(scores)} proposals below the threshold {threshold:.3f}; "

@@ -487,6 +487,13 @@ def proposal_seed(request: int, index: int) -> int:
     return stable_hash(request, index)
 
 
+def attempt_order(scores: np.ndarray, threshold: float, max_attempts: int) -> list[int]:
+    """The proposals a plan request tries, in order: the positive ones, highest score first
+    (ties by index), at most ``max_attempts``."""
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    return [int(i) for i in order if is_positive(float(scores[i]), threshold)][:max_attempts]
+
+
 def plan_ranked(starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray, scores: np.ndarray,
                 world: World, joints: dict[str, float], config: PlannerConfig | None = None,
                 threshold: float | None = None, seed: int = 0) -> PlanResult:
@@ -495,9 +502,8 @@ def plan_ranked(starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
     config = config or PlannerConfig()
     began = time.perf_counter()
     request, deadline = [config.request_checks], began + config.safety_time
-    order = np.argsort(-np.asarray(scores), kind="stable")
     threshold = config.positive_threshold if threshold is None else threshold
-    positives = [int(i) for i in order if is_positive(float(scores[i]), threshold)][: config.max_attempts]
+    positives = attempt_order(scores, threshold, config.max_attempts)
     result = PlanResult(None, None)
     if not positives:
         result.reason = "no positive proposal"
