@@ -5,7 +5,9 @@ criteria of ``shared/push_cnn/labels.py``. No rendering; numpy in, numpy out.
 "As the robot would": the closed gripper (the planner's palm and finger boxes) is a kinematic
 body moved along the tool path of a push-repertoire stance: from ``approach_rise`` above the
 pre-push pose down to it, the straight push, then up by ``retract_lift``; the scene then settles
-as simrobot lets it after a motion. The arm itself is not simulated: where it would have touched
+as simrobot lets it after a motion. The push line is the planner's own (``push_line``), from a
+cloud of the objects' true surfaces: where the fingers' gap holds a lower object (the bottom of a
+stack), they push above it, as the robot does. The arm itself is not simulated: where it would have touched
 an object on the way, the counterfactual does not know (the planner's verdict, asked for apart,
 says whether the arm can make the push at all).
 """
@@ -17,11 +19,13 @@ from typing import Any
 
 import numpy as np
 import sapien
+from scipy.spatial import ConvexHull
 
 from services.planner.body import BOX_CENTRE_X, BOX_HALVES, BOX_PARTS
 from services.planner.config import PlannerConfig
-from services.planner.core import Line
+from services.planner.core import push_line
 from services.planner.stances import Stance, parse_all
+from services.planner.world import Clearance, World
 from services.simrobot.sim import Simulation
 from shared.geometry import convex_distance, convex_vertices, pose_matrix, transform_points
 from shared.push_cnn.labels import LabelRules, label_push, pushed_object
@@ -35,6 +39,7 @@ PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the fl
 SETTLE_S = 3.0                          # as simrobot after a motion
 LATER_S = 7.0                           # more settling, for what still rolls then (the oracle looks ahead)
 FAR = 0.1                               # m: pairs farther apart than this get a lower bound, not the exact distance
+SURFACE_SPACING = 0.004                 # m between the true-surface points of the planner's world
 
 
 @dataclass(frozen=True)
@@ -45,11 +50,36 @@ class Proposal:
     segment: int
 
 
-def tool_path(start: np.ndarray, direction: np.ndarray, length: float, table_top: float, stance: Stance,
+def surface_points(vertices: np.ndarray, spacing: float = SURFACE_SPACING) -> np.ndarray:
+    """(n, 3) points on a convex body's surface (its local frame), about ``spacing`` apart: what
+    a depth camera would see of it from every side. Seeded, so a body always gets the same."""
+    hull = ConvexHull(vertices)
+    a, b, c = (vertices[hull.simplices[:, k]] for k in range(3))
+    areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    counts = np.maximum(1, np.ceil(areas / spacing ** 2)).astype(int)
+    rng = np.random.default_rng(0)
+    u, v = rng.random(counts.sum()), rng.random(counts.sum())
+    flip = u + v > 1
+    u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
+    k = np.repeat(np.arange(len(areas)), counts)
+    return a[k] + u[:, None] * (b[k] - a[k]) + v[:, None] * (c[k] - a[k])
+
+
+def true_world(clouds: list[np.ndarray], table_top: float, config: PlannerConfig) -> World:
+    """The planner's world of a frame from the objects' true surfaces (base_footprint clouds):
+    the points above ``min_obstacle_height``, as the planner keeps them of a depth image."""
+    cloud = np.concatenate(clouds) if clouds else np.zeros((0, 3))
+    cloud = cloud[cloud[:, 2] - table_top > config.min_obstacle_height]
+    return World(UP, -table_top, np.zeros((0, 2)), cloud, Clearance(cloud))
+
+
+def tool_path(start: np.ndarray, direction: np.ndarray, length: float, world: World, stance: Stance,
               config: PlannerConfig) -> tuple[np.ndarray, list[tuple[np.ndarray, float]]]:
     """The tool frame's orientation and its waypoints, each with the speed (m/s) to reach it:
-    above the pre-push pose, down to it, along the push, up again."""
-    line = Line.of(stance, start, direction, UP, float(start[2] - table_top), length, config)
+    above the pre-push pose, down to it, along the push, up again. ``world``: the frame's, before
+    the push (``true_world``)."""
+    at_start = world.start_world(start, direction, length, config.corridor_half_width, config.pre_push_gap)
+    line = push_line(stance, start, direction, length, world, at_start, config)
     above = line.pre + config.approach_rise * UP
     return line.R, [(above, 0.0), (line.pre, config.approach_speed), (line.end, config.push_speed),
                     (line.end + config.retract_lift * UP, config.approach_speed)]
@@ -74,6 +104,8 @@ class Counterfactual:
         self.specs = {o["name"]: o for o in scene["objects"]}
         self._fresh()
         self.vertices = {name: convex_vertices(spec) for name, spec in self.specs.items()}
+        self.surfaces = {name: surface_points(v) for name, v in self.vertices.items()}
+        self._world: tuple[bytes, World] | None = None
         self.radius = [float(np.linalg.norm(self.vertices[o["name"]], axis=1).max()) for o in scene["objects"]]
         self._before: tuple[bytes, np.ndarray, list[str]] | None = None
 
@@ -110,8 +142,8 @@ class Counterfactual:
         """Objects before and after pushing ``proposal`` from the packed state ``physx``."""
         stance = stance or parse_all(self.config.stances)[0]
         before = self.restore(physx)
-        R, waypoints = tool_path(proposal.start, proposal.direction, proposal.length, self.table_top, stance,
-                                 self.config)
+        R, waypoints = tool_path(proposal.start, proposal.direction, proposal.length, self.world(physx, before),
+                                 stance, self.config)
         frame = np.eye(4)
         frame[:3, :3] = R
         q = sapien.Pose(frame).q
@@ -143,6 +175,14 @@ class Counterfactual:
             self.sim.settle(LATER_S)
             outcome["off_table_later"] = [name for name in self.fallen(self.objects()) if name not in falls_anyway]
         return outcome
+
+    def world(self, physx: bytes, objects: list[Body]) -> World:
+        """The planner's world of the state ``physx`` (its ``objects``), built once per state."""
+        if self._world is None or self._world[0] != physx:
+            clouds = [transform_points(pose_matrix(o["position"], o["quaternion"]), self.surfaces[o["name"]])
+                      for o in objects]
+            self._world = (physx, true_world(clouds, self.table_top, self.config))
+        return self._world[1]
 
     def _frame(self, physx: bytes) -> tuple[np.ndarray, list[str]]:
         """What is the same for every proposal of a frame: the distances before the push, and what

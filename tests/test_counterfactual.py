@@ -60,6 +60,34 @@ def test_a_restored_state_pushes_the_same_way_again(frame):
     assert all(np.array_equal(a["position"], b["position"]) for a, b in zip(first, again))
 
 
+def _stack() -> dict:
+    """A sponge lying on a wider slab: the slab reaches 4 cm past the sponge on the robot's side."""
+    base = json.loads((SCENES_ROOT / "exp1" / "000.json").read_text())
+    top = base["table"]["height"]
+    slab = {"name": "slab", "shape": "box", "size": [0.16, 0.16, 0.03], "mass": 0.3, "color": [0.2, 0.2, 0.8],
+            "pose": {"position": [0.58, 0.0, top + 0.015], "quaternion": [1, 0, 0, 0]}}
+    sponge = {"name": "sponge", "shape": "box", "size": [0.08, 0.08, 0.045], "mass": 0.05, "color": [0.9, 0.8, 0.2],
+              "pose": {"position": [0.60, 0.0, top + 0.03 + 0.0225], "quaternion": [1, 0, 0, 0]}}
+    return dict(base, name="labeller/stack", objects=[slab, sponge])
+
+
+def test_the_top_of_a_stack_is_pushed_off_the_object_under_it():
+    """The push starts over the slab: the fingers go above it, as the planner puts them, and move
+    the sponge alone (at the table's height they would push the slab and the sponge together)."""
+    scene = _stack()
+    sim = Simulation(render=False)
+    sim.load(scene)
+    sim.settle(2.0)
+    physx, top = sim.scene.physx_system.pack(), table_top_height(scene)
+    cf = Counterfactual(scene)
+    push = Proposal(np.array([0.555, 0.0, top + 0.05]), np.array([1.0, 0.0, 0.0]), 0.2, 2)
+    before, after = cf.push(physx, push)
+    moved = [float(np.linalg.norm(a["position"] - b["position"])) for a, b in zip(before, after)]
+    assert moved[0] < 0.01 and moved[1] > 0.1, moved                 # the slab stays, the sponge goes
+    result = cf.label(physx, push, target=1, later=False)
+    assert result["label"] and not result["others_moved"], result    # off the slab, 3 cm clear of it
+
+
 def test_simrobots_state_fits_the_robot_free_copy(frame):
     """PhysX packs the rigid bodies before the robot's articulation: the copy restores them."""
     scene, _, _ = frame

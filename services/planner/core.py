@@ -188,6 +188,38 @@ class Line:
         return Line(stance, R, start - (front + gap) * direction, start + (length - front) * direction, gap)
 
 
+def push_line(stance: Stance, start: np.ndarray, direction: np.ndarray, length: float, before: World,
+              at_start: World, config: PlannerConfig) -> Line:
+    """The tool's push line for one stance. ``before``: the world as sensed; ``at_start``: less
+    what lies ahead of the fingers' front (``PushWorlds.start``).
+
+    Fingers pointing down whose gap holds a neighbour lower than the pushed object push above it,
+    as a person would: the fingertips ``cloud_margin`` above the neighbour's top, if the fingers
+    still cover at least ``min_contact`` of the object there and stay within ``max_tip_rise`` of
+    the start. So the top object of a stack is pushed off the one under it, not with it. The
+    counterfactual labeller calls this too, with a cloud of the objects' true surfaces."""
+    height = float(before.height(start[None])[0])
+    line = Line.of(stance, start, direction, before.normal, height, length, config)
+    if stance.pitch < DOWN_PITCH:
+        return line
+    centre = line.pre + line.R[:, 0] * FINGER_CENTRE_X
+    blocking = at_start.field.near_box(centre, line.R, FINGER_HALVES, config.cloud_margin)
+    if not len(blocking):
+        return line
+    tip = float(at_start.height(blocking).max()) + config.cloud_margin + 0.002
+    if tip > min(_object_top(before, start, direction, config) - config.min_contact, height + config.max_tip_rise):
+        return line
+    return Line.of(stance, start, direction, before.normal, height, length, config, tip=tip)
+
+
+def _object_top(world: World, start: np.ndarray, direction: np.ndarray, config: PlannerConfig) -> float:
+    """The height of what the fingers meet first: the cloud in the column just ahead of the
+    start (as wide as the fingers, 2 cm deep)."""
+    along, lateral = world.along_and_across(start, direction)
+    ahead = (along > -config.pre_push_gap / 2) & (along < 0.02) & (lateral < FINGER_HALVES[1])
+    return float(world.height(world.cloud[ahead]).max()) if ahead.any() else 0.0
+
+
 class _Planner:
     """Plans one proposal with one arm over the stances; every failure is a Refusal."""
 
@@ -223,11 +255,8 @@ class _Planner:
         if problem:
             return None, Refusal("proposal", "arm_not_free", f"the current arm state is not free ({problem})")
         refusals: list[Refusal] = []
-        height = float(self.world.height(start[None])[0])
         for stance in self.config.stance_list():
-            line = Line.of(stance, start, direction, self.world.normal, height, length, self.config)
-            if stance.pitch >= DOWN_PITCH:
-                line = self._over_a_low_neighbour(line, start, direction, height, length)
+            line = push_line(stance, start, direction, length, self.world, self.worlds.start, self.config)
             candidates, refusal = self._pre_push_solutions(line)
             if not candidates:
                 refusals.append(refusal)
@@ -238,28 +267,6 @@ class _Planner:
                     return plan, None
                 refusals.append(refusal)
         return None, most_telling(refusals)
-
-    def _over_a_low_neighbour(self, line: Line, start: np.ndarray, direction: np.ndarray, height: float,
-                              length: float) -> Line:
-        """Fingers pointing down whose gap holds a neighbour lower than the pushed object push
-        above it, as a person would: the fingertips ``cloud_margin`` above the neighbour's top,
-        if the fingers still cover at least ``min_contact`` of the object there."""
-        cfg, world = self.config, self.worlds.start
-        centre = line.pre + line.R[:, 0] * FINGER_CENTRE_X
-        blocking = world.field.near_box(centre, line.R, FINGER_HALVES, cfg.cloud_margin)
-        if not len(blocking):
-            return line
-        tip = float(world.height(blocking).max()) + cfg.cloud_margin + 0.002
-        if tip > min(self._object_top(start, direction) - cfg.min_contact, height + cfg.max_tip_rise):
-            return line
-        return Line.of(line.stance, start, direction, world.normal, height, length, cfg, tip=tip)
-
-    def _object_top(self, start: np.ndarray, direction: np.ndarray) -> float:
-        """The height of what the fingers meet first: the cloud in the column just ahead of the
-        start (as wide as the fingers, 2 cm deep)."""
-        along, lateral = self.world.along_and_across(start, direction)
-        ahead = (along > -self.config.pre_push_gap / 2) & (along < 0.02) & (lateral < FINGER_HALVES[1])
-        return float(self.world.height(self.world.cloud[ahead]).max()) if ahead.any() else 0.0
 
     def _pre_push_solutions(self, line: Line) -> tuple[list[np.ndarray], Refusal | None]:
         cfg = self.config

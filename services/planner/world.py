@@ -71,8 +71,7 @@ class World:
         push the points from a quarter of ``half_width`` behind the start are gone (they stay
         ahead of the tool); after it they are predicted ``length`` further on.
         """
-        along, lateral = self.along_and_across(start, direction)
-        corridor = (along < length + half_width) & (lateral < half_width)
+        along, corridor = self._corridor(start, direction, length, half_width)
         moved = corridor & (along > -half_width / 4)
         if not moved.any():
             return self, self, self, 0.0
@@ -80,6 +79,18 @@ class World:
         after = np.vstack([rest, self.cloud[moved] + length * direction])
         top = float(self.height(self.cloud[moved]).max())
         return (self._with(ahead), self._with(rest), self._with(after), top)
+
+    def start_world(self, start: np.ndarray, direction: np.ndarray, length: float, half_width: float,
+                    gap: float) -> "World":
+        """``push_worlds``' first world alone (the gripper in the gap behind the object)."""
+        along, corridor = self._corridor(start, direction, length, half_width)
+        ahead = corridor & (along > -gap / 2)
+        return self._with(self.cloud[~ahead]) if ahead.any() else self
+
+    def _corridor(self, start: np.ndarray, direction: np.ndarray, length: float,
+                  half_width: float) -> tuple[np.ndarray, np.ndarray]:
+        along, lateral = self.along_and_across(start, direction)
+        return along, (along < length + half_width) & (lateral < half_width)
 
     def along_and_across(self, start: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each cloud point's distance along the push line from ``start`` and from the line seen
