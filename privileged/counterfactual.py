@@ -39,6 +39,9 @@ PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the fl
 SETTLE_S = 3.0                          # as simrobot after a motion
 LATER_S = 7.0                           # more settling, for what still rolls then (the oracle looks ahead)
 FAR = 0.1                               # m: pairs farther apart than this get a lower bound, not the exact distance
+# how a counterfactual push is made, recorded in dense collections (docs/push_cnn.md): the
+# planner's push line since this value; "table-height" before it (fingers down, 1.2 cm up, always)
+TOOL_PATH = "planner-push-line"
 SURFACE_SPACING = 0.004                 # m between the true-surface points of the planner's world
 
 

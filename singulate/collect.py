@@ -32,7 +32,7 @@ from typing import Callable
 import numpy as np
 import zenoh
 
-from privileged.counterfactual import targets
+from privileged.counterfactual import TOOL_PATH, targets
 from privileged.pool import LabelPool, proposals_of
 from services.orchestrator.ports import Latest, ZenohPorts
 from services.orchestrator.trial import PushOutcome, TrialSpec, run_trial
@@ -106,15 +106,18 @@ def _check_collection(out: Path, options: CollectOptions) -> Body:
               "seed": options.seed, "encoding": ENCODING_VERSION, "object_family": options.family,
               "objects": list(OBJECTS), "label_rules": rules_document(), "dense": options.dense,
               "max_pushes": options.max_pushes, "verdicts": options.verdicts,
-              "positive_threshold": options.positive_threshold}
+              "positive_threshold": options.positive_threshold,
+              "counterfactual_tool_path": TOOL_PATH if options.dense else None}
     if path.exists():
         document = json.loads(path.read_text())
         defaults = {"dense": False, "max_pushes": None, "verdicts": False,   # collections made before these
-                    "positive_threshold": DEFAULT_POSITIVE_THRESHOLD}
+                    "positive_threshold": DEFAULT_POSITIVE_THRESHOLD,
+                    "counterfactual_tool_path": "table-height" if document.get("dense") else None}
         for key in ("policy", "weights", "seed", "encoding", "label_rules", "dense", "max_pushes", "verdicts",
-                    "positive_threshold", "object_family"):
-            if document.get(key, defaults.get(key)) != wanted[key]:
-                raise ValueError(f"{out} was collected with {key} {document.get(key)!r}, not {wanted[key]!r}: "
+                    "positive_threshold", "object_family", "counterfactual_tool_path"):
+            have = document.get(key, defaults.get(key))
+            if have != wanted[key]:
+                raise ValueError(f"{out} was collected with {key} {have!r}, not {wanted[key]!r}: "
                                  f"use another --out")
         return document
     return wanted | {"sittings": []}

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from privileged.counterfactual import TOOL_PATH
 from shared.push_cnn.network import load_network, probabilities
 from shared.push_cnn.training import TrainOptions, average_precision, command_line, load_data, train
 from singulate.collect import split_of
@@ -106,3 +107,19 @@ def test_the_recorded_command_gives_the_same_options_again(monkeypatch, tmp_path
     monkeypatch.setattr(train_module, "train", lambda o: seen.append(o) or {"summary": {}})
     args = cli.build_parser().parse_args(command_line(options).split()[1:])
     assert args.func(args) == 0 and seen == [options]
+
+
+def test_a_dense_collection_made_with_the_old_tool_path_is_not_resumed(tmp_path):
+    """Dense labels depend on how the counterfactual pushes: a collection made before its push
+    followed the planner's push line (no field) is not continued with the new one."""
+    from singulate.collect import COLLECTION, CollectOptions, _check_collection
+
+    options = CollectOptions(policy="random", interactions=1, out=tmp_path, dense=True)
+    fresh = _check_collection(tmp_path, options)
+    assert fresh["counterfactual_tool_path"] == TOOL_PATH
+    old = {k: v for k, v in fresh.items() if k != "counterfactual_tool_path"}
+    (tmp_path / COLLECTION).write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="counterfactual_tool_path 'table-height'"):
+        _check_collection(tmp_path, options)
+    (tmp_path / COLLECTION).write_text(json.dumps(fresh))
+    assert _check_collection(tmp_path, options)["counterfactual_tool_path"] == TOOL_PATH
