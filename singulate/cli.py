@@ -214,13 +214,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     from shared.push_cnn.training import TrainOptions, train
 
     given = {"epochs": args.epochs, "seed": args.seed, "limit": args.limit, "weight_decay": args.weight_decay,
-             "keep": args.keep}
+             "keep": args.keep, "lr": args.lr, "init": args.init}
     options = TrainOptions(data=[Path(d) for d in args.data], out=Path(args.out), flip=not args.no_flip,
                            balanced=args.balanced, dense=args.dense,
                            **{name: value for name, value in given.items() if value is not None})
+    from shared.push_cnn.network import WeightsError
+
     try:
         result = train(options)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, WeightsError) as exc:
         log.error("%s", exc)
         return 2
     print(json.dumps(result["summary"]))
@@ -420,6 +422,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--dense", action="store_true",
                     help="train on every proposal's counterfactual label (data of collect --dense)")
     tr.add_argument("--weight-decay", type=float, help="Adam's L2 penalty (default 0)")
+    tr.add_argument("--lr", type=float, help="Adam's learning rate (default 0.001)")
+    tr.add_argument("--init", help="fine-tune: start from these weights (a name in weights/ or a .pt file) "
+                                   "instead of a uniform initialisation")
     tr.add_argument("--keep", choices=("last", "best"),
                     help="the last epoch's weights (default), or the epoch of least validation loss")
     tr.set_defaults(func=cmd_train)

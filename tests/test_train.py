@@ -70,6 +70,22 @@ def test_a_separable_rule_is_learned(tmp_path):
     assert high > 0.5 > low
 
 
+def test_fine_tuning_starts_from_the_given_weights(tmp_path):
+    """--init: training starts from the given network (a step too small to matter leaves it as it
+    was), and the manifest says which."""
+    import torch
+
+    fake_collection(tmp_path / "d")
+    first = train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "a.pt", epochs=1))
+    tuned = train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "b.pt", epochs=1, lr=1e-12,
+                               init=str(tmp_path / "a.pt")))
+    assert first["training"]["init"] == "uniform"
+    assert tuned["training"]["init"] == f"weights {tmp_path / 'a.pt'} (sha256 {first['sha256']})"
+    assert "--init" in tuned["command"] and "--lr 1e-12" in tuned["command"]
+    a, b = torch.load(tmp_path / "a.pt"), torch.load(tmp_path / "b.pt")
+    assert all(torch.allclose(a[name], b[name], atol=1e-6) for name in a)
+
+
 def test_average_precision():
     assert average_precision(np.array([0.9, 0.8, 0.1]), np.array([1.0, 1.0, 0.0])) == 1.0
     assert average_precision(np.array([0.9, 0.8, 0.1]), np.array([0.0, 1.0, 1.0])) == pytest.approx((1 / 2 + 2 / 3) / 2)

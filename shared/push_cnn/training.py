@@ -42,6 +42,7 @@ class TrainOptions:
     keep: str = "last"       # "last" epoch's weights, or the "best" by validation loss
     limit: int | None = None  # only the first N interactions of each directory
     dense: bool = False      # every proposal's counterfactual label (collect --dense), not the executed pushes
+    init: str | None = None  # weights to start from (a name in weights/ or a .pt): fine-tuning; else uniform
 
 
 @dataclass
@@ -113,7 +114,7 @@ def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray) -> Body:
 
 # the options that have a flag on ``singulate train`` (a bool's flag turns it from its default)
 FLAGS = {"epochs": "--epochs", "seed": "--seed", "limit": "--limit", "flip": "--no-flip", "balanced": "--balanced",
-         "weight_decay": "--weight-decay", "keep": "--keep", "dense": "--dense"}
+         "weight_decay": "--weight-decay", "keep": "--keep", "dense": "--dense", "lr": "--lr", "init": "--init"}
 
 
 def command_line(options: TrainOptions) -> str:
@@ -133,6 +134,16 @@ def _load(options: TrainOptions) -> Dataset:
 
         return load_dense_data(options.data, options.limit)
     return load_data(options.data, options.limit)
+
+
+def _initial_network(options: TrainOptions) -> tuple[nn.Module, str]:
+    """The network training starts from, and how it was made (for the manifest)."""
+    if options.init is None:
+        return new_network(options.seed), "uniform"
+    from shared.push_cnn.network import load_network
+
+    net, sha256, _ = load_network(options.init)
+    return net, f"weights {options.init} (sha256 {sha256})"
 
 
 def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.Module, x_all: torch.Tensor,
@@ -169,7 +180,7 @@ def train(options: TrainOptions) -> Body:
     val_idx = np.flatnonzero(data.split == "val")
     if len(train_idx) == 0:
         raise ValueError("no training interactions (every scene fell in the validation split)")
-    net = new_network(options.seed)
+    net, init = _initial_network(options)
     optimiser = torch.optim.Adam(net.parameters(), lr=options.lr, betas=(0.9, 0.999), eps=1e-8,
                                  weight_decay=options.weight_decay)
     positives = float(data.labels[train_idx].sum())
@@ -193,6 +204,7 @@ def train(options: TrainOptions) -> Body:
         net.load_state_dict(best)
     torch.save(net.state_dict(), options.out)
     manifest = _manifest(options, data, history, weight, train_idx, val_idx, time.perf_counter() - began)
+    manifest["training"]["init"] = init
     if options.dense and len(val_idx):
         from shared.push_cnn.validation import stop_entry, validation_of
 
@@ -225,7 +237,7 @@ def _manifest(options: TrainOptions, data: Dataset, history: list[Body], weight:
         },
         "training": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()
                      if k not in ("data", "out")} | {"optimiser": "Adam(betas=(0.9, 0.999), eps=1e-8)",
-                                                     "loss": "binary cross-entropy", "init": "uniform",
+                                                     "loss": "binary cross-entropy",
                                                      "positive_weight": weight},
         "command": command_line(options),
         "commit": records.git_commit(), "torch": torch.__version__, "created": time.time(),
