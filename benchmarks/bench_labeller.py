@@ -15,7 +15,9 @@ truth by shared/push_cnn/labels.py as the collector does; its counterfactual lab
 stance, is computed from the packed state of its frame before it. Prints one JSON line with
 ``labels_per_minute``, ``executed``, ``executed_positive``, the confusion matrix (counterfactual
 vs executed), ``kappa`` (Cohen's), ``positive_recall`` (executed positives the counterfactual
-calls positive) and ``precision``.
+calls positive) and ``precision``; ``by_tool_path`` gives the same agreement for each way the
+counterfactual can push (privileged/counterfactual.TOOL_PATHS: the planner's push line, and
+the table height of collections before it), on the same executed pushes.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from privileged.counterfactual import Counterfactual, Proposal, targets  # noqa: E402
+from privileged.counterfactual import TOOL_PATH, TOOL_PATHS, Counterfactual, Proposal, targets  # noqa: E402
 from privileged.pool import LabelPool  # noqa: E402
 from services.planner.config import PlannerConfig  # noqa: E402
 from services.planner.core import Budget, plan_proposal, plan_ranked, proposal_seed  # noqa: E402
@@ -81,7 +83,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     config, sim, pool = PlannerConfig(), Simulation(), LabelPool(args.workers)
-    matrix = np.zeros((2, 2), int)   # rows: counterfactual negative/positive; columns: executed
+    matrices = {path: np.zeros((2, 2), int) for path in TOOL_PATHS}   # rows: counterfactual -/+; columns: executed
+    matrix = matrices[TOOL_PATH]
     labelled, label_s, frames = 0, 0.0, 0
     verdict_s, codes = 0.0, {}
     try:
@@ -89,7 +92,7 @@ def main() -> None:
             scene = scene_for(index, args.seed)
             sim.load(scene)
             sim.settle(3.0)
-            copy = Counterfactual(scene)
+            copies = {path: Counterfactual(scene, path=path) for path in TOOL_PATHS}
             for push in range(args.pushes):
                 seen, physx = observe(sim, config), sim.scene.physx_system.pack()
                 proposals = frame_proposals(seen)
@@ -104,11 +107,12 @@ def main() -> None:
                         codes[code] = codes.get(code, 0) + 1
                     verdict_s += time.perf_counter() - began
                 frames += 1
-                done = executed_push(sim, seen, config, copy, physx, proposals, aims, scene,
+                done = executed_push(sim, seen, config, copies, physx, proposals, aims, scene,
                                      request_seed(0, {"trial_id": scene["name"], "push": push, "seed": args.seed}))
                 if done is None:
                     break
-                matrix[int(done[0]), int(done[1])] += 1
+                for path, counterfactual in done[0].items():
+                    matrices[path][int(counterfactual), int(done[1])] += 1
             print(f"{scene['name']}: {frames} frames; executed {matrix.sum()}, positive {matrix[:, 1].sum()}; "
                   f"agree {np.trace(matrix)}", flush=True)
     finally:
@@ -119,30 +123,38 @@ def main() -> None:
         "planner_verdicts_per_minute": round(60 * sum(codes.values()) / max(verdict_s, 1e-9), 1),
         "planner_verdicts": dict(sorted(codes.items(), key=lambda kv: -kv[1])),
         "executed": int(matrix.sum()), "executed_positive": int(matrix[:, 1].sum()),
-        "confusion": {"cf_neg_exec_neg": int(matrix[0, 0]), "cf_neg_exec_pos": int(matrix[0, 1]),
-                      "cf_pos_exec_neg": int(matrix[1, 0]), "cf_pos_exec_pos": int(matrix[1, 1])},
-        "kappa": round(kappa(matrix), 3) if matrix.sum() else None,
-        "positive_recall": round(matrix[1, 1] / max(matrix[:, 1].sum(), 1), 3),
-        "precision": round(matrix[1, 1] / max(matrix[1, :].sum(), 1), 3),
+        **agreement(matrix), "tool_path": TOOL_PATH,
+        "by_tool_path": {path: agreement(m) for path, m in matrices.items()},
     }))
 
 
-def executed_push(sim: Simulation, seen: Observation, config: PlannerConfig, copy: Counterfactual, physx: bytes,
-                  proposals: list[Proposal], aims: list[int | None], scene: dict,
-                  seed: int) -> tuple[bool, bool] | None:
-    """Plan and execute the stand-in's first plannable proposal; (counterfactual, executed) labels."""
+def agreement(matrix: np.ndarray) -> dict:
+    """The confusion matrix (counterfactual vs executed), Cohen's kappa, recall and precision."""
+    return {"confusion": {"cf_neg_exec_neg": int(matrix[0, 0]), "cf_neg_exec_pos": int(matrix[0, 1]),
+                          "cf_pos_exec_neg": int(matrix[1, 0]), "cf_pos_exec_pos": int(matrix[1, 1])},
+            "kappa": round(kappa(matrix), 3) if matrix.sum() else None,
+            "positive_recall": round(matrix[1, 1] / max(matrix[:, 1].sum(), 1), 3),
+            "precision": round(matrix[1, 1] / max(matrix[1, :].sum(), 1), 3)}
+
+
+def executed_push(sim: Simulation, seen: Observation, config: PlannerConfig, copies: dict[str, Counterfactual],
+                  physx: bytes, proposals: list[Proposal], aims: list[int | None], scene: dict,
+                  seed: int) -> tuple[dict[str, bool], bool] | None:
+    """Plan and execute the stand-in's first plannable proposal; its counterfactual label by
+    each copy (tool path), and its executed label."""
     p = seen.seen.proposals
     result = plan_ranked(p.start, p.direction, p.length, seen.scores, seen.world, seen.joints, config, seed=seed)
     if result.plan is None:
         return None
     i = int(result.index)
     as_planned = Proposal(proposals[i].start, proposals[i].direction, result.plan.length, proposals[i].segment)
-    counterfactual = copy.label(physx, as_planned, aims[i], result.plan.stance, later=False)["label"]
+    counterfactual = {path: bool(copy.label(physx, as_planned, aims[i], result.plan.stance, later=False)["label"])
+                      for path, copy in copies.items()}
     before = truth(sim)
     execute(sim, seen, i, result.plan, PushOutcome(True, result, seen.world_s))
     real = label_push(before, truth(sim), {o["name"]: o for o in scene["objects"]}, table_top_height(scene), aims[i],
                       proposals[i].start, proposals[i].direction)["label"]
-    return bool(counterfactual), bool(real)
+    return counterfactual, bool(real)
 
 
 if __name__ == "__main__":

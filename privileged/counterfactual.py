@@ -40,8 +40,10 @@ SETTLE_S = 3.0                          # as simrobot after a motion
 LATER_S = 7.0                           # more settling, for what still rolls then (the oracle looks ahead)
 FAR = 0.1                               # m: pairs farther apart than this get a lower bound, not the exact distance
 # how a counterfactual push is made, recorded in dense collections (docs/push_cnn.md): the
-# planner's push line since this value; "table-height" before it (fingers down, 1.2 cm up, always)
+# planner's push line since this value; "table-height" before it (fingers down, 1.2 cm up, always),
+# kept to measure what the change did (benchmarks/stack_labels.py)
 TOOL_PATH = "planner-push-line"
+TOOL_PATHS = (TOOL_PATH, "table-height")
 SURFACE_SPACING = 0.004                 # m between the true-surface points of the planner's world
 
 
@@ -101,8 +103,11 @@ def sampled(waypoints: list[tuple[np.ndarray, float]], dt: float) -> np.ndarray:
 class Counterfactual:
     """A physics copy of one scene in which any proposal can be pushed from a packed state."""
 
-    def __init__(self, scene: Body, config: PlannerConfig | None = None, rules: LabelRules | None = None):
-        self.scene, self.config, self.rules = scene, config or PlannerConfig(), rules or LabelRules()
+    def __init__(self, scene: Body, config: PlannerConfig | None = None, rules: LabelRules | None = None,
+                 path: str = TOOL_PATH):
+        if path not in TOOL_PATHS:
+            raise ValueError(f"unknown counterfactual tool path {path!r}: one of {TOOL_PATHS}")
+        self.scene, self.config, self.rules, self.path = scene, config or PlannerConfig(), rules or LabelRules(), path
         self.table_top = table_top_height(scene)
         self.specs = {o["name"]: o for o in scene["objects"]}
         self._fresh()
@@ -183,7 +188,7 @@ class Counterfactual:
         """The planner's world of the state ``physx`` (its ``objects``), built once per state."""
         if self._world is None or self._world[0] != physx:
             clouds = [transform_points(pose_matrix(o["position"], o["quaternion"]), self.surfaces[o["name"]])
-                      for o in objects]
+                      for o in objects] if self.path == TOOL_PATH else []   # table-height: nothing in the gap
             self._world = (physx, true_world(clouds, self.table_top, self.config))
         return self._world[1]
 

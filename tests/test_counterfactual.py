@@ -71,14 +71,19 @@ def _stack() -> dict:
     return dict(base, name="labeller/stack", objects=[slab, sponge])
 
 
-def test_the_top_of_a_stack_is_pushed_off_the_object_under_it():
-    """The push starts over the slab: the fingers go above it, as the planner puts them, and move
-    the sponge alone (at the table's height they would push the slab and the sponge together)."""
+@pytest.fixture(scope="module")
+def stack_frame():
     scene = _stack()
     sim = Simulation(render=False)
     sim.load(scene)
     sim.settle(2.0)
-    physx, top = sim.scene.physx_system.pack(), table_top_height(scene)
+    return scene, sim.scene.physx_system.pack(), table_top_height(scene)
+
+
+def test_the_top_of_a_stack_is_pushed_off_the_object_under_it(stack_frame):
+    """The push starts over the slab: the fingers go above it, as the planner puts them, and move
+    the sponge alone (at the table's height they would push the slab and the sponge together)."""
+    scene, physx, top = stack_frame
     cf = Counterfactual(scene)
     push = Proposal(np.array([0.555, 0.0, top + 0.05]), np.array([1.0, 0.0, 0.0]), 0.2, 2)
     before, after = cf.push(physx, push)
@@ -120,3 +125,13 @@ def test_the_oracle_ranks_what_ends_the_trial_first_and_stops_only_when_every_pu
     drops = score(singulated_after=4, off_table=["a"])
     assert finishes == 1.0 and 1.0 > gains_two > singulates > opens > harmless == 0.5
     assert 0.5 > closes > breaks > drops >= 0.0
+
+
+def test_the_old_table_height_path_pushes_the_stack_together(stack_frame):
+    """Kept for measurement: fingers at the table's height push the slab, and the sponge on it."""
+    scene, physx, top = stack_frame
+    push = Proposal(np.array([0.555, 0.0, top + 0.05]), np.array([1.0, 0.0, 0.0]), 0.2, 2)
+    result = Counterfactual(scene, path="table-height").label(physx, push, target=1, later=False)
+    assert not result["label"] and result["others_moved"] == ["slab"], result
+    with pytest.raises(ValueError, match="unknown counterfactual tool path"):
+        Counterfactual(scene, path="teleport")
