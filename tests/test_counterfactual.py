@@ -21,13 +21,17 @@ def _pile() -> dict:
     return dict(base, name="labeller/row", objects=boxes)
 
 
-@pytest.fixture(scope="module")
-def frame():
-    scene = _pile()
+def _settled(scene: dict) -> tuple[dict, bytes, float]:
+    """The scene, its packed physics state once settled, and its table top's height."""
     sim = Simulation(render=False)
     sim.load(scene)
     sim.settle(2.0)
     return scene, sim.scene.physx_system.pack(), table_top_height(scene)
+
+
+@pytest.fixture(scope="module")
+def frame():
+    return _settled(_pile())
 
 
 def test_the_end_box_pushed_out_of_the_row_is_positive(frame):
@@ -73,11 +77,7 @@ def _stack() -> dict:
 
 @pytest.fixture(scope="module")
 def stack_frame():
-    scene = _stack()
-    sim = Simulation(render=False)
-    sim.load(scene)
-    sim.settle(2.0)
-    return scene, sim.scene.physx_system.pack(), table_top_height(scene)
+    return _settled(_stack())
 
 
 def test_the_top_of_a_stack_is_pushed_off_the_object_under_it(stack_frame):
