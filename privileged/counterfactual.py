@@ -72,7 +72,8 @@ def surface_points(vertices: np.ndarray, spacing: float = SURFACE_SPACING) -> np
 
 def true_world(clouds: list[np.ndarray], table_top: float, config: PlannerConfig) -> World:
     """The planner's world of a frame from the objects' true surfaces (base_footprint clouds):
-    the points above ``min_obstacle_height``, as the planner keeps them of a depth image."""
+    the points above ``min_obstacle_height``, as the planner keeps them of a depth image. It has
+    no table outline: ``push_line`` does not ask for one."""
     cloud = np.concatenate(clouds) if clouds else np.zeros((0, 3))
     cloud = cloud[cloud[:, 2] - table_top > config.min_obstacle_height]
     return World(UP, -table_top, np.zeros((0, 2)), cloud, Clearance(cloud))

@@ -24,7 +24,7 @@ from torch import nn
 from shared import records
 from shared.push_cnn.dense import INTERACTIONS
 from shared.push_cnn.input import ENCODING_VERSION, as_network_input
-from shared.push_cnn.network import ARCHITECTURE, new_network, probabilities, sha256_of
+from shared.push_cnn.network import ARCHITECTURE, load_network, new_network, probabilities, sha256_of
 from shared.wire import Body
 
 
@@ -140,8 +140,6 @@ def _initial_network(options: TrainOptions) -> tuple[nn.Module, str]:
     """The network training starts from, and how it was made (for the manifest)."""
     if options.init is None:
         return new_network(options.seed), "uniform"
-    from shared.push_cnn.network import load_network
-
     net, sha256, _ = load_network(options.init)
     return net, f"weights {options.init} (sha256 {sha256})"
 
