@@ -46,8 +46,13 @@ def rests_on(upper: dict, lower: dict, specs: dict) -> bool:
     return bool(centre[2] > hull[:, 2].max()) and bool(inside_convex(footprint, centre[None, :2])[0])
 
 
+def resting(objects: list[dict], specs: dict) -> set[int]:
+    """Indices of the objects resting on another."""
+    return {i for i, a in enumerate(objects) for b in objects if a is not b and rests_on(a, b, specs)}
+
+
 def stacked(objects: list[dict], specs: dict) -> bool:
-    return any(rests_on(a, b, specs) for a in objects for b in objects if a is not b)
+    return bool(resting(objects, specs))
 
 
 def stacked_at_start(record: dict) -> bool:

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_labeller import agreement, frame_proposals, truth  # noqa: E402
-from failed_trials_left import rests_on  # noqa: E402
+from failed_trials_left import resting  # noqa: E402
 
 from privileged.counterfactual import TOOL_PATHS, Counterfactual, targets  # noqa: E402
 from services.planner.config import PlannerConfig  # noqa: E402
@@ -34,11 +34,6 @@ from services.simrobot.sim import Simulation  # noqa: E402
 from shared.push_cnn.labels import label_push  # noqa: E402
 from shared.scene import SCENES_ROOT, load_scene, table_top_height  # noqa: E402
 from singulate.push_check import PushOutcome, execute, observe  # noqa: E402
-
-
-def tops(objects: list[dict], specs: dict) -> set[int]:
-    """Indices of the objects resting on another."""
-    return {i for i, a in enumerate(objects) for j, b in enumerate(objects) if i != j and rests_on(a, b, specs)}
 
 
 def start(sim: Simulation, scene: dict) -> None:
@@ -50,7 +45,7 @@ def scene_pushes(sim: Simulation, scene: dict, config: PlannerConfig, matrices: 
     """Every top-object proposal of the scene's start frame, counted into ``matrices``."""
     specs = {o["name"]: o for o in scene["objects"]}
     start(sim, scene)
-    on_top = tops(truth(sim), specs)
+    on_top = resting(truth(sim), specs)
     line = {"scene": scene["name"], "tops": len(on_top), "proposals": 0, "planned": 0}
     if not on_top:
         return line

@@ -28,7 +28,7 @@ from services.planner.stances import Stance, parse_all
 from services.planner.world import Clearance, World
 from services.simrobot.sim import Simulation
 from shared.geometry import convex_distance, convex_vertices, pose_matrix, transform_points
-from shared.push_cnn.labels import LabelRules, label_push, pushed_object
+from shared.push_cnn.labels import TOOL_PATH, TOOL_PATHS, LabelRules, label_push, pushed_object
 from shared.robot import pr2
 from shared.scene import table_top_height
 from shared.singulation import FALLEN_DEPTH, SUCCESS_DISTANCE
@@ -39,11 +39,6 @@ PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the fl
 SETTLE_S = 3.0                          # as simrobot after a motion
 LATER_S = 7.0                           # more settling, for what still rolls then (the oracle looks ahead)
 FAR = 0.1                               # m: pairs farther apart than this get a lower bound, not the exact distance
-# how a counterfactual push is made, recorded in dense collections (docs/push_cnn.md): the
-# planner's push line since this value; "table-height" before it (fingers down, 1.2 cm up, always),
-# kept to measure what the change did (benchmarks/stack_labels.py)
-TOOL_PATH = "planner-push-line"
-TOOL_PATHS = (TOOL_PATH, "table-height")
 SURFACE_SPACING = 0.004                 # m between the true-surface points of the planner's world
 
 
@@ -189,7 +184,7 @@ class Counterfactual:
         """The planner's world of the state ``physx`` (its ``objects``), built once per state."""
         if self._world is None or self._world[0] != physx:
             clouds = [transform_points(pose_matrix(o["position"], o["quaternion"]), self.surfaces[o["name"]])
-                      for o in objects] if self.path == TOOL_PATH else []   # table-height: nothing in the gap
+                      for o in objects] if self.path == TOOL_PATH else []   # the old path: nothing in the gap
             self._world = (physx, true_world(clouds, self.table_top, self.config))
         return self._world[1]
 

@@ -32,7 +32,7 @@ from typing import Callable
 import numpy as np
 import zenoh
 
-from privileged.counterfactual import TOOL_PATH, targets
+from privileged.counterfactual import targets
 from privileged.pool import LabelPool, proposals_of
 from services.orchestrator.ports import Latest, ZenohPorts
 from services.orchestrator.trial import PushOutcome, TrialSpec, run_trial
@@ -43,7 +43,14 @@ from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST, 
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, POSITIVE_THRESHOLD_ENV, positive_threshold
 from shared.push_cnn.dense import COLLECTION, HELD_OUT_SHAPES, INTERACTIONS, TRAIN_FAMILY, TRIALS, family_of
 from shared.push_cnn.input import ENCODING_VERSION, encode, scene_image
-from shared.push_cnn.labels import LabelRules, label_push, pushed_object, rules_document
+from shared.push_cnn.labels import (
+    TOOL_PATH,
+    LabelRules,
+    collection_tool_path,
+    label_push,
+    pushed_object,
+    rules_document,
+)
 from shared.scene import table_top_height
 from shared.session import SessionConfig
 from shared.wire import Body
@@ -112,7 +119,7 @@ def _check_collection(out: Path, options: CollectOptions) -> Body:
         document = json.loads(path.read_text())
         defaults = {"dense": False, "max_pushes": None, "verdicts": False,   # collections made before these
                     "positive_threshold": DEFAULT_POSITIVE_THRESHOLD,
-                    "counterfactual_tool_path": "table-height" if document.get("dense") else None}
+                    "counterfactual_tool_path": collection_tool_path(document)}
         for key in ("policy", "weights", "seed", "encoding", "label_rules", "dense", "max_pushes", "verdicts",
                     "positive_threshold", "object_family", "counterfactual_tool_path"):
             have = document.get(key, defaults.get(key))

@@ -20,6 +20,7 @@ import numpy as np
 from shared import records
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD
 from shared.push_cnn.input import SceneImage, encode
+from shared.push_cnn.labels import collection_tool_path
 from shared.wire import Body
 
 if TYPE_CHECKING:
@@ -104,8 +105,7 @@ def manifest(directories: list[Path], limit: int | None = None) -> Body:
                         "dense": document.get("dense", False), "max_pushes": document.get("max_pushes"),
                         "object_family": document.get("object_family", TRAIN_FAMILY),
                         "positive_threshold": document.get("positive_threshold", DEFAULT_POSITIVE_THRESHOLD),
-                        "counterfactual_tool_path": document.get(   # dense collections before it: table-height
-                            "counterfactual_tool_path", "table-height" if document.get("dense") else None)})
+                        "counterfactual_tool_path": collection_tool_path(document)})
     counts["positive_rate"] = round(counts["positives"] / max(counts["proposals"], 1), 4)
     counts["executed_positive_rate"] = round(counts["executed_positives"] / max(counts["executed"], 1), 4)
     return {"format": MANIFEST_FORMAT, "version": "1.0", "sha256": digest.hexdigest(), "sources": sources,

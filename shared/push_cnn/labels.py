@@ -21,6 +21,19 @@ import numpy as np
 from shared.singulation import FALLEN_DEPTH, SUCCESS_DISTANCE, pairwise_distances
 from shared.wire import Body
 
+# how a counterfactual push is made (privileged/counterfactual.py), recorded in dense collections:
+# the planner's push line since TOOL_PATH; "table-height" before it (fingers down, 1.2 cm up, always),
+# kept to measure what the change did (benchmarks/stack_labels.py)
+TOOL_PATH = "planner-push-line"
+OLD_TOOL_PATH = "table-height"
+TOOL_PATHS = (TOOL_PATH, OLD_TOOL_PATH)
+
+
+def collection_tool_path(collection: Body) -> str | None:
+    """A collection.json's counterfactual tool path: recorded, else the old one for a dense
+    collection made before it was recorded, None for one without dense labels."""
+    return collection.get("counterfactual_tool_path", OLD_TOOL_PATH if collection.get("dense") else None)
+
 
 @dataclass(frozen=True)
 class LabelRules:
