@@ -93,3 +93,31 @@ def test_encode_frame_matches_per_proposal_encoding_and_handles_none():
 def test_network_input_is_scaled():
     x = pi.as_network_input(np.full((3, 64, 64), 255, np.uint8))
     assert x.shape == (3, 1, 64, 64) and x.dtype == np.float32 and x.max() == pytest.approx(1.0)
+
+
+def reference_encode(s: pi.SceneImage, pixels: np.ndarray, angles: np.ndarray, pushed: np.ndarray) -> np.ndarray:
+    """The encoding as docs/push_cnn.md defines it, cell by cell over (M, 64, 64) and in the data
+    sets' float64 arithmetic: pi.encode's faster gather must give exactly this."""
+    a, b = np.meshgrid(*[(np.arange(pi.INPUT_SIZE) - (pi.INPUT_SIZE - 1) / 2.0) * pi.CELL] * 2)
+    cos, sin = np.cos(angles)[:, None, None], np.sin(angles)[:, None, None]
+    cols = np.rint((pixels[:, 0, None, None] + cos * a - sin * b) / pi.STRIDE)
+    rows = np.rint((pixels[:, 1, None, None] + sin * a + cos * b) / pi.STRIDE)
+    h, w = s.grey.shape
+    inside = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
+    r, c = np.where(inside, rows, 0).astype(int), np.where(inside, cols, 0).astype(int)
+    mine = (s.segments[r, c] == pushed[:, None, None]) & (pushed[:, None, None] > 0)
+    return np.where(inside, np.where(mine, s.pushed_grey[r, c], s.grey[r, c]), pi.OFF_TABLE).astype(np.uint8)
+
+
+def test_encode_is_the_cell_by_cell_definition_even_far_beyond_the_frame():
+    s = scene()
+    rng = np.random.default_rng(3)
+    near = rng.uniform(-100, [W + 100, H + 100], size=(40, 2))
+    far = np.array([[-5e6, 30.0], [W + 1e9, H / 2], [W / 2, -4e5], [np.inf, 0.0], [400.0, 300.0]])
+    pixels = np.concatenate([near, far, rng.integers(0, [W, H], size=(20, 2)).astype(float)])
+    angles = rng.uniform(-7, 7, len(pixels))
+    pushed = rng.integers(0, 3, len(pixels))
+    pushed[:3] = [-1, (1 << 32) + 1, (1 << 16) + 2]   # no segment has these ids
+    got = pi.encode(s, pixels, angles, pushed)
+    assert np.array_equal(got, reference_encode(s, pixels, angles, pushed))
+    assert (got[40:44] == pi.OFF_TABLE).all() and (got[:3] < pi.PUSHED_LOW).all()

@@ -80,35 +80,45 @@ def _table_mask(shape: tuple[int, int], K: np.ndarray, T_base_camera: np.ndarray
     return mask.astype(bool)
 
 
-def _offsets() -> tuple[np.ndarray, np.ndarray]:
-    offsets = (np.arange(INPUT_SIZE) - (INPUT_SIZE - 1) / 2.0) * CELL
-    return np.meshgrid(offsets, offsets)   # a along the push (columns), b across it (rows)
-
-
-_A, _B = _offsets()
+# the input's cell offsets in full-resolution pixels: a along the push (columns), b across it (rows)
+_CELLS = (np.arange(INPUT_SIZE) - (INPUT_SIZE - 1) / 2.0) * CELL
+_REACH = CELL * INPUT_SIZE   # px: a start pixel this far beyond the frame sees none of it
 
 
 def encode(scene: SceneImage, pixels: np.ndarray, angles: np.ndarray, pushed: np.ndarray) -> np.ndarray:
     """(M, 64, 64) uint8 inputs for M proposals: start pixels (M, 2) as (u, v) of the full frame,
     image angles (M,) (perception's alpha = atan2(dv, du)) and pushed segment ids (M,)."""
-    pixels = np.asarray(pixels, np.float64).reshape(-1, 2)
+    h, w = scene.grey.shape
+    # clipping a start pixel far beyond the frame keeps every cell of it beyond the frame, and
+    # keeps the cells' coordinates within int32
+    pixels = np.clip(np.asarray(pixels, np.float64).reshape(-1, 2), -_REACH, (max(h, w) + 1) * STRIDE + _REACH)
     angles = np.asarray(angles, np.float64).reshape(-1)
     pushed = np.asarray(pushed, np.int64).reshape(-1)
-    h, w = scene.grey.shape
-    cos = np.cos(angles)[:, None, None]
-    sin = np.sin(angles)[:, None, None]
-    # the same float64 arithmetic as the data sets were encoded with: a cell on a .5 boundary
-    # rounds the same way
-    cols = np.rint((pixels[:, 0, None, None] + cos * _A - sin * _B) / STRIDE).astype(np.int32)
-    rows = np.rint((pixels[:, 1, None, None] + sin * _A + cos * _B) / STRIDE).astype(np.int32)
-    inside = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
-    # one gather of a packed table: segment id << 16 | pushed level << 8 | level, and a last
-    # entry (0: off the table, no segment) for every cell beyond the frame
-    packed = (scene.segments.astype(np.uint32) << 16) | (scene.pushed_grey.astype(np.uint32) << 8) | scene.grey
-    lut = np.append(packed.ravel(), np.uint32(OFF_TABLE))
-    g = lut[np.where(inside, rows * w + cols, h * w)]
-    is_pushed = ((g >> 16) == pushed[:, None, None]) & (pushed[:, None, None] > 0)
-    return np.where(is_pushed, g >> 8, g).astype(np.uint8)
+    cos, sin = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    # u + cos a - sin b, in the order (and so with the rounding) the data sets were encoded with;
+    # the terms in a vary along a row only and those in b along a column only
+    cols = _grid_index((pixels[:, 0, None] + cos * _CELLS)[:, None, :] - (sin * _CELLS)[:, :, None], w)
+    rows = _grid_index((pixels[:, 1, None] + sin * _CELLS)[:, None, :] + (cos * _CELLS)[:, :, None], h)
+    # one gather of a packed table with a border of zeros (off the table, no segment), which
+    # every cell beyond the frame reads: segment id << 16 | pushed level << 8 | level
+    packed = np.zeros((h + 2, w + 2), np.uint32)
+    packed[1:-1, 1:-1] = (scene.segments.astype(np.uint32) << 16) | (scene.pushed_grey.astype(np.uint32) << 8) \
+        | scene.grey
+    rows *= w + 2
+    rows += cols
+    g = packed.ravel()[rows]
+    # the pushed segment's id as the table holds it; 1 << 16 (none) for 0, the border's
+    mine = np.where((pushed > 0) & (pushed < 1 << 16), pushed, 1 << 16).astype(np.uint32)[:, None, None]
+    return np.where((g >> 16) == mine, g >> 8, g).astype(np.uint8)
+
+
+def _grid_index(coordinate: np.ndarray, size: int) -> np.ndarray:
+    """Full-resolution coordinates -> the padded table's index along that axis: 0 and size + 1
+    are the border (beyond the frame)."""
+    coordinate /= STRIDE
+    index = np.rint(coordinate, out=coordinate).astype(np.int32)
+    index += 1
+    return np.clip(index, 0, size + 1, out=index)
 
 
 def encode_frame(segments: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray,

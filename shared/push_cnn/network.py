@@ -35,13 +35,16 @@ class PushNet(nn.Module):
         super().__init__()
         # the first convolution has stride 2: at full input resolution it alone took 100 ms per
         # 200 proposals on two cores, 5 times the whole network's time now
-        layers: list[nn.Module] = [nn.Conv2d(1, self.CHANNELS[0], 5, stride=2, padding=2), nn.ReLU()]
+        layers: list[nn.Module] = [nn.Conv2d(1, self.CHANNELS[0], 5, stride=2, padding=2)]
         size = INPUT_SIZE // 2
         for k, c_out in enumerate(self.CHANNELS[1:]):
             if k < 3:       # pool before the next three convolutions: 32 -> 4
+                # ReLU and max pooling commute; pooling first leaves ReLU a quarter of the work.
+                # The layers' indices, and so the weights files' keys, are those of ReLU first.
                 layers.append(nn.MaxPool2d(2))
                 size //= 2
-            layers += [nn.Conv2d(self.CHANNELS[k], c_out, 3, padding=1), nn.ReLU()]
+            layers += [nn.ReLU(), nn.Conv2d(self.CHANNELS[k], c_out, 3, padding=1)]
+        layers.append(nn.ReLU())
         c_in = self.CHANNELS[-1]
         self.features = nn.Sequential(*layers)
         self.classifier = nn.Sequential(nn.Flatten(), nn.Linear(c_in * size * size, 128), nn.ReLU(),
@@ -130,5 +133,8 @@ def load_network(name_or_path: str) -> tuple[PushNet, str, dict[str, Any]]:
             raise WeightsError(f"{path}: {field} {entry.get(field)!r}, this code needs {expected!r}")
     net = PushNet()
     net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    # channels-last convolutions take about 60 % of the time on this CPU (benchmarks/bench_ranker.py);
+    # the logits differ by ~1e-6
+    net.to(memory_format=torch.channels_last)
     net.eval()
     return net, digest, entry
