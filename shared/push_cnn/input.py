@@ -99,9 +99,9 @@ def encode(scene: SceneImage, pixels: np.ndarray, angles: np.ndarray, pushed: np
     # the terms in a vary along a row only and those in b along a column only
     cols = _grid_index((pixels[:, 0, None] + cos * _CELLS)[:, None, :] - (sin * _CELLS)[:, :, None], w)
     rows = _grid_index((pixels[:, 1, None] + sin * _CELLS)[:, None, :] + (cos * _CELLS)[:, :, None], h)
-    # one gather of a packed table with a border of zeros (off the table, no segment), which
-    # every cell beyond the frame reads: segment id << 16 | pushed level << 8 | level
-    packed = np.zeros((h + 2, w + 2), np.uint32)
+    # one gather of a packed table, segment id << 16 | pushed level << 8 | level, with a border
+    # (off the table, no segment) which every cell beyond the frame reads
+    packed = np.full((h + 2, w + 2), OFF_TABLE, np.uint32)
     packed[1:-1, 1:-1] = (scene.segments.astype(np.uint32) << 16) | (scene.pushed_grey.astype(np.uint32) << 8) \
         | scene.grey
     rows *= w + 2
