@@ -1,16 +1,19 @@
 """How often the executor has a plan for a push that would singulate, by pile size.
 
-    python benchmarks/executable_positives.py data/dense-f4-5 [more dense collections]
+    python benchmarks/executable_positives.py data/dense-f4-5 [more dense collections] [--weights W ...]
 
 Reads the held-out frames of dense collections made with ``--verdicts`` (the planner's verdict on
 every proposal alone) and counts, for piles of 3-4, 5-6 and 7-8 objects: frames with a proposal
 whose counterfactual label is positive, frames where one of those has a plan, the share of
-positive proposals with a plan, and the refusal codes of the others. Reads collected labels only
-(no simulation). Prints a line per pile size, then one line of JSON.
+positive proposals with a plan, and the refusal codes of the others. With ``--weights``, also
+each network's top-1 hit (its best proposal with a plan would singulate) over the frames where
+one with a plan would, against a random proposal with a plan (the expected count). Reads
+collected labels only (no simulation). Prints a line per pile size, then one line of JSON.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from collections import Counter, defaultdict
@@ -20,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from shared import records  # noqa: E402
 from shared.push_cnn.dense import TRIALS, dense_frames  # noqa: E402
+from shared.push_cnn.network import load_network, probabilities  # noqa: E402
 from singulate.collect import VERDICTS  # noqa: E402
 
 NOT_ASKED = 255
@@ -30,7 +34,8 @@ def pile(n_objects: int) -> str:
     return "3-4" if n_objects <= 4 else "5-6" if n_objects <= 6 else "7-8"
 
 
-def count(directories: list[Path]) -> dict[str, dict]:
+def count(directories: list[Path], weights: list[str]) -> dict[str, dict]:
+    nets = {name: load_network(name)[0] for name in weights}
     figures: dict[str, Counter] = defaultdict(Counter)
     refusals: dict[str, Counter] = defaultdict(Counter)
     for directory in directories:
@@ -48,18 +53,30 @@ def count(directories: list[Path]) -> dict[str, dict]:
             f["frames_with_a_positive"] += int(positive.any())
             f["frames_with_a_planned_positive"] += int((positive & planned).any())
             refusals[size].update(VERDICTS[v] for v in frame.verdicts[positive & ~planned])
-    return {size: dict(figures[size]) | {"refusals_of_positives": dict(refusals[size].most_common())}
+            if (positive & planned).any():
+                f["random_top1"] += float((positive & planned).sum() / planned.sum())
+                for name, net in nets.items():
+                    best = int(((probabilities(net, frame.inputs) + 1.0) * planned).argmax())
+                    f[f"top1_{name}"] += int(positive[best])
+    return {size: {k: round(v, 2) for k, v in figures[size].items()}
+            | {"refusals_of_positives": dict(refusals[size].most_common())}
             for size in sorted(figures)}
 
 
 def main() -> None:
-    directories = [Path(d) for d in sys.argv[1:]] or [Path("data/dense-f4-5")]
-    result = count(directories)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("directories", nargs="*", default=["data/dense-f4-5"])
+    parser.add_argument("--weights", nargs="*", default=[], help="networks whose top-1 hits to count")
+    args = parser.parse_args()
+    directories = [Path(d) for d in args.directories]
+    result = count(directories, args.weights)
     for size, f in result.items():
+        hits = "".join(f"; top-1 {name} {f.get(f'top1_{name}', 0)}" for name in args.weights)
         print(f"{size} objects: {f['frames']} frames; a positive proposal in {f['frames_with_a_positive']}, "
               f"a positive with a plan in {f['frames_with_a_planned_positive']}; "
               f"{f['positive_planned']}/{f['positive']} positives have a plan; "
-              f"refusals of the others: {f['refusals_of_positives']}")
+              f"refusals of the others: {f['refusals_of_positives']}; "
+              f"top-1 random {f.get('random_top1', 0):.1f}{hits}")
     print(json.dumps({"benchmark": "executable_positives", "directories": [str(d) for d in directories],
                       "by_pile": result}))
 
