@@ -8,7 +8,16 @@ import pytest
 
 from privileged.counterfactual import TOOL_PATH
 from shared.push_cnn.network import load_network, probabilities
-from shared.push_cnn.training import TrainOptions, average_precision, command_line, load_data, train
+from shared.push_cnn.training import (
+    TrainOptions,
+    average_precision,
+    command_line,
+    frame_ranking_loss,
+    frames_of,
+    load_data,
+    train,
+    training_batches,
+)
 from singulate.collect import split_of
 
 
@@ -113,7 +122,7 @@ def evaluate_weights(net, directory):
 
 
 @pytest.mark.parametrize("changes", [{}, {"epochs": 3, "seed": 2, "limit": 50, "flip": False, "balanced": True,
-                                      "weight_decay": 1e-4, "keep": "best", "dense": True}])
+                                      "weight_decay": 1e-4, "keep": "best", "dense": True, "frame_loss": 0.5}])
 def test_the_recorded_command_gives_the_same_options_again(monkeypatch, tmp_path, changes):
     from shared.push_cnn import training as train_module
     from singulate import cli
@@ -139,3 +148,30 @@ def test_a_dense_collection_made_with_the_old_tool_path_is_not_resumed(tmp_path)
         _check_collection(tmp_path, options)
     (tmp_path / COLLECTION).write_text(json.dumps(fresh))
     assert _check_collection(tmp_path, options)["counterfactual_tool_path"] == TOOL_PATH
+
+
+def test_the_frame_ranking_loss_is_small_when_positives_rank_first_in_their_frame():
+    import torch
+
+    frame = torch.tensor([0, 0, 0, 1, 1, 2, 2])
+    labels = torch.tensor([1.0, 0, 0, 0, 1, 0, 0])      # frame 2 has no positive: left out
+    first = torch.tensor([5.0, 0, 0, 0, 5, 9, -9])
+    last = torch.tensor([0.0, 5, 5, 5, 0, 9, -9])
+    assert frame_ranking_loss(first, labels, frame) < 0.02 < 4 < frame_ranking_loss(last, labels, frame)
+    # the logits' common offset within a frame does not matter (a softmax), only their order and gaps
+    shifted = frame_ranking_loss(first + 3, labels, frame)
+    assert torch.isclose(shifted, frame_ranking_loss(first, labels, frame), atol=1e-5)
+    assert frame_ranking_loss(first, torch.zeros(7), frame) == 0
+
+
+def test_frame_batches_keep_each_frame_whole_and_cover_every_sample_once():
+    lines = [{"trial_id": f"t{k // 10}", "push": (k // 5) % 2} for k in range(40)]   # 8 frames of 5
+    frame = frames_of(lines)
+    assert frame.tolist() == [k // 5 for k in range(40)]
+    train_idx = np.arange(3, 40)    # the first frame only partly in training
+    batches = list(training_batches(train_idx, frame, 12, np.random.default_rng(0)))
+    assert sorted(np.concatenate(batches).tolist()) == train_idx.tolist()
+    for batch in batches:
+        for f in set(frame[batch].tolist()):
+            assert set(np.flatnonzero(frame == f).tolist()) & set(train_idx.tolist()) <= set(batch.tolist())
+    assert all(len(b) >= 12 for b in batches[:-1])

@@ -1,6 +1,9 @@
 """``singulate train --data DIR... --out FILE``: the Push-CNN trained on collected interactions,
 with the paper's settings (Adam, lr 0.001, betas (0.9, 0.999), eps 1e-8, 25 epochs, batch 64,
-binary cross-entropy on the sigmoid output, random uniform initialisation).
+binary cross-entropy on the sigmoid output, random uniform initialisation). On dense data,
+``--frame-loss W`` adds W times a per-frame ranking loss: batches are then whole frames, and for
+each frame with a positive proposal the loss is -log of the softmax mass (over the frame's
+proposals' logits) on its positives, which is small when positives rank first in their frame.
 
 Writes FILE (a state_dict), FILE's manifest ``<FILE>.json`` (sha256, data set hash, counts,
 positive rates, command, commit, curves and figures) and ``<FILE>.curves.png``.
@@ -43,6 +46,7 @@ class TrainOptions:
     limit: int | None = None  # only the first N interactions of each directory
     dense: bool = False      # every proposal's counterfactual label (collect --dense), not the executed pushes
     init: str | None = None  # weights to start from (a name in weights/ or a .pt): fine-tuning; else uniform
+    frame_loss: float = 0.0  # dense only: weight of the per-frame ranking loss (batches of whole frames)
 
 
 @dataclass
@@ -114,7 +118,8 @@ def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray) -> Body:
 
 # the options that have a flag on ``singulate train`` (a bool's flag turns it from its default)
 FLAGS = {"epochs": "--epochs", "seed": "--seed", "limit": "--limit", "flip": "--no-flip", "balanced": "--balanced",
-         "weight_decay": "--weight-decay", "keep": "--keep", "dense": "--dense", "lr": "--lr", "init": "--init"}
+         "weight_decay": "--weight-decay", "keep": "--keep", "dense": "--dense", "lr": "--lr", "init": "--init",
+         "frame_loss": "--frame-loss"}
 
 
 def command_line(options: TrainOptions) -> str:
@@ -144,18 +149,58 @@ def _initial_network(options: TrainOptions) -> tuple[nn.Module, str]:
     return net, f"weights {options.init} (sha256 {sha256})"
 
 
+def frames_of(lines: list[Body]) -> np.ndarray:
+    """(N,) the index of each sample's frame (its trial and push), in order of first appearance."""
+    keys: dict[tuple, int] = {}
+    return np.array([keys.setdefault((line["trial_id"], line["push"]), len(keys)) for line in lines], np.int64)
+
+
+def training_batches(train_idx: np.ndarray, frame: np.ndarray | None, size: int, rng: np.random.Generator):
+    """Shuffled batches of samples; with ``frame``, of whole frames (at least ``size`` samples, a
+    frame never split)."""
+    if frame is None:
+        order = rng.permutation(train_idx)
+        yield from (order[start:start + size] for start in range(0, len(order), size))
+        return
+    members: dict[int, list[int]] = {}
+    for i in train_idx:
+        members.setdefault(int(frame[i]), []).append(int(i))
+    batch: list[int] = []
+    for f in rng.permutation(sorted(members)):
+        batch += members[int(f)]
+        if len(batch) >= size:
+            yield np.array(batch)
+            batch = []
+    if batch:
+        yield np.array(batch)
+
+
+def frame_ranking_loss(logits: torch.Tensor, labels: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
+    """Mean over the frames with a positive of logsumexp(all logits) - logsumexp(positive logits)."""
+    losses = []
+    for f in torch.unique(frame):
+        mine = frame == f
+        positive = labels[mine] > 0
+        if positive.any():
+            z = logits[mine]
+            losses.append(torch.logsumexp(z, 0) - torch.logsumexp(z[positive], 0))
+    return torch.stack(losses).mean() if losses else logits.sum() * 0.0
+
+
 def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.Module, x_all: torch.Tensor,
-                 y_all: torch.Tensor, train_idx: np.ndarray, options: TrainOptions, rng: np.random.Generator) -> None:
+                 y_all: torch.Tensor, train_idx: np.ndarray, options: TrainOptions, rng: np.random.Generator,
+                 frame: np.ndarray | None = None) -> None:
     net.train()
-    order = rng.permutation(train_idx)
-    for start in range(0, len(order), options.batch):
-        batch = order[start:start + options.batch]
+    for batch in training_batches(train_idx, frame if options.frame_loss else None, options.batch, rng):
         x = x_all[batch]
         if options.flip:   # rows are across the push: flipping them mirrors the scene about its line
             flip = torch.from_numpy(rng.random(len(batch)) < 0.5)
             x = torch.where(flip[:, None, None, None], x.flip(2), x)
         optimiser.zero_grad()
-        loss = loss_fn(net(x), y_all[batch])
+        logits = net(x)
+        loss = loss_fn(logits, y_all[batch])
+        if options.frame_loss:
+            loss = loss + options.frame_loss * frame_ranking_loss(logits, y_all[batch], torch.from_numpy(frame[batch]))
         loss.backward()
         optimiser.step()
 
@@ -178,6 +223,8 @@ def train(options: TrainOptions) -> Body:
     val_idx = np.flatnonzero(data.split == "val")
     if len(train_idx) == 0:
         raise ValueError("no training interactions (every scene fell in the validation split)")
+    if options.frame_loss and not options.dense:
+        raise ValueError("--frame-loss needs --dense: executed pushes have one label per frame")
     net, init = _initial_network(options)
     optimiser = torch.optim.Adam(net.parameters(), lr=options.lr, betas=(0.9, 0.999), eps=1e-8,
                                  weight_decay=options.weight_decay)
@@ -187,9 +234,10 @@ def train(options: TrainOptions) -> Body:
     rng = np.random.default_rng(options.seed)
     x_all = torch.from_numpy(as_network_input(data.inputs))
     y_all = torch.from_numpy(data.labels)
+    frame = frames_of(data.lines) if options.frame_loss else None
     history: list[Body] = []
     for epoch in range(1, options.epochs + 1):
-        _train_epoch(net, optimiser, loss_fn, x_all, y_all, train_idx, options, rng)
+        _train_epoch(net, optimiser, loss_fn, x_all, y_all, train_idx, options, rng, frame)
         entry = {"epoch": epoch, "train": evaluate(net, data.inputs[train_idx], data.labels[train_idx]),
                  "val": evaluate(net, data.inputs[val_idx], data.labels[val_idx]) if len(val_idx) else None}
         history.append(entry)
@@ -235,7 +283,9 @@ def _manifest(options: TrainOptions, data: Dataset, history: list[Body], weight:
         },
         "training": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()
                      if k not in ("data", "out")} | {"optimiser": "Adam(betas=(0.9, 0.999), eps=1e-8)",
-                                                     "loss": "binary cross-entropy",
+                                                     "loss": "binary cross-entropy" + (
+                                                         f" + {options.frame_loss} x per-frame ranking"
+                                                         if options.frame_loss else ""),
                                                      "positive_weight": weight},
         "command": command_line(options),
         "commit": records.git_commit(), "torch": torch.__version__, "created": time.time(),
