@@ -19,11 +19,14 @@ import sys
 from collections import Counter, defaultdict
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from shared import records  # noqa: E402
 from shared.push_cnn.dense import TRIALS, dense_frames  # noqa: E402
 from shared.push_cnn.network import load_network, probabilities  # noqa: E402
+from shared.push_cnn.validation import frame_top1_executable  # noqa: E402
 from singulate.collect import VERDICTS  # noqa: E402
 
 NOT_ASKED = 255
@@ -55,9 +58,11 @@ def count(directories: list[Path], weights: list[str]) -> dict[str, dict]:
             refusals[size].update(VERDICTS[v] for v in frame.verdicts[positive & ~planned])
             if (positive & planned).any():
                 f["random_top1"] += float((positive & planned).sum() / planned.sum())
+                one_frame, asked = np.zeros(len(positive)), np.ones(len(positive), bool)
                 for name, net in nets.items():
-                    best = int(((probabilities(net, frame.inputs) + 1.0) * planned).argmax())
-                    f[f"top1_{name}"] += int(positive[best])
+                    hits, _ = frame_top1_executable(probabilities(net, frame.inputs), frame.labels, one_frame,
+                                                    planned, asked)
+                    f[f"top1_{name}"] += hits
     return {size: {k: round(v, 2) for k, v in figures[size].items()}
             | {"refusals_of_positives": dict(refusals[size].most_common())}
             for size in sorted(figures)}

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from privileged.counterfactual import TOOL_PATH
+from shared.push_cnn.dense import frames_of
 from shared.push_cnn.network import load_network, probabilities
 from shared.push_cnn.training import (
     TrainOptions,
     average_precision,
     command_line,
     frame_ranking_loss,
-    frames_of,
     load_data,
     train,
     training_batches,

@@ -45,6 +45,13 @@ class DenseFrame(NamedTuple):
     scores: np.ndarray              # (P,) the collecting ranker's scores
 
 
+def frames_of(lines: list[Body]) -> np.ndarray:
+    """(N,) the index of each row's frame (its trial and push; rows of load_dense_data's ``lines``),
+    in order of first appearance."""
+    keys: dict[tuple, int] = {}
+    return np.array([keys.setdefault((line["trial_id"], line["push"]), len(keys)) for line in lines], np.int64)
+
+
 def dense_frames(directory: Path, limit: int | None = None) -> Iterator[DenseFrame]:
     """Each labelled frame (of the first ``limit`` interactions only, where given)."""
     lines = records.ResultsLog(directory / INTERACTIONS).records()[:limit]

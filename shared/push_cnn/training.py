@@ -25,7 +25,7 @@ import torch
 from torch import nn
 
 from shared import records
-from shared.push_cnn.dense import INTERACTIONS
+from shared.push_cnn.dense import INTERACTIONS, frames_of
 from shared.push_cnn.input import ENCODING_VERSION, as_network_input
 from shared.push_cnn.network import ARCHITECTURE, load_network, new_network, probabilities, sha256_of
 from shared.wire import Body
@@ -149,12 +149,6 @@ def _initial_network(options: TrainOptions) -> tuple[nn.Module, str]:
     return net, f"weights {options.init} (sha256 {sha256})"
 
 
-def frames_of(lines: list[Body]) -> np.ndarray:
-    """(N,) the index of each sample's frame (its trial and push), in order of first appearance."""
-    keys: dict[tuple, int] = {}
-    return np.array([keys.setdefault((line["trial_id"], line["push"]), len(keys)) for line in lines], np.int64)
-
-
 def training_batches(train_idx: np.ndarray, frame: np.ndarray | None, size: int, rng: np.random.Generator):
     """Shuffled batches of samples; with ``frame``, of whole frames (at least ``size`` samples, a
     frame never split)."""
@@ -191,7 +185,7 @@ def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.M
                  y_all: torch.Tensor, train_idx: np.ndarray, options: TrainOptions, rng: np.random.Generator,
                  frame: np.ndarray | None = None) -> None:
     net.train()
-    for batch in training_batches(train_idx, frame if options.frame_loss else None, options.batch, rng):
+    for batch in training_batches(train_idx, frame, options.batch, rng):
         x = x_all[batch]
         if options.flip:   # rows are across the push: flipping them mirrors the scene about its line
             flip = torch.from_numpy(rng.random(len(batch)) < 0.5)
@@ -199,7 +193,7 @@ def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.M
         optimiser.zero_grad()
         logits = net(x)
         loss = loss_fn(logits, y_all[batch])
-        if options.frame_loss:
+        if frame is not None:
             loss = loss + options.frame_loss * frame_ranking_loss(logits, y_all[batch], torch.from_numpy(frame[batch]))
         loss.backward()
         optimiser.step()

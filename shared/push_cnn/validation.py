@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD
-from shared.push_cnn.dense import TRAIN_FAMILY, family_of
+from shared.push_cnn.dense import TRAIN_FAMILY, family_of, frames_of
 from shared.push_cnn.training import average_precision
 from shared.wire import Body
 
@@ -217,7 +217,7 @@ def validation_of(net: Any, data: Any, current: float | None = None) -> Body:
     from shared.push_cnn.network import probabilities
 
     val = np.flatnonzero(data.split == "val")
-    frames = np.array([f"{data.lines[i]['trial_id']}#{data.lines[i]['push']}" for i in val])
+    frames = frames_of(data.lines)[val]
     executed = np.array([data.lines[i]["executed"] for i in val], bool)
     executed_labels = np.array([data.lines[i]["executed_label"] for i in val], np.float64)
     verdicts = np.array([255 if data.lines[i].get("verdict") is None else data.lines[i]["verdict"] for i in val],
