@@ -214,7 +214,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from shared.push_cnn.training import TrainOptions, train
 
     given = {"epochs": args.epochs, "seed": args.seed, "limit": args.limit, "weight_decay": args.weight_decay,
-             "keep": args.keep, "lr": args.lr, "init": args.init, "frame_loss": args.frame_loss}
+             "keep": args.keep, "lr": args.lr, "init": args.init, "frame_loss": args.frame_loss,
+             "dropout": args.dropout}
     options = TrainOptions(data=[Path(d) for d in args.data], out=Path(args.out), flip=not args.no_flip,
                            balanced=args.balanced, dense=args.dense,
                            **{name: value for name, value in given.items() if value is not None})
@@ -428,6 +429,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--frame-loss", type=float,
                     help="with --dense: add this weight of a per-frame ranking loss (positives first in their "
                          "frame), with batches of whole frames (default 0: none)")
+    tr.add_argument("--dropout", type=float,
+                    help="drop this share of the hidden fully connected units while training (default 0); "
+                         "the weights and the ranker are unchanged by it")
     tr.add_argument("--keep", choices=("last", "best"),
                     help="the last epoch's weights (default), or the epoch of least validation loss")
     tr.set_defaults(func=cmd_train)

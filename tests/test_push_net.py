@@ -22,6 +22,18 @@ def test_one_probability_per_input_and_seeded_init():
     assert len(convs) == 5 and len(linears) == 2
 
 
+def test_dropout_acts_only_while_training_and_adds_no_weights():
+    net = push_net.new_network(1)
+    keys = list(net.state_dict())
+    x = torch.rand(16, 1, 64, 64)
+    net.eval()
+    plain = net(x)
+    net.dropout.p = 0.5
+    assert torch.equal(net(x), plain) and list(net.state_dict()) == keys
+    net.train()
+    assert not torch.allclose(net(x), plain)
+
+
 def save(tmp_path, net, **manifest):
     path = tmp_path / "w.pt"
     torch.save(net.state_dict(), path)

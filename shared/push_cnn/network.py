@@ -50,9 +50,13 @@ class PushNet(nn.Module):
         self.features = nn.Sequential(*layers)
         self.classifier = nn.Sequential(nn.Flatten(), nn.Linear(c_in * size * size, 128), nn.ReLU(),
                                         nn.Linear(128, 1))
+        # training only (``train --dropout``), on the 128 hidden units; it has no weights, so the
+        # weights files' keys stay those of the table, and in eval mode it is the identity
+        self.dropout = nn.Dropout(0.0)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.classifier(self.features(x)).squeeze(1)
+        hidden = self.classifier[:3](self.features(x))
+        return self.classifier[3](self.dropout(hidden)).squeeze(1)
 
 
 def init_uniform(net: nn.Module, generator: torch.Generator) -> None:

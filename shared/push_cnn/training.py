@@ -47,6 +47,7 @@ class TrainOptions:
     dense: bool = False      # every proposal's counterfactual label (collect --dense), not the executed pushes
     init: str | None = None  # weights to start from (a name in weights/ or a .pt): fine-tuning; else uniform
     frame_loss: float = 0.0  # dense only: weight of the per-frame ranking loss (batches of whole frames)
+    dropout: float = 0.0     # dropout on the hidden fully connected layer, while training only
 
 
 @dataclass
@@ -119,7 +120,7 @@ def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray) -> Body:
 # the options that have a flag on ``singulate train`` (a bool's flag turns it from its default)
 FLAGS = {"epochs": "--epochs", "seed": "--seed", "limit": "--limit", "flip": "--no-flip", "balanced": "--balanced",
          "weight_decay": "--weight-decay", "keep": "--keep", "dense": "--dense", "lr": "--lr", "init": "--init",
-         "frame_loss": "--frame-loss"}
+         "frame_loss": "--frame-loss", "dropout": "--dropout"}
 
 
 def command_line(options: TrainOptions) -> str:
@@ -220,6 +221,7 @@ def train(options: TrainOptions) -> Body:
     if options.frame_loss and not options.dense:
         raise ValueError("--frame-loss needs --dense: executed pushes have one label per frame")
     net, init = _initial_network(options)
+    net.dropout.p = options.dropout
     optimiser = torch.optim.Adam(net.parameters(), lr=options.lr, betas=(0.9, 0.999), eps=1e-8,
                                  weight_decay=options.weight_decay)
     positives = float(data.labels[train_idx].sum())
