@@ -23,7 +23,7 @@ from shared.push_cnn.input import ENCODING_VERSION, INPUT_SIZE, as_network_input
 ARCHITECTURE = "push-cnn-1"   # bump when the layers change: old weights then refuse to load
 WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "weights"
 NAMED_WEIGHTS = ("vanilla", "aggregated", "dense-f1", "dense-p1", "dense-f2", "dense-f3", "dense-f4", "dense-f5",
-                 "dense-f6")
+                 "dense-f6", "dense-f7")
 DEFAULT_WEIGHTS = "dense-f6"   # --ranker cnn without --weights: chosen by held-out validation alone
 
 
