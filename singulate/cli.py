@@ -215,7 +215,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     given = {"epochs": args.epochs, "seed": args.seed, "limit": args.limit, "weight_decay": args.weight_decay,
              "keep": args.keep, "lr": args.lr, "init": args.init, "frame_loss": args.frame_loss,
-             "dropout": args.dropout}
+             "dropout": args.dropout, "architecture": args.architecture}
     options = TrainOptions(data=[Path(d) for d in args.data], out=Path(args.out), flip=not args.no_flip,
                            balanced=args.balanced, dense=args.dense,
                            **{name: value for name, value in given.items() if value is not None})
@@ -429,6 +429,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--frame-loss", type=float,
                     help="with --dense: add this weight of a per-frame ranking loss (positives first in their "
                          "frame), with batches of whole frames (default 0: none)")
+    tr.add_argument("--architecture", choices=("push-cnn-1", "push-cnn-1-bn"),
+                    help="of a new network: the paper's (default), or the same with batch normalisation after "
+                         "each convolution (a fine-tuning keeps its weights' own)")
     tr.add_argument("--dropout", type=float,
                     help="drop this share of the hidden fully connected units while training (default 0); "
                          "the weights and the ranker are unchanged by it")

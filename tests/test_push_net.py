@@ -34,6 +34,32 @@ def test_dropout_acts_only_while_training_and_adds_no_weights():
     assert not torch.allclose(net(x), plain)
 
 
+def test_batch_norm_folds_into_the_convolutions_and_loads_by_its_manifest(tmp_path):
+    net = push_net.new_network(2, push_net.BATCH_NORM_ARCHITECTURE)
+    net.train()
+    net(torch.rand(64, 1, 64, 64) * 0.5 + 0.2)        # the running statistics move away from 0 / 1
+    net.eval()
+    x = torch.rand(8, 1, 64, 64)
+    plain = net(x).detach()
+    path = save(tmp_path, net, architecture=push_net.BATCH_NORM_ARCHITECTURE)
+    loaded, _, _ = push_net.load_network(str(path))
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in loaded.modules())
+    assert torch.allclose(loaded(x), plain, atol=1e-5)
+    kept, _, _ = push_net.load_network(str(path), fold=False)
+    assert push_net.architecture_of(kept) == push_net.BATCH_NORM_ARCHITECTURE
+    assert push_net.architecture_of(push_net.new_network(0)) == push_net.ARCHITECTURE
+    with pytest.raises(ValueError, match="knows"):
+        push_net.new_network(0, "push-cnn-9")
+
+
+def test_the_cli_offers_every_architecture():
+    from singulate import cli
+
+    action = next(a for a in cli.build_parser()._subparsers._group_actions[0].choices["train"]._actions
+                  if a.dest == "architecture")
+    assert tuple(action.choices) == tuple(push_net.ARCHITECTURES)
+
+
 def save(tmp_path, net, **manifest):
     path = tmp_path / "w.pt"
     torch.save(net.state_dict(), path)

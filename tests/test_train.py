@@ -79,20 +79,24 @@ def test_a_separable_rule_is_learned(tmp_path):
     assert high > 0.5 > low
 
 
-def test_fine_tuning_starts_from_the_given_weights(tmp_path):
-    """--init: training starts from the given network (a step too small to matter leaves it as it
-    was), and the manifest says which."""
+@pytest.mark.parametrize("architecture", ["push-cnn-1", "push-cnn-1-bn"])
+def test_fine_tuning_starts_from_the_given_weights(tmp_path, architecture):
+    """--init: training starts from the given network (a step too small to matter leaves its
+    weights as they were), keeps its architecture, and the manifest says which."""
     import torch
 
     fake_collection(tmp_path / "d")
-    first = train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "a.pt", epochs=1))
+    first = train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "a.pt", epochs=1, architecture=architecture))
     tuned = train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "b.pt", epochs=1, lr=1e-12,
                                init=str(tmp_path / "a.pt")))
     assert first["training"]["init"] == "uniform"
     assert tuned["training"]["init"] == f"weights {tmp_path / 'a.pt'} (sha256 {first['sha256']})"
+    assert first["architecture"] == tuned["architecture"] == tuned["training"]["architecture"] == architecture
     assert "--init" in tuned["command"] and "--lr 1e-12" in tuned["command"]
     a, b = torch.load(tmp_path / "a.pt"), torch.load(tmp_path / "b.pt")
-    assert all(torch.allclose(a[name], b[name], atol=1e-6) for name in a)
+    assert a.keys() == b.keys()
+    weights = [name for name in a if "running" not in name and "num_batches" not in name]  # BN statistics move
+    assert all(torch.allclose(a[name], b[name], atol=1e-6) for name in weights)
 
 
 def test_average_precision():
@@ -123,7 +127,7 @@ def evaluate_weights(net, directory):
 
 @pytest.mark.parametrize("changes", [{}, {"epochs": 3, "seed": 2, "limit": 50, "flip": False, "balanced": True,
                                       "weight_decay": 1e-4, "keep": "best", "dense": True, "frame_loss": 0.5,
-                                      "dropout": 0.3}])
+                                      "dropout": 0.3, "architecture": "push-cnn-1-bn"}])
 def test_the_recorded_command_gives_the_same_options_again(monkeypatch, tmp_path, changes):
     from shared.push_cnn import training as train_module
     from singulate import cli

@@ -17,10 +17,12 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from shared.push_cnn.input import ENCODING_VERSION, INPUT_SIZE, as_network_input
 
-ARCHITECTURE = "push-cnn-1"   # bump when the layers change: old weights then refuse to load
+ARCHITECTURE = "push-cnn-1"   # the paper's network; bump a name when its layers change: old weights then refuse to load
+BATCH_NORM_ARCHITECTURE = "push-cnn-1-bn"   # the same layers, each convolution followed by batch normalisation
 WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "weights"
 NAMED_WEIGHTS = ("vanilla", "aggregated", "dense-f1", "dense-p1", "dense-f2", "dense-f3", "dense-f4", "dense-f5",
                  "dense-f6", "dense-f7")
@@ -28,15 +30,18 @@ DEFAULT_WEIGHTS = "dense-f6"   # --ranker cnn without --weights: chosen by held-
 
 
 class PushNet(nn.Module):
-    """(B, 1, 64, 64) float in [0, 1] -> (B,) logits; ``probabilities`` applies the sigmoid."""
+    """(B, 1, 64, 64) float in [0, 1] -> (B,) logits; ``probabilities`` applies the sigmoid.
+    ``batch_norm`` gives ``push-cnn-1-bn``: a BatchNorm2d after each convolution, which
+    ``fold_batch_norm`` merges into it for ranking, so both rank at the same cost."""
 
     CHANNELS = (16, 32, 32, 64, 64)
 
-    def __init__(self) -> None:
+    def __init__(self, batch_norm: bool = False) -> None:
         super().__init__()
+        norm = (lambda c: [nn.BatchNorm2d(c)]) if batch_norm else (lambda c: [])
         # the first convolution has stride 2: at full input resolution it alone took 100 ms per
         # 200 proposals on two cores, 5 times the whole network's time now
-        layers: list[nn.Module] = [nn.Conv2d(1, self.CHANNELS[0], 5, stride=2, padding=2)]
+        layers: list[nn.Module] = [nn.Conv2d(1, self.CHANNELS[0], 5, stride=2, padding=2), *norm(self.CHANNELS[0])]
         size = INPUT_SIZE // 2
         for k, c_out in enumerate(self.CHANNELS[1:]):
             if k < 3:       # pool before the next three convolutions: 32 -> 4
@@ -44,7 +49,7 @@ class PushNet(nn.Module):
                 # The layers' indices, and so the weights files' keys, are those of ReLU first.
                 layers.append(nn.MaxPool2d(2))
                 size //= 2
-            layers += [nn.ReLU(), nn.Conv2d(self.CHANNELS[k], c_out, 3, padding=1)]
+            layers += [nn.ReLU(), nn.Conv2d(self.CHANNELS[k], c_out, 3, padding=1), *norm(c_out)]
         layers.append(nn.ReLU())
         c_in = self.CHANNELS[-1]
         self.features = nn.Sequential(*layers)
@@ -71,9 +76,34 @@ def init_uniform(net: nn.Module, generator: torch.Generator) -> None:
                 module.bias.uniform_(-1 / math.sqrt(fan_in), 1 / math.sqrt(fan_in), generator=generator)
 
 
-def new_network(seed: int) -> PushNet:
-    net = PushNet()
+ARCHITECTURES = {ARCHITECTURE: False, BATCH_NORM_ARCHITECTURE: True}   # name -> batch_norm
+
+
+def network_of(architecture: str) -> PushNet:
+    if architecture not in ARCHITECTURES:
+        raise ValueError(f"architecture {architecture!r}: this code knows {', '.join(ARCHITECTURES)}")
+    return PushNet(batch_norm=ARCHITECTURES[architecture])
+
+
+def new_network(seed: int, architecture: str = ARCHITECTURE) -> PushNet:
+    net = network_of(architecture)
     init_uniform(net, torch.Generator().manual_seed(seed))
+    return net
+
+
+def architecture_of(net: nn.Module) -> str:
+    return BATCH_NORM_ARCHITECTURE if any(isinstance(m, nn.BatchNorm2d) for m in net.modules()) else ARCHITECTURE
+
+
+def fold_batch_norm(net: PushNet) -> PushNet:
+    """In eval mode, each BatchNorm2d merged into the convolution before it (an Identity in its
+    place): the same logits, to ~1e-6, at push-cnn-1's cost."""
+    layers = list(net.features)
+    for i, layer in enumerate(layers):
+        if isinstance(layer, nn.BatchNorm2d):
+            layers[i - 1] = fuse_conv_bn_eval(layers[i - 1].eval(), layer.eval())
+            layers[i] = nn.Identity()
+    net.features = nn.Sequential(*layers)
     return net
 
 
@@ -123,9 +153,10 @@ def decision_threshold(manifest: dict[str, Any]) -> float:
     return float(manifest["dataset"]["positive_rate"])
 
 
-def load_network(name_or_path: str) -> tuple[PushNet, str, dict[str, Any]]:
+def load_network(name_or_path: str, fold: bool = True) -> tuple[PushNet, str, dict[str, Any]]:
     """The network, the file's sha256 and its manifest entry; refuses a file whose sha256 or
-    architecture does not match its manifest."""
+    architecture does not match its manifest. ``fold=False`` keeps batch normalisation apart
+    (to train on)."""
     path = resolve_weights(name_or_path)
     if not path.is_file():
         raise WeightsError(f"no weights file {path}")
@@ -133,11 +164,16 @@ def load_network(name_or_path: str) -> tuple[PushNet, str, dict[str, Any]]:
     digest = sha256_of(path)
     if entry.get("sha256") != digest:
         raise WeightsError(f"{path}: sha256 {digest} does not match its manifest's {entry.get('sha256')}")
-    for field, expected in (("architecture", ARCHITECTURE), ("encoding", ENCODING_VERSION)):
-        if entry.get(field) != expected:
-            raise WeightsError(f"{path}: {field} {entry.get(field)!r}, this code needs {expected!r}")
-    net = PushNet()
+    if entry.get("encoding") != ENCODING_VERSION:
+        raise WeightsError(f"{path}: encoding {entry.get('encoding')!r}, this code needs {ENCODING_VERSION!r}")
+    if entry.get("architecture") not in ARCHITECTURES:
+        raise WeightsError(f"{path}: architecture {entry.get('architecture')!r}, this code knows "
+                           f"{', '.join(ARCHITECTURES)}")
+    net = network_of(entry["architecture"])
     net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    net.eval()
+    if fold:
+        fold_batch_norm(net)
     # channels-last convolutions take about 60 % of the time on this CPU (benchmarks/bench_ranker.py);
     # the logits differ by ~1e-6
     net.to(memory_format=torch.channels_last)

@@ -17,7 +17,7 @@ import hashlib
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,7 @@ from torch import nn
 from shared import records
 from shared.push_cnn.dense import INTERACTIONS, frames_of
 from shared.push_cnn.input import ENCODING_VERSION, as_network_input
-from shared.push_cnn.network import ARCHITECTURE, load_network, new_network, probabilities, sha256_of
+from shared.push_cnn.network import ARCHITECTURE, architecture_of, load_network, new_network, probabilities, sha256_of
 from shared.wire import Body
 
 
@@ -48,6 +48,7 @@ class TrainOptions:
     init: str | None = None  # weights to start from (a name in weights/ or a .pt): fine-tuning; else uniform
     frame_loss: float = 0.0  # dense only: weight of the per-frame ranking loss (batches of whole frames)
     dropout: float = 0.0     # dropout on the hidden fully connected layer, while training only
+    architecture: str = ARCHITECTURE  # of a new network (a fine-tuning keeps its weights' own)
 
 
 @dataclass
@@ -120,7 +121,7 @@ def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray) -> Body:
 # the options that have a flag on ``singulate train`` (a bool's flag turns it from its default)
 FLAGS = {"epochs": "--epochs", "seed": "--seed", "limit": "--limit", "flip": "--no-flip", "balanced": "--balanced",
          "weight_decay": "--weight-decay", "keep": "--keep", "dense": "--dense", "lr": "--lr", "init": "--init",
-         "frame_loss": "--frame-loss", "dropout": "--dropout"}
+         "frame_loss": "--frame-loss", "dropout": "--dropout", "architecture": "--architecture"}
 
 
 def command_line(options: TrainOptions) -> str:
@@ -145,8 +146,8 @@ def _load(options: TrainOptions) -> Dataset:
 def _initial_network(options: TrainOptions) -> tuple[nn.Module, str]:
     """The network training starts from, and how it was made (for the manifest)."""
     if options.init is None:
-        return new_network(options.seed), "uniform"
-    net, sha256, _ = load_network(options.init)
+        return new_network(options.seed, options.architecture), "uniform"
+    net, sha256, _ = load_network(options.init, fold=False)
     return net, f"weights {options.init} (sha256 {sha256})"
 
 
@@ -221,6 +222,7 @@ def train(options: TrainOptions) -> Body:
     if options.frame_loss and not options.dense:
         raise ValueError("--frame-loss needs --dense: executed pushes have one label per frame")
     net, init = _initial_network(options)
+    options = replace(options, architecture=architecture_of(net))   # a fine-tuning's is its weights'
     net.dropout.p = options.dropout
     optimiser = torch.optim.Adam(net.parameters(), lr=options.lr, betas=(0.9, 0.999), eps=1e-8,
                                  weight_decay=options.weight_decay)
@@ -268,7 +270,7 @@ def _manifest(options: TrainOptions, data: Dataset, history: list[Body], weight:
                "val": final["val"], "seconds": round(seconds, 1)}
     return {
         "format": "singulate/weights_manifest", "version": "1.0", "file": options.out.name,
-        "sha256": summary["sha256"], "architecture": ARCHITECTURE, "encoding": ENCODING_VERSION,
+        "sha256": summary["sha256"], "architecture": options.architecture, "encoding": ENCODING_VERSION,
         "dataset": {
             "sha256": data.digest, "interactions": len(labels), "positives": int(labels.sum()),
             "positive_rate": round(float(labels.mean()), 4),
