@@ -230,6 +230,19 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_ensemble(args: argparse.Namespace) -> int:
+    from shared.push_cnn.ensemble import make_ensemble
+    from shared.push_cnn.network import WeightsError
+
+    try:
+        manifest = make_ensemble(args.weights, Path(args.out))
+    except (ValueError, OSError, WeightsError) as exc:
+        log.error("%s", exc)
+        return 2
+    print(json.dumps({"weights": args.out, "sha256": manifest["sha256"], "members": manifest["members"]}))
+    return 0
+
+
 def cmd_dataset_validate(args: argparse.Namespace) -> int:
     from shared.push_cnn import validation
     from shared.push_cnn.network import WeightsError
@@ -319,7 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="singulate", description="Push-based object singulation stack.")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_up, _add_scene_tools, _add_push, _add_trial, _add_bench,
-                _add_collect, _add_train, _add_report, _add_conformance, _add_dataset, _add_scenes):
+                _add_collect, _add_train, _add_ensemble, _add_report, _add_conformance, _add_dataset, _add_scenes):
         add(sub)
     return parser
 
@@ -464,6 +477,14 @@ def _add_conformance(sub: argparse._SubParsersAction) -> None:
                            "may be a real one: keep clear of it")
     add_session_args(conf)
     conf.set_defaults(func=cmd_conformance)
+
+
+def _add_ensemble(sub: argparse._SubParsersAction) -> None:
+    en = sub.add_parser("ensemble", help="one weights file whose network averages the logits of several "
+                                         "(shared/push_cnn/ensemble.py)")
+    en.add_argument("--weights", nargs="+", required=True, help="the members: names in weights/ or .pt files")
+    en.add_argument("--out", required=True, help="the ensemble's .pt (its manifest goes beside it)")
+    en.set_defaults(func=cmd_ensemble)
 
 
 def _add_dataset(sub: argparse._SubParsersAction) -> None:

@@ -25,8 +25,8 @@ ARCHITECTURE = "push-cnn-1"   # the paper's network; bump a name when its layers
 BATCH_NORM_ARCHITECTURE = "push-cnn-1-bn"   # the same layers, each convolution followed by batch normalisation
 WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "weights"
 NAMED_WEIGHTS = ("vanilla", "aggregated", "dense-f1", "dense-p1", "dense-f2", "dense-f3", "dense-f4", "dense-f5",
-                 "dense-f6", "dense-f7")
-DEFAULT_WEIGHTS = "dense-f6"   # --ranker cnn without --weights: chosen by held-out validation alone
+                 "dense-f6", "dense-f7", "dense-f6f7")
+DEFAULT_WEIGHTS = "dense-f6f7"   # --ranker cnn without --weights: chosen by held-out validation alone
 
 
 class PushNet(nn.Module):
@@ -77,6 +77,18 @@ def init_uniform(net: nn.Module, generator: torch.Generator) -> None:
 
 
 ARCHITECTURES = {ARCHITECTURE: False, BATCH_NORM_ARCHITECTURE: True}   # name -> batch_norm
+ENSEMBLE_ARCHITECTURE = "logit-mean"   # several networks above, their logits averaged (shared/push_cnn/ensemble.py)
+
+
+class LogitMean(nn.Module):
+    """An ensemble: the mean of its members' logits; its state_dict keys are ``members.K.<key>``."""
+
+    def __init__(self, members: list[PushNet]) -> None:
+        super().__init__()
+        self.members = nn.ModuleList(members)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.stack([member(x) for member in self.members]).mean(0)
 
 
 def network_of(architecture: str) -> PushNet:
@@ -166,16 +178,28 @@ def load_network(name_or_path: str, fold: bool = True) -> tuple[PushNet, str, di
         raise WeightsError(f"{path}: sha256 {digest} does not match its manifest's {entry.get('sha256')}")
     if entry.get("encoding") != ENCODING_VERSION:
         raise WeightsError(f"{path}: encoding {entry.get('encoding')!r}, this code needs {ENCODING_VERSION!r}")
-    if entry.get("architecture") not in ARCHITECTURES:
-        raise WeightsError(f"{path}: architecture {entry.get('architecture')!r}, this code knows "
-                           f"{', '.join(ARCHITECTURES)}")
-    net = network_of(entry["architecture"])
+    net = _network_for(path, entry)
     net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
     net.eval()
     if fold:
-        fold_batch_norm(net)
+        for member in net.members if isinstance(net, LogitMean) else [net]:
+            fold_batch_norm(member)
     # channels-last convolutions take about 60 % of the time on this CPU (benchmarks/bench_ranker.py);
     # the logits differ by ~1e-6
     net.to(memory_format=torch.channels_last)
     net.eval()
     return net, digest, entry
+
+
+def _network_for(path: Path, entry: dict[str, Any]) -> nn.Module:
+    """The untrained network a manifest's architecture (and an ensemble's ``members``) describes."""
+    architecture = entry.get("architecture")
+    if architecture == ENSEMBLE_ARCHITECTURE:
+        members = entry.get("members") or []
+        if not members or any(m.get("architecture") not in ARCHITECTURES for m in members):
+            raise WeightsError(f"{path}: an ensemble whose members are missing or of unknown architectures")
+        return LogitMean([network_of(m["architecture"]) for m in members])
+    if architecture not in ARCHITECTURES:
+        raise WeightsError(f"{path}: architecture {architecture!r}, this code knows "
+                           f"{', '.join([*ARCHITECTURES, ENSEMBLE_ARCHITECTURE])}")
+    return network_of(architecture)
