@@ -103,6 +103,38 @@ def test_shipped_weights_load_and_name_their_data():
         net, digest, manifest = push_net.load_network(name)
         assert len(digest) == 64 and manifest["file"] == f"{name}.pt"
         data = manifest["dataset"]
-        assert data["interactions"] > 1000 and 0 < data["positive_rate"] < 0.5 and data["val"]["n"] > 0
-        assert manifest["command"].startswith("singulate train --data ")
+        assert data["interactions"] > 1000 and 0 < data["positive_rate"] < 0.5
+        if manifest["architecture"] == push_net.ENSEMBLE_ARCHITECTURE:   # members shipped beside it
+            assert all(member["weights"] in push_net.NAMED_WEIGHTS for member in manifest["members"])
+            assert manifest["command"].startswith("singulate ensemble --weights ")
+            continue
+        assert data["val"]["n"] > 0 and manifest["command"].startswith("singulate train --data ")
         assert push_net.resolve_weights(name).with_suffix(".curves.png").stat().st_size > 1000
+
+
+def test_an_ensemble_ranks_by_the_mean_of_its_members_logits(tmp_path):
+    from shared.push_cnn.ensemble import make_ensemble
+
+    dataset = {"sha256": "d", "interactions": 10, "positive_rate": 0.1, "directories": [{"directory": "data/x"}]}
+    paths = []
+    for seed, architecture in ((0, push_net.ARCHITECTURE), (1, push_net.BATCH_NORM_ARCHITECTURE)):
+        (tmp_path / str(seed)).mkdir()
+        paths.append(save(tmp_path / str(seed), push_net.new_network(seed, architecture), architecture=architecture,
+                          dataset=dataset, training={"dense": True}))
+    manifest = make_ensemble([str(p) for p in paths], tmp_path / "e.pt")
+    assert manifest["architecture"] == push_net.ENSEMBLE_ARCHITECTURE and manifest["training"]["dense"]
+    assert manifest["dataset"]["interactions"] == 20 and len(manifest["dataset"]["directories"]) == 1
+    ensemble, digest, entry = push_net.load_network(str(tmp_path / "e.pt"))
+    assert digest == entry["sha256"] == manifest["sha256"]
+    members = [push_net.load_network(str(p))[0] for p in paths]
+    x = torch.rand(6, 1, 64, 64)
+    with torch.inference_mode():
+        assert torch.allclose(ensemble(x), (members[0](x) + members[1](x)) / 2, atol=1e-6)
+    with pytest.raises(ValueError, match="ensemble already"):
+        make_ensemble([str(tmp_path / "e.pt"), str(paths[0])], tmp_path / "f.pt")
+    with pytest.raises(ValueError, match="at least two"):
+        make_ensemble([str(paths[0])], tmp_path / "g.pt")
+    entry["members"][1]["architecture"] = "push-cnn-9"
+    (tmp_path / "e.json").write_text(json.dumps(entry))
+    with pytest.raises(push_net.WeightsError, match="members"):
+        push_net.load_network(str(tmp_path / "e.pt"))
