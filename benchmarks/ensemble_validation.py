@@ -5,7 +5,8 @@
 The figures are ``singulate dataset validate``'s (shared/push_cnn/validation.validation_of) on the
 validation scenes of the dense ``--data`` directories (default: the four of the F7 round's
 selection), for each weights file alone and for the network whose logit is the mean of theirs.
-The ranker cannot serve an ensemble yet: this measures whether one would be worth it. Reads
+``singulate ensemble`` makes such a network one weights file; this measures, before that, whether
+one would be worth it. Reads
 collected labels only (no simulation). Prints a line per network, then one line of JSON.
 """
 
@@ -16,24 +17,13 @@ import json
 import sys
 from pathlib import Path
 
-import torch
-
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from shared.push_cnn.dense import load_dense_data  # noqa: E402
-from shared.push_cnn.network import load_network  # noqa: E402
+from shared.push_cnn.network import LogitMean, load_network  # noqa: E402
 from shared.push_cnn.validation import validation_of  # noqa: E402
 
 SELECTION_DATA = ("data/dense-f4-5", "data/dense-f5-6", "data/dense-f6-7", "data/val-shapes-f4")
-
-
-class LogitMean(torch.nn.Module):
-    def __init__(self, nets: list[torch.nn.Module]) -> None:
-        super().__init__()
-        self.nets = torch.nn.ModuleList(nets)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.stack([net(x) for net in self.nets]).mean(0)
 
 
 def summary(figures: dict) -> dict:

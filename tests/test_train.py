@@ -180,3 +180,14 @@ def test_frame_batches_keep_each_frame_whole_and_cover_every_sample_once():
         for f in set(frame[batch].tolist()):
             assert set(np.flatnonzero(frame == f).tolist()) & set(train_idx.tolist()) <= set(batch.tolist())
     assert all(len(b) >= 12 for b in batches[:-1])
+
+
+def test_an_ensemble_cannot_be_fine_tuned(tmp_path):
+    from shared.push_cnn.ensemble import make_ensemble
+
+    fake_collection(tmp_path / "d")
+    for name in ("a", "b"):
+        train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / f"{name}.pt", epochs=1, seed=ord(name)))
+    make_ensemble([str(tmp_path / "a.pt"), str(tmp_path / "b.pt")], tmp_path / "e.pt")
+    with pytest.raises(ValueError, match="cannot be trained"):
+        train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "c.pt", epochs=1, init=str(tmp_path / "e.pt")))

@@ -27,7 +27,15 @@ from torch import nn
 from shared import records
 from shared.push_cnn.dense import INTERACTIONS, frames_of
 from shared.push_cnn.input import ENCODING_VERSION, as_network_input
-from shared.push_cnn.network import ARCHITECTURE, architecture_of, load_network, new_network, probabilities, sha256_of
+from shared.push_cnn.network import (
+    ARCHITECTURE,
+    ARCHITECTURES,
+    architecture_of,
+    load_network,
+    new_network,
+    probabilities,
+    sha256_of,
+)
 from shared.wire import Body
 
 
@@ -147,7 +155,9 @@ def _initial_network(options: TrainOptions) -> tuple[nn.Module, str]:
     """The network training starts from, and how it was made (for the manifest)."""
     if options.init is None:
         return new_network(options.seed, options.architecture), "uniform"
-    net, sha256, _ = load_network(options.init, fold=False)
+    net, sha256, manifest = load_network(options.init, fold=False)
+    if manifest["architecture"] not in ARCHITECTURES:   # an ensemble: fine-tune its members instead
+        raise ValueError(f"--init {options.init}: architecture {manifest['architecture']!r} cannot be trained")
     return net, f"weights {options.init} (sha256 {sha256})"
 
 
