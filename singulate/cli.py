@@ -215,7 +215,11 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     given = {"epochs": args.epochs, "seed": args.seed, "limit": args.limit, "weight_decay": args.weight_decay,
              "keep": args.keep, "lr": args.lr, "init": args.init, "frame_loss": args.frame_loss,
-             "dropout": args.dropout, "architecture": args.architecture}
+             "dropout": args.dropout, "architecture": args.architecture, "teacher": args.teacher,
+             "distill": args.distill}
+    if args.distill is not None and args.teacher is None:
+        log.error("--distill needs --teacher")
+        return 2
     options = TrainOptions(data=[Path(d) for d in args.data], out=Path(args.out), flip=not args.no_flip,
                            balanced=args.balanced, dense=args.dense,
                            **{name: value for name, value in given.items() if value is not None})
@@ -235,7 +239,7 @@ def cmd_ensemble(args: argparse.Namespace) -> int:
     from shared.push_cnn.network import WeightsError
 
     try:
-        manifest = make_ensemble(args.weights, Path(args.out))
+        manifest = make_ensemble(args.weights, Path(args.out), mirror=args.mirror)
     except (ValueError, OSError, WeightsError) as exc:
         log.error("%s", exc)
         return 2
@@ -448,6 +452,10 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--dropout", type=float,
                     help="drop this share of the hidden fully connected units while training (default 0); "
                          "the weights and the ranker are unchanged by it")
+    tr.add_argument("--teacher", help="distil: mix these weights' probabilities (a name in weights/ or a .pt, "
+                                      "an ensemble too) into the training targets")
+    tr.add_argument("--distill", type=float,
+                    help="with --teacher: the teacher's share of each training target (default 0.5)")
     tr.add_argument("--keep", choices=("last", "best"),
                     help="the last epoch's weights (default), or the epoch of least validation loss")
     tr.set_defaults(func=cmd_train)
@@ -484,6 +492,9 @@ def _add_ensemble(sub: argparse._SubParsersAction) -> None:
                                          "(shared/push_cnn/ensemble.py)")
     en.add_argument("--weights", nargs="+", required=True, help="the members: names in weights/ or .pt files")
     en.add_argument("--out", required=True, help="the ensemble's .pt (its manifest goes beside it)")
+    en.add_argument("--mirror", action="store_true",
+                    help="also average each member's logits on every input mirrored about the push line "
+                         "(twice the ranking time; one member is then enough)")
     en.set_defaults(func=cmd_ensemble)
 
 

@@ -134,6 +134,14 @@ def test_an_ensemble_ranks_by_the_mean_of_its_members_logits(tmp_path):
         make_ensemble([str(tmp_path / "e.pt"), str(paths[0])], tmp_path / "f.pt")
     with pytest.raises(ValueError, match="at least two"):
         make_ensemble([str(paths[0])], tmp_path / "g.pt")
+    # mirrored: each member also sees the input with its rows (across the push line) flipped
+    mirrored = make_ensemble([str(paths[0])], tmp_path / "m.pt", mirror=True)
+    assert mirrored["mirror"] and mirrored["command"].endswith(f"--mirror --out {tmp_path / 'm.pt'}")
+    net = push_net.load_network(str(tmp_path / "m.pt"))[0]
+    with torch.inference_mode():
+        assert torch.allclose(net(x), (members[0](x) + members[0](x.flip(-2))) / 2, atol=1e-6)
+        assert torch.allclose(net(x), net(x.flip(-2)), atol=1e-6)   # a mirror image ranks the same
+        assert not torch.allclose(net(x), members[0](x), atol=1e-3)
     entry["members"][1]["architecture"] = "push-cnn-9"
     (tmp_path / "e.json").write_text(json.dumps(entry))
     with pytest.raises(push_net.WeightsError, match="members"):

@@ -12,6 +12,7 @@ from shared.push_cnn.network import load_network, probabilities
 from shared.push_cnn.training import (
     TrainOptions,
     average_precision,
+    training_targets,
     command_line,
     frame_ranking_loss,
     load_data,
@@ -191,3 +192,30 @@ def test_an_ensemble_cannot_be_fine_tuned(tmp_path):
     make_ensemble([str(tmp_path / "a.pt"), str(tmp_path / "b.pt")], tmp_path / "e.pt")
     with pytest.raises(ValueError, match="cannot be trained"):
         train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "c.pt", epochs=1, init=str(tmp_path / "e.pt")))
+
+
+def test_a_teacher_mixes_its_probabilities_into_the_training_targets_only(tmp_path):
+    fake_collection(tmp_path / "d")
+    train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "teacher.pt", epochs=1))
+    options = TrainOptions(data=[tmp_path / "d"], out=tmp_path / "s.pt", teacher=str(tmp_path / "teacher.pt"),
+                           distill=0.25)
+    data = load_data([tmp_path / "d"])
+    train_idx = np.flatnonzero(data.split == "train")
+    targets, digest = training_targets(options, data, train_idx)
+    taught = probabilities(load_network(str(tmp_path / "teacher.pt"))[0], data.inputs[train_idx])
+    assert np.allclose(targets[train_idx], 0.75 * data.labels[train_idx] + 0.25 * taught, atol=1e-6)
+    held_out = data.split == "val"
+    assert np.array_equal(targets[held_out], data.labels[held_out])   # held-out inputs never reach the teacher
+    assert digest == json.loads((tmp_path / "teacher.json").read_text())["sha256"]
+    plain, none = training_targets(TrainOptions(data=[], out=tmp_path / "x.pt"), data, train_idx)
+    assert plain is data.labels and none is None
+    manifest = train(options)
+    assert manifest["training"]["teacher_sha256"] == digest and manifest["training"]["distill"] == 0.25
+    assert "--teacher" in manifest["command"] and "--distill 0.25" in manifest["command"]
+    for bad, match in ((0.0, "share"), (1.5, "share")):
+        with pytest.raises(ValueError, match=match):
+            training_targets(TrainOptions(data=[], out=tmp_path / "x.pt", teacher=options.teacher, distill=bad),
+                             data, train_idx)
+    with pytest.raises(ValueError, match="do not mix"):
+        train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "f.pt", dense=True, frame_loss=1.0,
+                           teacher=options.teacher))

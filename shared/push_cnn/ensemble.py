@@ -1,5 +1,6 @@
-"""``singulate ensemble --weights A B ... --out FILE.pt``: one weights file whose network is the
-mean of the members' logits (architecture ``logit-mean``), with a manifest like a trained one's,
+"""``singulate ensemble --weights A B ... [--mirror] --out FILE.pt``: one weights file whose network
+is the mean of the members' logits (architecture ``logit-mean``; with ``--mirror`` also of their
+logits on each input mirrored about the push line, manifest ``mirror``), with a manifest like a trained one's,
 so the cnn ranker, ``dataset validate`` (and its ``--write-stop``) and ``bench_ranker.py`` take it
 as they take any weights. Nothing is trained: the members' tensors are copied as they are."""
 
@@ -31,10 +32,10 @@ def _dataset_of(manifests: list[Body]) -> Body:
             "directories": directories}
 
 
-def make_ensemble(weights: list[str], out: Path) -> Body:
+def make_ensemble(weights: list[str], out: Path, mirror: bool = False) -> Body:
     """Write ``out`` (the members' state_dicts as ``members.K.<key>``) and its manifest; returns it."""
-    if len(weights) < 2:
-        raise ValueError("an ensemble needs at least two weights")
+    if len(weights) < (1 if mirror else 2):
+        raise ValueError("an ensemble needs at least two weights, or one with --mirror")
     state, members, manifests = {}, [], []
     for k, name in enumerate(weights):
         _, digest, manifest = load_network(name)   # checks the member's sha256 and architecture
@@ -50,10 +51,12 @@ def make_ensemble(weights: list[str], out: Path) -> Body:
     manifest = {
         "format": "singulate/weights_manifest", "version": "1.0", "file": out.name, "sha256": sha256_of(out),
         "architecture": ENSEMBLE_ARCHITECTURE, "encoding": ENCODING_VERSION, "members": members,
-        "dataset": _dataset_of(manifests),
-        "training": {"ensemble": "the mean of the members' logits",
+        "mirror": mirror, "dataset": _dataset_of(manifests),
+        "training": {"ensemble": "the mean of the members' logits" + (", on each input and its mirror image"
+                                                                      if mirror else ""),
                      "dense": all(m.get("training", {}).get("dense", False) for m in manifests)},
-        "command": " ".join(["singulate ensemble --weights", *weights, "--out", str(out)]),
+        "command": " ".join(["singulate ensemble --weights", *weights, *(["--mirror"] if mirror else []),
+                             "--out", str(out)]),
         "commit": records.git_commit(), "torch": torch.__version__, "created": time.time(),
     }
     out.with_suffix(".json").write_text(json.dumps(manifest, indent=1) + "\n")

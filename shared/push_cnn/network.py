@@ -81,14 +81,19 @@ ENSEMBLE_ARCHITECTURE = "logit-mean"   # several networks above, their logits av
 
 
 class LogitMean(nn.Module):
-    """An ensemble: the mean of its members' logits; its state_dict keys are ``members.K.<key>``."""
+    """An ensemble: the mean of its members' logits; its state_dict keys are ``members.K.<key>``.
+    With ``mirror``, each member also sees every input mirrored about the push line (rows flipped,
+    as in training's augmentation: the physics is symmetric about it), and those logits join the
+    mean: twice the cost, one member is enough."""
 
-    def __init__(self, members: list[PushNet]) -> None:
+    def __init__(self, members: list[PushNet], mirror: bool = False) -> None:
         super().__init__()
         self.members = nn.ModuleList(members)
+        self.mirror = mirror
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.stack([member(x) for member in self.members]).mean(0)
+        inputs = [x, x.flip(-2)] if self.mirror else [x]
+        return torch.stack([member(view) for member in self.members for view in inputs]).mean(0)
 
 
 def network_of(architecture: str) -> PushNet:
@@ -198,7 +203,7 @@ def _network_for(path: Path, entry: dict[str, Any]) -> nn.Module:
         members = entry.get("members") or []
         if not members or any(m.get("architecture") not in ARCHITECTURES for m in members):
             raise WeightsError(f"{path}: an ensemble whose members are missing or of unknown architectures")
-        return LogitMean([network_of(m["architecture"]) for m in members])
+        return LogitMean([network_of(m["architecture"]) for m in members], mirror=bool(entry.get("mirror", False)))
     if architecture not in ARCHITECTURES:
         raise WeightsError(f"{path}: architecture {architecture!r}, this code knows "
                            f"{', '.join([*ARCHITECTURES, ENSEMBLE_ARCHITECTURE])}")

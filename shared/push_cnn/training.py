@@ -4,6 +4,10 @@ binary cross-entropy on the sigmoid output, random uniform initialisation). On d
 ``--frame-loss W`` adds W times a per-frame ranking loss: batches are then whole frames, and for
 each frame with a positive proposal the loss is -log of the softmax mass (over the frame's
 proposals' logits) on its positives, which is small when positives rank first in their frame.
+``--teacher W [--distill A]`` distils: each training target becomes (1 - A) x its label + A x the
+probability the weights W give the input (W is any weights file, an ensemble or a mirrored one
+among them), so one network learns what several know at one network's ranking cost. Validation
+losses and figures stay on the labels alone.
 
 Writes FILE (a state_dict), FILE's manifest ``<FILE>.json`` (sha256, data set hash, counts,
 positive rates, command, commit, curves and figures) and ``<FILE>.curves.png``.
@@ -57,6 +61,8 @@ class TrainOptions:
     frame_loss: float = 0.0  # dense only: weight of the per-frame ranking loss (batches of whole frames)
     dropout: float = 0.0     # dropout on the hidden fully connected layer, while training only
     architecture: str = ARCHITECTURE  # of a new network (a fine-tuning keeps its weights' own)
+    teacher: str | None = None  # weights whose probabilities join the training targets (distillation)
+    distill: float = 0.5     # with a teacher: its probability's share of each training target
 
 
 @dataclass
@@ -129,7 +135,8 @@ def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray) -> Body:
 # the options that have a flag on ``singulate train`` (a bool's flag turns it from its default)
 FLAGS = {"epochs": "--epochs", "seed": "--seed", "limit": "--limit", "flip": "--no-flip", "balanced": "--balanced",
          "weight_decay": "--weight-decay", "keep": "--keep", "dense": "--dense", "lr": "--lr", "init": "--init",
-         "frame_loss": "--frame-loss", "dropout": "--dropout", "architecture": "--architecture"}
+         "frame_loss": "--frame-loss", "dropout": "--dropout", "architecture": "--architecture",
+         "teacher": "--teacher", "distill": "--distill"}
 
 
 def command_line(options: TrainOptions) -> str:
@@ -159,6 +166,21 @@ def _initial_network(options: TrainOptions) -> tuple[nn.Module, str]:
     if manifest["architecture"] not in ARCHITECTURES:   # an ensemble: fine-tune its members instead
         raise ValueError(f"--init {options.init}: architecture {manifest['architecture']!r} cannot be trained")
     return net, f"weights {options.init} (sha256 {sha256})"
+
+
+def training_targets(options: TrainOptions, data: Dataset, train_idx: np.ndarray) -> tuple[np.ndarray, str | None]:
+    """The training loss's targets: the labels, or with a teacher the labels mixed with its
+    probabilities (the training split's only: no held-out input is ever shown to the teacher),
+    and the teacher's sha256."""
+    if options.teacher is None:
+        return data.labels, None
+    if not 0.0 < options.distill <= 1.0:
+        raise ValueError(f"--distill {options.distill}: the teacher's share must be in (0, 1]")
+    teacher, digest, _ = load_network(options.teacher)
+    targets = data.labels.copy()
+    taught = probabilities(teacher, data.inputs[train_idx]).astype(np.float32)
+    targets[train_idx] = (1.0 - options.distill) * targets[train_idx] + options.distill * taught
+    return targets, digest
 
 
 def training_batches(train_idx: np.ndarray, frame: np.ndarray | None, size: int, rng: np.random.Generator):
@@ -224,13 +246,15 @@ def train(options: TrainOptions) -> Body:
     returns the manifest."""
     began = time.perf_counter()
     torch.manual_seed(options.seed)
+    if options.frame_loss and not options.dense:
+        raise ValueError("--frame-loss needs --dense: executed pushes have one label per frame")
+    if options.frame_loss and options.teacher:
+        raise ValueError("--frame-loss and --teacher do not mix: the ranking loss needs hard labels")
     data = _load(options)
     train_idx = np.flatnonzero(data.split == "train")
     val_idx = np.flatnonzero(data.split == "val")
     if len(train_idx) == 0:
         raise ValueError("no training interactions (every scene fell in the validation split)")
-    if options.frame_loss and not options.dense:
-        raise ValueError("--frame-loss needs --dense: executed pushes have one label per frame")
     net, init = _initial_network(options)
     options = replace(options, architecture=architecture_of(net))   # a fine-tuning's is its weights'
     net.dropout.p = options.dropout
@@ -241,7 +265,8 @@ def train(options: TrainOptions) -> Body:
     loss_fn = nn.BCEWithLogitsLoss(pos_weight=torch.tensor(weight))
     rng = np.random.default_rng(options.seed)
     x_all = torch.from_numpy(as_network_input(data.inputs))
-    y_all = torch.from_numpy(data.labels)
+    targets, teacher_sha256 = training_targets(options, data, train_idx)
+    y_all = torch.from_numpy(targets)
     frame = frames_of(data.lines) if options.frame_loss else None
     history: list[Body] = []
     for epoch in range(1, options.epochs + 1):
@@ -259,6 +284,8 @@ def train(options: TrainOptions) -> Body:
     torch.save(net.state_dict(), options.out)
     manifest = _manifest(options, data, history, weight, train_idx, val_idx, time.perf_counter() - began)
     manifest["training"]["init"] = init
+    if teacher_sha256:
+        manifest["training"]["teacher_sha256"] = teacher_sha256
     if options.dense and len(val_idx):
         from shared.push_cnn.validation import stop_entry, validation_of
 
