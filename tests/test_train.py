@@ -12,12 +12,12 @@ from shared.push_cnn.network import load_network, probabilities
 from shared.push_cnn.training import (
     TrainOptions,
     average_precision,
-    training_targets,
     command_line,
     frame_ranking_loss,
     load_data,
     train,
     training_batches,
+    training_targets,
 )
 from singulate.collect import split_of
 
