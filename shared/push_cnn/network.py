@@ -192,7 +192,6 @@ def load_network(name_or_path: str, fold: bool = True) -> tuple[PushNet, str, di
     # channels-last convolutions take about 60 % of the time on this CPU (benchmarks/bench_ranker.py);
     # the logits differ by ~1e-6
     net.to(memory_format=torch.channels_last)
-    net.eval()
     return net, digest, entry
 
 
