@@ -25,7 +25,8 @@ ARCHITECTURE = "push-cnn-1"   # the paper's network; bump a name when its layers
 BATCH_NORM_ARCHITECTURE = "push-cnn-1-bn"   # the same layers, each convolution followed by batch normalisation
 WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "weights"
 NAMED_WEIGHTS = ("vanilla", "aggregated", "dense-f1", "dense-p1", "dense-f2", "dense-f3", "dense-f4", "dense-f5",
-                 "dense-f6", "dense-f7", "dense-f6f7", "dense-f6f7m", "dense-f8", "dense-f8m")
+                 "dense-f6", "dense-f7", "dense-f6f7", "dense-f6f7m", "dense-f8", "dense-f8m",
+                 "dense-f9", "dense-f9m")
 DEFAULT_WEIGHTS = "dense-f8m"   # --ranker cnn without --weights: chosen by held-out validation alone
 
 
