@@ -27,7 +27,7 @@ WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "weights"
 NAMED_WEIGHTS = ("vanilla", "aggregated", "dense-f1", "dense-p1", "dense-f2", "dense-f3", "dense-f4", "dense-f5",
                  "dense-f6", "dense-f7", "dense-f6f7", "dense-f6f7m", "dense-f8", "dense-f8m",
                  "dense-f9", "dense-f9m")
-DEFAULT_WEIGHTS = "dense-f8m"   # --ranker cnn without --weights: chosen by held-out validation alone
+DEFAULT_WEIGHTS = "dense-f9m"   # --ranker cnn without --weights: chosen by held-out validation alone
 
 
 class PushNet(nn.Module):
