@@ -195,3 +195,41 @@ def convex_distance(a: np.ndarray, b: np.ndarray) -> float:
         return 0.0  # the constraints are inconsistent: the origin lies in D, the hulls overlap
     y = -r[:3] / r[3]
     return float(scale / np.linalg.norm(y))
+
+
+def _closest_in_hull(points: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    """The point of conv(points) nearest the origin (None when the origin lies inside) and the
+    points whose weights make it up, by convex_distance's least-distance programme (few points)."""
+    from scipy.optimize import nnls
+
+    scale = max(float(np.abs(points).max()), 1e-12)
+    E = np.vstack([(points / scale).T, np.ones(len(points))])
+    u, _ = nnls(E, np.array([0.0, 0.0, 0.0, 1.0]), maxiter=50 * E.shape[1])
+    r = E @ u
+    r[3] -= 1.0
+    if abs(r[3]) < 1e-12 or np.linalg.norm(r) < 1e-12:
+        return None, points
+    y = -r[:3] / r[3]
+    return scale * y / float(y @ y), points[u > 0]
+
+
+def gjk_distance(a: np.ndarray, b: np.ndarray, tolerance: float = 1e-9, max_iterations: int = 64) -> float:
+    """``convex_distance`` by Gilbert, Johnson and Keerthi's algorithm: the closest point of the
+    Minkowski difference conv(a - b) to the origin, grown from support points, never building the
+    |a| x |b| difference. Stops when the duality gap (the distance minus its lower bound from the
+    last support plane) is at most ``tolerance`` m, so its answer is within that of the exact one."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    x = a.mean(axis=0) - b.mean(axis=0)
+    simplex = np.zeros((0, 3))
+    for _ in range(max_iterations):
+        w = a[np.argmin(a @ x)] - b[np.argmax(b @ x)]   # D's support point in direction -x
+        norm = math.sqrt(float(x @ x))
+        if simplex.shape[0] and norm - float(x @ w) / max(norm, 1e-300) <= tolerance:
+            return norm
+        closest, simplex = _closest_in_hull(np.vstack([simplex, w]))
+        if closest is None:
+            return 0.0
+        if simplex.shape[0] >= 4 and float(closest @ closest) < 1e-24:
+            return 0.0
+        x = closest
+    return math.sqrt(float(x @ x))

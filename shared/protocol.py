@@ -7,6 +7,8 @@ import os
 import secrets
 import time
 
+import numpy as np
+
 DEFAULT_POSITIVE_THRESHOLD = 0.5
 
 
@@ -28,6 +30,14 @@ def check_threshold(value: float, what: str = "positive_threshold") -> None:
 
 def is_positive(score: float, threshold: float) -> bool:
     return score >= threshold
+
+
+def rank_order(scores: np.ndarray, lengths: np.ndarray | None = None) -> np.ndarray:
+    """Proposal indices in the order the planner tries them: highest score first, ties by the
+    longer push, then by index (docs/protocol.md, singulate/plan_request)."""
+    scores = np.asarray(scores, np.float64)
+    longer = np.zeros(len(scores)) if lengths is None else -np.asarray(lengths, np.float64)
+    return np.lexsort((np.arange(len(scores)), longer, -scores))
 
 
 def run_id() -> str:

@@ -46,9 +46,11 @@ def settings_from_env(cls: type[S], env: dict[str, str], what: str) -> S:
         if raw is None or raw == "":
             continue
         try:
-            values[name] = raw if kinds[name] is str else kinds[name](raw)
+            values[name] = raw if kinds[name] is str else [float(v) for v in raw.split(",")] \
+                if kinds[name] is tuple else kinds[name](raw)
         except ValueError:
-            raise ValueError(f"{variable}={raw!r}: {what} setting {name} must be {kinds[name].__name__}") from None
+            kind = "comma-separated numbers" if kinds[name] is tuple else kinds[name].__name__
+            raise ValueError(f"{variable}={raw!r}: {what} setting {name} must be {kind}") from None
     return settings_from_mapping(cls, values, what)
 
 

@@ -1,4 +1,5 @@
-"""Service settings as frozen dataclasses of numbers (and a few strings), overridable by name from a YAML map."""
+"""Service settings as frozen dataclasses of numbers (a few strings, and tuples of numbers), overridable
+by name from a YAML map."""
 
 from __future__ import annotations
 
@@ -29,10 +30,21 @@ def overrides_from_mapping(cls: type, values: Any, what: str) -> dict[str, Any]:
                 raise ValueError(f"{what} setting {name} must be str, got {value!r}")
             converted[name] = value
             continue
+        if kind is tuple:
+            converted[name] = _numbers(value, f"{what} setting {name}")
+            continue
         if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and value != int(value)):
             raise ValueError(f"{what} setting {name} must be {kind.__name__}, got {value!r}")
         converted[name] = kind(value)
     return converted
+
+
+def _numbers(value: Any, what: str) -> tuple[float, ...]:
+    """A YAML list of numbers as a tuple of floats."""
+    if not isinstance(value, (list, tuple)) or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                                                   for v in value):
+        raise ValueError(f"{what} must be a list of numbers, got {value!r}")
+    return tuple(float(v) for v in value)
 
 
 def settings_from_mapping(cls: type[T], values: Any, what: str) -> T:

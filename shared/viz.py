@@ -31,12 +31,18 @@ log = logging.getLogger("viz")
 ARROW_PIXELS = 28.0   # drawn length of a push proposal's arrow in the image, wherever it is drawn
 
 
-def arrow_vectors(angle: Any) -> Any:
-    """(N, 2) float32 image vectors of proposal arrows at ``angle`` (rad, image x toward image y)."""
+ARROW_LENGTH = 0.2     # m of push drawn ARROW_PIXELS long
+
+
+def arrow_vectors(angle: Any, length: Any = None) -> Any:
+    """(N, 2) float32 image vectors of proposal arrows at ``angle`` (rad, image x toward image y),
+    as long as each push ``length`` (m) relative to ARROW_LENGTH when given (a 5 cm push's arrow
+    is a quarter of a 20 cm one's)."""
     import numpy as np
 
     angle = np.asarray(angle, np.float64)
-    return (ARROW_PIXELS * np.column_stack([np.cos(angle), np.sin(angle)])).astype(np.float32)
+    scale = 1.0 if length is None else np.clip(np.asarray(length, np.float64) / ARROW_LENGTH, 0.1, 2.0)[:, None]
+    return (ARROW_PIXELS * scale * np.column_stack([np.cos(angle), np.sin(angle)])).astype(np.float32)
 
 CHECK_S = 2.0   # how often the watcher flushes (which is how a severed connection shows)
 

@@ -199,6 +199,42 @@ def table_markdown(runs: list[tuple[str, list[Record]]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def length_rows(records: Iterable[Record]) -> dict[float, dict[str, int]]:
+    """By proposal length (m), over the executed pushes: how many, how many ended in a successful
+    check (the push that singulated the pile), the trials that made at least one, and how many of
+    those succeeded."""
+    rows: dict[float, dict[str, int]] = {}
+    for r in records:
+        used = set()
+        for push in r.get("after_push", []):
+            if push.get("length") is None or not push.get("executed", True):
+                continue
+            row = rows.setdefault(round(float(push["length"]), 4), {"pushes": 0, "singulating": 0, "trials": 0,
+                                                                       "trials_success": 0})
+            row["pushes"] += 1
+            row["singulating"] += bool(push.get("success"))
+            used.add(round(float(push["length"]), 4))
+        for length in used:
+            rows[length]["trials"] += 1
+            rows[length]["trials_success"] += bool(r.get("success"))
+    return dict(sorted(rows.items(), reverse=True))
+
+
+def lengths_markdown(runs: list[tuple[str, list[Record]]]) -> str:
+    """Success by executed push length: one row per method and length."""
+    lines = ["| Scene set | Method | Push length | Pushes (share) | Pushes that singulated the pile | "
+             "Trials with such a push | ... of them successful |", "|---|---|---|---|---|---|---|"]
+    for method, records in runs:
+        rows = length_rows(records)
+        total = sum(row["pushes"] for row in rows.values())
+        sets = ",".join(sorted({r["experiment"] for r in records}))
+        for length, row in rows.items():
+            lines.append(f"| {sets} | {method} | {100 * length:g} cm | {row['pushes']} "
+                         f"({100 * row['pushes'] / max(total, 1):.0f} %) | {row['singulating']} | {row['trials']} | "
+                         f"{row['trials_success']}/{row['trials']} |")
+    return "\n".join(lines) + "\n"
+
+
 def plot_success_vs_pushes(runs: list[tuple[str, list[Record]]], out: Path, title: str | None = None) -> None:
     import matplotlib
 
@@ -246,7 +282,9 @@ def write_report(run_dirs: list[Path], out_dir: Path) -> tuple[Path, list[Path]]
     order = sorted(experiments)
     out_dir.mkdir(parents=True, exist_ok=True)
     table = out_dir / "table.md"
-    table.write_text(table_markdown([run for key in order for run in experiments[key]]))
+    rows = [run for key in order for run in experiments[key]]
+    table.write_text(table_markdown(rows) + "\nBy executed push length (the proposal's length):\n\n"
+                     + lengths_markdown(rows))
     figures = []
     for key in order:
         figure = out_dir / ("success_vs_pushes.png" if len(order) == 1 else f"success_vs_pushes_{key}.png")

@@ -101,9 +101,39 @@ def test_two_separate_boxes_give_pure_segments_and_proposals_on_both():
     end = p.start + p.length[:, None] * p.direction
     assert result.table.contains_xy(end[:, :2]).all()
     # each push points into its segment: its start is on the outline, a little further is inside
+    config = PerceptionConfig()
     for seg in result.segment_ids:
         pts = p.start[p.segment == seg]
-        assert len(pts) == PerceptionConfig().handles_per_segment
+        assert len(pts) == config.handles_per_segment * len(config.lengths)
+        assert len(np.unique(pts, axis=0)) == config.handles_per_segment
+
+
+def test_each_handle_gives_one_proposal_per_length_next_to_each_other():
+    rgb, depth, _ = render(TWO_APART)
+    one = perceive(rgb, depth, K, T, config=PerceptionConfig(lengths=(0.2,))).proposals
+    three = perceive(rgb, depth, K, T, config=PerceptionConfig(lengths=(0.2, 0.1, 0.05))).proposals
+    assert len(three) == 3 * len(one)   # the boxes stand far from the table's edge: every length fits
+    np.testing.assert_array_equal(three.length, np.tile([0.2, 0.1, 0.05], len(one)))
+    for name in ("pixel", "angle", "start", "direction", "segment"):
+        np.testing.assert_array_equal(getattr(three, name)[::3], getattr(one, name))
+        np.testing.assert_array_equal(getattr(three, name)[2::3], getattr(one, name))
+
+
+def test_a_length_whose_push_leaves_the_table_is_left_out_alone():
+    rgb, depth, _ = render(TWO_APART)
+    p = perceive(rgb, depth, K, T, config=PerceptionConfig(lengths=(0.5, 0.05), hull_margin=0.0)).proposals
+    assert set(np.round(p.length, 3)) == {0.5, 0.05}
+    per_handle = {}
+    for start, length in zip(map(tuple, p.start), p.length):
+        per_handle.setdefault(start, []).append(float(length))
+    assert all(lengths in ([0.5, 0.05], [0.05]) for lengths in per_handle.values())
+    assert any(lengths == [0.05] for lengths in per_handle.values())
+
+
+def test_the_cap_keeps_a_handles_lengths_together():
+    rgb, depth, _ = render(TWO_APART)
+    p = perceive(rgb, depth, K, T, config=PerceptionConfig(max_proposals=9)).proposals
+    assert len(p) == 9 and len(np.unique(p.start, axis=0)) == 3
 
 
 def test_the_image_angle_follows_the_push_direction():
@@ -128,7 +158,7 @@ def test_a_handle_whose_gripper_spot_another_object_hides_is_dropped():
     # in the tall box; the tall box's own handles there have their spots in view, over the low box
     grey = (120, 120, 120)
     rgb, depth, labels = render([(0.50, 0.60, -0.10, 0.00, 0.05, grey), (0.50, 0.60, 0.00, 0.10, 0.09, grey)])
-    result = perceive(rgb, depth, K, T)
+    result = perceive(rgb, depth, K, T, config=PerceptionConfig(lengths=(0.2,)))
     p, n = result.proposals, PerceptionConfig().handles_per_segment
     for seg in result.segment_ids:
         mine = p.segment == seg
@@ -149,10 +179,13 @@ def test_touching_boxes_of_one_height_split_at_the_colour_edge():
 def test_pushes_that_would_leave_the_table_are_dropped():
     # a box at the table's +y edge: pushes toward +y would end beyond it
     rgb, depth, _ = render([(0.55, 0.65, 0.36, 0.44, 0.06, (200, 40, 40))])
-    result = perceive(rgb, depth, K, T)
+    result = perceive(rgb, depth, K, T, config=PerceptionConfig(lengths=(0.2,)))
     assert 0 < len(result.proposals) < PerceptionConfig().handles_per_segment
     end = result.proposals.start + 0.2 * result.proposals.direction
     assert result.table.contains_xy(end[:, :2]).all()
+    # shorter pushes of the same box stay on the table where a 20 cm one would not
+    shorter = perceive(rgb, depth, K, T, config=PerceptionConfig(lengths=(0.2, 0.05))).proposals
+    assert (shorter.length == 0.05).sum() > len(result.proposals)
 
 
 def test_the_cap_keeps_every_segment_represented():
@@ -213,7 +246,14 @@ def test_config_overrides_are_checked():
         settings_from_mapping(PerceptionConfig, {"max_proposal": 50}, "perception")
     with pytest.raises(ValueError, match="max_proposals must be int"):
         settings_from_mapping(PerceptionConfig, {"max_proposals": [1]}, "perception")
-    with pytest.raises(ValueError, match="out of range: push_length"):
-        settings_from_mapping(PerceptionConfig, {"push_length": 0}, "perception")
+    with pytest.raises(ValueError, match="out of range: lengths"):
+        settings_from_mapping(PerceptionConfig, {"lengths": [0]}, "perception")
+    with pytest.raises(ValueError, match="out of range: lengths"):
+        settings_from_mapping(PerceptionConfig, {"lengths": [0.1, 0.1]}, "perception")
+    with pytest.raises(ValueError, match="out of range: lengths"):
+        settings_from_mapping(PerceptionConfig, {"lengths": []}, "perception")
+    with pytest.raises(ValueError, match="must be a list of numbers"):
+        settings_from_mapping(PerceptionConfig, {"lengths": 0.2}, "perception")
+    assert settings_from_mapping(PerceptionConfig, {"lengths": [0.2, 0.05]}, "perception").lengths == (0.2, 0.05)
     with pytest.raises(ValueError, match="expected a map"):
-        settings_from_mapping(PerceptionConfig, ["push_length", 0.1], "perception")
+        settings_from_mapping(PerceptionConfig, ["lengths", 0.1], "perception")

@@ -365,3 +365,26 @@ def test_ik_that_jumps_at_one_point_of_the_line_ends_the_push_there(monkeypatch)
     plan, why = plan_proposal(start, direction, 0.3, world_of(), JOINTS, PlannerConfig(), seed=0)
     assert plan is not None, why
     assert PlannerConfig().min_push_length <= plan.length <= jump_x - 0.5 + 0.0125 + 1e-3  # the front leads by 1.25 cm
+
+
+def test_ties_go_to_the_longer_push_then_to_the_first():
+    from services.planner.core import attempt_order
+
+    scores = np.array([0.7, 0.7, 0.9, 0.7, 0.2])
+    lengths = np.array([0.05, 0.2, 0.1, 0.2, 0.2])
+    assert attempt_order(scores, 0.5, 10, lengths) == [2, 1, 3, 0]
+    assert attempt_order(scores, 0.5, 10) == [2, 0, 1, 3]          # without lengths: by index, as before
+    assert attempt_order(scores, 0.5, 2, lengths) == [2, 1]
+
+
+def test_a_short_push_may_be_cut_to_its_share_of_its_length():
+    from services.planner.core import shortest_push
+
+    config = PlannerConfig()
+    assert shortest_push(0.2, config) == config.min_push_length == 0.08   # the paper's push: as before, exactly
+    assert shortest_push(0.05, config) == pytest.approx(0.02)
+    assert shortest_push(0.4, config) == config.min_push_length
+    start, direction = np.array([0.5, 0.12, TABLE_Z + 0.04]), np.array([1.0, 0.0, 0.0])
+    plan, why = plan_proposal(start, direction, 0.05, world_of(), JOINTS, config, seed=0)
+    assert plan is not None, why
+    assert 0.02 <= plan.length <= 0.05 + 1e-9

@@ -137,3 +137,20 @@ def test_the_clearance_check_is_on_for_weights_of_executed_pushes_and_off_for_de
         wants_clearance_check("maybe", dense)
     with pytest.raises(ValueError, match="clearance must be one of"):
         RankerSettings(clearance="maybe")
+
+
+def test_the_cnn_scores_a_handles_lengths_from_one_input():
+    from services.ranker.rankers import one_per_handle
+
+    rng = np.random.default_rng(0)
+    handles = {"pixel": rng.integers(0, 500, (4, 2)).astype(np.int32), "angle": rng.uniform(-3, 3, 4),
+               "start": rng.uniform(-1, 1, (4, 3)), "direction": np.tile([1.0, 0.0, 0.0], (4, 1)),
+               "segment": np.array([1, 1, 2, 3], np.int32)}
+    proposals = {name: np.repeat(column, 3, axis=0) for name, column in handles.items()}
+    proposals["length"] = np.tile([0.2, 0.1, 0.05], 4)
+    columns, row = one_per_handle(proposals)
+    assert row.tolist() == [0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3]
+    for name, column in handles.items():
+        np.testing.assert_array_equal(columns[name], column)
+    single = {name: column[::3] for name, column in proposals.items()}
+    assert one_per_handle(single)[1].tolist() == [0, 1, 2, 3]

@@ -49,9 +49,22 @@ def test_bad_settings_name_where_they_came_from(monkeypatch, tmp_path):
 
 def test_a_service_with_an_unusable_config_exits_with_status_2(tmp_path, caplog):
     config = tmp_path / "perception.yaml"
-    config.write_text("push_length: -1\n")
+    config.write_text("lengths: [-1]\n")
     assert perception_main(["--config", str(config)]) == 2
     assert "out of range" in caplog.text and "perception.yaml" in caplog.text
+
+
+def test_the_push_lengths_come_from_their_environment_alias(monkeypatch):
+    from services.perception.__main__ import ENTRY
+    from services.perception.config import LENGTHS_ENV
+
+    monkeypatch.setenv(LENGTHS_ENV, "0.2")
+    assert resolve_settings(ENTRY, _args(ENTRY, [])[0]).lengths == (0.2,)
+    monkeypatch.setenv(LENGTHS_ENV, "0.2,0.05")
+    assert resolve_settings(ENTRY, _args(ENTRY, [])[0]).lengths == (0.2, 0.05)
+    monkeypatch.setenv(LENGTHS_ENV, "0.2,x")
+    with pytest.raises(ValueError, match="comma-separated numbers"):
+        resolve_settings(ENTRY, _args(ENTRY, [])[0])
 
 
 def test_the_planner_threshold_is_a_setting_like_any_other():

@@ -196,3 +196,24 @@ def test_an_aborted_trial_is_a_failure_and_the_table_gives_rank_and_falls(tmp_pa
     assert (s["trials"], s["success"], s["executed_rank_median"], s["off_table_trials"]) == (3, 2, 2.0, 1)
     assert "| 2/3 | 67 % (21-94 %) | 2.33 ± 1.15 | aborted 1, success 2 | 2 | 1/3 |" in runs.table_markdown(
         [("m", final)])
+
+
+def test_the_table_gives_success_by_executed_push_length(tmp_path):
+    def push(length, success=False, executed=True):
+        return {"push": 1, "length": length, "success": success, "executed": executed, "off_table": []}
+
+    records = [_record("exp1/000") | {"after_push": [push(0.2), push(0.05), push(0.05, success=True)]},
+               _record("exp1/001", success=False, termination="budget")
+               | {"after_push": [push(0.2), push(0.1, executed=False)]}]
+    rows = runs.length_rows(records)
+    assert list(rows) == [0.2, 0.05]
+    assert rows[0.2] == {"pushes": 2, "singulating": 0, "trials": 2, "trials_success": 1}
+    assert rows[0.05] == {"pushes": 2, "singulating": 1, "trials": 1, "trials_success": 1}
+    text = runs.lengths_markdown([("cnn", records)])
+    assert "| exp1 | cnn | 20 cm | 2 (50 %) | 0 | 2 | 1/2 |" in text
+    assert "| exp1 | cnn | 5 cm | 2 (50 %) | 1 | 1 | 1/1 |" in text
+    log = runs.ResultsLog(tmp_path / "r" / "results.jsonl")
+    for r in records:
+        log.append(r)
+    table, _ = runs.write_report([tmp_path / "r"], tmp_path / "r")
+    assert "By executed push length" in table.read_text() and "| 5 cm |" in table.read_text()

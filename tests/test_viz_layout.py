@@ -131,15 +131,29 @@ def test_the_why_layer_shows_choice_alternatives_and_refusals_each_in_its_slot()
     got = {entity: (t, a) for t, entity, a in fake.logged}
     assert got["image/why"][0] == trial_time(3, "perceive")                   # the old layer cleared first
     assert got["image/why/top"][0] == trial_time(3, "rank")
-    assert _labels(got["image/why/top"][1]) == ["#1 0.95", "#2 0.90", "#3 0.80", "#4 0.70", "#5 0.60"][:TOP]
+    assert _labels(got["image/why/top"][1]) == ["#1 0.95 10 cm", "#2 0.90 10 cm", "#3 0.80 10 cm", "#4 0.70 10 cm",
+                                                "#5 0.60 10 cm"][:TOP]
     assert got["image/why/chosen"][0] == trial_time(3, "plan")
-    assert _labels(got["image/why/chosen"][1]) == ["CHOSEN #3 0.80"]
+    assert _labels(got["image/why/chosen"][1]) == ["CHOSEN #3 0.80 10 cm"]
     assert got["image/why/summary"][0] == trial_time(3, "plan")
     assert _labels(got["image/why/summary"][1]) == [
-        "push 4: proposal 3, rank #3, score 0.80, left arm; refused: 1 x object_collision, 1 x out_of_reach"]
-    assert _labels(got["image/why/refused"][1]) == ["#1 refused: object_collision", "#2 refused: out_of_reach"]
+        "push 4: proposal 3, rank #3, score 0.80, 10 cm, left arm; refused: 1 x object_collision, 1 x out_of_reach"]
+    assert _labels(got["image/why/refused"][1]) == ["#1 10 cm refused: object_collision",
+                                                    "#2 10 cm refused: out_of_reach"]
     assert "world/chosen_push" in got and got["min_distance/threshold"][0] == trial_time(3, "check")
     assert [str(x) for x in got["log"][1].text.as_arrow_array().to_pylist()] == ["t: push 3"]   # no doubled prefix
+
+
+def test_the_why_layer_ranks_ties_by_the_longer_push_and_draws_each_length():
+    from services.orchestrator.viz import _arrows, ranks
+
+    obs = _observation(1, m=3)
+    p = obs.proposals["proposals"]
+    p["length"] = np.array([0.05, 0.2, 0.1])
+    assert ranks(np.array([0.7, 0.7, 0.7]), p["length"]).tolist() == [3, 1, 2]
+    _, vectors = _arrows(p)
+    np.testing.assert_allclose(np.linalg.norm(vectors, axis=1) / np.linalg.norm(vectors[1]), [0.25, 1.0, 0.5],
+                               rtol=1e-6)
 
 
 def test_the_protocol_page_states_the_slots_as_the_code_has_them():

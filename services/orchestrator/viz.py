@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from shared.protocol import DEFAULT_POSITIVE_THRESHOLD
+from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, rank_order
 from shared.singulation import SUCCESS_DISTANCE
 from shared.viz import Viz, arrow_vectors, blueprint, has_inputs, score_colors
 from shared.wire import Body
@@ -30,9 +30,10 @@ CHOSEN_COLOR = [255, 255, 255]
 SUMMARY_AT = [480.0, 40.0]   # image pixels: top middle of the 960 x 540 frame
 
 
-def ranks(scores: np.ndarray) -> np.ndarray:
-    """Each proposal's rank (1 = best), ties in order, as the planner tries them."""
-    order = np.argsort(-np.asarray(scores, dtype=np.float64), kind="stable")
+def ranks(scores: np.ndarray, lengths: np.ndarray | None = None) -> np.ndarray:
+    """Each proposal's rank (1 = best), ties by the longer push, then in order, as the planner
+    tries them."""
+    order = rank_order(scores, lengths)
     out = np.empty(len(order), dtype=np.int64)
     out[order] = np.arange(1, len(order) + 1)
     return out
@@ -87,14 +88,14 @@ class TrialViz:
 
         p = observation.proposals["proposals"]
         origins, vectors = _arrows(p)
-        rank = ranks(scores)
+        rank = ranks(scores, p["length"])
         top = np.flatnonzero(rank <= TOP)
         top = top[np.argsort(rank[top])]
         self.viz.log("image/why/scores", rr.Arrows2D(origins=origins, vectors=vectors, colors=score_colors(scores),
                                                      radii=1.0))
         self.viz.log("image/why/top", rr.Arrows2D(
             origins=origins[top], vectors=vectors[top], colors=score_colors(scores[top]), radii=2.0,
-            labels=[f"#{rank[k]} {scores[k]:.2f}" for k in top], show_labels=True))
+            labels=[f"#{rank[k]} {scores[k]:.2f} {_cm(p, k)}" for k in top], show_labels=True))
         positive = int((scores >= self.threshold).sum())
         self._summary(rr, f"push {int(trial.get('push') or 0) + 1}: {len(scores)} proposals, {positive} positive, "
                           f"best {scores.max(initial=0.0):.2f}; planning ...")
@@ -110,12 +111,12 @@ class TrialViz:
 
         p = observation.proposals["proposals"]
         origins, vectors = _arrows(p)
-        rank = ranks(scores)
+        rank = ranks(scores, p["length"])
         refused = [a for a in attempts if not a.get("ok") and 0 <= int(a["proposal"]) < len(scores)]
         ids = np.asarray([int(a["proposal"]) for a in refused], dtype=np.int64)
         self.viz.log("image/why/refused", rr.Arrows2D(
             origins=origins[ids], vectors=vectors[ids], colors=[REFUSED_COLOR], radii=2.0, show_labels=True,
-            labels=[f"#{rank[k]} refused: {a.get('code') or 'no plan'}" for k, a in zip(ids, refused)]))
+            labels=[f"#{rank[k]} {_cm(p, k)} refused: {a.get('code') or 'no plan'}" for k, a in zip(ids, refused)]))
         push = int((_step(observation) or {}).get("push") or 0) + 1
         why = f"refused: {_codes(refused)}" if refused else "none refused"
         k = reply.get("proposal")
@@ -126,8 +127,9 @@ class TrialViz:
         arm = reply["trajectory"]["arm"]
         self.viz.log("image/why/chosen", rr.Arrows2D(
             origins=origins[k:k + 1], vectors=1.6 * vectors[k:k + 1], colors=[CHOSEN_COLOR], radii=4.0,
-            show_labels=True, labels=[f"CHOSEN #{rank[k]} {scores[k]:.2f}"]))
-        self._summary(rr, f"push {push}: proposal {k}, rank #{rank[k]}, score {scores[k]:.2f}, {arm} arm; {why}")
+            show_labels=True, labels=[f"CHOSEN #{rank[k]} {scores[k]:.2f} {_cm(p, k)}"]))
+        self._summary(rr, f"push {push}: proposal {k}, rank #{rank[k]}, score {scores[k]:.2f}, {_cm(p, k)}, {arm} arm; "
+                          f"{why}")
         start, direction = np.asarray(p["start"][k]), np.asarray(p["direction"][k])
         length = reply.get("push_length") or float(p["length"][k])
         self.viz.log("world/chosen_push", rr.Arrows3D(origins=[start], vectors=[direction * length],
@@ -159,7 +161,12 @@ def _codes(refused: list[Body]) -> str:
 
 
 def _arrows(p: Body) -> tuple[np.ndarray, np.ndarray]:
-    return np.asarray(p["pixel"], dtype=np.float32), arrow_vectors(p["angle"])
+    return np.asarray(p["pixel"], dtype=np.float32), arrow_vectors(p["angle"], p["length"])
+
+
+def _cm(p: Body, k: int) -> str:
+    """A proposal's push length as the why layer labels it ("10 cm")."""
+    return f"{100 * float(p['length'][k]):.0f} cm"
 
 
 def legend(rr: Any) -> Any:

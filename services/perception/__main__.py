@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from services.perception.config import PerceptionConfig
+from services.perception.config import ENV, PerceptionConfig
 from shared.runner import ServiceEntry, run_service
 
 
@@ -14,7 +14,7 @@ def _build(config, settings: PerceptionConfig):
     return PerceptionService(config, settings)
 
 
-ENTRY = ServiceEntry("perception", PerceptionConfig, _build, description=__doc__)
+ENTRY = ServiceEntry("perception", PerceptionConfig, _build, description=__doc__, env=ENV)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,9 +1,15 @@
-"""Perception settings. Defaults follow the paper where it gives a value (l_a = 0.2 m)."""
+"""Perception settings. Defaults follow the paper where it gives a value (l_a = 0.2 m, the longest
+of the push lengths)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+DEFAULT_LENGTHS = (0.2, 0.1, 0.05)
+MAX_LENGTH = 0.5   # m: no push is longer than the table is deep
+LENGTHS_ENV = "SINGULATE_PUSH_LENGTHS"   # comma-separated metres: the alias of ``lengths``
+ENV = {"lengths": LENGTHS_ENV}
 
 
 @dataclass(frozen=True)
@@ -34,7 +40,10 @@ class PerceptionConfig:
     #                                      (the lowest point under its footprint) to the segment's top ...
     max_handle_rise: float = 0.03       # ... but at most this far above that bottom (tall objects tip)
     min_handle_height: float = 0.01     # m above the plane
-    push_length: float = 0.2            # m (l_a)
+    # m: each handle gives one proposal per length (in this order) whose end stays on the table; the
+    # paper's one l_a = 0.2 m is ``lengths: [0.2]``. Shorter pushes free an object from a pile without
+    # dragging its neighbours along (docs/protocol.md, "Push lengths")
+    lengths: tuple[float, ...] = DEFAULT_LENGTHS
     max_proposals: int = 200
     hull_margin: float = 0.08           # m the end point must stay inside the table hull: the pushed
     #                                     object lies beyond it and may slide on (0 pushed objects off)
@@ -44,11 +53,14 @@ class PerceptionConfig:
 
     def __post_init__(self) -> None:
         positive = ("stride", "ransac_iterations", "ransac_samples", "plane_tolerance", "handles_per_segment",
-                    "push_length", "angle_step", "depth_jump", "normal_jump", "min_segment_pixels")
+                    "angle_step", "depth_jump", "normal_jump", "min_segment_pixels")
         bad = [name for name in positive if not getattr(self, name) > 0]
         bad += [name for name in ("max_proposals", "min_height", "robot_margin", "grow_pixels", "min_piece_pixels",
                                   "min_handle_height", "max_handle_rise", "hull_margin", "gripper_spot")
                 if getattr(self, name) < 0]
+        if not self.lengths or any(not (0.0 < length <= MAX_LENGTH) for length in self.lengths) \
+                or len(set(self.lengths)) != len(self.lengths):
+            bad.append(f"lengths (distinct, each in (0, {MAX_LENGTH}] m)")
         if not 0.0 <= self.handle_height_fraction <= 1.0:
             bad.append("handle_height_fraction")
         if not 0.0 < self.min_table_share <= 1.0:

@@ -2,8 +2,10 @@
 
 A handle is a point on the convex outline of the segment's footprint (its points projected onto
 the table plane), raised to a push height, with the push direction n_h = (-n_x, -n_y, 0): the
-outline's inward normal, parallel to base_footprint's xy-plane. A proposal is a handle whose push
-of ``push_length`` ends on the table, projected into the image as a start pixel and an angle.
+outline's inward normal, parallel to base_footprint's xy-plane. A proposal is a handle and one of
+the configured push ``lengths`` whose push ends on the table, projected into the image as a start
+pixel and an angle: a handle gives one proposal per length that fits, next to each other, in the
+order of ``lengths``.
 """
 
 from __future__ import annotations
@@ -123,25 +125,29 @@ def make_proposals(segment_points: dict[int, np.ndarray], table: Table, K: np.nd
         return Proposals.empty()
     start, direction = np.concatenate(starts), np.concatenate(dirs)
     seg, rank = np.concatenate(seg_ids), np.concatenate(ranks)
-    end = start + config.push_length * direction
-    keep = (table.height(start) >= 0) & table.contains_xy(start[:, :2]) \
-        & table.contains_xy(end[:, :2], config.hull_margin)
     pixel_f, depth = project(start, K, T_base_camera)
     step_f, step_depth = project(start + config.angle_step * direction, K, T_base_camera)
     width, height = image_size
     pixel = np.rint(pixel_f).astype(np.int64)
-    keep &= (depth > 0) & (step_depth > 0)
-    keep &= (pixel[:, 0] >= 0) & (pixel[:, 0] < width) & (pixel[:, 1] >= 0) & (pixel[:, 1] < height)
-    idx = np.flatnonzero(keep)
-    if exclude is not None and len(idx):
-        idx = idx[~exclude(pixel[idx])]
-    if hidden is not None and len(idx):
-        idx = idx[~hidden(start[idx] - config.gripper_spot * direction[idx], seg[idx])]
-    # the cap takes every segment's best-spread handles first: rank-major, segment-minor
-    idx = idx[np.lexsort((seg[idx], rank[idx]))][: config.max_proposals]
-    idx.sort(kind="stable")
-    delta = step_f[idx] - pixel_f[idx]
+    usable = (table.height(start) >= 0) & table.contains_xy(start[:, :2]) & (depth > 0) & (step_depth > 0)
+    usable &= (pixel[:, 0] >= 0) & (pixel[:, 0] < width) & (pixel[:, 1] >= 0) & (pixel[:, 1] < height)
+    handles = np.flatnonzero(usable)
+    if exclude is not None and len(handles):
+        handles = handles[~exclude(pixel[handles])]
+    if hidden is not None and len(handles):
+        handles = handles[~hidden(start[handles] - config.gripper_spot * direction[handles], seg[handles])]
+    # each usable handle once per length whose push ends on the table, its lengths next to each other
+    lengths = np.asarray(config.lengths, np.float64)
+    h, which = np.repeat(handles, len(lengths)), np.tile(np.arange(len(lengths)), len(handles))
+    end = start[h] + lengths[which][:, None] * direction[h]
+    fits = table.contains_xy(end[:, :2], config.hull_margin)
+    h, which = h[fits], which[fits]
+    # the cap takes every segment's best-spread handles first: rank-major, then segment, then length
+    pick = np.lexsort((which, seg[h], rank[h]))[: config.max_proposals]
+    pick.sort(kind="stable")
+    h, which = h[pick], which[pick]
+    delta = step_f[h] - pixel_f[h]
     angle = np.arctan2(delta[:, 1], delta[:, 0])
     angle = np.where(angle <= -np.pi, np.pi, angle)
-    return Proposals(pixel=pixel[idx].astype(np.int32), angle=angle, start=start[idx], direction=direction[idx],
-                     length=np.full(len(idx), config.push_length), segment=seg[idx])
+    return Proposals(pixel=pixel[h].astype(np.int32), angle=angle, start=start[h], direction=direction[h],
+                     length=lengths[which], segment=seg[h])

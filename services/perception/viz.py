@@ -40,8 +40,8 @@ class PerceptionViz:
         v.log("image/rgb", rr.Image(frame["rgb"]).compress(jpeg_quality=80))
         v.log("image/segments", rr.SegmentationImage(result.segments, opacity=0.5))
         p = result.proposals
-        v.log("image/proposals", rr.Arrows2D(origins=p.pixel.astype(np.float32), vectors=arrow_vectors(p.angle),
-                                             class_ids=p.segment))
+        v.log("image/proposals", rr.Arrows2D(origins=p.pixel.astype(np.float32),
+                                             vectors=arrow_vectors(p.angle, p.length), class_ids=p.segment))
         hull = result.table.hull
         v.log("world/table_hull", rr.LineStrips3D([np.vstack([hull, hull[:1]])], colors=[[40, 200, 90]]))
         v.log("world/proposals", rr.Arrows3D(origins=p.start, vectors=p.direction * p.length[:, None],

@@ -31,7 +31,8 @@ class PlannerConfig:
     pre_push_gap: float = 0.01         # m between the fingers' front and the start at the pre-push pose
     approach_rise: float = 0.06        # m above the pre-push pose the reach ends, then descends ...
     approach_clearance: float = 0.03   # ... and at least this much above what the push moves
-    min_push_length: float = 0.08      # m past the start a push cut short by the arm's reach keeps
+    min_push_length: float = 0.08      # m past the start a push cut short by the arm's reach keeps ...
+    min_push_fraction: float = 0.4     # ... or this share of its length, if less (a 5 cm push: 2 cm)
     # the push's end stays where the arms reach again (base_footprint x <= max_end_x, |y| <= max_end_y):
     # pushed farther, an object is out of reach for every later push
     max_end_x: float = 0.90

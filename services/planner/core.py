@@ -36,7 +36,7 @@ from services.planner.config import PlannerConfig
 from services.planner.motion import plan_joint_path, straight_path_free, time_path
 from services.planner.stances import DOWN_PITCH, FINGER_CENTRE_X, FINGER_HALVES, Stance, lead, rotation
 from services.planner.world import PlanningError, World
-from shared.protocol import is_positive
+from shared.protocol import is_positive, rank_order
 from shared.robot import pr2
 from shared.seeding import stable_hash
 
@@ -250,7 +250,10 @@ class _Planner:
         self.budget.checks()
         return checker.problem(q, tool_in_cloud)
 
-    def plan(self, start: np.ndarray, direction: np.ndarray, length: float) -> tuple[PushPlan | None, Refusal | None]:
+    def plan(self, start: np.ndarray, direction: np.ndarray, length: float,
+             shortest: float) -> tuple[PushPlan | None, Refusal | None]:
+        """``length``: what the workspace allows of the push; ``shortest``: how short the arm's
+        reach may cut it (``shortest_push`` of the proposal's own length)."""
         problem = self.problem(self.checker, self.q0)
         if problem:
             return None, Refusal("proposal", "arm_not_free", f"the current arm state is not free ({problem})")
@@ -262,7 +265,7 @@ class _Planner:
                 refusals.append(refusal)
                 continue
             for q_pre in candidates:
-                plan, refusal = self._plan_from(q_pre, line, length)
+                plan, refusal = self._plan_from(q_pre, line, length, shortest)
                 if plan is not None:
                     return plan, None
                 refusals.append(refusal)
@@ -287,12 +290,13 @@ class _Planner:
         free.sort(key=lambda q: float(JOINT_WEIGHTS @ np.abs(q - self.q0)))
         return free[: cfg.ik_candidates], None
 
-    def _plan_from(self, q_pre: np.ndarray, line: Line, length: float) -> tuple[PushPlan | None, Refusal | None]:
+    def _plan_from(self, q_pre: np.ndarray, line: Line, length: float,
+                   shortest: float) -> tuple[PushPlan | None, Refusal | None]:
         cfg, up = self.config, self.world.normal
-        # the arm's reach may end the push early: a push still at least min_push_length long is kept
+        # the arm's reach may end the push early: a push still at least ``shortest`` long is kept
         span = length + line.gap
         push, refusal, reached = self._cartesian(q_pre, line.R, line.pre, line.end, self.push_checker, False, "push",
-                                                 keep_from=min(1.0, (line.gap + cfg.min_push_length) / span))
+                                                 keep_from=min(1.0, (line.gap + shortest) / span))
         if push is None:
             return None, refusal
         end = line.pre + (line.end - line.pre) * reached
@@ -452,6 +456,12 @@ def workspace_length(start: np.ndarray, direction: np.ndarray, length: float, co
     return float(min(exits))
 
 
+def shortest_push(length: float, config: PlannerConfig) -> float:
+    """How short a push cut by the arm's reach (or the workspace) may end and still be made:
+    ``min_push_fraction`` of its length, at most ``min_push_length``."""
+    return min(config.min_push_length, config.min_push_fraction * length)
+
+
 def arm_order(start: np.ndarray) -> list[str]:
     """The arm on the start's side first."""
     return ["left", "right"] if start[1] >= 0 else ["right", "left"]
@@ -467,8 +477,8 @@ def plan_proposal(start: np.ndarray, direction: np.ndarray, length: float, world
     direction = push_direction(direction, world)
     if direction is None:
         return None, Refusal("proposal", "invalid_proposal", "the push direction is perpendicular to the table")
-    allowed = workspace_length(start, direction, length, config)
-    if allowed < min(length, config.min_push_length):
+    allowed, shortest = workspace_length(start, direction, length, config), shortest_push(length, config)
+    if allowed < min(length, shortest):
         return None, Refusal("proposal", "leaves_workspace",
                              f"the push would leave its object out of reach (its end beyond x {config.max_end_x} m "
                              f"or |y| {config.max_end_y} m after {100 * allowed:.0f} cm)")
@@ -478,7 +488,7 @@ def plan_proposal(start: np.ndarray, direction: np.ndarray, length: float, world
     refusals: list[tuple[str, Refusal]] = []
     try:
         for arm in arm_order(start):
-            plan, refusal = _Planner(arm, worlds, joints, config, budget, rng).plan(start, direction, allowed)
+            plan, refusal = _Planner(arm, worlds, joints, config, budget, rng).plan(start, direction, allowed, shortest)
             if plan is not None:
                 return plan, None
             refusals.append((arm, refusal))
@@ -494,23 +504,24 @@ def proposal_seed(request: int, index: int) -> int:
     return stable_hash(request, index)
 
 
-def attempt_order(scores: np.ndarray, threshold: float, max_attempts: int) -> list[int]:
-    """The proposals a plan request tries, in order: the positive ones, highest score first
-    (ties by index), at most ``max_attempts``."""
-    order = np.argsort(-np.asarray(scores), kind="stable")
-    return [int(i) for i in order if is_positive(float(scores[i]), threshold)][:max_attempts]
+def attempt_order(scores: np.ndarray, threshold: float, max_attempts: int,
+                  lengths: np.ndarray | None = None) -> list[int]:
+    """The proposals a plan request tries, in order: the positive ones, highest score first, ties
+    by the longer push, then by index; at most ``max_attempts``."""
+    return [int(i) for i in rank_order(scores, lengths) if is_positive(float(scores[i]), threshold)][:max_attempts]
 
 
 def plan_ranked(starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray, scores: np.ndarray,
                 world: World, joints: dict[str, float], config: PlannerConfig | None = None,
                 threshold: float | None = None, seed: int = 0) -> PlanResult:
-    """Try the positive proposals in rank order (highest score first, at most ``max_attempts``);
+    """Try the positive proposals in rank order (highest score first, ties by the longer push, at
+    most ``max_attempts``);
     the first with a full plan wins. Proposal i draws from ``proposal_seed(seed, i)``."""
     config = config or PlannerConfig()
     began = time.perf_counter()
     request, deadline = [config.request_checks], began + config.safety_time
     threshold = config.positive_threshold if threshold is None else threshold
-    positives = attempt_order(scores, threshold, config.max_attempts)
+    positives = attempt_order(scores, threshold, config.max_attempts, lengths)
     result = PlanResult(None, None)
     if not positives:
         result.reason = "no positive proposal"

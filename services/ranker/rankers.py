@@ -178,15 +178,34 @@ class CnnRanker(Ranker):
         from shared.push_cnn.input import encode_frame
         from shared.push_cnn.network import probabilities
 
+        # the network sees no push length: a handle's proposals of each length share one input and score
+        columns, inverse = one_per_handle(request["proposals"])
         images = encode_frame(request["segments"], request["depth"], request["K"], request["T_base_camera"],
-                              request["table"], request["proposals"])
-        scores = balanced(probabilities(self.net, images), self.decision_threshold)
+                              request["table"], columns)
+        scores = balanced(probabilities(self.net, images), self.decision_threshold)[inverse]
+        images = images[inverse]
         if self.clearance_check:
             scores[blocked(request["depth"], request["K"], request["T_base_camera"], request["segments"],
                            request["table"], request["proposals"])] = 0.0
         top = np.argsort(-scores)[:self.TOP_LOGGED]
         self.last_inputs = (images[top], scores[top])
         return scores
+
+
+HANDLE_COLUMNS = ("pixel", "angle", "start", "direction", "segment")   # what a handle's lengths share
+
+
+def one_per_handle(proposals: Body) -> tuple[Body, np.ndarray]:
+    """The proposals' columns with one row per handle (the first of its lengths), and for each
+    proposal the row of its handle: proposals equal in every column but ``length``."""
+    n = len(proposals["angle"])
+    keys = np.column_stack([np.asarray(proposals[name], np.float64).reshape(n, -1) for name in HANDLE_COLUMNS])
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")   # the handles in proposal order
+    rows = first[order]
+    where = np.empty(len(order), np.int64)
+    where[order] = np.arange(len(order))
+    return {name: np.asarray(column)[rows] for name, column in proposals.items()}, where[inverse.reshape(-1)]
 
 
 def wants_clearance_check(mode: str, manifest: dict) -> bool:

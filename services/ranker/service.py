@@ -53,7 +53,7 @@ class RankerService(Service):
         p = body["proposals"]
         colors = score_colors(scores)
         self.viz.log("image/scores", rr.Arrows2D(origins=p["pixel"].astype(np.float32),
-                                                 vectors=arrow_vectors(p["angle"]), colors=colors))
+                                                 vectors=arrow_vectors(p["angle"], p["length"]), colors=colors))
         self.viz.log("world/scores", rr.Arrows3D(origins=p["start"], vectors=p["direction"] * p["length"][:, None],
                                                  colors=colors))
         inputs = getattr(self.ranker, "last_inputs", None)

@@ -13,7 +13,7 @@ import zenoh
 from shared.client import RequestError, request
 from shared.keys import Keys
 from shared.messages import FRAME, PLAN_REPLY, PLAN_REQUEST
-from shared.protocol import FrameIds, positive_threshold
+from shared.protocol import FrameIds, positive_threshold, rank_order
 from shared.wire import WireError
 from singulate.conformance.common import (
     Body,
@@ -59,13 +59,16 @@ def _plan(session: zenoh.Session, keys: Keys, body: Body) -> tuple[Body | None, 
 
 
 def _attempt_problems(body: Body, reply: Body, max_attempts: int | None = None) -> list[str]:
-    """Only positive proposals, by decreasing score (ties in order), the planned one last."""
+    """Only positive proposals, by decreasing score (ties by the longer push, then in order), the
+    planned one last."""
     scores, attempts = body["scores"], reply["attempts"]
-    order = [int(i) for i in np.argsort(-scores, kind="stable") if scores[i] >= positive_threshold()]
+    lengths = body["proposals"]["length"]
+    order = [int(i) for i in rank_order(scores, lengths) if scores[i] >= positive_threshold()]
     tried = [a["proposal"] for a in attempts]
     problems = [] if reply["frame_id"] == body["frame_id"] else [f"frame_id {reply['frame_id']!r}"]
     if tried != order[:len(tried)]:
-        problems.append(f"tried proposals {tried}; the positive ones by decreasing score are {order}")
+        problems.append(f"tried proposals {tried}; the positive ones by decreasing score (ties: the longer push, "
+                        f"then in order) are {order}")
     if max_attempts is not None and len(tried) > max_attempts:
         problems.append(f"{len(tried)} tried with max_attempts {max_attempts}")
     problems += [f"attempt at proposal {a['proposal']}: code {a.get('code')!r} is not a documented refusal code"
