@@ -27,7 +27,7 @@ from services.planner.core import push_line
 from services.planner.stances import Stance, parse_all
 from services.planner.world import Clearance, World
 from services.simrobot.sim import Simulation
-from shared.geometry import convex_distance, convex_vertices, pose_matrix, transform_points
+from shared.geometry import convex_vertices, gjk_distance, pose_matrix, transform_points
 from shared.push_cnn.labels import TOOL_PATH, TOOL_PATHS, LabelRules, label_push, pushed_object
 from shared.robot import pr2
 from shared.scene import table_top_height
@@ -38,7 +38,6 @@ UP = np.array([0.0, 0.0, 1.0])
 PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the floor
 SETTLE_S = 3.0                          # as simrobot after a motion
 LATER_S = 7.0                           # more settling, for what still rolls then (the oracle looks ahead)
-FAR = 0.1                               # m: pairs farther apart than this get a lower bound, not the exact distance
 SURFACE_SPACING = 0.004                 # m between the true-surface points of the planner's world
 
 
@@ -110,7 +109,7 @@ class Counterfactual:
         self.vertices = {name: convex_vertices(spec) for name, spec in self.specs.items()}
         self.surfaces = {name: surface_points(v) for name, v in self.vertices.items()}
         self._world: tuple[bytes, World] | None = None
-        self.radius = [float(np.linalg.norm(self.vertices[o["name"]], axis=1).max()) for o in scene["objects"]]
+        self.far = max(self.rules.singulated, SUCCESS_DISTANCE)   # pairs farther apart: a lower bound is enough
         self._before: tuple[bytes, np.ndarray, list[str]] | None = None
 
     def _fresh(self) -> None:
@@ -202,22 +201,26 @@ class Counterfactual:
 
     def distances(self, objects: list[Body], then: list[Body] | None = None, known: np.ndarray | None = None
                   ) -> np.ndarray:
-        """Pairwise surface distances, as the referee measures them, exact up to ``FAR``: farther
-        pairs get a lower bound. Pairs of objects that did not move since ``then`` keep ``known``."""
+        """Pairwise surface distances, as the referee measures them, exact (``gjk_distance``, to
+        1e-9 m) up to ``self.far``: farther pairs get a lower bound above it (the gap between their
+        bounding boxes, or between their bounding spheres), which is all a label, a singulated
+        count or a clearance needs (each compares a distance with, or caps it at, the success
+        distance). Pairs of objects that did not move since ``then`` keep ``known``."""
         n = len(objects)
         moved = np.ones(n, bool) if then is None else np.array(
             [not (np.allclose(a["position"], b["position"], atol=1e-5) and np.allclose(a["quaternion"], b["quaternion"],
                                                                                       atol=1e-5))
              for a, b in zip(objects, then)])
         dist = np.full((n, n), np.inf) if known is None else known.copy()
-        centres = np.array([o["position"] for o in objects])
+        hulls = [self._hull(o) for o in objects]
+        boxes = [(h.min(axis=0), h.max(axis=0)) for h in hulls]
         for i in range(n):
             for j in range(i + 1, n):
                 if not (moved[i] or moved[j]):
                     continue
-                bound = float(np.linalg.norm(centres[i] - centres[j])) - self.radius[i] - self.radius[j]
-                dist[i, j] = dist[j, i] = bound if bound > FAR else convex_distance(self._hull(objects[i]),
-                                                                                    self._hull(objects[j]))
+                gap = float(np.linalg.norm(np.maximum(0.0, np.maximum(boxes[i][0] - boxes[j][1],
+                                                                      boxes[j][0] - boxes[i][1]))))
+                dist[i, j] = dist[j, i] = gap if gap > self.far else gjk_distance(hulls[i], hulls[j])
         return dist
 
     def _hull(self, obj: Body) -> np.ndarray:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from services.perception.config import PerceptionConfig
 from services.perception.core import Perception, perceive
 from services.planner.config import PlannerConfig
 from services.planner.core import PlanResult, PushPlan, plan_ranked
@@ -60,11 +61,12 @@ class Observation:
     scores: np.ndarray
 
 
-def observe(sim: Simulation, config: PlannerConfig) -> Observation:
+def observe(sim: Simulation, config: PlannerConfig, perception: PerceptionConfig | None = None) -> Observation:
+    """Render and perceive the scene as it is (``perception``: perception's settings, default its own)."""
     frame = sim.render()
     joints = dict(zip(frame.joint_names, frame.joint_positions.tolist()))
     arms = pr2.arm_capsules(joints)
-    seen = perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera, robot=arms)
+    seen = perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera, robot=arms, config=perception)
     began = time.perf_counter()
     world = build_world(frame.depth, frame.K, frame.T_base_camera, seen.table.normal, seen.table.offset,
                         seen.table.hull, arms, config)

@@ -154,3 +154,5 @@ def test_the_cnn_scores_a_handles_lengths_from_one_input():
         np.testing.assert_array_equal(columns[name], column)
     single = {name: column[::3] for name, column in proposals.items()}
     assert one_per_handle(single)[1].tolist() == [0, 1, 2, 3]
+    empty = {name: column[:0] for name, column in proposals.items()}
+    assert one_per_handle(empty)[1].tolist() == []

@@ -199,6 +199,8 @@ def one_per_handle(proposals: Body) -> tuple[Body, np.ndarray]:
     """The proposals' columns with one row per handle (the first of its lengths), and for each
     proposal the row of its handle: proposals equal in every column but ``length``."""
     n = len(proposals["angle"])
+    if n == 0:
+        return proposals, np.zeros(0, np.int64)
     keys = np.column_stack([np.asarray(proposals[name], np.float64).reshape(n, -1) for name in HANDLE_COLUMNS])
     _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
     order = np.argsort(first, kind="stable")   # the handles in proposal order
