@@ -78,7 +78,7 @@ def tool_path(start: np.ndarray, direction: np.ndarray, length: float, world: Wo
     """The tool frame's orientation and its waypoints, each with the speed (m/s) to reach it:
     above the pre-push pose, down to it, along the push, up again. ``world``: the frame's, before
     the push (``true_world``)."""
-    at_start = world.start_world(start, direction, length, config.corridor_half_width, config.pre_push_gap)
+    at_start = world.start_view(start, direction, length, config.corridor_half_width, config.pre_push_gap)
     line = push_line(stance, start, direction, length, world, at_start, config)
     above = line.pre + config.approach_rise * UP
     return line.R, [(above, 0.0), (line.pre, config.approach_speed), (line.end, config.push_speed),
@@ -152,9 +152,10 @@ class Counterfactual:
         q = sapien.Pose(frame).q
         path = sampled(waypoints, self.sim.exec_config.timestep)
         self.probe.entity.set_pose(sapien.Pose(path[0], q))
+        step, target, pose = self.sim.scene.physx_system.step, self.probe.set_kinematic_target, sapien.Pose
         for p in path[1:]:
-            self.probe.set_kinematic_target(sapien.Pose(p, q))
-            self.sim.step()
+            target(pose(p, q))
+            step()
         self.probe.entity.set_pose(PARK)
         self.sim.settle(SETTLE_S)
         return before, self.objects()

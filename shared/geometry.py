@@ -197,9 +197,57 @@ def convex_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(scale / np.linalg.norm(y))
 
 
+def _closest_on_segment(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    ab = b - a
+    t = -float(a @ ab) / max(float(ab @ ab), 1e-300)
+    if t <= 0.0:
+        return a, a[None]
+    if t >= 1.0:
+        return b, b[None]
+    return a + t * ab, np.stack([a, b])
+
+
+def _closest_on_triangle(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ericson's closest point of triangle abc to the origin (Real-Time Collision Detection 5.1.5)."""
+    ab, ac = b - a, c - a
+    d1, d2 = -float(ab @ a), -float(ac @ a)
+    if d1 <= 0.0 and d2 <= 0.0:
+        return a, a[None]
+    d3, d4 = -float(ab @ b), -float(ac @ b)
+    if d3 >= 0.0 and d4 <= d3:
+        return b, b[None]
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        return a + d1 / (d1 - d3) * ab, np.stack([a, b])
+    d5, d6 = -float(ab @ c), -float(ac @ c)
+    if d6 >= 0.0 and d5 <= d6:
+        return c, c[None]
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        return a + d2 / (d2 - d6) * ac, np.stack([a, c])
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
+        return b + (d4 - d3) / ((d4 - d3) + (d5 - d6)) * (c - b), np.stack([b, c])
+    total = va + vb + vc
+    if abs(total) < 1e-300:   # a degenerate triangle: the programme below decides
+        return _closest_by_programme(np.stack([a, b, c]))
+    return a + (vb / total) * ab + (vc / total) * ac, np.stack([a, b, c])
+
+
 def _closest_in_hull(points: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
     """The point of conv(points) nearest the origin (None when the origin lies inside) and the
-    points whose weights make it up, by convex_distance's least-distance programme (few points)."""
+    points whose weights make it up: closed forms for up to three points, else convex_distance's
+    least-distance programme."""
+    if len(points) == 1:
+        return points[0], points
+    if len(points) == 2:
+        return _closest_on_segment(points[0], points[1])
+    if len(points) == 3:
+        return _closest_on_triangle(points[0], points[1], points[2])
+    return _closest_by_programme(points)
+
+
+def _closest_by_programme(points: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
     from scipy.optimize import nnls
 
     scale = max(float(np.abs(points).max()), 1e-12)

@@ -35,7 +35,7 @@ from services.planner.checker import ArmChecker, problem_code
 from services.planner.config import PlannerConfig
 from services.planner.motion import plan_joint_path, straight_path_free, time_path
 from services.planner.stances import DOWN_PITCH, FINGER_CENTRE_X, FINGER_HALVES, Stance, lead, rotation
-from services.planner.world import PlanningError, World
+from services.planner.world import PlanningError, StartView, World
 from shared.protocol import is_positive, rank_order
 from shared.robot import pr2
 from shared.seeding import stable_hash
@@ -189,7 +189,7 @@ class Line:
 
 
 def push_line(stance: Stance, start: np.ndarray, direction: np.ndarray, length: float, before: World,
-              at_start: World, config: PlannerConfig) -> Line:
+              at_start: World | StartView, config: PlannerConfig) -> Line:
     """The tool's push line for one stance. ``before``: the world as sensed; ``at_start``: less
     what lies ahead of the fingers' front (``PushWorlds.start``).
 

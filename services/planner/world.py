@@ -87,15 +87,22 @@ class World:
         ahead = corridor & (along > -gap / 2)
         return self._with(self.cloud[~ahead]) if ahead.any() else self
 
+    def start_view(self, start: np.ndarray, direction: np.ndarray, length: float, half_width: float,
+                   gap: float) -> "StartView":
+        """What ``start_world`` answers ``push_line`` (cloud points near a box, heights), without a
+        tree of its own: the same points, found in this world's tree, less those ahead."""
+        return StartView(self, start, direction, length, half_width, gap)
+
     def _corridor(self, start: np.ndarray, direction: np.ndarray, length: float,
-                  half_width: float) -> tuple[np.ndarray, np.ndarray]:
-        along, lateral = self.along_and_across(start, direction)
+                  half_width: float, points: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        along, lateral = self.along_and_across(start, direction, points)
         return along, (along < length + half_width) & (lateral < half_width)
 
-    def along_and_across(self, start: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Each cloud point's distance along the push line from ``start`` and from the line seen
-        from above (m)."""
-        rel = self.cloud - start
+    def along_and_across(self, start: np.ndarray, direction: np.ndarray,
+                         points: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Each cloud point's (or each of ``points``') distance along the push line from ``start``
+        and from the line seen from above (m)."""
+        rel = (self.cloud if points is None else points) - start
         along = rel @ direction
         lateral = rel - np.outer(along, direction)
         lateral -= np.outer(lateral @ self.normal, self.normal)
@@ -107,6 +114,25 @@ class World:
     def over_table(self, xy: np.ndarray, reach: np.ndarray | float = 0.0) -> np.ndarray:
         """(n,) whether each xy point is within ``reach`` of the table's outline (or inside it)."""
         return inside_convex(self.hull, xy, margin=-np.max(reach))
+
+
+class StartView:
+    """``World.start_world``'s answers to ``push_line`` from the whole world's tree: ``field.near_box``
+    finds the same points (the whole cloud's near the box, less those ahead of the fingers' front)
+    and ``height`` is the plane's. Building no tree per push, the counterfactual labeller uses it."""
+
+    def __init__(self, world: World, start: np.ndarray, direction: np.ndarray, length: float, half_width: float,
+                 gap: float):
+        self.world, self.field = world, self
+        self.start, self.direction, self.length, self.half_width, self.gap = start, direction, length, half_width, gap
+
+    def near_box(self, centre: np.ndarray, R: np.ndarray, halves: np.ndarray, margin: float) -> np.ndarray:
+        points = self.world.field.near_box(centre, R, halves, margin)
+        along, corridor = self.world._corridor(self.start, self.direction, self.length, self.half_width, points)
+        return points[~(corridor & (along > -self.gap / 2))]
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        return self.world.height(points)
 
 
 def check_plane(normal: np.ndarray, offset: float) -> tuple[np.ndarray, float]:

@@ -98,9 +98,11 @@ class Simulation:
         """A fresh SAPIEN scene: ground, robot (arms home), camera and lights. PhysX keeps history
         in a scene (contact caches, the order of its bodies), so the same scene loaded twice into
         one scene would not move the same way: every load starts from a new one."""
+        # without rendering, the table and objects get no visual shapes (the same motion, cheaper to
+        # build, which the counterfactual labeller does for every push)
         self.scene = sapien.Scene()
         self.scene.set_timestep(self.exec_config.timestep)
-        self.scene.add_ground(0.0)
+        self.scene.add_ground(0.0, render=self.with_render)
         self._objects: list[_Object] = []
         self._table: list[sapien.Entity] = []
         self.robot: Any = None
@@ -190,12 +192,14 @@ class Simulation:
         builder = self.scene.create_actor_builder()
         top = sapien.Pose([0, 0, height - thick / 2])
         builder.add_box_collision(top, [sx / 2, sy / 2, thick / 2], material=self._material(table.get("friction", 0.5)))
-        builder.add_box_visual(top, [sx / 2, sy / 2, thick / 2], material=color)
+        if self.with_render:
+            builder.add_box_visual(top, [sx / 2, sy / 2, thick / 2], material=color)
         for lx in (-1, 1):
             for ly in (-1, 1):
                 leg = sapien.Pose([lx * (sx / 2 - 0.04), ly * (sy / 2 - 0.04), (height - thick) / 2])
                 builder.add_box_collision(leg, [0.025, 0.025, (height - thick) / 2])
-                builder.add_box_visual(leg, [0.025, 0.025, (height - thick) / 2], material=[0.3, 0.3, 0.3, 1])
+                if self.with_render:
+                    builder.add_box_visual(leg, [0.025, 0.025, (height - thick) / 2], material=[0.3, 0.3, 0.3, 1])
         builder.set_physx_body_type("static")
         entity = builder.build(name="table")
         entity.set_pose(base)
@@ -208,16 +212,19 @@ class Simulation:
         if spec["shape"] == "box":
             half = [s / 2 for s in spec["size"]]
             builder.add_box_collision(half_size=half, material=material)
-            builder.add_box_visual(half_size=half, material=color)
+            if self.with_render:
+                builder.add_box_visual(half_size=half, material=color)
         elif spec["shape"] == "cylinder":
             # SAPIEN cylinders lie along x; scene cylinders stand along z
             along_z = sapien.Pose(q=[math.cos(math.pi / 4), 0, math.sin(math.pi / 4), 0])
             builder.add_cylinder_collision(along_z, spec["radius"], spec["height"] / 2, material=material)
-            builder.add_cylinder_visual(along_z, spec["radius"], spec["height"] / 2, material=color)
+            if self.with_render:
+                builder.add_cylinder_visual(along_z, spec["radius"], spec["height"] / 2, material=color)
         else:
             path, scale = str(mesh_path(spec)), spec.get("scale", [1.0, 1.0, 1.0])
             builder.add_convex_collision_from_file(path, scale=scale, material=material)
-            builder.add_visual_from_file(path, scale=scale, material=sapien.render.RenderMaterial(base_color=color))
+            if self.with_render:
+                builder.add_visual_from_file(path, scale=scale, material=sapien.render.RenderMaterial(base_color=color))
         entity = builder.build(name=spec["name"])
         # PhysX computed mass and inertia from the default density; scale both to the given mass
         body = entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
