@@ -1,0 +1,104 @@
+"""States a push leads to, seen as the robot would see them (privileged: ground truth).
+
+A counterfactual push (privileged/counterfactual.py) ends in a physics state no camera has seen.
+``Sight`` shows it to the stack's eyes: simrobot's own simulation renders the objects at the poses
+the push left them in, the arms at home (where they are when a trial takes its next frame), and
+perception proposes on that image with its own settings and seed, as in a trial. What comes out is
+a ``Seen`` state: the frame's proposals with the object each aims at, and the packed physics to
+push them from. The look-ahead oracle and its benchmarks build on it; nothing here runs in a trial.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+
+from privileged.counterfactual import Counterfactual, Proposal, targets
+from services.perception.config import PerceptionConfig
+from services.perception.core import Perception, perceive
+from services.perception.table import PerceptionError
+from services.simrobot.sim import Frame, Simulation
+from shared.robot import pr2
+from shared.seeding import frame_seed
+from shared.wire import Body
+
+
+@dataclass
+class Seen:
+    """A state as the stack would see it: its frame, perception's output and the physics."""
+    scene: Body
+    objects: list[Body]          # ground truth: name, position, quaternion
+    physx: bytes                 # packed physics, for counterfactual pushes from it
+    frame: Frame | None          # None where perception could not use the image
+    seen: Perception | None
+    proposals: list[Proposal]
+    targets: list[int | None]    # the object each proposal's segment lies on (ground truth)
+    error: str = ""
+
+    @property
+    def columns(self) -> Body:
+        """The proposals as protocol columns (start, direction, length, segment)."""
+        p = self.seen.proposals if self.seen is not None else None
+        if p is None:
+            return {"start": np.zeros((0, 3)), "direction": np.zeros((0, 3)), "length": np.zeros(0),
+                    "segment": np.zeros(0, np.int32)}
+        return {"start": p.start, "direction": p.direction, "length": p.length, "segment": p.segment}
+
+
+class Sight:
+    """One rendering simulation (simrobot's, arms home) and perception's settings; it shows a
+    scene's objects at any poses. Reuses the loaded scene while the scene document is the same:
+    rendering reads poses only, and no physics runs in it."""
+
+    def __init__(self, perception: PerceptionConfig | None = None):
+        self.perception = perception or PerceptionConfig()
+        self.sim = Simulation()
+        self._scene_key: str | None = None
+
+    def start(self, scene: Body, settle: float = 3.0) -> Seen:
+        """A scene's start, as simrobot's reset gives it: loaded, settled, seen."""
+        self.sim.load(scene)
+        self._scene_key = None   # a settled state: the next ``look`` places its poses again
+        self.sim.settle(settle)
+        objects = _truth(self.sim)
+        return self._seen(scene, objects, self.sim.scene.physx_system.pack(), {"trial_id": scene["name"], "push": 0})
+
+    def look(self, scene: Body, objects: list[Body], physx: bytes, context: Body) -> Seen:
+        """The objects at ``objects``' poses, seen; ``physx`` is the state they stand for."""
+        key = repr(scene)
+        if key != self._scene_key:
+            self.sim.load(scene)
+            self._scene_key = key
+        by_name = {o["name"]: o for o in objects}
+        for spec_entity in zip(self.sim.scene_doc["objects"], self.sim.object_entities()):
+            spec, entity = spec_entity
+            o = by_name[spec["name"]]
+            entity.set_pose(sapien.Pose(np.asarray(o["position"], np.float64), np.asarray(o["quaternion"], np.float64)))
+        return self._seen(scene, objects, physx, context)
+
+    def _seen(self, scene: Body, objects: list[Body], physx: bytes, context: Body) -> Seen:
+        frame = self.sim.render()
+        joints = dict(zip(frame.joint_names, frame.joint_positions.tolist()))
+        try:
+            seed = frame_seed(self.perception.seed, context, frame.depth, joints, "perception")
+            seen = perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera, self.perception,
+                            pr2.reported_arm_capsules(joints), seed)
+        except PerceptionError as exc:
+            return Seen(scene, objects, physx, frame, None, [], [], str(exc))
+        p = seen.proposals
+        proposals = [Proposal(p.start[i], p.direction[i], float(p.length[i]), int(p.segment[i])) for i in range(len(p))]
+        return Seen(scene, objects, physx, frame, seen, proposals, targets(proposals, seen.segments, frame.labels))
+
+
+def pushed(copy: Counterfactual, physx: bytes, proposal: Proposal) -> tuple[list[Body], bytes]:
+    """The objects after a counterfactual push of ``proposal`` from ``physx``, and the packed
+    state they are in (the copy's: restorable by any copy of the same scene)."""
+    _, after = copy.push(physx, proposal)
+    return after, copy.sim.scene.physx_system.pack()
+
+
+def _truth(sim: Simulation) -> list[Body]:
+    return [{"name": s["spec"]["name"], "position": np.asarray(s["position"], np.float64),
+             "quaternion": np.asarray(s["quaternion"], np.float64)} for s in sim.object_states()]
