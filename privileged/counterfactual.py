@@ -38,6 +38,8 @@ UP = np.array([0.0, 0.0, 1.0])
 PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the floor
 SETTLE_S = 3.0                          # as simrobot after a motion
 LATER_S = 7.0                           # more settling, for what still rolls then (the oracle looks ahead)
+BLOCK_TOLERANCE = 0.002                 # m of overlap with an object the gripper's descent may graze
+CORNERS = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], np.float64)
 SURFACE_SPACING = 0.004                 # m between the true-surface points of the planner's world
 
 
@@ -128,6 +130,10 @@ class Counterfactual:
             builder.add_box_collision(sapien.Pose([float(BOX_CENTRE_X[k]) - pr2.TOOL_X, 0.0, 0.0]),
                                       [float(h) for h in BOX_HALVES[k]])
         builder.set_physx_body_type("kinematic")
+        # the corners of each of the probe's boxes (palm, fingers: BLOCK_TOLERANCE smaller) in the tool frame
+        self._probe_corners = [CORNERS * (BOX_HALVES[BOX_PARTS.index(part)] - BLOCK_TOLERANCE)
+                               + [float(BOX_CENTRE_X[BOX_PARTS.index(part)]) - pr2.TOOL_X, 0.0, 0.0]
+                               for part in ("palm", "fingers")]
         entity = builder.build(name="probe")
         entity.set_pose(PARK)
         return entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
@@ -143,10 +149,19 @@ class Counterfactual:
 
     def push(self, physx: bytes, proposal: Proposal, stance: Stance | None = None) -> tuple[list[Body], list[Body]]:
         """Objects before and after pushing ``proposal`` from the packed state ``physx``."""
-        stance = stance or parse_all(self.config.stances)[0]
+        before, R, waypoints = self._prepare(physx, proposal, stance)
+        return before, self._run(R, waypoints)
+
+    def _prepare(self, physx: bytes, proposal: Proposal, stance: Stance | None
+                 ) -> tuple[list[Body], np.ndarray, list[tuple[np.ndarray, float]]]:
+        """The state restored, and the tool's orientation and waypoints for the push."""
         before = self.restore(physx)
         R, waypoints = tool_path(proposal.start, proposal.direction, proposal.length, self.world(physx, before),
-                                 stance, self.config)
+                                 stance or parse_all(self.config.stances)[0], self.config)
+        return before, R, waypoints
+
+    def _run(self, R: np.ndarray, waypoints: list[tuple[np.ndarray, float]]) -> list[Body]:
+        """The probe along the waypoints, then the scene settles; the objects after."""
         frame = np.eye(4)
         frame[:3, :3] = R
         q = sapien.Pose(frame).q
@@ -158,20 +173,41 @@ class Counterfactual:
             step()
         self.probe.entity.set_pose(PARK)
         self.sim.settle(SETTLE_S)
-        return before, self.objects()
+        return self.objects()
+
+    def passed_through(self, objects: list[Body], R: np.ndarray, waypoints: list[tuple[np.ndarray, float]]
+                       ) -> list[str]:
+        """The objects the closed gripper would have to pass through on its way down to the
+        pre-push pose: its boxes (less ``BLOCK_TOLERANCE`` all round), swept from above the pose
+        down to it, overlap their true hulls. No gripper can: the kinematic probe would shove
+        them aside as nothing real does, so such a push is not one the robot could make."""
+        (above, _), (pre, _) = waypoints[0], waypoints[1]
+        parts = [np.vstack([at + corners @ R.T for at in (above, pre)]) for corners in self._probe_corners]
+        out = []
+        for o in objects:
+            hull = self._hull(o)
+            lo, hi = hull.min(axis=0), hull.max(axis=0)
+            if any((part.min(axis=0) <= hi).all() and (part.max(axis=0) >= lo).all() and gjk_distance(part, hull) == 0.0
+                   for part in parts):
+                out.append(o["name"])
+        return out
 
     def label(self, physx: bytes, proposal: Proposal, target: int | None, stance: Stance | None = None,
               later: bool = True) -> Body:
         """The proposal's counterfactual label (shared/push_cnn/labels.py; ``target``: the index of the
-        object its segment lies on, see ``targets``) and what else the push did; ``later``: also
+        object its segment lies on, see ``targets``) and what else the push did: ``blocked``, the
+        objects the gripper would pass through to get to it (``passed_through``: the label is the
+        push's as the probe makes it, whatever it went through); ``later``: also
         ``off_table_later`` (LATER_S more settling, which the oracle needs and a data set does not:
         it doubles a label's physics)."""
         d_before, falls_anyway = self._frame(physx)
-        before, after = self.push(physx, proposal, stance)
+        before, R, waypoints = self._prepare(physx, proposal, stance)
+        blocked = self.passed_through(before, R, waypoints)
+        after = self._run(R, waypoints)
         d_after = self.distances(after, before, d_before)
         result = label_push(before, after, self.specs, self.table_top, target, proposal.start, proposal.direction,
                             self.rules, (d_before, d_after))
-        outcome = result | {"off_table": self.fallen(after),
+        outcome = result | {"off_table": self.fallen(after), "blocked": blocked,
                             "singulated_before": self.singulated(before, d_before),
                             "singulated_after": self.singulated(after, d_after),
                             "clearance_before": self.clearance(d_before), "clearance_after": self.clearance(d_after)}

@@ -10,12 +10,15 @@ push them from. The look-ahead oracle and its benchmarks build on it; nothing he
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 import sapien
 
 from privileged.counterfactual import Counterfactual, Proposal, targets
+from privileged.oracle import oracle_score, scene_key
+from privileged.pool import LabelPool
 from services.perception.config import PerceptionConfig
 from services.perception.core import Perception, perceive
 from services.perception.table import PerceptionError
@@ -60,7 +63,7 @@ class Sight:
     def start(self, scene: Body, settle: float = 3.0) -> Seen:
         """A scene's start, as simrobot's reset gives it: loaded, settled, seen."""
         self.sim.load(scene)
-        self._scene_key = None   # a settled state: the next ``look`` places its poses again
+        self._scene_key = repr(scene)
         self.sim.settle(settle)
         objects = _truth(self.sim)
         return self._seen(scene, objects, self.sim.scene.physx_system.pack(), {"trial_id": scene["name"], "push": 0})
@@ -102,3 +105,73 @@ def pushed(copy: Counterfactual, physx: bytes, proposal: Proposal) -> tuple[list
 def _truth(sim: Simulation) -> list[Body]:
     return [{"name": s["spec"]["name"], "position": np.asarray(s["position"], np.float64),
              "quaternion": np.asarray(s["quaternion"], np.float64)} for s in sim.object_states()]
+
+
+@dataclass(frozen=True)
+class LookaheadSettings:
+    k: int = 8               # the one-push oracle's top k proposals whose follow-ups are looked at
+    discount: float = 0.95   # what a state two pushes away is worth against the same one push away
+
+
+def two_push_outcome(first: Body, second: Body) -> Body:
+    """Two counterfactual pushes in a row as one outcome: from the first's state before to the
+    second's after (objects off the table in either count; the label is the first push's)."""
+    out = {name: list(first.get(name) or []) + list(second.get(name) or [])
+           for name in ("off_table", "off_table_later")}
+    return out | {"label": first.get("label"),
+                  "singulated_before": first.get("singulated_before", 0),
+                  "singulated_after": second.get("singulated_after", 0),
+                  "clearance_before": first.get("clearance_before", 0.0),
+                  "clearance_after": second.get("clearance_after", 0.0)}
+
+
+@dataclass
+class Looked:
+    """The look-ahead oracle's view of one frame."""
+    scores: np.ndarray          # what it ranks by: ``values`` where looked at, else ``one_push``
+    one_push: np.ndarray        # the one-push oracle's scores
+    values: np.ndarray          # the best of one push and of two (discounted); NaN outside the top k
+    follow_ups: dict[int, int]  # proposal -> how many follow-up proposals its state had
+    seconds: float
+
+
+class Lookahead:
+    """The look-ahead oracle's work on a frame: every proposal pushed (the one-push oracle), then
+    for its top k the state each leads to seen as a trial would see it (``Sight``), and every
+    proposal there pushed in turn. A proposal scores the best of its own outcome and, discounted,
+    of the best two-push outcome through it, each by ``oracle_score``: below 0.5 only where both
+    do harm."""
+
+    def __init__(self, pool: LabelPool, sight: Sight, settings: LookaheadSettings | None = None):
+        self.pool, self.sight, self.settings = pool, sight, settings or LookaheadSettings()
+        self._copies: dict[str, Counterfactual] = {}
+
+    def rank(self, scene: Body, physx: bytes, proposals: list[Proposal], aims: list[int | None],
+             context: Body) -> Looked:
+        """``context``: the frame's (trial id, push, seed), which seeds perception of the next.
+        A top proposal that already singulates every object needs no look past it."""
+        began, n, key = time.perf_counter(), len(scene["objects"]), scene_key(scene)
+        first = self.pool.label(key, scene, physx, proposals, aims) if proposals else []
+        one = np.array([oracle_score(o, n) for o in first], np.float64)
+        best_first = [int(a) for a in np.argsort(-one, kind="stable")[: self.settings.k]]
+        top = [a for a in best_first if one[a] < 1.0]
+        copy = self._copies.setdefault(key, Counterfactual(scene))
+        if len(self._copies) > 4:
+            self._copies = {key: copy}
+        after = {"trial_id": context.get("trial_id", scene["name"]), "push": int(context.get("push", 0)) + 1,
+                 "seed": context.get("seed", 0)}
+        pending = {}
+        for a in top:   # each state is seen while the pool labels the ones before
+            objects, packed = pushed(copy, physx, proposals[a])
+            state = self.sight.look(scene, objects, packed, after)
+            pending[a] = (self.pool.submit(key, scene, packed, state.proposals, state.targets) if state.proposals
+                          else list)
+        values, follow_ups = np.full(len(proposals), np.nan), {}
+        for a, wait in pending.items():
+            second = wait()
+            follow_ups[a] = len(second)
+            best = max((oracle_score(two_push_outcome(first[a], b), n) for b in second), default=0.0)
+            values[a] = max(one[a], self.settings.discount * best)
+        values[[a for a in best_first if a not in pending]] = 1.0
+        scores = np.where(np.isnan(values), one, values)
+        return Looked(scores, one, values, follow_ups, time.perf_counter() - began)

@@ -16,7 +16,9 @@ nearest other, up to 3 cm each) by at least 1 mm 0.6-0.7; one that changes nothi
 worse 0.5, so the robot goes on trying while the budget lasts (stopping would fail the trial
 anyway). Below 0.5: a push that leaves fewer objects singulated, closes clearance, or puts an
 object off the table (also after 7 s more of settling: what still rolls when the robot would
-look may fall later), so the robot stops only when every push would do harm.
+look may fall later), so the robot stops only when every push would do harm; 0.4 too for a push
+no gripper could make, whose way down to its pre-push pose passes through an object
+(``blocked``: the probe, a kinematic body, would shove it aside as nothing real does).
 A frame whose
 physics simrobot cannot give (one it never rendered) gets scores of 0, and the oracle says so on
 ``NS/errors/ranker``: it never ranks without the truth.
@@ -33,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from privileged.counterfactual import targets
+from privileged.counterfactual import Proposal, targets
 from privileged.pool import LabelPool, proposals_of
 from shared.client import RequestError, request
 from shared.messages import PHYSICS_STATE, PHYSICS_STATE_REQUEST, RANK_REPLY, RANK_REQUEST
@@ -45,11 +47,14 @@ from shared.wire import WireError
 
 IMPLEMENTATION = "oracle-privileged-ground-truth"   # singulate.bench.implementation_of("oracle")
 MIN_OPENING = 0.001   # m of clearance a push must gain to be worth making when none singulates
+BLOCKED_SCORE = 0.4   # a push whose gripper would have to pass through an object: none can be made
 STATE_TIMEOUT = 5.0   # s: simrobot keeps the last frames' states and answers at once
 
 
 def oracle_score(outcome: Body, n_objects: int | None = None) -> float:
     """A proposal's score from its counterfactual outcome (see the module's docstring)."""
+    if outcome.get("blocked"):
+        return BLOCKED_SCORE
     if outcome.get("off_table") or outcome.get("off_table_later"):
         return 0.1
     after, gained = outcome.get("singulated_after", 0), outcome.get("singulated_after", 0) - outcome.get(
@@ -67,11 +72,14 @@ def oracle_score(outcome: Body, n_objects: int | None = None) -> float:
     return 0.5 if opened > -MIN_OPENING else 0.4
 
 
-class OracleRanker(Service):
+class GroundTruthRanker(Service):
+    """A ranker that scores a frame's proposals from its exact physics (``NS/groundtruth/state``),
+    by counterfactual pushes in ``workers`` processes; ``score`` says how."""
+
     role = "ranker"
 
-    def __init__(self, config: SessionConfig, workers: int | None = None):
-        super().__init__(config, implementation=IMPLEMENTATION)
+    def __init__(self, config: SessionConfig, implementation: str, workers: int | None = None):
+        super().__init__(config, implementation=implementation)
         self.pool = LabelPool(workers)
         self.on_query(self.keys.rank, RANK_REQUEST, self.handle_rank)
 
@@ -85,27 +93,38 @@ class OracleRanker(Service):
             self.report_error(key, RANK_REQUEST.name, f"frame {body['frame_id']}: no physics state from simrobot "
                                                       f"({exc}); every proposal scored 0")
             return RANK_REPLY, {"frame_id": body["frame_id"], "scores": np.zeros(len(proposals)),
-                                "elapsed": time.perf_counter() - began, "implementation": IMPLEMENTATION}
+                                "elapsed": time.perf_counter() - began, "implementation": self.implementation}
         aims = targets(proposals, body["segments"], state["labels"])
-        scene = state["scene"]
-        outcomes = self.pool.label(_scene_key(scene), scene, state["physx"].tobytes(), proposals, aims) \
-            if proposals else []
-        scores = np.array([oracle_score(o, len(scene["objects"])) for o in outcomes], np.float64)
-        elapsed = time.perf_counter() - began
-        self.log.info("trial %s push %d: %d proposals, %d would singulate, %d positive; %d singulated now, "
-                      "clearance %.3f m; %.1f s", body["trial"]["trial_id"], body["trial"]["push"], len(proposals),
-                      sum(bool(o.get("label")) for o in outcomes), int((scores >= 0.5).sum()),
-                      outcomes[0]["singulated_before"] if outcomes else 0,
-                      outcomes[0]["clearance_before"] if outcomes else 0.0, elapsed)
-        return RANK_REPLY, {"frame_id": body["frame_id"], "scores": scores, "elapsed": elapsed,
-                            "implementation": IMPLEMENTATION, "weights_sha256": None}
+        scores = self.score(body, state, proposals, aims) if proposals else np.zeros(0)
+        return RANK_REPLY, {"frame_id": body["frame_id"], "scores": scores, "elapsed": time.perf_counter() - began,
+                            "implementation": self.implementation, "weights_sha256": None}
+
+    def score(self, body: Body, state: Body, proposals: list[Proposal], aims: list[int | None]) -> np.ndarray:
+        raise NotImplementedError
 
     def close(self) -> None:
         self.pool.close()
         super().close()
 
 
-def _scene_key(scene: Body) -> str:
+class OracleRanker(GroundTruthRanker):
+    """The one-push oracle: each proposal by the outcome of pushing it (``oracle_score``)."""
+
+    def __init__(self, config: SessionConfig, workers: int | None = None):
+        super().__init__(config, IMPLEMENTATION, workers)
+
+    def score(self, body: Body, state: Body, proposals: list[Proposal], aims: list[int | None]) -> np.ndarray:
+        began, scene = time.perf_counter(), state["scene"]
+        outcomes = self.pool.label(scene_key(scene), scene, state["physx"].tobytes(), proposals, aims)
+        scores = np.array([oracle_score(o, len(scene["objects"])) for o in outcomes], np.float64)
+        self.log.info("trial %s push %d: %d proposals, %d would singulate, %d positive; %d singulated now, "
+                      "clearance %.3f m; %.1f s", body["trial"]["trial_id"], body["trial"]["push"], len(proposals),
+                      sum(bool(o.get("label")) for o in outcomes), int((scores >= 0.5).sum()),
+                      outcomes[0]["singulated_before"], outcomes[0]["clearance_before"], time.perf_counter() - began)
+        return scores
+
+
+def scene_key(scene: Body) -> str:
     return hashlib.sha256(json.dumps(scene, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

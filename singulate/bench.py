@@ -48,6 +48,7 @@ class BenchOptions:
     retries: int = 2          # an aborted trial runs again this many times
     record: bool = True       # recording.rrd in the run directory
     viewer: bool = False      # serve a web viewer on the private stack's recording
+    lengths: tuple[float, ...] | None = None   # perception's push lengths (None: its own setting)
 
     def __post_init__(self) -> None:
         if self.ranker == "cnn" and not self.weights:
@@ -97,8 +98,22 @@ def scene_set(where: str, trials: int | None = None) -> tuple[str, list[Path]]:
     return folder.resolve().name, files
 
 
-def ranker_env(ranker: str, weights: str | None) -> dict[str, str]:
-    return {"SINGULATE_RANKER": ranker, "SINGULATE_RANKER_WEIGHTS": weights or ""}
+def ranker_env(ranker: str, weights: str | None, lengths: tuple[float, ...] | None = None) -> dict[str, str]:
+    """The environment a private stack's services start with: the ranker, its weights and, where
+    given, perception's push lengths."""
+    from services.perception.config import LENGTHS_ENV
+
+    env = {"SINGULATE_RANKER": ranker, "SINGULATE_RANKER_WEIGHTS": weights or ""}
+    return env | ({LENGTHS_ENV: ",".join(repr(float(n)) for n in lengths)} if lengths else {})
+
+
+def check_lengths(settings: dict[str, Any], lengths: tuple[float, ...] | None) -> None:
+    """A stack whose perception proposes other push lengths than asked for is refused."""
+    found = settings.get("perception", {}).get("settings", {}).get("lengths")
+    if lengths and found is not None and tuple(float(n) for n in found) != tuple(float(n) for n in lengths):
+        raise ValueError(f"--lengths {' '.join(map(str, lengths))}: the running stack's perception proposes "
+                         f"{' '.join(map(str, found))} (start it with SINGULATE_PUSH_LENGTHS, or let bench start "
+                         "its own)")
 
 
 def implementation_of(ranker: str) -> str:
@@ -294,10 +309,11 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
         print(f"resuming {run_dir}: {len(done)} trials done, 0 to run", flush=True)
     else:
         recording = _recording_name(run_dir) if options.record else None
-        with connect(config, ROLES, run_dir if recording else None, env=ranker_env(options.ranker, options.weights),
-                     recording=recording, viewer=options.viewer) as session:
+        env = ranker_env(options.ranker, options.weights, options.lengths)
+        with connect(config, ROLES, run_dir if recording else None, env=env, recording=recording,
+                     viewer=options.viewer) as session:
             _check_ranker(session, config, options.ranker)
-            _record_settings(session, config.keys, run_dir)
+            check_lengths(_record_settings(session, config.keys, run_dir), options.lengths)
             run_trials(session, config, options, run_dir)
     runs.write_report([run_dir], run_dir)
     return run_dir, runs.final_records(run_dir)
@@ -330,7 +346,7 @@ def protocol_settings() -> dict[str, Any]:
     }
 
 
-def _record_settings(session: zenoh.Session, keys: Keys, run_dir: Path) -> None:
+def _record_settings(session: zenoh.Session, keys: Keys, run_dir: Path) -> dict[str, Any]:
     """The settings each service of the joined stack runs with (NS/config/ROLE), into the manifest;
     a warning where the services that apply the positive threshold disagree on it."""
     in_use = settings_in_use(session, keys, ROLES)
@@ -342,6 +358,7 @@ def _record_settings(session: zenoh.Session, keys: Keys, run_dir: Path) -> None:
         if "error" in found:
             log.warning("%s does not say which settings it runs with: %s", role, found["error"])
     runs.update_manifest(run_dir, {"settings": protocol_settings() | in_use})
+    return in_use
 
 
 def _recording_name(run_dir: Path) -> str:
@@ -355,10 +372,12 @@ def _recording_name(run_dir: Path) -> str:
 
 
 def trial_once(config: SessionConfig, scene_path: Path, ranker: str, weights: str | None, referee_stop: bool,
-               out: Path | None, viewer: bool = False, seed: int = 0) -> tuple[Path, dict[str, Any]]:
+               out: Path | None, viewer: bool = False, seed: int = 0,
+               lengths: tuple[float, ...] | None = None) -> tuple[Path, dict[str, Any]]:
     """One trial of one scene file: a run of one scene (default directory runs/<run id>)."""
     options = BenchOptions(experiment=None, scenes=[scene_path], ranker=ranker, weights=weights, seed=seed,
-                           out=out or REPO_ROOT / "runs" / new_run_id(), referee_stop=referee_stop, viewer=viewer)
+                           out=out or REPO_ROOT / "runs" / new_run_id(), referee_stop=referee_stop, viewer=viewer,
+                           lengths=lengths)
     run_dir, records = bench(config, options)
     name = load_scene(scene_path)["name"]
     found = [r for r in records if r["trial_id"] == name]

@@ -134,9 +134,14 @@ def _print_record(record: dict) -> None:
 def cmd_trial(args: argparse.Namespace) -> int:
     from singulate.bench import trial_once
 
+    try:
+        lengths = _lengths(args)
+    except ValueError as exc:
+        log.error("--lengths: %s", exc)
+        return 2
     code, result = _run_tool(lambda: trial_once(session_config_from_args(args), Path(args.scene), args.ranker,
                                                 args.weights, not args.no_referee_stop,
-                                                Path(args.out) if args.out else None, args.viewer, args.seed))
+                                                Path(args.out) if args.out else None, args.viewer, args.seed, lengths))
     if result is None:
         return code
     run_dir, record = result
@@ -160,7 +165,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         options = BenchOptions(experiment=args.experiment, scenes=scenes, set_name=set_name, seed=args.seed,
                                ranker=args.ranker, weights=args.weights, out=Path(args.out) if args.out else None,
                                referee_stop=not args.no_referee_stop, record=not args.no_recording,
-                               viewer=args.viewer)
+                               viewer=args.viewer, lengths=_lengths(args))
         config = session_config_from_args(args)
         if args.seeds:
             code, result = _run_tool(lambda: bench_seeds(config, options, args.seeds))
@@ -537,8 +542,22 @@ def _add_scenes(sub: argparse._SubParsersAction) -> None:
     val.set_defaults(func=cmd_scenes_validate)
 
 
+def _lengths(args: argparse.Namespace) -> tuple[float, ...] | None:
+    """``--lengths``, checked as perception checks its setting (a ValueError names what is wrong)."""
+    if not getattr(args, "lengths", None):
+        return None
+    from services.perception.config import PerceptionConfig
+
+    return PerceptionConfig(lengths=tuple(args.lengths)).lengths
+
+
 def _trial_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--ranker", default="baseline", help="ranker implementation (baseline, random, ...)")
+    parser.add_argument("--ranker", default="baseline",
+                        help="ranker implementation (baseline, random, cnn; the privileged oracle and oracle2, "
+                             "which look one and two pushes ahead in ground truth)")
+    parser.add_argument("--lengths", type=float, nargs="+", metavar="M",
+                        help="the push lengths perception proposes, in m (default its own, 0.2 0.1 0.05; "
+                             "0.2 alone: the paper's one length)")
     parser.add_argument("--weights", help="weights of a learned ranker")
     parser.add_argument("--out", help="run directory (default runs/<run id>); the same one again resumes")
     parser.add_argument("--seed", type=int, default=0,

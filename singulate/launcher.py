@@ -119,7 +119,7 @@ class StackOptions:
 BACKOFF_S = (1.0, 2.0, 4.0, 8.0, 16.0, 30.0)
 # rankers that read ground truth: never in the default stack, started in the ranker's place only
 # when asked for by name (``--ranker oracle``); they live outside services/
-PRIVILEGED_RANKERS = {"oracle": "privileged.oracle"}
+PRIVILEGED_RANKERS = {"oracle": "privileged.oracle", "oracle2": "privileged.oracle2"}
 STABLE_S = 60.0       # a child that ran this long starts its backoff over
 _PR_SET_PDEATHSIG = 1
 try:  # looked up once here: the child between fork and exec should call, not load, anything

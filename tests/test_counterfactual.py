@@ -135,3 +135,16 @@ def test_the_old_table_height_path_pushes_the_stack_together(stack_frame):
     assert not result["label"] and result["others_moved"] == ["slab"], result
     with pytest.raises(ValueError, match="unknown counterfactual tool path"):
         Counterfactual(scene, path="teleport")
+
+
+def test_a_push_whose_gripper_would_stand_inside_a_neighbour_is_blocked(frame):
+    """box_1 pushed out of the middle of the row toward +y: the gripper would stand inside box_0,
+    which touches it; box_2 pushed out of the row from its free side is not blocked."""
+    scene, physx, top = frame
+    cf = Counterfactual(scene)
+    inside = Proposal(np.array([0.55, 0.03, top + 0.03]), np.array([0.0, 1.0, 0.0]), 0.2, 2)
+    result = cf.label(physx, inside, target=1)
+    assert result["blocked"] == ["box_0"], result
+    assert oracle_score(result, 3) == 0.4
+    free = cf.label(physx, Proposal(np.array([0.52, 0.12, top + 0.03]), np.array([1.0, 0.0, 0.0]), 0.2, 3), target=2)
+    assert free["blocked"] == [] and oracle_score(free, 3) > 0.5
