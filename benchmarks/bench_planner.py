@@ -11,9 +11,11 @@ proposal is planned alone, one plan request each, with the service's own setting
 the scene goes on with the push the service's rule picks under the stand-in ranking (the first
 plannable in rank order); both executions count. An executed push is *clean* when it ran to its
 end, no robot link touched the table and no object but the pushed one moved more than 1 cm
-before the push part began; it *has an effect* when its object moved at least 5 cm within 30
-degrees of the push. Last, 20 requests that got a plan are planned again in the reverse order
-beside two busy processes, and must give the same trajectories (to 1e-9).
+before the push part began; it *has an effect* when its object moved at least a quarter of the
+push's length (5 cm of a 20 cm push, 1.25 cm of a 5 cm one) within 30 degrees of the push. Proposals
+come in perception's own lengths (``--lengths`` overrides them). Last, 20 requests that got a
+plan are planned again in the reverse order beside two busy processes, and must give the same
+trajectories (to 1e-9).
 
 Prints progress, then one JSON line with ``frames``, ``proposals``, ``proposal_plan_rate``,
 ``in_region_refusals`` (share refused for a code other than ``object_collision`` among
@@ -22,7 +24,8 @@ proposals starting within x <= 0.75 m, |y| <= 0.40 m), ``reasons``, ``median_pla
 same with the other objects' motion measured against an idle rollout of the reach, so that an
 object still rolling from the push before does not count), ``push_effect_rate``,
 ``table_contact_pushes``, ``without_effect`` (executed pushes without effect: aimed away from their
-object's centre by perception, pushed off the table, other) and ``deterministic``.
+object's centre by perception, pushed off the table, other), ``deterministic``, and
+``by_length``: the proposals, plan rate, reasons and executed figures of each push length.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from services.perception.config import PerceptionConfig  # noqa: E402
 from services.planner.config import PlannerConfig  # noqa: E402
 from services.planner.core import PlanResult, plan_ranked  # noqa: E402
 from services.simrobot.sim import Simulation  # noqa: E402
@@ -112,10 +116,13 @@ class Tally:
         self.planned = self.in_region = self.in_region_refused = self.frames = 0
         self.executed: list[tuple[str, PushOutcome]] = []   # (where, what it did)
         self.requests: list[Request] = []
+        self.lengths: dict[float, Counter[str]] = {}        # proposal length -> "plan" or the refusal's code
 
     def add(self, seen: Observation, i: int, result: PlanResult, seed: int) -> None:
         attempt = result.attempts[0]
         self.plan_s.append(attempt.elapsed)
+        length = round(float(seen.seen.proposals.length[i]), 4)
+        self.lengths.setdefault(length, Counter())["plan" if result.plan is not None else attempt.code] += 1
         start = seen.seen.proposals.start[i]
         region = bool(start[0] <= REGION_X and abs(start[1]) <= REGION_Y and seen.world.over_table(start[None, :2])[0])
         self.in_region += region
@@ -170,7 +177,10 @@ def main() -> None:
     parser.add_argument("--pushes", type=int, default=2, help="executed pushes per scene (frames: pushes + 1)")
     parser.add_argument("--seed", type=int, default=0, help="the run's seed (plans and the executed draw)")
     parser.add_argument("--config", help="YAML map of PlannerConfig fields to override, as for the service")
+    parser.add_argument("--lengths", type=float, nargs="+", metavar="M",
+                        help="perception's push lengths, m (default its own)")
     args = parser.parse_args()
+    perception = PerceptionConfig(lengths=tuple(args.lengths)) if args.lengths else PerceptionConfig()
 
     config = settings_from_yaml(PlannerConfig, args.config, "planner") if args.config else PlannerConfig()
     tally, began = Tally(), time.perf_counter()
@@ -183,7 +193,7 @@ def main() -> None:
         sim.load(scene)
         sim.settle(3.0)
         for k in range(args.pushes + 1):
-            seen = observe(sim, config)
+            seen = observe(sim, config, perception)
             where = f"{scene['name']} frame {k}"
             seed = request_seed(config.seed, {"trial_id": scene["name"], "push": k, "seed": args.seed})
             results = frame_pass(sim, seen, config, seed, tally, rng, where)
@@ -192,6 +202,26 @@ def main() -> None:
             if k == args.pushes or not chain_push(sim, seen, results, tally, where):
                 break
     report(tally, determinism(tally.requests, config), time.perf_counter() - began)
+
+
+def executed_figures(done: list[PushOutcome]) -> dict:
+    """The executed pushes' figures: how many, clean, with an effect (a quarter of their length),
+    touching the table."""
+    return {"executed": len(done), "executed_clean_rate": round(sum(o.clean for o in done) / max(len(done), 1), 4),
+            "push_effect_rate": round(sum(o.effective for o in done) / max(len(done), 1), 4),
+            "table_contact_pushes": sum(bool(o.table_contacts) for o in done)}
+
+
+def by_length(tally: Tally) -> dict:
+    """Every figure by the proposals' push length."""
+    out = {}
+    for length, verdicts in sorted(tally.lengths.items(), reverse=True):
+        total = sum(verdicts.values())
+        done = [o for _, o in tally.executed if round(o.length, 4) == length]
+        out[f"{100 * length:g} cm"] = {"proposals": total, "proposal_plan_rate": round(verdicts["plan"] / total, 4),
+                                       "reasons": {k: v for k, v in verdicts.most_common() if k != "plan"},
+                                       **executed_figures(done)}
+    return out
 
 
 def report(tally: Tally, deterministic: bool, wall: float) -> None:
@@ -213,16 +243,13 @@ def report(tally: Tally, deterministic: bool, wall: float) -> None:
         "in_region_refusals": round(tally.in_region_refused / max(tally.in_region, 1), 4),
         "reasons": dict(tally.codes.most_common()),
         "median_plan_s": round(float(p50), 4), "p95_plan_s": round(float(p95), 4),
-        "executed": len(done),
-        "executed_clean_rate": round(sum(o.clean for o in done) / max(len(done), 1), 4),
+        **executed_figures(done),
         "clean_but_for_moving_objects": round(sum(o.executed and not o.table_contacts and o.robot_disturbance
                                                   <= CLEAN_DISTURBANCE for o in done) / max(len(done), 1), 4),
-        "push_effect_rate": round(sum(o.effective for o in done) / max(len(done), 1), 4),
-        "table_contact_pushes": sum(bool(o.table_contacts) for o in done),
         "without_effect": {"aimed_away": sum(o.aimed_away for o in missed), "fell_off": sum(o.fell for o in missed),
                            "other": sum(not (o.aimed_away or o.fell) for o in missed)},
         "tracking_failures": sum(not o.executed for o in done),
-        "deterministic": deterministic, "wall_s": round(wall, 1),
+        "deterministic": deterministic, "wall_s": round(wall, 1), "by_length": by_length(tally),
     }))
 
 

@@ -17,7 +17,7 @@ import numpy as np
 import sapien
 
 from privileged.counterfactual import Counterfactual, Proposal, targets
-from privileged.oracle import oracle_score, scene_key
+from privileged.oracle import BLOCKED_SCORE, MIN_OPENING, scene_key
 from privileged.pool import LabelPool
 from services.perception.config import PerceptionConfig
 from services.perception.core import Perception, perceive
@@ -25,6 +25,7 @@ from services.perception.table import PerceptionError
 from services.simrobot.sim import Frame, Simulation
 from shared.robot import pr2
 from shared.seeding import frame_seed
+from shared.singulation import SUCCESS_DISTANCE
 from shared.wire import Body
 
 
@@ -109,17 +110,38 @@ def _truth(sim: Simulation) -> list[Body]:
 
 @dataclass(frozen=True)
 class LookaheadSettings:
-    k: int = 8               # the one-push oracle's top k proposals whose follow-ups are looked at
-    discount: float = 0.95   # what a state two pushes away is worth against the same one push away
+    k: int = 6               # the best proposals of one push whose follow-ups are looked at
+    discount: float = 0.9    # of a path's gain, when it takes two pushes instead of one
+
+
+def path_value(outcome: Body, n_objects: int) -> float:
+    """How far one push, or two in a row, took the pile toward singulated, in [0, 1]: 1.0 when
+    every object is singulated; above 0.5 by the progress made, the objects singulated plus the
+    clearance opened (3 cm of it counting as one object), over the objects left to singulate; 0.5
+    when nothing changed; below it for harm: clearance closed 0.4, a singulated object lost 0.3, an
+    object off the table 0.1; 0.4 for a push no gripper could make (``blocked``)."""
+    if outcome.get("blocked"):
+        return BLOCKED_SCORE
+    if outcome.get("off_table") or outcome.get("off_table_later"):
+        return 0.1
+    before, after = outcome.get("singulated_before", 0), outcome.get("singulated_after", 0)
+    if after >= n_objects:
+        return 1.0
+    gained, opened = after - before, outcome.get("clearance_after", 0.0) - outcome.get("clearance_before", 0.0)
+    if gained < 0:
+        return 0.3
+    if gained == 0 and opened < MIN_OPENING:
+        return 0.5 if opened > -MIN_OPENING else 0.4
+    progress = (gained + min(max(opened, 0.0) / SUCCESS_DISTANCE, 1.0)) / max(n_objects - before, 1)
+    return min(0.5 + 0.49 * progress, 0.99)
 
 
 def two_push_outcome(first: Body, second: Body) -> Body:
     """Two counterfactual pushes in a row as one outcome: from the first's state before to the
-    second's after (objects off the table in either count; the label is the first push's)."""
+    second's after (objects off the table in either count, and so does a blocked second push)."""
     out = {name: list(first.get(name) or []) + list(second.get(name) or [])
-           for name in ("off_table", "off_table_later")}
-    return out | {"label": first.get("label"),
-                  "singulated_before": first.get("singulated_before", 0),
+           for name in ("off_table", "off_table_later", "blocked")}
+    return out | {"singulated_before": first.get("singulated_before", 0),
                   "singulated_after": second.get("singulated_after", 0),
                   "clearance_before": first.get("clearance_before", 0.0),
                   "clearance_after": second.get("clearance_after", 0.0)}
@@ -128,19 +150,19 @@ def two_push_outcome(first: Body, second: Body) -> Body:
 @dataclass
 class Looked:
     """The look-ahead oracle's view of one frame."""
-    scores: np.ndarray          # what it ranks by: ``values`` where looked at, else ``one_push``
-    one_push: np.ndarray        # the one-push oracle's scores
-    values: np.ndarray          # the best of one push and of two (discounted); NaN outside the top k
+    scores: np.ndarray          # what it ranks by: ``path_value`` of one push, or of the best two
+    one_push: np.ndarray        # each proposal's ``path_value`` of its push alone
+    values: np.ndarray          # the best two-push path through each looked-at proposal; NaN elsewhere
     follow_ups: dict[int, int]  # proposal -> how many follow-up proposals its state had
     seconds: float
 
 
 class Lookahead:
-    """The look-ahead oracle's work on a frame: every proposal pushed (the one-push oracle), then
-    for its top k the state each leads to seen as a trial would see it (``Sight``), and every
-    proposal there pushed in turn. A proposal scores the best of its own outcome and, discounted,
-    of the best two-push outcome through it, each by ``oracle_score``: below 0.5 only where both
-    do harm."""
+    """The look-ahead oracle's work on a frame: every proposal pushed (its one-push value), then
+    for the best k that harm nothing and leave something to do, the state each leads to seen as
+    a trial would see it (``Sight``), and every proposal there pushed in turn. A proposal scores
+    the best of its one push and, its gain discounted, of the best two-push path through it; both
+    by ``path_value``, so a score is below 0.5 only where every path through it does harm."""
 
     def __init__(self, pool: LabelPool, sight: Sight, settings: LookaheadSettings | None = None):
         self.pool, self.sight, self.settings = pool, sight, settings or LookaheadSettings()
@@ -148,13 +170,11 @@ class Lookahead:
 
     def rank(self, scene: Body, physx: bytes, proposals: list[Proposal], aims: list[int | None],
              context: Body) -> Looked:
-        """``context``: the frame's (trial id, push, seed), which seeds perception of the next.
-        A top proposal that already singulates every object needs no look past it."""
+        """``context``: the frame's (trial id, push, seed), which seeds perception of the next."""
         began, n, key = time.perf_counter(), len(scene["objects"]), scene_key(scene)
         first = self.pool.label(key, scene, physx, proposals, aims) if proposals else []
-        one = np.array([oracle_score(o, n) for o in first], np.float64)
-        best_first = [int(a) for a in np.argsort(-one, kind="stable")[: self.settings.k]]
-        top = [a for a in best_first if one[a] < 1.0]
+        one = np.array([path_value(o, n) for o in first], np.float64)
+        top = [int(a) for a in np.argsort(-one, kind="stable")[: self.settings.k] if 0.5 <= one[a] < 1.0]
         copy = self._copies.setdefault(key, Counterfactual(scene))
         if len(self._copies) > 4:
             self._copies = {key: copy}
@@ -166,12 +186,11 @@ class Lookahead:
             state = self.sight.look(scene, objects, packed, after)
             pending[a] = (self.pool.submit(key, scene, packed, state.proposals, state.targets) if state.proposals
                           else list)
-        values, follow_ups = np.full(len(proposals), np.nan), {}
+        values, follow_ups, scores = np.full(len(proposals), np.nan), {}, one.copy()
         for a, wait in pending.items():
             second = wait()
             follow_ups[a] = len(second)
-            best = max((oracle_score(two_push_outcome(first[a], b), n) for b in second), default=0.0)
-            values[a] = max(one[a], self.settings.discount * best)
-        values[[a for a in best_first if a not in pending]] = 1.0
-        scores = np.where(np.isnan(values), one, values)
+            values[a] = max((path_value(two_push_outcome(first[a], b), n) for b in second), default=0.0)
+            if values[a] > 0.5:
+                scores[a] = max(one[a], 0.5 + self.settings.discount * (values[a] - 0.5))
         return Looked(scores, one, values, follow_ups, time.perf_counter() - began)

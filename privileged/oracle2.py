@@ -7,11 +7,15 @@ pushes every proposal in physics copies of the frame's exact state (``NS/groundt
 Then it looks one push further for the ``k`` proposals the one-push oracle likes best: the state
 each leads to is rendered by simrobot's simulation with the arms at home and seen by perception
 with the stack's own settings (``NS/config/perception``) and seed, as the trial's next frame would
-be, and every proposal of it is pushed in turn (privileged/lookahead.py). A proposal scores the
-best of its one-push score and, times ``discount``, the score of the best two-push outcome
-through it: so it stops only where every push would do harm, as the one-push oracle does. The
-other proposals keep their one-push scores. A frame whose physics simrobot cannot give gets
-scores of 0, said on ``NS/errors/ranker``. ``--ranker oracle2`` starts it in a stack.
+be, and every proposal of it is pushed in turn (privileged/lookahead.py). Every outcome is
+valued by how far it takes the pile toward singulated (``path_value``: 1.0 all singulated, above
+0.5 by the objects singulated and the clearance opened over the objects left, 0.5 nothing changed,
+below it harm or a push no gripper could make). A proposal scores the best of its one push and,
+its gain over 0.5 times ``discount``, of the best two-push path through it; the others keep their
+one-push values. So it stops only where every push would do harm, as the one-push oracle does.
+A frame whose physics simrobot cannot give gets scores of 0, said on ``NS/errors/ranker``.
+``--ranker oracle2`` starts it in a stack; ``k`` is chosen so that a frame of an 8-object pile
+takes well under a minute on two workers (docs/results/lookahead.md).
 """
 
 from __future__ import annotations

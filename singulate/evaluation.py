@@ -45,9 +45,10 @@ def covered_objects(starts: np.ndarray, surfaces: dict[str, np.ndarray]) -> dict
     return {name: min_distance(starts, surface) for name, surface in surfaces.items()}
 
 
-# a push "has an effect" (the planner issue's criterion) when its object moves this far, this close
-# to the push direction
-EFFECT_DISTANCE = 0.05   # m
+# a push "has an effect" (the planner issue's criterion) when its object moves a quarter of the
+# push's length (5 cm of a 20 cm push), within this angle of the push direction
+EFFECT_SHARE = 0.25
+EFFECT_DISTANCE = EFFECT_SHARE * 0.2   # m, of the paper's 20 cm push
 EFFECT_ANGLE = 30.0      # degrees
 
 

@@ -17,7 +17,7 @@ from services.planner.core import PlanResult, PushPlan, plan_ranked
 from services.planner.world import World, build_world
 from services.simrobot.sim import Frame, Simulation
 from shared.robot import pr2
-from singulate.evaluation import EFFECT_ANGLE, EFFECT_DISTANCE, centred_push_scores, push_effect
+from singulate.evaluation import EFFECT_ANGLE, EFFECT_SHARE, centred_push_scores, push_effect
 
 CLEAN_DISTURBANCE = 0.01  # m another object may move before the push part begins
 
@@ -39,6 +39,7 @@ class PushOutcome:
     robot_disturbance: float = 0.0        # m the robot moved another object before the push (bench: vs an idle run)
     aimed_away: bool = False              # the push points away from its object's centre (seen from above)
     fell: bool = False                    # its object ended below the table top: pushed off
+    length: float = 0.2                   # m: the proposal's push length
 
     @property
     def clean(self) -> bool:
@@ -47,7 +48,8 @@ class PushOutcome:
 
     @property
     def effective(self) -> bool:
-        return self.executed and self.distance >= EFFECT_DISTANCE and self.angle <= EFFECT_ANGLE
+        """Ran to its end and moved its object a quarter of the push's length, near its direction."""
+        return self.executed and self.distance >= EFFECT_SHARE * self.length and self.angle <= EFFECT_ANGLE
 
 
 @dataclass
@@ -101,6 +103,7 @@ def target_object(seen: Observation, i: int) -> int | None:
 def execute(sim: Simulation, seen: Observation, i: int, plan: PushPlan, outcome: PushOutcome) -> PushOutcome:
     """Execute a plan of proposal ``i`` with physics and fill in what it did."""
     outcome.target = target_object(seen, i)
+    outcome.length = float(seen.seen.proposals.length[i])
     before = [s["position"].copy() for s in sim.object_states()]
     outcome.executed = True
     for part in plan.parts:
