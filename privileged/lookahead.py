@@ -11,7 +11,8 @@ push them from. The look-ahead oracle and its benchmarks build on it; nothing he
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
 
 import numpy as np
 import sapien
@@ -155,6 +156,7 @@ class Looked:
     values: np.ndarray          # the best two-push path through each looked-at proposal; NaN elsewhere
     follow_ups: dict[int, int]  # proposal -> how many follow-up proposals its state had
     seconds: float
+    first: list[Body] = field(default_factory=list)   # each proposal's counterfactual outcome
 
 
 class Lookahead:
@@ -193,4 +195,20 @@ class Lookahead:
             values[a] = max((path_value(two_push_outcome(first[a], b), n) for b in second), default=0.0)
             if values[a] > 0.5:
                 scores[a] = max(one[a], 0.5 + self.settings.discount * (values[a] - 0.5))
-        return Looked(scores, one, values, follow_ups, time.perf_counter() - began)
+        return Looked(scores, one, values, follow_ups, time.perf_counter() - began, first)
+
+
+class LookaheadThread:
+    """A ``Lookahead`` on a thread of its own (its ``Sight`` renders there), so that a caller goes
+    on while a frame is looked at: the dense collector runs the trial's next push meanwhile."""
+
+    def __init__(self, pool: LabelPool, perception: PerceptionConfig, settings: LookaheadSettings | None = None):
+        self._executor = ThreadPoolExecutor(1, thread_name_prefix="lookahead")
+        self._lookahead = self._executor.submit(lambda: Lookahead(pool, Sight(perception), settings)).result()
+
+    def submit(self, scene: Body, physx: bytes, proposals: list[Proposal], aims: list[int | None],
+               context: Body) -> "Future[Looked]":
+        return self._executor.submit(self._lookahead.rank, scene, physx, proposals, aims, context)
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=True)

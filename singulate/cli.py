@@ -192,9 +192,18 @@ def cmd_collect(args: argparse.Namespace) -> int:
     if args.policy == "cnn" and not args.weights:
         log.error("--policy cnn needs --weights (%s)", POLICY_WEIGHTS)
         return 2
+    if args.lookahead and not args.dense:
+        log.error("--lookahead needs --dense")
+        return 2
+    try:
+        lengths = _lengths(args)
+    except ValueError as exc:
+        log.error("--lengths: %s", exc)
+        return 2
     options = CollectOptions(policy=args.policy, interactions=args.interactions, out=Path(args.out),
                              weights=args.weights, seed=args.seed, dense=args.dense, max_pushes=args.max_pushes,
-                             workers=args.workers, verdicts=args.verdicts, family=args.family)
+                             workers=args.workers, verdicts=args.verdicts, family=args.family,
+                             lookahead=args.lookahead, lengths=lengths)
     if args.positive_threshold is not None:
         try:
             check_threshold(args.positive_threshold, "--positive-threshold")
@@ -424,6 +433,11 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     coll.add_argument("--workers", type=int, help="counterfactual processes with --dense (default: CPU count)")
     coll.add_argument("--verdicts", action="store_true",
                       help="with --dense: the planner's verdict on each proposal of held-out scenes' frames")
+    coll.add_argument("--lookahead", action="store_true",
+                      help="with --dense: also the look-ahead oracle's values (its best two-push path through each "
+                           "of a frame's top proposals; privileged, about half a minute a frame)")
+    coll.add_argument("--lengths", type=float, nargs="+", metavar="M",
+                      help="the push lengths perception proposes, in m (default its own, 0.2 0.1 0.05)")
     coll.add_argument("--positive-threshold", type=float,
                       help="the policy's positive threshold on scores (default: SINGULATE_POSITIVE_THRESHOLD, "
                            "else 0.5); a small one, e.g. 1e-6, never stops for want of a positive proposal, "

@@ -25,7 +25,7 @@ import os
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -33,11 +33,13 @@ import numpy as np
 import zenoh
 
 from privileged.counterfactual import targets
+from privileged.lookahead import LookaheadSettings, LookaheadThread, path_value
 from privileged.pool import LabelPool, proposals_of
 from services.orchestrator.ports import Latest, ZenohPorts
 from services.orchestrator.trial import PushOutcome, TrialSpec, run_trial
+from services.perception.config import PerceptionConfig
 from services.planner.core import CODES as PLANNER_CODES
-from shared.client import request
+from shared.client import request, settings_in_use
 from shared.keys import Keys
 from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST, PLAN_REPLY, PLAN_REQUEST
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, POSITIVE_THRESHOLD_ENV, positive_threshold
@@ -53,6 +55,7 @@ from shared.push_cnn.labels import (
 )
 from shared.scene import table_top_height
 from shared.session import SessionConfig
+from shared.settings import settings_from_mapping
 from shared.wire import Body
 from singulate import runs
 from singulate.bench import ranker_env
@@ -80,6 +83,8 @@ class CollectOptions:
     verdicts: bool = False           # with dense: also the planner's verdict on each proposal of held-out scenes
     positive_threshold: float = field(default_factory=positive_threshold)   # read once, as the services do
     family: str = TRAIN_FAMILY       # or HELD_OUT_SHAPES (val-shapes): for validation only
+    lookahead: bool = False          # with dense: also the look-ahead oracle's values (privileged/lookahead.py)
+    lengths: tuple[float, ...] | None = None   # perception's push lengths (None: its own setting)
 
 
 FAILED_BITS = ("on_an_object", "singulated", "one_object_moved", "near_centre", "not_already_singulated")
@@ -114,14 +119,15 @@ def _check_collection(out: Path, options: CollectOptions) -> Body:
               "objects": list(OBJECTS), "label_rules": rules_document(), "dense": options.dense,
               "max_pushes": options.max_pushes, "verdicts": options.verdicts,
               "positive_threshold": options.positive_threshold,
-              "counterfactual_tool_path": TOOL_PATH if options.dense else None}
+              "counterfactual_tool_path": TOOL_PATH if options.dense else None,
+              "lookahead": asdict(LookaheadSettings()) if options.lookahead else None}
     if path.exists():
         document = json.loads(path.read_text())
         defaults = {"dense": False, "max_pushes": None, "verdicts": False,   # collections made before these
                     "positive_threshold": DEFAULT_POSITIVE_THRESHOLD,
-                    "counterfactual_tool_path": collection_tool_path(document)}
+                    "counterfactual_tool_path": collection_tool_path(document), "lookahead": None}
         for key in ("policy", "weights", "seed", "encoding", "label_rules", "dense", "max_pushes", "verdicts",
-                    "positive_threshold", "object_family", "counterfactual_tool_path"):
+                    "positive_threshold", "object_family", "counterfactual_tool_path", "lookahead"):
             have = document.get(key, defaults.get(key))
             if have != wanted[key]:
                 raise ValueError(f"{out} was collected with {key} {have!r}, not {wanted[key]!r}: "
@@ -165,7 +171,8 @@ class Labeller:
             self.proposals[name].append(np.asarray(props[name]))
         self.proposals["score"].append(np.asarray(outcome.scores, np.float32))
         if self.dense is not None:   # labelled in the workers while the trial goes on; see finish()
-            self.pending.append((k, self.dense.frame(f["frame_id"], p, labels, split_of(self.trial_id))))
+            self.pending.append((k, self.dense.frame(f["frame_id"], p, labels, split_of(self.trial_id),
+                                                     f.get("context"))))
         self.lines.append({
             "index": self.next, "trial_id": self.trial_id, "scene_index": self.index, "push": outcome.push,
             "split": split_of(self.trial_id), "policy": self.policy, "frame_id": f["frame_id"],
@@ -202,7 +209,7 @@ class Labeller:
         runs.ResultsLog(out / INTERACTIONS).extend(self.lines)
 
 
-DENSE_COLUMNS = ("label", "failed", "off_table", "others_moved")
+DENSE_COLUMNS = ("label", "failed", "off_table", "others_moved", "blocked", "value")
 
 
 # a proposal's planner verdict in a dense frame: its index here (255: not asked)
@@ -213,31 +220,45 @@ NOT_ASKED = 255
 class DenseLabels:
     """Every proposal of a frame labelled by counterfactual push from simrobot's physics state of
     that frame (privileged/counterfactual.py), as columns for the frame's npz; with ``verdicts``,
-    also the planner's verdict on each proposal alone, on the frames of held-out scenes."""
+    also the planner's verdict on each proposal alone, on the frames of held-out scenes; with
+    ``lookahead`` (a ``Lookahead`` on its own thread), the look-ahead oracle's values too."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, scene: Body, pool: LabelPool, verdicts: bool = False):
+    def __init__(self, session: zenoh.Session, keys: Keys, scene: Body, pool: LabelPool, verdicts: bool = False,
+                 lookahead: "LookaheadThread | None" = None):
         self.session, self.keys, self.scene, self.pool, self.verdicts = session, keys, scene, pool, verdicts
+        self.lookahead = lookahead
         self.key = scene["name"]
-        self.columns = DENSE_COLUMNS + (("verdict",) if verdicts else ())
+        self.columns = DENSE_COLUMNS + (("verdict",) if verdicts else ()) + (("lookahead",) if lookahead else ())
 
-    def frame(self, frame_id: str, seen: Body, labels: np.ndarray, split: str) -> Callable[[], dict[str, np.ndarray]]:
+    def frame(self, frame_id: str, seen: Body, labels: np.ndarray, split: str,
+              context: Body | None = None) -> Callable[[], dict[str, np.ndarray]]:
         """Starts labelling the frame (its state is fetched now), asks the planner where wanted; the
         returned call waits for the columns."""
         state = request(self.session, self.keys.ground_truth_state, PHYSICS_STATE_REQUEST, {"frame_id": frame_id},
                         PHYSICS_STATE, timeout=30.0)
         proposals = proposals_of(seen["proposals"])
-        pending = self.pool.submit(self.key, self.scene, state["physx"].tobytes(), proposals,
-                                   targets(proposals, seen["segments"], labels), later=False)
+        aims, physx = targets(proposals, seen["segments"], labels), state["physx"].tobytes()
+        if self.lookahead is not None:
+            looked = self.lookahead.submit(self.scene, physx, proposals, aims, context or {})
+            pending = lambda: looked.result().first   # noqa: E731
+        else:
+            pending = self.pool.submit(self.key, self.scene, physx, proposals, aims, later=False)
         verdicts = None
         if self.verdicts:   # while the workers label
             verdicts = self.planner_verdicts(seen) if split == "val" else np.full(len(proposals), NOT_ASKED, np.uint8)
+        n = len(self.scene["objects"])
 
         def columns() -> dict[str, np.ndarray]:
             outcomes = pending()
             out = {"label": np.array([bool(o["label"]) for o in outcomes], np.uint8),
                    "failed": np.array([failed_bits(o) for o in outcomes], np.uint8),
                    "off_table": np.array([len(o["off_table"]) for o in outcomes], np.uint8),
-                   "others_moved": np.array([len(o.get("others_moved", [])) for o in outcomes], np.uint8)}
+                   "others_moved": np.array([len(o.get("others_moved", [])) for o in outcomes], np.uint8),
+                   "blocked": np.array([len(o.get("blocked", [])) for o in outcomes], np.uint8),
+                   "value": np.array([path_value(o, n) for o in outcomes], np.float32)}
+            if self.lookahead is not None:   # the look-ahead oracle's score where it looked past the push, else NaN
+                done = looked.result()
+                out["lookahead"] = np.where(np.isnan(done.values), np.nan, done.scores).astype(np.float32)
             return out | ({"verdict": verdicts} if verdicts is not None else {})
         return columns
 
@@ -255,6 +276,14 @@ class DenseLabels:
                                                    "no_plan")
             out[i] = VERDICTS.index(code) if code in VERDICTS else VERDICTS.index("no_plan")
         return out
+
+
+def perception_settings(session: zenoh.Session, keys: Keys) -> PerceptionConfig:
+    """The settings the stack's perception runs with (the look-ahead sees as it does)."""
+    found = settings_in_use(session, keys, ["perception"])["perception"]
+    if "error" in found:
+        raise RuntimeError(f"--lookahead needs perception's settings (NS/config/perception): {found['error']}")
+    return settings_from_mapping(PerceptionConfig, found["settings"], "perception")
 
 
 def _save(target: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -289,15 +318,18 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
     ranker = "random" if options.policy == "random" else "cnn"
     pool = LabelPool(options.workers) if options.dense else None
     # the planner plans only proposals at or above the threshold: the stack's services get the collector's
-    env = ranker_env(ranker, options.weights) | {POSITIVE_THRESHOLD_ENV: repr(options.positive_threshold)}
+    env = ranker_env(ranker, options.weights, options.lengths) | {POSITIVE_THRESHOLD_ENV:
+                                                                  repr(options.positive_threshold)}
     with connect(config, NEED, env=env) as session:
         ports = ZenohPorts(session, config.keys)
         truth = Latest(session, config.keys.ground_truth_frame, GROUND_TRUTH)
         store = _Store(out, trials, document, sitting, began, have, options.interactions)
+        lookahead = LookaheadThread(pool, perception_settings(session, config.keys)) if options.lookahead else None
         try:
             while have + collected < options.interactions:
                 scene = scene_for(index, options.seed, options.family)
-                dense = DenseLabels(session, config.keys, scene, pool, options.verdicts) if pool is not None else None
+                dense = DenseLabels(session, config.keys, scene, pool, options.verdicts, lookahead) \
+                    if pool is not None else None
                 labeller = Labeller(truth, {o["name"]: o for o in scene["objects"]}, table_top_height(scene),
                                     scene["name"], index, options.policy, have + collected, dense)
                 record = _collect_scene(ports, scene, index, options, labeller)
@@ -309,6 +341,8 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
             store.join()
             truth.close()
             ports.close()
+            if lookahead is not None:
+                lookahead.close()
             if pool is not None:
                 pool.close()
     sitting.update(_figures(collected, positives, began, have) | {"finished": time.time()})

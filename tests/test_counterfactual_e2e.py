@@ -99,3 +99,19 @@ def test_the_planners_verdict_on_each_proposal_alone(stack, session, keys):
     verdicts = DenseLabels(session, keys, scene, pool=None, verdicts=True).planner_verdicts(seen)
     assert len(verdicts) == len(seen["proposals"]["length"]) and (verdicts < len(VERDICTS)).all()
     assert (verdicts == VERDICTS.index("plan")).any(), "some proposal of a 4-object pile has a plan"
+
+
+def test_a_dense_collection_stores_the_look_ahead_oracles_values(stack, tmp_path):
+    """With --lookahead, each frame's top proposals get the look-ahead oracle's score, the rest NaN."""
+    from privileged.lookahead import LookaheadSettings
+
+    out = tmp_path / "lookahead"
+    collect(stack.session_config, CollectOptions(policy="random", interactions=1, out=out, dense=True, max_pushes=1,
+                                                 workers=2, lookahead=True))
+    frames = np.load(out / "frames" / "00000.npz")
+    value, ahead = frames["proposal_value"], frames["proposal_lookahead"]
+    looked = ~np.isnan(ahead)
+    assert 1 <= looked.sum() <= LookaheadSettings().k and len(ahead) == len(frames["proposal_label"])
+    assert ((ahead[looked] >= value[looked]) & (ahead[looked] <= 1.0)).all()
+    assert (value >= 0).all() and (value <= 1).all() and frames["proposal_blocked"].dtype == np.uint8
+    assert json.loads((out / "collection.json").read_text())["lookahead"] == {"k": 6, "discount": 0.9}
