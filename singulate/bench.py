@@ -302,6 +302,7 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
                   "privileged": options.ranker in PRIVILEGED_RANKERS,   # ground truth ranks the pushes
                   "ranker": options.ranker, "weights": options.weights,
                   "referee_stop": options.referee_stop, "scenes": [str(p) for p in options.scenes],
+                  "lengths": list(options.lengths) if options.lengths else None,
                   "retries": options.retries, "namespace": config.namespace, "settings": protocol_settings()}
     runs.write_manifest(run_dir, run_config)
     done = runs.finished_trials(run_dir)

@@ -292,14 +292,39 @@ def cmd_dataset_manifest(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from singulate.runs import write_report
+    from singulate.summaries import load_summaries, results_table
 
+    if bool(args.table) == bool(args.runs) or (args.runs and not args.out):
+        log.error("report takes run directories and --out, or --table FOLDER of run summaries")
+        return 2
     try:
+        if args.table:
+            print(results_table(load_summaries(Path(args.table))), end="")
+            return 0
         table, figures = write_report([Path(d) for d in args.runs], Path(args.out))
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
     print(table.read_text(), end="")
     print(f"wrote {table} and {', '.join(map(str, figures))}")
+    return 0
+
+
+def cmd_summarize(args: argparse.Namespace) -> int:
+    from singulate.summaries import file_name, summarize
+
+    out = Path(args.out)
+    try:
+        for run in args.runs:
+            found = summarize(Path(run), args.row, args.order)
+            out.mkdir(parents=True, exist_ok=True)
+            target = out / file_name(found)
+            target.write_text(json.dumps(found, indent=1) + "\n")
+            print(f"{target}: {found['row']}, {found['set']} seed {found['seed']}: "
+                  f"{found['success']}/{found['trials']}")
+    except (ValueError, OSError) as exc:
+        log.error("%s", exc)
+        return 2
     return 0
 
 
@@ -483,9 +508,19 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
 def _add_report(sub: argparse._SubParsersAction) -> None:
     report = sub.add_parser("report", help="table.md (all rows) and a success-vs-pushes plot per experiment "
                                            "of run directories")
-    report.add_argument("runs", nargs="+", help="run directories (several methods share one plot)")
-    report.add_argument("--out", required=True)
+    report.add_argument("runs", nargs="*", help="run directories (several methods share one plot)")
+    report.add_argument("--out", help="where table.md and the plots go (with run directories)")
+    report.add_argument("--table", metavar="FOLDER",
+                        help="instead: print the results table of the run summaries in FOLDER (the README's: "
+                             "docs/results/runs)")
     report.set_defaults(func=cmd_report)
+    summ = sub.add_parser("summarize", help="a compact summary of each run directory, to commit (run directories "
+                                            "stay out of git)")
+    summ.add_argument("runs", nargs="+", help="run directories")
+    summ.add_argument("--out", default="docs/results/runs", help="folder of summaries (default docs/results/runs)")
+    summ.add_argument("--row", help="the row's name in the results table (default: the method and its lengths)")
+    summ.add_argument("--order", type=int, default=50, help="where the row stands in the table (default 50)")
+    summ.set_defaults(func=cmd_summarize)
 
 
 def _add_conformance(sub: argparse._SubParsersAction) -> None:

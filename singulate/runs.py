@@ -46,7 +46,7 @@ def write_manifest(run_dir: Path, config: dict[str, Any]) -> dict[str, Any]:
     session = {"started": time.time(), "commit": git_commit(), "argv": sys.argv, "host": platform.node()}
     if path.exists():
         manifest = json.loads(path.read_text())
-        for name in ("experiment", "ranker", "weights", "referee_stop", "seed"):
+        for name in ("experiment", "ranker", "weights", "referee_stop", "seed", "lengths"):
             default = 0 if name == "seed" else None   # a run made before seeds had seed 0
             held = manifest["config"].get(name, default)
             if held != config.get(name, default):

@@ -36,6 +36,7 @@ PHRASES = [
     f"after at least {cm(C.min_push_length)} cm past the start",
     f"(x <= {C.max_end_x:.2f} m, |y| <= {C.max_end_y:.2f} m",
     f"(if at least {cm(C.min_push_length)} cm remain)",
+    f"may end after {C.min_push_fraction:g} of its own length",
     f"back {cm(C.back_off)} cm, up by at least {cm(C.retract_lift)} cm and {cm(C.lift_clearance)} cm above",
     f"at most {C.joint_speed_fraction:g} of its velocity limit",
     f"descends at {cm(C.approach_speed)} cm/s and pushes, backs away and rises at {cm(C.push_speed)} cm/s",

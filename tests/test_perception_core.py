@@ -257,3 +257,23 @@ def test_config_overrides_are_checked():
     assert settings_from_mapping(PerceptionConfig, {"lengths": [0.2, 0.05]}, "perception").lengths == (0.2, 0.05)
     with pytest.raises(ValueError, match="expected a map"):
         settings_from_mapping(PerceptionConfig, ["lengths", 0.1], "perception")
+
+
+# sha256 of these frames' proposals (every column, rounded to 1e-9) as the perception of commit
+# 5282176, before pushes had several lengths, made them: ``lengths: [0.2]`` must give them exactly
+PAPER_LENGTH_PROPOSALS = "e114b9290d238041ea7290f826113416521d3c6fc85ef837b351971ee634e682"
+
+
+def test_the_paper_length_alone_gives_the_proposals_of_before_exactly():
+    import hashlib
+
+    grey = (120, 120, 120)
+    frames = [TWO_APART, [(0.50, 0.60, -0.10, 0.00, 0.05, grey), (0.50, 0.60, 0.00, 0.10, 0.09, grey)],
+              [(0.55, 0.65, 0.36, 0.44, 0.06, (200, 40, 40))]]
+    digest = hashlib.sha256()
+    for boxes in frames:
+        rgb, depth, _ = render(boxes)
+        p = perceive(rgb, depth, K, T, config=PerceptionConfig(lengths=(0.2,))).proposals
+        for name in ("pixel", "angle", "start", "direction", "length", "segment"):
+            digest.update(np.ascontiguousarray(np.round(getattr(p, name), 9)).tobytes())
+    assert digest.hexdigest() == PAPER_LENGTH_PROPOSALS

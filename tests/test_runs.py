@@ -217,3 +217,45 @@ def test_the_table_gives_success_by_executed_push_length(tmp_path):
         log.append(r)
     table, _ = runs.write_report([tmp_path / "r"], tmp_path / "r")
     assert "By executed push length" in table.read_text() and "| 5 cm |" in table.read_text()
+
+
+def _run(tmp_path, name, outcomes, seed=0, lengths=None, scenes=None):
+    run_dir = tmp_path / name
+    runs.write_manifest(run_dir, {"experiment": 1, "set": "exp1", "seed": seed, "ranker": "baseline", "weights": None,
+                                  "referee_stop": True, "lengths": lengths,
+                                  "scenes": scenes or [f"scenes/exp1/{i:03d}.json" for i in range(len(outcomes))]})
+    log = runs.ResultsLog(run_dir / "results.jsonl")
+    for i, ok in enumerate(outcomes):
+        log.append(_record(f"exp1/{i:03d}", success=ok, termination="success" if ok else "budget")
+                   | {"method": "baseline"})
+    return run_dir
+
+
+def test_summaries_pool_a_rows_seeds_and_say_when_a_run_is_short(tmp_path):
+    from singulate import summaries
+
+    a = summaries.summarize(_run(tmp_path, "a", [True, False, True]), row="baseline", order=1)
+    b = summaries.summarize(_run(tmp_path, "b", [True, True], seed=1, scenes=[f"s{i}" for i in range(3)]),
+                            row="baseline", order=1)
+    c = summaries.summarize(_run(tmp_path, "c", [False, False, False], lengths=[0.2]), order=0)
+    assert (a["success"], a["trials"], a["expected"], a["lengths"], b["seed"]) == (2, 3, 3, None, 1)
+    assert c["row"] == "baseline, lengths 20 cm" and summaries.file_name(c) == "exp1-baseline-s0-l20.json"
+    table = summaries.results_table([a, b, c])
+    rows = table.splitlines()
+    assert rows[2].startswith("| the paper") and rows[3].startswith("| baseline, lengths 20 cm | 0/3 = 0 %")
+    assert rows[4] == "| baseline | 4/5 = 80 % (38-96; seeds 0,1), 5 of 6 trials | - | - | - |"
+    assert summaries.compare(a, c) == ["exp1/000: success after 3 -> budget after 3",
+                                       "exp1/002: success after 3 -> budget after 3"]
+    from singulate.cli import main
+    folder = tmp_path / "summaries"
+    assert main(["summarize", str(tmp_path / "a"), str(tmp_path / "c"), "--out", str(folder)]) == 0
+    assert len(summaries.load_summaries(folder)) == 2
+    assert main(["report", "--table", str(folder)]) == 0
+    assert main(["report", str(tmp_path / "a")]) == 2   # run directories need --out
+
+
+def test_a_run_directory_refuses_other_push_lengths(tmp_path):
+    _run(tmp_path, "r", [True], lengths=[0.2])
+    with pytest.raises(ValueError, match="lengths"):
+        runs.write_manifest(tmp_path / "r", {"experiment": 1, "ranker": "baseline", "weights": None,
+                                             "referee_stop": True, "seed": 0, "lengths": None})
