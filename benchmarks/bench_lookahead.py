@@ -60,7 +60,8 @@ def main() -> None:
         "benchmark": "lookahead", "frames": len(seconds), "workers": args.workers, "k": args.k,
         "seconds_per_frame": {"median": round(float(np.median(seconds)), 1),
                               "p95": round(float(np.percentile(seconds, 95)), 1), "max": round(max(seconds), 1)},
-        "proposals_per_frame": round(float(np.mean(counts)), 1), "follow_ups_per_frame": round(float(np.mean(follow)), 1),
+        "proposals_per_frame": round(float(np.mean(counts)), 1),
+        "follow_ups_per_frame": round(float(np.mean(follow)), 1),
         "favourite_changed": changed, "wall_s": round(time.perf_counter() - began, 1),
     }))
 
