@@ -8,7 +8,7 @@ import json
 import logging
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -49,8 +49,10 @@ class BenchOptions:
     record: bool = True       # recording.rrd in the run directory
     viewer: bool = False      # serve a web viewer on the private stack's recording
     lengths: tuple[float, ...] | None = None   # perception's push lengths (None: its own setting)
+    weights_given: bool = field(default=False, init=False)   # --weights was given (not the cnn's default)
 
     def __post_init__(self) -> None:
+        self.weights_given = self.weights is not None
         if self.ranker == "cnn" and not self.weights:
             from shared.push_cnn.network import DEFAULT_WEIGHTS
 
@@ -295,7 +297,31 @@ def _trial(session: zenoh.Session, keys: Keys, options: BenchOptions, scene: dic
         return record
 
 
+def check_before_start(config: SessionConfig, options: BenchOptions) -> None:
+    """Every name and flag checked before a stack starts or a run directory is made: the ranker
+    (against what this checkout can start, or what is alive on the stack it joins), its weights,
+    the viewer (a private stack's), the run directory. Raises ValueError saying what to change."""
+    from singulate.client import running_stack
+    from singulate.names import check_out, check_ranker, check_weights
+
+    check_out(options.out)
+    alive = running_stack(config, ROLES)
+    if alive is None:
+        check_ranker(options.ranker, options.weights if options.weights_given else None)
+        return
+    if options.viewer:
+        raise ValueError("--viewer serves a private stack's recording; the running stack records on its own "
+                         "(watch it with rerun --connect): leave --viewer out")
+    rankers = sorted(impl for role, impl in alive if role == "ranker")
+    if implementation_of(options.ranker) not in rankers:
+        raise ValueError(f"the running stack's ranker is {', '.join(rankers)}, not {options.ranker!r}: pass "
+                         f"--ranker {rankers[0]}, or stop that stack")
+    if options.weights and options.weights_given:
+        check_weights(options.weights)
+
+
 def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict[str, Any]]]:
+    check_before_start(config, options)
     run_dir = options.out or REPO_ROOT / "runs" / f"{time.strftime('%Y%m%d-%H%M%S')}-{options.set_name}-" \
         f"{options.method}"   # trial_once always names its own
     run_config = {"experiment": options.experiment, "set": options.set_name, "seed": options.seed,

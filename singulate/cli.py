@@ -19,7 +19,25 @@ from shared.service import setup_logging
 from shared.session import add_session_args, session_config_from_args
 
 log = logging.getLogger("singulate")
+DEFAULT_RANKER = "cnn"   # the learned ranker with its default weights (shared/push_cnn/network.DEFAULT_WEIGHTS)
 POLICY_WEIGHTS = "a name in weights/, e.g. dense-f3, or a .pt file"   # collect's --weights, in its help and error
+
+
+def positive(text: str) -> int:
+    """A count that must be at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not a positive count")
+    return value
+
+
+def count_or_all(text: str) -> int:
+    """A count of processes: at least 1, or 0 for every CPU."""
+    value = positive(text) if text.strip() != "0" else 0
+    return value
 
 
 def cmd_up(args: argparse.Namespace) -> int:
@@ -68,12 +86,13 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def _run_tool(call: Callable[[], Any]) -> tuple[int, Any]:
-    """(exit code, result) of a one-shot tool: 2 for a bad scene file, 1 for a stack that failed it."""
+    """(exit code, result) of a one-shot tool: 2 for a bad scene file, name or value (said before
+    anything ran), 1 for a stack that failed it."""
     from shared.scene import SceneError
 
     try:
         return 0, call()
-    except SceneError as exc:
+    except (SceneError, ValueError) as exc:
         log.error("%s", exc)
         return 2, None
     except (RuntimeError, TimeoutError) as exc:  # RequestError is a RuntimeError
@@ -122,10 +141,10 @@ def cmd_push(args: argparse.Namespace) -> int:
     return 0 if report["executed"] else 1
 
 
-def _print_record(record: dict) -> None:
-    import json
-
-    print(json.dumps(record, indent=1))
+def _print_record(record: dict, whole: bool = False) -> None:
+    """The trial's one-line summary on stdout; with ``whole`` (``--json``), its record first."""
+    if whole:
+        print(json.dumps(record, indent=1))
     distances = ", ".join("-" if d is None else f"{100 * d:.1f}" for d in record.get("min_distance_after_push", []))
     print(f"{record['trial_id']}: {record['termination']} after {record['pushes']} of {record.get('budget')} pushes, "
           f"success {record['success']}; min pairwise distance after each push (cm): {distances or '-'}")
@@ -145,7 +164,7 @@ def cmd_trial(args: argparse.Namespace) -> int:
     if result is None:
         return code
     run_dir, record = result
-    _print_record(record)
+    _print_record(record, args.json)
     recordings = sorted(run_dir.glob("recording*.rrd"), key=lambda p: p.stat().st_mtime)
     print(f"run directory: {run_dir}")
     print(f"watch the recording with:  .venv/bin/rerun {recordings[-1]}" if recordings else
@@ -157,6 +176,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from shared.scene import SceneError
     from singulate.bench import BenchOptions, bench, bench_seeds, experiment_scenes, scene_set
 
+    if args.seeds and args.seed != 0:
+        log.error("--seed and --seeds: give one (--seeds S ... runs one run per seed)")
+        return 2
     try:
         if args.scenes:
             set_name, scenes = scene_set(args.scenes, args.trials)
@@ -351,6 +373,10 @@ def cmd_scenes_generate(args: argparse.Namespace) -> int:
     if missing:
         log.error("scenes generate needs --experiment N or %s", ", ".join(missing))
         return 2
+    target = Path(args.out) / recipe["set"]
+    if not args.force and target.is_dir() and any(target.glob("*.json")):
+        log.error("%s already holds a scene set: pass --force to write over it, or another --out", target)
+        return 2
     for path in generate_set(recipe["set"], recipe["count"], args.out, seed=recipe["seed"],
                              n_objects=recipe["objects"], family=recipe["family"]):
         print(path)
@@ -371,13 +397,65 @@ def cmd_scenes_validate(args: argparse.Namespace) -> int:
     return 1 if bad else 0
 
 
+def version() -> str:
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as package_version
+
+    from shared.records import git_commit
+
+    try:
+        number = package_version("singulate")
+    except PackageNotFoundError:
+        number = "unknown"
+    return f"singulate {number} (commit {git_commit() or 'unknown'})"
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from singulate import names
+
+    found = {"rankers": names.rankers, "weights": names.weights, "experiments": names.experiments}[args.what]()
+    width = max((len(str(k)) for k in found), default=0)
+    for name, what in found.items():
+        print(f"{str(name):<{width}}  {what}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="singulate", description="Push-based object singulation stack.")
+    parser = argparse.ArgumentParser(prog="singulate", description="Push-based object singulation stack.",
+                                     formatter_class=DefaultsHelp)
+    parser.add_argument("--version", action="version", version=version())
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_up, _add_scene_tools, _add_push, _add_trial, _add_bench,
-                _add_collect, _add_train, _add_ensemble, _add_report, _add_conformance, _add_dataset, _add_scenes):
+    for add in (_add_up, _add_scene_tools, _add_push, _add_trial, _add_bench, _add_collect, _add_train,
+                _add_ensemble, _add_report, _add_conformance, _add_dataset, _add_scenes, _add_list):
         add(sub)
+    _show_defaults(parser)
     return parser
+
+
+class DefaultsHelp(argparse.HelpFormatter):
+    """Help that says each option's default, where it has one its text does not already give."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if (not action.option_strings or "default" in text or action.default is None or action.default is False
+                or action.default is argparse.SUPPRESS):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def _show_defaults(parser: argparse.ArgumentParser) -> None:
+    """Every --help shows each option's default, in every subcommand."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                child.formatter_class = DefaultsHelp
+                _show_defaults(child)
+
+
+def _add_list(sub: argparse._SubParsersAction) -> None:
+    listing = sub.add_parser("list", help="the names the commands take: rankers, weights or experiments")
+    listing.add_argument("what", choices=("rankers", "weights", "experiments"))
+    listing.set_defaults(func=cmd_list)
 
 
 def _add_up(sub: argparse._SubParsersAction) -> None:
@@ -386,8 +464,9 @@ def _add_up(sub: argparse._SubParsersAction) -> None:
     up.add_argument("--viewer", action="store_true", help="also serve a web viewer and print how to watch live")
     up.add_argument("--skip", action="append", default=[], metavar="NAME",
                     help="leave this service out (an outside implementation takes its place)")
-    up.add_argument("--ranker", default="baseline", help="ranker implementation (baseline, random, ...)")
-    up.add_argument("--weights", help="weights of a learned ranker")
+    up.add_argument("--ranker", default=DEFAULT_RANKER,
+                    help="ranker implementation (`singulate list rankers`; default %(default)s)")
+    up.add_argument("--weights", help="the cnn ranker's weights (`singulate list weights`; default its own)")
     up.add_argument("--namespace", default="singulate")
     up.add_argument("--router-port", type=int, default=7447)
     up.add_argument("--rerun-port", type=int, default=9876)
@@ -420,8 +499,9 @@ def _add_push(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_trial(sub: argparse._SubParsersAction) -> None:
-    trial = sub.add_parser("trial", help="run one singulation trial on a scene and print its record")
-    trial.add_argument("--scene", required=True)
+    trial = sub.add_parser("trial", help="run one singulation trial on a scene and print how it ended")
+    trial.add_argument("--scene", required=True, help="a scene file (docs/scenes.md)")
+    trial.add_argument("--json", action="store_true", help="print the whole trial record (JSON) before the summary")
     _trial_args(trial)
     add_session_args(trial)
     trial.set_defaults(func=cmd_trial)
@@ -434,7 +514,7 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     which.add_argument("--experiment", type=int, choices=sorted(EXPERIMENTS), help="a shipped set: scenes/expN/")
     which.add_argument("--scenes", metavar="DIR_OR_GLOB",
                        help="any scene set: a folder of scene files (*.json), or a glob of them")
-    bench.add_argument("--trials", type=int, help="only the first N scenes")
+    bench.add_argument("--trials", type=positive, help="only the first N scenes")
     bench.add_argument("--seeds", type=int, nargs="+", metavar="S",
                        help="one run per seed, in OUT/seed-S/, and a summary (mean, spread, pooled interval)")
     bench.add_argument("--no-recording", action="store_true", help="no recording.rrd")
@@ -446,7 +526,7 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
 def _add_collect(sub: argparse._SubParsersAction) -> None:
     coll = sub.add_parser("collect", help="labelled push interactions for the Push-CNN (training scenes only)")
     coll.add_argument("--policy", choices=("random", "cnn"), required=True)
-    coll.add_argument("--interactions", type=int, required=True, help="stop once DIR holds this many")
+    coll.add_argument("--interactions", type=positive, required=True, help="stop once DIR holds this many")
     coll.add_argument("--out", required=True, help="data directory; the same one again continues")
     coll.add_argument("--weights", help=f"the cnn policy's weights ({POLICY_WEIGHTS})")
     coll.add_argument("--seed", type=int, default=0, help="scene generation seed")
@@ -454,8 +534,9 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
                       help="object family: train, or val-shapes (shapes never trained on; every scene held out)")
     coll.add_argument("--dense", action="store_true",
                       help="also label every proposal of every frame by counterfactual push (privileged)")
-    coll.add_argument("--max-pushes", type=int, help="pushes per scene at most (default: the budget)")
-    coll.add_argument("--workers", type=int, help="counterfactual processes with --dense (default: CPU count)")
+    coll.add_argument("--max-pushes", type=positive, help="pushes per scene at most (default: the budget)")
+    coll.add_argument("--workers", type=count_or_all,
+                      help="counterfactual processes with --dense (default, and 0: the CPU count)")
     coll.add_argument("--verdicts", action="store_true",
                       help="with --dense: the planner's verdict on each proposal of held-out scenes' frames")
     coll.add_argument("--lookahead", action="store_true",
@@ -476,9 +557,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--data", nargs="+", required=True, help="data directories of singulate collect")
     tr.add_argument("--out", required=True, help="weights file (.pt); its manifest goes beside it (.json)")
     # no defaults here: an option not given keeps shared/push_cnn/training.TrainOptions' default
-    tr.add_argument("--epochs", type=int, help="passes over the data (default 25)")
+    tr.add_argument("--epochs", type=positive, help="passes over the data (default 25)")
     tr.add_argument("--seed", type=int, help="torch and shuffling seed (default 0)")
-    tr.add_argument("--limit", type=int, help="use only the first N interactions of each directory")
+    tr.add_argument("--limit", type=positive, help="use only the first N interactions of each directory")
     tr.add_argument("--no-flip", action="store_true", help="no mirroring of inputs about the push line")
     tr.add_argument("--balanced", action="store_true", help="weigh positives by negatives / positives")
     tr.add_argument("--dense", action="store_true",
@@ -558,7 +639,7 @@ def _add_dataset(sub: argparse._SubParsersAction) -> None:
     man = data.add_parser("manifest", help="a data set's sha256 (contents in a documented order), counts, rates")
     man.add_argument("data", nargs="+", help="data directories, in order")
     man.add_argument("--out", help="also write it here (e.g. data/manifests/NAME.json)")
-    man.add_argument("--limit", type=int, help="only the first N interactions of each directory")
+    man.add_argument("--limit", type=positive, help="only the first N interactions of each directory")
     man.set_defaults(func=cmd_dataset_manifest)
     check = data.add_parser("validate", help="held-out validation of Push-CNN weights on dense data: AP, top-1, "
                                              "AP on executed pushes, reliability (shared/push_cnn/validation.py)")
@@ -566,7 +647,7 @@ def _add_dataset(sub: argparse._SubParsersAction) -> None:
     check.add_argument("--weights", nargs="+", required=True, help="vanilla, aggregated or weights files")
     check.add_argument("--plot", help="reliability plot (.png)")
     check.add_argument("--out", help="also write every figure here (.json)")
-    check.add_argument("--limit", type=int, help="only the first N interactions of each directory")
+    check.add_argument("--limit", type=positive, help="only the first N interactions of each directory")
     check.add_argument("--write-stop", action="store_true",
                        help="write the stop threshold the rule gives on this set into each weights' manifest")
     check.set_defaults(func=cmd_dataset_validate)
@@ -580,11 +661,12 @@ def _add_scenes(sub: argparse._SubParsersAction) -> None:
                      help="a shipped experiment's set from its recipe (shared/experiments.py); the flags below "
                           "override it")
     gen.add_argument("--set", help="name of the set, e.g. exp1")
-    gen.add_argument("--count", type=int)
-    gen.add_argument("--objects", type=int)
+    gen.add_argument("--count", type=positive)
+    gen.add_argument("--objects", type=positive)
     gen.add_argument("--family", choices=("test", "test-sponges", "train", "val-shapes"))
     gen.add_argument("--seed", type=int)
-    gen.add_argument("--out", default="scenes")
+    gen.add_argument("--out", default="scenes", help="the folder the set's folder goes in")
+    gen.add_argument("--force", action="store_true", help="write over a set that is already there")
     gen.set_defaults(func=cmd_scenes_generate)
     val = scenes.add_parser("validate", help="check scene files")
     val.add_argument("files", nargs="+")
@@ -601,13 +683,14 @@ def _lengths(args: argparse.Namespace) -> tuple[float, ...] | None:
 
 
 def _trial_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--ranker", default="baseline",
-                        help="ranker implementation (baseline, random, cnn; the privileged oracle and oracle2, "
-                             "which look one and two pushes ahead in ground truth)")
+    parser.add_argument("--ranker", default=DEFAULT_RANKER,
+                        help="ranker implementation: cnn (default: the learned one), baseline, random, or the "
+                             "privileged oracle and oracle2, which look one and two pushes ahead in ground truth "
+                             "(`singulate list rankers`)")
     parser.add_argument("--lengths", type=float, nargs="+", metavar="M",
                         help="the push lengths perception proposes, in m (default its own, 0.2 0.1 0.05; "
                              "0.2 alone: the paper's one length)")
-    parser.add_argument("--weights", help="weights of a learned ranker")
+    parser.add_argument("--weights", help="the cnn ranker's weights (`singulate list weights`; default its own)")
     parser.add_argument("--out", help="run directory (default runs/<run id>); the same one again resumes")
     parser.add_argument("--seed", type=int, default=0,
                         help="the run's seed: every random choice draws from it (not 0: starts perturbed a little)")
@@ -623,7 +706,11 @@ def main(argv: list[str] | None = None) -> int:
     # a tool stopped with SIGTERM (kill, pkill) unwinds as on Ctrl-C, so the private stack it
     # started stops with it instead of living on (``up`` sets its own handler)
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
-    return args.func(args)
+    try:
+        return args.func(args)
+    except BrokenPipeError:   # stdout closed by its reader (| head): nothing more to say
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

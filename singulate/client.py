@@ -58,6 +58,22 @@ def connect(config: SessionConfig, need: tuple[str, ...], record_dir: Path | Non
             session.close()
 
 
+def running_stack(config: SessionConfig, need: tuple[str, ...]) -> set[tuple[str, str]] | None:
+    """The (role, implementation) pairs alive on the stack ``connect`` would join, or None where it
+    would start its own (no router on the local port, or a role missing)."""
+    from shared.liveliness import implementations_alive
+
+    router_port = _local_router_port(config)
+    if router_port is not None and not port_open(router_port):
+        return None
+    session = open_session(config)
+    try:
+        alive = implementations_alive(session, config.keys)
+    finally:
+        session.close()
+    return alive if set(need) <= {role for role, _ in alive} else None
+
+
 def _local_router_port(config: SessionConfig) -> int | None:
     """The port of a loopback tcp router endpoint (one we could start ourselves), else None."""
     for endpoint in config.connect:

@@ -15,6 +15,7 @@ import atexit
 import ctypes
 import logging
 import os
+import re
 import shutil
 import signal
 import socket
@@ -134,6 +135,9 @@ def _die_with_parent() -> None:
         _prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
 
 
+ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")   # colour and cursor codes
+
+
 class _Child:
     """One process of the stack; ``argv(k)`` gives the command of its k-th start (0 first)."""
 
@@ -154,10 +158,13 @@ class _Child:
         threading.Thread(target=self._prefix_lines, args=(self.proc,), daemon=True).start()
 
     def _prefix_lines(self, proc: subprocess.Popen) -> None:
+        """The service's output on this tool's stderr (stdout is the tool's result), each line
+        under its name; colour codes only for a terminal."""
         assert proc.stdout is not None
+        plain = not sys.stderr.isatty()
         for line in proc.stdout:
-            sys.stdout.write(f"{self.name:>12} | {line}")
-            sys.stdout.flush()
+            sys.stderr.write(f"{self.name:>12} | {ANSI.sub('', line) if plain else line}")
+            sys.stderr.flush()
 
     def supervise(self) -> None:
         """Called now and then while the stack runs: schedule, then do, the restart of an exit."""

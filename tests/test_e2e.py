@@ -150,7 +150,8 @@ def test_up_leaves_a_recording_with_images_and_robot(tmp_path):
            "--run-dir", str(run_dir), "--duration", "3"]
     result = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    assert "simrobot |" in result.stdout and "stack up" in result.stdout
+    assert "simrobot |" in result.stderr and "stack up" in result.stdout and "simrobot |" not in result.stdout
+    assert "\x1b[" not in result.stderr   # no colour codes where no terminal reads them
     recording = run_dir / "recording.rrd"
     assert recording.stat().st_size > 10_000
     rrd = subprocess.run([str(REPO_ROOT / ".venv" / "bin" / "rerun"), "rrd", "print", str(recording)],

@@ -185,7 +185,13 @@ def load_network(name_or_path: str, fold: bool = True) -> tuple[PushNet, str, di
     if entry.get("encoding") != ENCODING_VERSION:
         raise WeightsError(f"{path}: encoding {entry.get('encoding')!r}, this code needs {ENCODING_VERSION!r}")
     net = _network_for(path, entry)
-    net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    try:
+        net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    except (RuntimeError, ValueError, EOFError, OSError) as exc:   # not torch's, or not this network's
+        raise WeightsError(f"{path}: not weights of a {entry.get('architecture')} network torch can read "
+                           f"({type(exc).__name__}: {str(exc).splitlines()[0][:120]})") from None
+    except Exception as exc:   # torch's unpickler raises its own kinds for a file that is no checkpoint
+        raise WeightsError(f"{path}: not a weights file ({type(exc).__name__})") from None
     net.eval()
     if fold:
         for member in net.members if isinstance(net, LogitMean) else [net]:

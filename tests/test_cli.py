@@ -1,0 +1,81 @@
+"""The command line refuses bad input in one line, with exit 2, before anything starts."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+
+import pytest
+
+from shared.push_cnn.network import WEIGHTS_DIR, WeightsError, load_network
+from singulate.cli import main
+
+
+def _refused(argv: list[str], capsys, needle: str) -> None:
+    with pytest.raises(SystemExit) as stop:   # argparse's own refusals
+        main(argv)
+    assert stop.value.code == 2 and needle in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["bench", "--experiment", "1", "--ranker", "nosuch"], "unknown ranker 'nosuch': choose one of"),
+    (["trial", "--scene", "scenes/exp1/000.json", "--weights", "nosuch"], "unknown weights 'nosuch'"),
+    (["bench", "--experiment", "1", "--ranker", "baseline", "--weights", "dense-f1"], "--weights is for --ranker cnn"),
+    (["bench", "--experiment", "1", "--seed", "1", "--seeds", "0", "1"], "--seed and --seeds"),
+    (["bench", "--experiment", "1", "--lengths", "0.2", "0.2"], "lengths"),
+    (["collect", "--policy", "random", "--interactions", "5", "--out", "x", "--lookahead"], "--lookahead needs --dense"),
+])
+def test_a_bad_name_or_flag_is_one_line_and_exit_2(argv, needle, caplog):
+    assert main(argv) == 2
+    assert needle in caplog.text and "Traceback" not in caplog.text
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["bench", "--experiment", "1", "--trials", "0"], "0 is not a positive count"),
+    (["bench", "--experiment", "1", "--trials", "-3"], "-3 is not a positive count"),
+    (["collect", "--policy", "random", "--interactions", "0", "--out", "x"], "not a positive count"),
+    (["collect", "--policy", "random", "--interactions", "3", "--out", "x", "--workers", "-1"], "not a positive"),
+])
+def test_counts_refuse_0_and_negatives(argv, needle, capsys):
+    _refused(argv, capsys, needle)
+
+
+def test_an_out_that_is_a_file_is_refused(tmp_path, caplog):
+    target = tmp_path / "file"
+    target.write_text("not a run")
+    assert main(["trial", "--scene", "scenes/exp1/000.json", "--ranker", "baseline", "--out", str(target)]) == 2
+    assert "is a file, not a run directory" in caplog.text
+
+
+def test_scenes_generate_keeps_a_set_unless_forced(tmp_path, caplog):
+    argv = ["scenes", "generate", "--set", "mine", "--count", "1", "--objects", "2", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    before = (tmp_path / "mine" / "000.json").read_bytes()
+    assert main(argv + ["--seed", "3"]) == 2 and "pass --force" in caplog.text
+    assert (tmp_path / "mine" / "000.json").read_bytes() == before
+    assert main(argv + ["--seed", "3", "--force"]) == 0 and (tmp_path / "mine" / "000.json").read_bytes() != before
+
+
+def test_the_names_are_listed_and_the_version_said(capsys):
+    assert main(["list", "rankers"]) == 0
+    listed = capsys.readouterr().out
+    assert all(name in listed for name in ("cnn", "baseline", "random", "oracle", "oracle2"))
+    assert main(["list", "weights"]) == 0 and capsys.readouterr().out.startswith("dense-f9m")
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0 and capsys.readouterr().out.startswith("singulate ")
+
+
+def test_garbage_weights_beside_their_manifest_are_refused_in_one_line(tmp_path):
+    weights = tmp_path / "junk.pt"
+    weights.write_bytes(b"\x80\x04 not a checkpoint at all" * 10)
+    manifest = json.loads((WEIGHTS_DIR / "dense-f1.json").read_text())
+    manifest["sha256"] = hashlib.sha256(weights.read_bytes()).hexdigest()
+    weights.with_suffix(".json").write_text(json.dumps(manifest))
+    with pytest.raises(WeightsError, match="not .*weights") as found:
+        load_network(str(weights))
+    assert "weights_only" not in str(found.value)
+    shutil.copy(WEIGHTS_DIR / "dense-f1.pt", tmp_path / "ok.pt")   # the same file under another name loads
+    (tmp_path / "ok.json").write_text((WEIGHTS_DIR / "dense-f1.json").read_text())
+    load_network(str(tmp_path / "ok.pt"))
