@@ -24,7 +24,8 @@ def _refused(argv: list[str], capsys, needle: str) -> None:
     (["bench", "--experiment", "1", "--ranker", "baseline", "--weights", "dense-f1"], "--weights is for --ranker cnn"),
     (["bench", "--experiment", "1", "--seed", "1", "--seeds", "0", "1"], "--seed and --seeds"),
     (["bench", "--experiment", "1", "--lengths", "0.2", "0.2"], "lengths"),
-    (["collect", "--policy", "random", "--interactions", "5", "--out", "x", "--lookahead"], "--lookahead needs --dense"),
+    (["collect", "--policy", "random", "--interactions", "5", "--out", "x", "--lookahead"],
+     "--lookahead needs --dense"),
 ])
 def test_a_bad_name_or_flag_is_one_line_and_exit_2(argv, needle, caplog):
     assert main(argv) == 2
