@@ -42,6 +42,8 @@ def _numbers(value: Any, n: int, where: str, positive: bool = False) -> list[flo
 
 
 def _number(value: Any, where: str, lo: float = 0.0, hi: float = math.inf, strict_lo: bool = True) -> float:
+    if value is None:
+        raise SceneError(f"{where}: missing (a number in ({lo}, {hi}])")
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise SceneError(f"{where}: expected a number, got {value!r}")
     if value < lo or (strict_lo and value == lo) or value > hi:
@@ -101,8 +103,10 @@ def _mesh_text(text: Any, where: str) -> None:
                          f"got {vertices} and {faces}")
 
 
-def validate_scene(scene: Any, source: str = "scene") -> dict[str, Any]:
-    """Check a scene document; returns it unchanged or raises SceneError."""
+def validate_scene(scene: Any, source: str = "scene", poses: bool = True) -> dict[str, Any]:
+    """Check a scene document; returns it unchanged or raises SceneError. ``poses``: also whether
+    its objects can stand where it puts them (shared/arrangement.py: on the table, held up, not
+    inside each other), which only the generator's drafts, dropped from above, skip."""
     if not isinstance(scene, dict):
         raise SceneError(f"{source}: a scene is a JSON object")
     if scene.get("format") != SCENE_FORMAT:
@@ -133,6 +137,12 @@ def validate_scene(scene: Any, source: str = "scene") -> dict[str, Any]:
     names: set[str] = set()
     for i, obj in enumerate(objects):
         _check_object(obj, f"{source}: objects[{i}]", names)
+    if poses:
+        from shared.arrangement import arrangement_problem
+
+        problem = arrangement_problem(scene, source)
+        if problem:
+            raise SceneError(problem)
     return scene
 
 

@@ -94,8 +94,9 @@ def test_a_pickled_object_is_refused(tmp_path):
     torch.save({"x": object()}, path)     # not a plain state_dict: weights_only refuses it
     path.with_suffix(".json").write_text(json.dumps({"sha256": push_net.sha256_of(path), "encoding": ENCODING_VERSION,
                                                      "architecture": push_net.ARCHITECTURE}))
-    with pytest.raises(Exception, match="(?i)weights_only|unsupported|global"):
+    with pytest.raises(push_net.WeightsError, match="not .*weights") as refused:   # one line, no advice to unpickle
         push_net.load_network(str(path))
+    assert "weights_only" not in str(refused.value)
 
 
 def test_shipped_weights_load_and_name_their_data():

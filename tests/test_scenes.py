@@ -64,6 +64,11 @@ def _good():
     (lambda s: s["objects"].append({**s["objects"][0], "name": "m", "shape": "mesh", "mesh": "meshes/nope.obj"}),
      "does not exist"),
     (lambda s: s.update(objects=[]), "non-empty list"),
+    (lambda s: s["objects"][1].pop("mass"), "objects[1].mass: missing"),
+    (lambda s: s["objects"][0]["pose"]["position"].__setitem__(2, s["objects"][0]["pose"]["position"][2] + 1.0),
+     "objects[0] (book_0).pose.position: nothing holds it up"),
+    (lambda s: s["objects"][1].update(pose=json.loads(json.dumps(s["objects"][0]["pose"]))), "overlap by"),
+    (lambda s: s["objects"][0]["pose"]["position"].__setitem__(0, 5.0), "is off the table top"),
 ])
 def test_bad_scenes_get_a_clear_error(mutate, needle):
     scene = _good()
@@ -138,3 +143,14 @@ def test_scenes_generate_follows_an_experiments_recipe(tmp_path):
     (made,) = sorted((tmp_path / "exp2").glob("*.json"))
     assert len(load_scene(made)["objects"]) == 6
     assert main(["scenes", "generate", "--count", "1", "--out", str(tmp_path)]) == 2   # no set, no objects
+
+
+def test_stacks_and_touching_piles_pass_the_arrangement_check():
+    from shared.arrangement import PENETRATION_TOLERANCE, penetration
+
+    for path in sorted(SCENES_ROOT.glob("*/*.json")):   # settled, stacked, touching: every shipped scene
+        load_scene(path)
+    cube = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float) * 0.1
+    assert penetration(cube, cube + [0.1, 0.0, 0.0]) == pytest.approx(0.0, abs=1e-12)   # touching
+    assert penetration(cube, cube + [0.097, 0.0, 0.0]) == pytest.approx(0.003) and 0.003 < PENETRATION_TOLERANCE
+    assert penetration(cube, cube + [0.05, 0.05, 0.0]) == pytest.approx(0.05)

@@ -220,7 +220,7 @@ def generate_scene(name: str, n_objects: int, family: str, seed: int, max_tries:
         objs = draw_objects(family, n_objects, rng)
         n_stacked = int(rng.random() < 0.6) + int(n_objects >= 6 and rng.random() < 0.4)
         draft = _scene(name, objs, _initial_poses(objs, n_stacked, rng), family)
-        sim.load(draft)
+        sim.load(draft, check_poses=False)
         sim.settle(1.0)
         _herd(sim, 0.8)
         sim.settle(4.0)

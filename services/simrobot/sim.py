@@ -169,10 +169,11 @@ class Simulation:
 
     # ------------------------------------------------------------------ scene
 
-    def load(self, scene: dict[str, Any]) -> None:
+    def load(self, scene: dict[str, Any], check_poses: bool = True) -> None:
         """Table and objects of a scene document in a fresh physics scene, arms home: the same
-        document always moves the same way, whatever was loaded before."""
-        validate_scene(scene)
+        document always moves the same way, whatever was loaded before. ``check_poses``: refuse an
+        arrangement that cannot stand (the generator's drafts, dropped from above, skip it)."""
+        validate_scene(scene, poses=check_poses)
         if self.scene_doc is not None:
             self._new_world()
         self.scene_doc = scene
