@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SCENE ?= scenes/exp1/023.json
-RANKER ?= baseline
+RANKER ?= cnn
 DEMO_ARGS ?= --viewer
 
 .PHONY: setup demo test snapshot bench clean
@@ -20,7 +20,8 @@ $(STAMP): pyproject.toml scripts/ensure_vulkan.sh
 	$(VENV)/bin/ruff --version
 	touch $(STAMP)
 
-# one 4-object trial with the best ranker available; prints the record and how to open the recording
+# one 4-object trial with the default learned ranker (cnn, weights dense-f9m), watched live in the
+# browser link it prints; then how it ended and how to open the recording
 demo: $(STAMP)
 	$(VENV)/bin/singulate trial --scene $(SCENE) --ranker $(RANKER) $(DEMO_ARGS)
 

@@ -321,7 +321,12 @@ def cmd_report(args: argparse.Namespace) -> int:
         return 2
     try:
         if args.table:
-            print(results_table(load_summaries(Path(args.table))), end="")
+            table = results_table(load_summaries(Path(args.table)))
+            if args.readme:
+                from singulate.summaries import with_table
+
+                Path(args.readme).write_text(with_table(Path(args.readme).read_text(), table))
+            print(table, end="")
             return 0
         table, figures = write_report([Path(d) for d in args.runs], Path(args.out))
     except (ValueError, OSError) as exc:
@@ -452,7 +457,15 @@ def _show_defaults(parser: argparse.ArgumentParser) -> None:
                 _show_defaults(child)
 
 
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from singulate.doctor import doctor
+
+    return doctor()
+
+
 def _add_list(sub: argparse._SubParsersAction) -> None:
+    doc = sub.add_parser("doctor", help="check Python, the packages, the Vulkan driver, the weights and scenes")
+    doc.set_defaults(func=cmd_doctor)
     listing = sub.add_parser("list", help="the names the commands take: rankers, weights or experiments")
     listing.add_argument("what", choices=("rankers", "weights", "experiments"))
     listing.set_defaults(func=cmd_list)
@@ -594,6 +607,7 @@ def _add_report(sub: argparse._SubParsersAction) -> None:
     report.add_argument("--table", metavar="FOLDER",
                         help="instead: print the results table of the run summaries in FOLDER (the README's: "
                              "docs/results/runs)")
+    report.add_argument("--readme", metavar="FILE", help="with --table: also write it into FILE between its markers")
     report.set_defaults(func=cmd_report)
     summ = sub.add_parser("summarize", help="a compact summary of each run directory, to commit (run directories "
                                             "stay out of git)")

@@ -106,3 +106,19 @@ def file_name(summary: dict[str, Any]) -> str:
     lengths = summary["lengths"]
     tag = "" if lengths is None else "-l" + "_".join(f"{100 * n:g}" for n in lengths)
     return f"{summary['set']}-{summary['method']}-s{summary['seed']}{tag}.json".replace("/", "_")
+
+
+TABLE_START = "<!-- results table: singulate report --table docs/results/runs -->"
+TABLE_END = "<!-- end of results table -->"
+
+
+def readme_table(text: str) -> str:
+    """The results table as a README holds it, between its two markers."""
+    start, end = text.index(TABLE_START) + len(TABLE_START), text.index(TABLE_END)
+    return text[start:end].strip("\n") + "\n"
+
+
+def with_table(text: str, table: str) -> str:
+    """The README with ``table`` between its markers."""
+    start, end = text.index(TABLE_START) + len(TABLE_START), text.index(TABLE_END)
+    return text[:start] + "\n" + table + text[end:]

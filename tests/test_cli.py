@@ -80,3 +80,17 @@ def test_garbage_weights_beside_their_manifest_are_refused_in_one_line(tmp_path)
     shutil.copy(WEIGHTS_DIR / "dense-f1.pt", tmp_path / "ok.pt")   # the same file under another name loads
     (tmp_path / "ok.json").write_text((WEIGHTS_DIR / "dense-f1.json").read_text())
     load_network(str(tmp_path / "ok.pt"))
+
+
+def test_doctor_says_what_is_there_and_what_to_do_where_it_is_not(capsys, monkeypatch):
+    from singulate import doctor
+
+    assert main(["doctor"]) == 0
+    said = capsys.readouterr().out
+    assert said.count("ok ") == len(doctor.CHECKS) and "everything singulate needs is here" in said
+    monkeypatch.setitem(doctor.PACKAGES, "no_such_module_here", "no-such-package")
+    monkeypatch.setattr(doctor, "RENDER_PROBE", "raise SystemExit('failed to find a rendering device')")
+    assert main(["doctor"]) == 1
+    said = capsys.readouterr().out
+    assert "FAIL packages: cannot import no-such-package" in said and "make setup" in said
+    assert "FAIL rendering (Vulkan)" in said and "lavapipe" in said and "failed to find a rendering device" in said

@@ -64,3 +64,12 @@ def test_the_shipped_scenes_table_stands_where_docs_scenes_md_says():
     assert "the table stands at `table.pose.position` [0.68, 0, 0], unturned" in stated
     poses = {json.dumps(json.loads(f.read_text())["table"]["pose"]) for f in (root / "scenes").glob("exp*/*.json")}
     assert [json.loads(p) for p in poses] == [{"position": [0.68, 0.0, 0.0], "quaternion": [1.0, 0.0, 0.0, 0.0]}]
+
+
+def test_the_readmes_table_is_the_report_of_the_committed_summaries():
+    from singulate.summaries import load_summaries, readme_table, results_table
+
+    root = Path(__file__).resolve().parent.parent
+    summaries = load_summaries(root / "docs" / "results" / "runs")
+    assert readme_table((root / "README.md").read_text()) == results_table(summaries), \
+        "regenerate it: singulate report --table docs/results/runs --readme README.md"

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# The runs behind docs/results/lookahead.md, in two lanes (each a private stack on its own
+# namespace): lane 0 the look-ahead oracle, lane 1 the one-push oracle, then the baseline, random
+# and cnn with the new proposals and with the paper's one length. Resumes when run again.
+#   bash scripts/issue34-runs.sh [OUT=runs/issue34]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-runs/issue34}
+S=".venv/bin/python -m singulate.cli"
+mkdir -p "$OUT"
+
+run() { # lane name experiment seed ranker [lengths...]
+  local lane=$1 name=$2 exp=$3 seed=$4 ranker=$5
+  shift 5
+  echo "lane $lane: $name" >&2
+  $S bench --experiment "$exp" --ranker "$ranker" ${@:+--lengths "$@"} --seed "$seed" --no-recording \
+    --out "$OUT/$name" --namespace "issue34-$lane" >"$OUT/$name.log" 2>&1 || echo "lane $lane: $name failed" >&2
+}
+
+lane0() {
+  for job in "4 0" "2 0" "1 0" "3 0" "4 1" "2 1" "4 2" "2 2"; do
+    set -- $job
+    run 0 "exp$1-oracle2-s$2" "$1" "$2" oracle2
+  done
+}
+
+lane1() {
+  for exp in 1 2 3 4; do run 1 "exp$exp-oracle-s0" "$exp" 0 oracle; done
+  for ranker in baseline cnn random; do for exp in 1 2 3 4; do run 1 "exp$exp-$ranker-s0" "$exp" 0 "$ranker"; done; done
+  for seed in 1 2; do for exp in 2 4; do run 1 "exp$exp-oracle-s$seed" "$exp" "$seed" oracle; done; done
+  for ranker in baseline cnn random; do
+    for exp in 1 2 3 4; do run 1 "exp$exp-$ranker-s0-l20" "$exp" 0 "$ranker" 0.2; done
+  done
+}
+
+lane0 &
+lane1 &
+wait
+echo "all runs done" >&2
