@@ -183,17 +183,22 @@ def seeds_markdown(method: str, set_name: str, result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def table_markdown(runs: list[tuple[str, list[Record]]]) -> str:
+def table_markdown(runs: list[tuple[str, list[Record]]], expected: dict[str, int] | None = None) -> str:
+    """The paper's Table 1 rows; ``expected``: each method's number of trials when its runs are
+    whole, so that an incomplete one says so ("1/1 (1 of 25 trials: incomplete)")."""
     lines = ["| Scene set | Number of objects | Method | Success/total | Success rate (95 % Wilson) | "
              "Mean number of pushes | Terminations | Executed rank (median) | Object off the table |",
              "|---|---|---|---|---|---|---|---|---|"]
     for method, records in runs:
         s = summary(records)
         lo, hi = s["wilson"]
+        whole = (expected or {}).get(method)
+        short = f" ({s['trials']} of {whole} trials: incomplete)" if whole and s["trials"] < whole else ""
         ends = ", ".join(f"{k} {v}" for k, v in sorted(s["terminations"].items()))
         rank = "-" if s["executed_rank_median"] is None else f"{s['executed_rank_median']:g}"
         lines.append(f"| {','.join(s['experiment'])} | {','.join(map(str, s['n_objects']))} | {method} | "
-                     f"{s['success']}/{s['trials']} | {100 * s['rate']:.0f} % ({100 * lo:.0f}-{100 * hi:.0f} %) | "
+                     f"{s['success']}/{s['trials']}{short} | "
+                     f"{100 * s['rate']:.0f} % ({100 * lo:.0f}-{100 * hi:.0f} %) | "
                      f"{s['pushes_mean']:.2f} ± {s['pushes_std']:.2f} | {ends} | {rank} | "
                      f"{s['off_table_trials']}/{s['trials']} |")
     return "\n".join(lines) + "\n"
@@ -235,21 +240,33 @@ def lengths_markdown(runs: list[tuple[str, list[Record]]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+MARKERS = "osD^vP*Xh<>"
+
+
 def plot_success_vs_pushes(runs: list[tuple[str, list[Record]]], out: Path, title: str | None = None) -> None:
+    """Success within k pushes, one line per method with its 95 % Wilson band; lines that would lie
+    on each other are drawn a little apart (each method shifted by a fraction of a push, each with
+    its own marker), so every one shows."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     budget = max((r["budget"] for _, records in runs for r in records), default=1)
-    fig, ax = plt.subplots(figsize=(5, 3.4), dpi=120)
-    for method, records in runs:
+    fig, ax = plt.subplots(figsize=(5.6, 3.6), dpi=120)
+    width = 0.3 / max(len(runs) - 1, 1)
+    for k, (method, records) in enumerate(runs):
         curve = success_curve(records, budget)
-        ax.plot(range(budget + 1), [100 * c for c in curve], marker="o", label=f"{method} (n={len(records)})")
+        x = [i + (k - (len(runs) - 1) / 2) * width for i in range(budget + 1)]
+        bands = [wilson(round(c * len(records)), len(records)) for c in curve]
+        line, = ax.plot(x, [100 * c for c in curve], marker=MARKERS[k % len(MARKERS)], markersize=4,
+                        label=f"{method} (n={len(records)})")
+        ax.fill_between(x, [100 * lo for lo, _ in bands], [100 * hi for _, hi in bands], color=line.get_color(),
+                        alpha=0.12, linewidth=0)
     ax.set_xlabel("number of pushes")
-    ax.set_ylabel("success rate (%)")
-    ax.set_xlim(0, budget)
-    ax.set_ylim(0, 100)
+    ax.set_ylabel("success rate (%), 95 % Wilson band")
+    ax.set_xlim(-0.3, budget + 0.3)
+    ax.set_ylim(-2, 102)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize=7)
     if title:
@@ -257,6 +274,14 @@ def plot_success_vs_pushes(runs: list[tuple[str, list[Record]]], out: Path, titl
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)
+
+
+def _trials_planned(run_dir: Path, found: int) -> int:
+    """How many trials a run directory's run was to have (its manifest's scenes), else ``found``."""
+    try:
+        return len(json.loads((run_dir / MANIFEST).read_text())["config"]["scenes"]) or found
+    except (OSError, ValueError, KeyError, TypeError):
+        return found
 
 
 def method_label(run_dir: Path, records: list[Record]) -> str:
@@ -271,23 +296,23 @@ def write_report(run_dirs: list[Path], out_dir: Path) -> tuple[Path, list[Path]]
     missing = [str(d) for d in run_dirs if not (d / RESULTS).is_file()]
     if missing:   # a log file or a typo would otherwise become an empty row of 0/0
         raise ValueError(f"not run directories (no {RESULTS} in them): {', '.join(missing)}")
-    found = []
+    experiments: dict[str, dict[str, list[Record]]] = {}   # experiment -> method -> its runs' records, merged
+    expected: dict[str, int] = {}
     for run_dir in run_dirs:
         records = final_records(run_dir)
-        found.append((method_label(run_dir, records), records))
-    experiments: dict[str, list[tuple[str, list[Record]]]] = {}
-    for method, records in found:
+        method = method_label(run_dir, records)
         key = ",".join(sorted({r.get("experiment") or "" for r in records})) or "none"
-        experiments.setdefault(key, []).append((method, records))
+        experiments.setdefault(key, {}).setdefault(method, []).extend(records)
+        expected[method] = expected.get(method, 0) + _trials_planned(run_dir, len(records))
     order = sorted(experiments)
     out_dir.mkdir(parents=True, exist_ok=True)
     table = out_dir / "table.md"
-    rows = [run for key in order for run in experiments[key]]
-    table.write_text(table_markdown(rows) + "\nBy executed push length (the proposal's length):\n\n"
+    rows = [(method, records) for key in order for method, records in experiments[key].items()]
+    table.write_text(table_markdown(rows, expected) + "\nBy executed push length (the proposal's length):\n\n"
                      + lengths_markdown(rows))
     figures = []
     for key in order:
         figure = out_dir / ("success_vs_pushes.png" if len(order) == 1 else f"success_vs_pushes_{key}.png")
-        plot_success_vs_pushes(experiments[key], figure, title=key if len(order) > 1 else None)
+        plot_success_vs_pushes(list(experiments[key].items()), figure, title=key if len(order) > 1 else None)
         figures.append(figure)
     return table, figures

@@ -259,3 +259,15 @@ def test_a_run_directory_refuses_other_push_lengths(tmp_path):
     with pytest.raises(ValueError, match="lengths"):
         runs.write_manifest(tmp_path / "r", {"experiment": 1, "ranker": "baseline", "weights": None,
                                              "referee_stop": True, "seed": 0, "lengths": None})
+
+
+def test_an_incomplete_run_says_so_and_runs_of_one_method_make_one_row(tmp_path):
+    _run(tmp_path, "part", [True], scenes=[f"s{i}" for i in range(25)])
+    table, _ = runs.write_report([tmp_path / "part"], tmp_path / "one")
+    assert "| 1/1 (1 of 25 trials: incomplete) |" in table.read_text()
+    _run(tmp_path, "a", [True, False])
+    _run(tmp_path, "b", [True, True], seed=1)
+    table, (figure,) = runs.write_report([tmp_path / "a", tmp_path / "b"], tmp_path / "two")
+    rows = [line for line in table.read_text().splitlines() if line.startswith("| exp1 | 4 |")]
+    assert len(rows) == 1 and "| 3/4 |" in rows[0]
+    assert figure.read_bytes()[:4] == b"\x89PNG"
