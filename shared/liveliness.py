@@ -127,7 +127,7 @@ class AliveWatch:
         (or when ``stop`` is set)."""
         wanted = set(roles)
         deadline = time.monotonic() + timeout
-        next_log = time.monotonic()
+        next_log = time.monotonic() + min(every, 2.0)   # a token on its way is not worth a warning
         with self._changed:
             while True:
                 missing = wanted - {role for role, _ in self._up}
@@ -137,8 +137,10 @@ class AliveWatch:
                 if now >= deadline or (stop is not None and stop.is_set()):
                     return False
                 if now >= next_log:
-                    log.warning("%swaiting for %s to come back (%.0f s left)", f"{who}: " if who else "",
-                                ", ".join(sorted(missing)), deadline - now)
+                    lost = {x.role for x in self._losses}
+                    log.warning("%swaiting for %s to %s (%.0f s left)", f"{who}: " if who else "",
+                                ", ".join(sorted(missing)), "come back" if missing & lost else "come up",
+                                deadline - now)
                     next_log = now + every
                 self._changed.wait(min(0.5, deadline - now))
 

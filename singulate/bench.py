@@ -383,7 +383,8 @@ def _record_settings(session: zenoh.Session, keys: Keys, run_dir: Path) -> dict[
         log.warning("the services disagree on the positive threshold: %s", thresholds)
     for role, found in in_use.items():
         if "error" in found:
-            log.warning("%s does not say which settings it runs with: %s", role, found["error"])
+            log.info("%s does not answer NS/config/%s (optional for a replacement service): the manifest records "
+                     "no settings for it (%s)", role, role, found["error"])
     runs.update_manifest(run_dir, {"settings": protocol_settings() | in_use})
     return in_use
 

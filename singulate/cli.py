@@ -362,7 +362,7 @@ def cmd_conformance(args: argparse.Namespace) -> int:
     config = session_config_from_args(args)
     with open_session(config) as session:
         checks = check_role(args.role, session, config.keys, allow_motion=args.allow_motion)
-    print(report(checks))
+    print(report(checks, args.role))
     return 0 if all(c.ok for c in checks) else 1
 
 

@@ -35,7 +35,13 @@ def check_role(role: str, session: zenoh.Session, keys: Keys, allow_motion: bool
     return CHECKS[role](session, keys, allow_motion=allow_motion)
 
 
-def report(checks: list[Check]) -> str:
+# what a check of a role sends that the rest of a running stack sees too (docs/protocol.md, Conformance)
+SIDE_EFFECTS = {"perception": "the perception checks publish synthetic and deliberately malformed frames on "
+                              "NS/robot/frame: the stack's planner and orchestrator see them too, and the ERROR "
+                              "lines they log for the malformed ones are expected"}
+
+
+def report(checks: list[Check], role: str | None = None) -> str:
     def line(c: Check) -> str:
         word = "SKIP" if c.skipped else "PASS" if c.ok else "FAIL"
         return f"{word}  {c.name}" + (f"  ({c.detail})" if c.detail else "")
@@ -44,7 +50,8 @@ def report(checks: list[Check]) -> str:
     skipped = sum(c.skipped for c in checks)
     run = len(checks) - skipped
     total = f"{passed}/{run} checks passed" + (f", {skipped} skipped" if skipped else "")
-    return "\n".join([line(c) for c in checks] + [total])
+    note = [f"note: {SIDE_EFFECTS[role]}"] if role in SIDE_EFFECTS else []
+    return "\n".join([line(c) for c in checks] + [total] + note)
 
 
 __all__ = ["CHECKS", "ROLES", "Check", "check_orchestrator", "check_perception", "check_planner", "check_ranker",
