@@ -73,3 +73,11 @@ def test_the_readmes_table_is_the_report_of_the_committed_summaries():
     summaries = load_summaries(root / "docs" / "results" / "runs")
     assert readme_table((root / "README.md").read_text()) == results_table(summaries), \
         "regenerate it: singulate report --table docs/results/runs --readme README.md"
+
+
+def test_the_protocol_pages_version_table_is_the_messages():
+    import shared.messages as messages
+    from shared.wire import Schema
+
+    for schema in [v for v in vars(messages).values() if isinstance(v, Schema)]:
+        assert f"`{schema.name}` | {schema.version[0]}.{schema.version[1]} |" in PAGE, schema.name
