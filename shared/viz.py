@@ -182,6 +182,10 @@ def has_inputs(ranker: str | None) -> bool:
     return ranker in RANKERS_WITH_INPUTS
 
 
+EYE_POSITION = [-0.45, -0.85, 1.75]   # m, base_footprint: the 3D view's eye, behind the robot's right shoulder
+EYE_TARGET = [0.62, 0.0, 0.74]        # m: the table top's middle, where the piles stand
+
+
 def blueprint(ranker: str | None = None) -> Any:
     """The layout for a person watching a trial: the camera with segments and the "why this push"
     layer beside the 3D scene with the plan; below, depth (and a learned ranker's best four
@@ -189,7 +193,8 @@ def blueprint(ranker: str | None = None) -> Any:
     threshold, and one wide log of the trial, the planner and the robot. One timeline, trial_time."""
     import rerun.blueprint as rrb
 
-    depth = rrb.Spatial2DView(name="depth", origin="/simrobot/world/camera", contents=["$origin/depth"])
+    depth = rrb.Spatial2DView(name="depth (m)", origin="/simrobot/world/camera",
+                              contents=["$origin/depth", "$origin/depth_legend"])
     if has_inputs(ranker):
         depth = rrb.Vertical(depth, rrb.Grid(*[rrb.Spatial2DView(name=f"cnn input {k + 1}",
                                                                   origin=f"/ranker/inputs/top{k}")
@@ -203,7 +208,11 @@ def blueprint(ranker: str | None = None) -> Any:
                 rrb.Spatial3DView(name="robot, objects and plan", origin="/",
                                   contents=["/simrobot/world/**", "/perception/world/**", "/planner/world/**",
                                             "/orchestrator/world/**",
-                                            "- /simrobot/world/camera/rgb", "- /simrobot/world/camera/depth"]),
+                                            "- /simrobot/world/camera/rgb", "- /simrobot/world/camera/depth",
+                                            "- /simrobot/world/camera/depth_legend"],
+                                  # framed on the table, where the objects are: from behind and above the robot
+                                  eye_controls=rrb.EyeControls3D(position=EYE_POSITION, look_target=EYE_TARGET,
+                                                                 eye_up=[0.0, 0.0, 1.0])),
                 column_shares=[1, 1],
             ),
             rrb.Horizontal(

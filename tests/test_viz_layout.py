@@ -131,8 +131,9 @@ def test_the_why_layer_shows_choice_alternatives_and_refusals_each_in_its_slot()
     got = {entity: (t, a) for t, entity, a in fake.logged}
     assert got["image/why"][0] == trial_time(3, "perceive")                   # the old layer cleared first
     assert got["image/why/top"][0] == trial_time(3, "rank")
-    assert _labels(got["image/why/top"][1]) == ["#1 0.95 10 cm", "#2 0.90 10 cm", "#3 0.80 10 cm", "#4 0.70 10 cm",
-                                                "#5 0.60 10 cm"][:TOP]
+    assert _labels(got["image/why/top_labels"][1]) == ["#1 0.95 10 cm", "#2 0.90 10 cm", "#3 0.80 10 cm",
+                                                       "#4 0.70 10 cm", "#5 0.60 10 cm"][:TOP]
+    assert got["image/why/top_leaders"][0] == trial_time(3, "rank")
     assert got["image/why/chosen"][0] == trial_time(3, "plan")
     assert _labels(got["image/why/chosen"][1]) == ["CHOSEN #3 0.80 10 cm"]
     assert got["image/why/summary"][0] == trial_time(3, "plan")
@@ -178,3 +179,24 @@ def test_a_reply_the_why_layer_cannot_draw_never_reaches_the_trial():
     trial.ranked(obs, {"trial_id": "t", "push": 0, "step": 0}, np.full(8, 0.9))
     reply, timing = VizPorts(Ports(), trial).plan(obs, np.full(8, 0.9))
     assert reply["proposal"] == 99 and timing == {"planning": 0.1}
+
+
+def test_the_why_layers_labels_never_overlap_and_a_handle_gets_one():
+    from services.orchestrator.viz import LABEL_SPACING, callouts
+
+    rng = np.random.default_rng(1)
+    points = np.vstack([rng.uniform([400, 250], [560, 300], (8, 2)), [[100, 80], [900, 500]]]).astype(np.float32)
+    anchors = callouts(points, 960.0)
+    for side in (anchors[:, 0] < 480, anchors[:, 0] >= 480):
+        ys = np.sort(anchors[side, 1])
+        assert (np.diff(ys) >= LABEL_SPACING - 1e-3).all()
+    assert ((anchors[:, 0] < 480) == (points[:, 0] < 480)).all()
+    fake = FakeViz()
+    trial = TrialViz(fake)
+    obs = _observation(2, m=3)
+    p = obs.proposals["proposals"]
+    p["pixel"] = np.tile(p["pixel"][:1], (3, 1))   # one handle's three lengths
+    p["length"] = np.array([0.2, 0.1, 0.05])
+    trial.ranked(obs, {"trial_id": "t", "push": 2, "step": 2}, np.array([0.7, 0.7, 0.7]))
+    got = {entity: a for _, entity, a in fake.logged}
+    assert _labels(got["image/why/top_labels"]) == ["#1 0.70 20/10/5 cm"]

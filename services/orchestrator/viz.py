@@ -93,9 +93,21 @@ class TrialViz:
         top = top[np.argsort(rank[top])]
         self.viz.log("image/why/scores", rr.Arrows2D(origins=origins, vectors=vectors, colors=score_colors(scores),
                                                      radii=1.0))
-        self.viz.log("image/why/top", rr.Arrows2D(
-            origins=origins[top], vectors=vectors[top], colors=score_colors(scores[top]), radii=2.0,
-            labels=[f"#{rank[k]} {scores[k]:.2f} {_cm(p, k)}" for k in top], show_labels=True))
+        self.viz.log("image/why/top", rr.Arrows2D(origins=origins[top], vectors=vectors[top],
+                                                  colors=score_colors(scores[top]), radii=2.0))
+        # one label per handle (its lengths share a start), set off at the image's side, a line to it
+        handles: dict[tuple[float, float], list[int]] = {}
+        for k in top:
+            handles.setdefault(tuple(origins[k].tolist()), []).append(int(k))
+        at = np.array(list(handles), np.float32).reshape(-1, 2)
+        anchors = callouts(at, float(observation.frame.get("width") or 960))
+        texts = [f"#{rank[ks[0]]} {scores[ks[0]]:.2f} " + "/".join(f"{100 * float(p['length'][k]):.0f}" for k in ks)
+                 + " cm" for ks in handles.values()]
+        firsts = [ks[0] for ks in handles.values()]
+        self.viz.log("image/why/top_labels", rr.Points2D(anchors, radii=2.0, colors=score_colors(scores[firsts]),
+                                                         labels=texts, show_labels=True))
+        self.viz.log("image/why/top_leaders", rr.LineStrips2D([[a, o] for a, o in zip(anchors, at)],
+                                                              colors=[[230, 230, 230]], radii=0.5))
         positive = int((scores >= self.threshold).sum())
         self._summary(rr, f"push {int(trial.get('push') or 0) + 1}: {len(scores)} proposals, {positive} positive, "
                           f"best {scores.max(initial=0.0):.2f}; planning ...")
@@ -152,6 +164,25 @@ class TrialViz:
         if event.get("min_distance") is not None:
             self.viz.log("min_distance", rr.Scalars(event["min_distance"]))
             self.viz.log("min_distance/threshold", rr.Scalars(SUCCESS_DISTANCE))
+
+
+LABEL_SPACING = 22.0   # px between two labels of the why layer's side columns
+LABEL_MARGIN = 70.0    # px from the image's edge to a side column
+
+
+def callouts(points: np.ndarray, width: float, spacing: float = LABEL_SPACING) -> np.ndarray:
+    """Where the labels of ``points`` (image pixels) go so that none overlaps another: in a
+    column near the image's left edge for points in its left half, its right edge for the rest,
+    each at its point's height, moved down just enough to stay ``spacing`` below the one above."""
+    anchors = np.zeros_like(np.asarray(points, np.float32))
+    for left in (True, False):
+        mine = np.flatnonzero((points[:, 0] < width / 2) == left) if len(points) else np.zeros(0, int)
+        below = -np.inf
+        for i in mine[np.argsort(points[mine, 1], kind="stable")]:
+            y = max(float(points[i, 1]), below + spacing)
+            anchors[i] = (LABEL_MARGIN if left else width - LABEL_MARGIN, y)
+            below = y
+    return anchors
 
 
 def _codes(refused: list[Body]) -> str:

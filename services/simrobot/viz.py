@@ -91,7 +91,7 @@ class SimViz:
         v.at(self.context, "perceive")
         self._log_camera(frame, rr)
         v.log("world/camera/rgb", rr.Image(frame.rgb).compress(jpeg_quality=90))
-        v.log("world/camera/depth", rr.DepthImage(frame.depth, meter=1.0))
+        v.log("world/camera/depth", rr.DepthImage(frame.depth, meter=1.0, colormap="turbo", depth_range=DEPTH_RANGE))
 
     def _step(self) -> int:
         return int(self.context["step"]) if self.context and self.context.get("step") is not None else 0
@@ -105,6 +105,7 @@ class SimViz:
         if self._robot_connection != v.connections:   # a new sink has none of the static shapes
             self._robot_connection = v.connections
             v.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            v.log("world/camera/depth_legend", depth_legend(rr), static=True)
             for path, _, shapes in self.sim.bodies():
                 if path.startswith("robot/") and shapes:
                     self._log_shapes(path, shapes)
@@ -190,3 +191,19 @@ class SimViz:
         if cylinders["centers"]:
             self.viz.log(f"world/{path}/cylinders", rr.Cylinders3D(**cylinders, colors=color, fill_mode="solid"),
                          static=static)
+
+
+DEPTH_RANGE = (0.5, 2.0)   # m the depth panel's colours span (the table lies 0.8-1.6 m from the head camera)
+
+
+def depth_legend(rr: Any, steps: int = 12) -> Any:
+    """The depth panel's colour scale: a bar of turbo colours across its top left, in metres."""
+    from matplotlib import colormaps
+
+    lo, hi = DEPTH_RANGE
+    values = [lo + (hi - lo) * k / (steps - 1) for k in range(steps)]
+    colours = [[int(255 * c) for c in colormaps["turbo"](k / (steps - 1))[:3]] for k in range(steps)]
+    labels = [f"{v:g} m" if k in (0, steps // 2, steps - 1) else "" for k, v in enumerate(values)]
+    return rr.Boxes2D(centers=[[24 + 22 * k, 18] for k in range(steps)], half_sizes=[[11, 9]] * steps, colors=colours,
+                      labels=labels, show_labels=True, draw_order=30.0)
+
