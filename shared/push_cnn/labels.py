@@ -23,7 +23,7 @@ from shared.wire import Body
 
 # how a counterfactual push is made (privileged/counterfactual.py), recorded in dense collections:
 # the planner's push line since TOOL_PATH; "table-height" before it (fingers down, 1.2 cm up, always),
-# kept to measure what the change did (benchmarks/stack_labels.py)
+# kept to measure what the change did (analyses/stack_labels.py)
 TOOL_PATH = "planner-push-line"
 OLD_TOOL_PATH = "table-height"
 TOOL_PATHS = (TOOL_PATH, OLD_TOOL_PATH)

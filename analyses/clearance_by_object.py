@@ -1,6 +1,6 @@
 """What the cnn ranker's clearance check blocks, by object (privileged: reads ground truth).
 
-    python benchmarks/clearance_by_object.py [--scenes 10] [--seed 100] [--families train val-shapes]
+    python analyses/clearance_by_object.py [--scenes 10] [--seed 100] [--families train val-shapes]
 
 For each generated scene of each family (``singulate/collect.scene_for``: training family or the
 shapes held out, never the test family), the start frame's proposals are checked as the ranker

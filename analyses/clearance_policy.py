@@ -1,6 +1,6 @@
 """The cnn ranker's clearance check, on and off: what the robot would push on held-out frames.
 
-    python benchmarks/clearance_policy.py [--weights dense-f3] [--data DIR ...] [--factors 0 0.25 0.55 1]
+    python analyses/clearance_policy.py [--weights dense-f3] [--data DIR ...] [--factors 0 0.25 0.55 1]
 
 On every held-out frame with planner verdicts (``collect --verdicts``: the planner's verdict on
 each proposal alone), the stack's decision is replayed: the cnn ranker's scores (the network's p

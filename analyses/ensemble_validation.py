@@ -1,6 +1,6 @@
 """Held-out figures of an ensemble: the mean of several weights' logits, against each alone.
 
-    python benchmarks/ensemble_validation.py --weights dense-f6 dense-f7 [--data DIR ...]
+    python analyses/ensemble_validation.py --weights dense-f6 dense-f7 [--data DIR ...]
 
 The figures are ``singulate dataset validate``'s (shared/push_cnn/validation.validation_of) on the
 validation scenes of the dense ``--data`` directories (default: the four of the F7 round's

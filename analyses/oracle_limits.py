@@ -1,6 +1,6 @@
 """What limits the oracle: its failed trials, and each of their pushes, by cause.
 
-    python benchmarks/oracle_limits.py runs/experiments/exp1-oracle [more run directories]
+    python analyses/oracle_limits.py runs/experiments/exp1-oracle [more run directories]
 
 A failed trial ends ``no_positive_proposal`` (every push would do harm), ``no_plan`` (none of
 the pushes worth making has a plan) or ``budget``. The pushes of a failed trial are counted as

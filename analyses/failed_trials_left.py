@@ -2,7 +2,7 @@
 
 How many objects are singulated when a trial ends unsuccessfully.
 
-    python benchmarks/failed_trials_left.py runs/exp-f5clear/exp3-cnn-dense-f3 [RUN_DIR ...]
+    python analyses/failed_trials_left.py runs/exp-f5clear/exp3-cnn-dense-f3 [RUN_DIR ...]
 
 For each run directory (``singulate bench --out``), every failed trial's recorded final poses
 (the referee's ground truth, ``final_poses``) are measured as the success check does

@@ -1,7 +1,7 @@
 """Pushes on the top object of a stack: the counterfactual labeller's labels, by tool path, against
 the same pushes planned and executed by the arm (privileged: reads ground truth).
 
-    python benchmarks/stack_labels.py [--set exp3] [--scenes 20]
+    python analyses/stack_labels.py [--set exp3] [--scenes 20]
 
 For each scene of the set whose start has a stack (an object resting on another, as
 ``failed_trials_left.py`` tells it), the start frame is rendered and perceived; every proposal on

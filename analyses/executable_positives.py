@@ -1,6 +1,6 @@
 """How often the executor has a plan for a push that would singulate, by pile size.
 
-    python benchmarks/executable_positives.py data/dense-f4-5 [more dense collections] [--weights W ...]
+    python analyses/executable_positives.py data/dense-f4-5 [more dense collections] [--weights W ...]
 
 Reads the held-out frames of dense collections made with ``--verdicts`` (the planner's verdict on
 every proposal alone) and counts, for piles of 3-4, 5-6 and 7-8 objects: frames with a proposal
