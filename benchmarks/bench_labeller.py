@@ -10,7 +10,8 @@ the physics. Speed, on the first ``--speed-frames`` frames, with 20 cm pushes on
 ``lengths: [0.2]``, the proposals of the labeller before several lengths): the frames are saved
 (``--frames-file``) and every proposal of them labelled by counterfactual push
 (privileged/counterfactual.py) over ``--workers`` processes, by ``label_frames.py`` in a process of
-its own; labels per minute of wall time. ``--against REV`` labels the same frames with the
+its own; labels per minute of wall time, and CPU milliseconds per label (the workers' and the
+process's, which load beside it does not change). ``--against REV`` labels the same frames with the
 labeller of git revision REV too (a temporary worktree), in alternating rounds (``--rounds``), and
 reports the speed-up and how many labels (and oracle figures) are the same. Then, apart and at
 their own rate (one process), the planner's verdict on each proposal alone (a plan, or the
@@ -97,7 +98,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="the scenes' seed (default 0)")
     parser.add_argument("--against", metavar="REV", help="also time the labeller of this git revision on the "
                         "same frames, and compare their labels")
-    parser.add_argument("--rounds", type=int, default=2, help="timed rounds of each labeller, alternating (default 2)")
+    parser.add_argument("--rounds", type=int, default=4, help="timed rounds of each labeller, alternating (default 4)")
     parser.add_argument("--frames-file", type=Path, default=Path("runs/bench-labeller/frames.pkl"),
                         help="where the speed frames are saved (default runs/bench-labeller/frames.pkl)")
     args = parser.parse_args()
@@ -176,13 +177,17 @@ def speed(frames: list[dict], args: argparse.Namespace) -> dict:
                 subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(trees["against"])],
                                capture_output=True)
     rates = {name: [r["labels_per_minute"] for r in done] for name, done in runs.items()}
+    cpu = {name: [r["cpu_ms_per_label"] for r in done] for name, done in runs.items()}
     out = {"labelled": runs["this"][0]["labelled"], "labels_per_minute": round(float(np.mean(rates["this"])), 1),
-           "labels_per_minute_rounds": [round(r, 1) for r in rates["this"]]}
+           "labels_per_minute_rounds": [round(r, 1) for r in rates["this"]],
+           "cpu_ms_per_label": round(float(np.median(cpu["this"])), 2)}
     if args.against:
         mine, theirs = runs["this"][0]["outcomes"], runs["against"][0]["outcomes"]
         out |= {"against": args.against, "against_labels_per_minute": round(float(np.mean(rates["against"])), 1),
                 "against_rounds": [round(r, 1) for r in rates["against"]],
                 "speed_up": round(float(np.mean(rates["this"]) / np.mean(rates["against"])), 3),
+                "against_cpu_ms_per_label": round(float(np.median(cpu["against"])), 2),
+                "cpu_speed_up": round(float(np.median(cpu["against"]) / np.median(cpu["this"])), 3),
                 "same_labels": sum(a["label"] == b["label"] for a, b in zip(mine, theirs)),
                 "same_outcomes": sum(a == b for a, b in zip(mine, theirs)), "compared": len(mine)}
     return out

@@ -7,7 +7,8 @@ bench_labeller.py, run once per labeller compared, each in a process of its own.
 proposals' columns and the object each aims at); ``--tree``: the checkout whose ``privileged``
 package labels them (this one, or an older commit's worktree). The pool's processes start, and
 import, on one untimed proposal first. Writes labels per minute and every outcome's label and
-the figures the oracle ranks by, in order.
+the figures the oracle ranks by, in order, and the CPU milliseconds a label took (this process
+and its workers together, warm-up and start-up included).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import pickle
+import resource
 import sys
 import time
 from pathlib import Path
@@ -52,8 +54,13 @@ def main() -> None:
             outcomes += [{k: o.get(k) for k in KEPT} for o in done]
     finally:
         pool.close()
+    # CPU seconds of this process and its workers (waited for by close): what the load beside a
+    # run does not change, unlike wall time
+    cpu = sum(getattr(resource.getrusage(who), f) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+              for f in ("ru_utime", "ru_stime"))
     Path(args.out).write_text(json.dumps({"tree": str(args.tree), "labelled": len(outcomes), "seconds": seconds,
                                           "labels_per_minute": 60 * len(outcomes) / max(seconds, 1e-9),
+                                          "cpu_ms_per_label": 1000 * cpu / max(len(outcomes), 1),
                                           "outcomes": outcomes}, default=str))
 
 

@@ -120,7 +120,7 @@ class Counterfactual:
         Without the robot (13 times faster a step): PhysX packs the rigid bodies before the
         articulations, so simrobot's state fits the objects of this copy (a test checks it)."""
         self.sim = Simulation(render=False, with_robot=False)
-        self.sim.load(self.scene)
+        self.sim.load(self.scene, check_poses=False)   # a frame's scene, checked when simrobot loaded it
         self.probe = self._build_probe()       # after the objects: outside simrobot's state
 
     def _build_probe(self) -> Any:
