@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The runs behind docs/results/lookahead.md, in two lanes (each a private stack on its own
-# namespace): lane 0 the look-ahead oracle, lane 1 the one-push oracle, then the baseline, random
-# and cnn with the new proposals and with the paper's one length. Resumes when run again.
-#   bash scripts/issue34-runs.sh [OUT=runs/issue34]
+# namespace): lane 0 the look-ahead oracle; lane 1 the baseline, cnn and random with the new
+# proposals, the one-push oracle, then the first three with the paper's one length. Resumes.
+#   bash scripts/issue34-runs.sh [OUT=runs/issue34] [LANES="0 1"]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/issue34}
+LANES=${2:-0 1}
 S=".venv/bin/python -m singulate.cli"
 mkdir -p "$OUT"
 
@@ -25,15 +26,14 @@ lane0() {
 }
 
 lane1() {
-  for exp in 1 2 3 4; do run 1 "exp$exp-oracle-s0" "$exp" 0 oracle; done
   for ranker in baseline cnn random; do for exp in 1 2 3 4; do run 1 "exp$exp-$ranker-s0" "$exp" 0 "$ranker"; done; done
-  for seed in 1 2; do for exp in 2 4; do run 1 "exp$exp-oracle-s$seed" "$exp" "$seed" oracle; done; done
+  for exp in 1 2 3 4; do run 1 "exp$exp-oracle-s0" "$exp" 0 oracle; done
   for ranker in baseline cnn random; do
     for exp in 1 2 3 4; do run 1 "exp$exp-$ranker-s0-l20" "$exp" 0 "$ranker" 0.2; done
   done
+  for seed in 1 2; do for exp in 2 4; do run 1 "exp$exp-oracle-s$seed" "$exp" "$seed" oracle; done; done
 }
 
-lane0 &
-lane1 &
+for lane in $LANES; do "lane$lane" & done
 wait
 echo "all runs done" >&2

@@ -100,12 +100,20 @@ def scene_set(where: str, trials: int | None = None) -> tuple[str, list[Path]]:
     return folder.resolve().name, files
 
 
+# rankers that may take minutes on a frame, and the seconds the orchestrator waits for them: the
+# look-ahead oracle simulates k pushes and every follow-up of each (a measuring tool, not a robot's)
+SLOW_RANKERS = {"oracle2": 900.0}
+
+
 def ranker_env(ranker: str, weights: str | None, lengths: tuple[float, ...] | None = None) -> dict[str, str]:
     """The environment a private stack's services start with: the ranker, its weights and, where
     given, perception's push lengths."""
+    from services.orchestrator.config import RANK_TIMEOUT_ENV
     from services.perception.config import LENGTHS_ENV
 
     env = {"SINGULATE_RANKER": ranker, "SINGULATE_RANKER_WEIGHTS": weights or ""}
+    if ranker in SLOW_RANKERS:
+        env[RANK_TIMEOUT_ENV] = repr(SLOW_RANKERS[ranker])
     return env | ({LENGTHS_ENV: ",".join(repr(float(n)) for n in lengths)} if lengths else {})
 
 

@@ -122,3 +122,19 @@ def test_reruns_after_lost_services_are_numbered_and_the_reply_is_not_one_of_the
     assert record["reruns"][0] == {"attempt": 1, "termination": "aborted", "reason": "planner lost",
                                    "missing": "planner", "lost_at": 100.0}
     assert record["termination"] == "aborted" and record["missing"] == "planner"
+
+
+def test_the_rank_timeout_is_a_setting_and_bench_gives_the_look_ahead_oracle_minutes():
+    from services.orchestrator.config import RANK_TIMEOUT_ENV, OrchestratorSettings
+    from singulate.bench import ranker_env
+
+    orchestrator = OrchestratorService(SessionConfig(mode="peer", connect=[], listen=[], namespace="slow"),
+                                       OrchestratorSettings(rank_timeout_s=900.0))
+    try:
+        assert orchestrator.ports.timeouts["rank"] == 900.0
+    finally:
+        orchestrator.close()
+    with pytest.raises(ValueError, match="rank_timeout_s"):
+        OrchestratorSettings(rank_timeout_s=0.0)
+    assert float(ranker_env("oracle2", None)[RANK_TIMEOUT_ENV]) == 900.0
+    assert RANK_TIMEOUT_ENV not in ranker_env("cnn", None)

@@ -29,7 +29,8 @@ class OrchestratorService(Service):
         self.settings = settings or OrchestratorSettings()
         self.viz = TrialViz(threshold=self.settings.positive_threshold)
         self.watch = AliveWatch(self.session, self.keys, on_change=self._on_alive_change)
-        self.ports = ZenohPorts(self.session, self.keys, on_progress=self.viz.progress, watch=self.watch,
+        self.ports = ZenohPorts(self.session, self.keys, {"rank": self.settings.rank_timeout_s},
+                                on_progress=self.viz.progress, watch=self.watch,
                                 on_reject=lambda exc: self.report_error(exc.key, exc.schema, exc.reason))
         self._publish_attempt = self.publisher(self.keys.attempt, TRIAL_RECORD)
         self.on_query(self.keys.trial, TRIAL_REQUEST, self.handle_trial)
