@@ -39,6 +39,10 @@ PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the fl
 SETTLE_S = 3.0                          # as simrobot after a motion
 LATER_S = 7.0                           # more settling, for what still rolls then (the oracle looks ahead)
 BLOCK_TOLERANCE = 0.002                 # m of overlap with an object the gripper's descent may graze
+# the parts whose way down must be free: the fingers, which go down beside the object to the push's
+# height. The palm, wider and above them, grazes a tall object's upper edge on the way down as the
+# robot's own does (the planner plans such pushes, and the label includes the shove).
+BLOCKING_PARTS = ("fingers",)
 CORNERS = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], np.float64)
 SURFACE_SPACING = 0.004                 # m between the true-surface points of the planner's world
 
@@ -130,10 +134,10 @@ class Counterfactual:
             builder.add_box_collision(sapien.Pose([float(BOX_CENTRE_X[k]) - pr2.TOOL_X, 0.0, 0.0]),
                                       [float(h) for h in BOX_HALVES[k]])
         builder.set_physx_body_type("kinematic")
-        # the corners of each of the probe's boxes (palm, fingers: BLOCK_TOLERANCE smaller) in the tool frame
+        # the corners of the boxes whose way down must be free (BLOCK_TOLERANCE smaller), in the tool frame
         self._probe_corners = [CORNERS * (BOX_HALVES[BOX_PARTS.index(part)] - BLOCK_TOLERANCE)
                                + [float(BOX_CENTRE_X[BOX_PARTS.index(part)]) - pr2.TOOL_X, 0.0, 0.0]
-                               for part in ("palm", "fingers")]
+                               for part in BLOCKING_PARTS]
         entity = builder.build(name="probe")
         entity.set_pose(PARK)
         return entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
@@ -177,10 +181,11 @@ class Counterfactual:
 
     def passed_through(self, objects: list[Body], R: np.ndarray, waypoints: list[tuple[np.ndarray, float]]
                        ) -> list[str]:
-        """The objects the closed gripper would have to pass through on its way down to the
-        pre-push pose: its boxes (less ``BLOCK_TOLERANCE`` all round), swept from above the pose
-        down to it, overlap their true hulls. No gripper can: the kinematic probe would shove
-        them aside as nothing real does, so such a push is not one the robot could make."""
+        """The objects the closed gripper's fingers would have to pass through on their way down
+        to the pre-push pose: their box (less ``BLOCK_TOLERANCE`` all round; ``BLOCKING_PARTS``),
+        swept from above the pose down to it, overlaps their true hulls. No gripper can: the
+        kinematic probe would shove them aside as nothing real does, so such a push is not one
+        the robot could make."""
         (above, _), (pre, _) = waypoints[0], waypoints[1]
         parts = [np.vstack([at + corners @ R.T for at in (above, pre)]) for corners in self._probe_corners]
         out = []
