@@ -316,6 +316,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     from singulate.runs import write_report
     from singulate.summaries import load_summaries, results_table
 
+    if args.changed:
+        return _report_changed(*args.changed)
     if bool(args.table) == bool(args.runs) or (args.runs and not args.out):
         log.error("report takes run directories and --out, or --table FOLDER of run summaries")
         return 2
@@ -334,6 +336,22 @@ def cmd_report(args: argparse.Namespace) -> int:
         return 2
     print(table.read_text(), end="")
     print(f"wrote {table} and {', '.join(map(str, figures))}")
+    return 0
+
+
+def _report_changed(before: str, after: str) -> int:
+    """The trials whose outcome differs between two run summaries, one line each."""
+    from singulate.summaries import compare, load_summary
+
+    try:
+        a, b = load_summary(Path(before)), load_summary(Path(after))
+    except (ValueError, OSError) as exc:
+        log.error("%s", exc)
+        return 2
+    changed = compare(a, b)
+    print("\n".join(changed) if changed else "no trial changed outcome")
+    print(f"{a['row']}: {a['success']}/{a['trials']} -> {b['row']}: {b['success']}/{b['trials']}; "
+          f"{len(changed)} trials changed outcome, of {len(set(a['outcomes']) & set(b['outcomes']))} in both")
     return 0
 
 
@@ -608,6 +626,8 @@ def _add_report(sub: argparse._SubParsersAction) -> None:
                         help="instead: print the results table of the run summaries in FOLDER (the README's: "
                              "docs/results/runs)")
     report.add_argument("--readme", metavar="FILE", help="with --table: also write it into FILE between its markers")
+    report.add_argument("--changed", nargs=2, metavar=("BEFORE", "AFTER"),
+                        help="instead: the trials whose outcome differs between two run summaries (.json)")
     report.set_defaults(func=cmd_report)
     summ = sub.add_parser("summarize", help="a compact summary of each run directory, to commit (run directories "
                                             "stay out of git)")

@@ -57,6 +57,16 @@ def summarize(run_dir: Path, row: str | None = None, order: int = 50) -> dict[st
     }
 
 
+def load_summary(path: Path) -> dict[str, Any]:
+    try:
+        found = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not JSON ({exc})") from None
+    if not isinstance(found, dict) or found.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a run summary ({FORMAT})")
+    return found
+
+
 def load_summaries(folder: Path) -> list[dict[str, Any]]:
     found = sorted(folder.glob("*.json"))
     out = [json.loads(p.read_text()) for p in found]

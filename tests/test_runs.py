@@ -231,7 +231,7 @@ def _run(tmp_path, name, outcomes, seed=0, lengths=None, scenes=None):
     return run_dir
 
 
-def test_summaries_pool_a_rows_seeds_and_say_when_a_run_is_short(tmp_path):
+def test_summaries_pool_a_rows_seeds_and_say_when_a_run_is_short(tmp_path, capsys):
     from singulate import summaries
 
     a = summaries.summarize(_run(tmp_path, "a", [True, False, True]), row="baseline", order=1)
@@ -252,6 +252,12 @@ def test_summaries_pool_a_rows_seeds_and_say_when_a_run_is_short(tmp_path):
     assert len(summaries.load_summaries(folder)) == 2
     assert main(["report", "--table", str(folder)]) == 0
     assert main(["report", str(tmp_path / "a")]) == 2   # run directories need --out
+    first, second = sorted(folder.glob("*.json"))
+    capsys.readouterr()
+    assert main(["report", "--changed", str(second), str(first)]) == 0
+    said = capsys.readouterr().out
+    assert "exp1/000: success after 3 -> budget after 3" in said and "2 trials changed outcome, of 3" in said
+    assert main(["report", "--changed", str(tmp_path / "a" / "results.jsonl"), str(first)]) == 2
 
 
 def test_a_run_directory_refuses_other_push_lengths(tmp_path):
