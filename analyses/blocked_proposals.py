@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+import privileged.counterfactual as counterfactual
 from privileged.counterfactual import Counterfactual
 from privileged.lookahead import Seen, Sight
 from services.planner.config import PlannerConfig
@@ -46,6 +47,9 @@ def scene_counts(path: Path, sight: Sight, plan: bool = False) -> dict[str, int]
     scene = load_scene(path)
     seen = sight.start(scene)
     copy = Counterfactual(scene)
+    fingers_only, counterfactual.BLOCKING_PARTS = counterfactual.BLOCKING_PARTS, ("palm",)
+    palm = Counterfactual(scene) if plan else None   # the palm's way down alone, to explain refusals
+    counterfactual.BLOCKING_PARTS = fingers_only
     names = [o["name"] for o in scene["objects"]]
     segments: dict[int | None, set[int]] = {}
     for p, t in zip(seen.proposals, seen.targets):
@@ -56,7 +60,9 @@ def scene_counts(path: Path, sight: Sight, plan: bool = False) -> dict[str, int]
         blocked = copy.label(seen.physx, p, t, later=False)["blocked"]
         if plan:
             verdict = planned(seen, i, config)
-            key = f"{'blocked' if blocked else 'free'} {verdict}"
+            grazed = palm.label(seen.physx, p, t, later=False)["blocked"]
+            beside = any(t is None or name != names[t] for name in grazed)
+            key = f"{'blocked' if blocked else 'free'} {verdict}{' palm-on-another' if beside and not blocked else ''}"
             counts[key] = counts.get(key, 0) + 1
         if not blocked:
             continue
