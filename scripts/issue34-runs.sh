@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The runs behind docs/results/lookahead.md, in two lanes (each a private stack on its own
 # namespace): lane 0 the look-ahead oracle; lane 1 the baseline, cnn and random with the new
-# proposals, the one-push oracle, then the first three with the paper's one length. Resumes.
+# proposals, the one-push oracle, then the baseline and cnn with the paper's one length. Resumes.
 #   bash scripts/issue34-runs.sh [OUT=runs/issue34] [LANES="0 1"]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -28,7 +28,8 @@ lane0() {
 lane1() {
   for ranker in baseline cnn random; do for exp in 1 2 3 4; do run 1 "exp$exp-$ranker-s0" "$exp" 0 "$ranker"; done; done
   for exp in 1 2 3 4; do run 1 "exp$exp-oracle-s0" "$exp" 0 oracle; done
-  for ranker in baseline cnn random; do
+  # random with one length against three draws from other proposals: no scene-by-scene question
+  for ranker in baseline cnn; do
     for exp in 1 2 3 4; do run 1 "exp$exp-$ranker-s0-l20" "$exp" 0 "$ranker" 0.2; done
   done
   for seed in 1 2; do for exp in 2 4; do run 1 "exp$exp-oracle-s$seed" "$exp" "$seed" oracle; done; done
