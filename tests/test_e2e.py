@@ -206,3 +206,17 @@ def test_a_tool_stopped_with_sigterm_stops_its_private_stack(tmp_path):
     while processes_of(namespace) and time.monotonic() < deadline:
         time.sleep(0.5)
     assert processes_of(namespace) == []
+
+
+def test_a_tool_joining_a_stack_refuses_a_viewer_and_a_ranker_that_is_not_alive(stack, caplog):
+    """Joining a running stack, names are checked against what is alive there, before anything
+    runs: one line and exit 2, and the stack goes on serving."""
+    from singulate.cli import main
+
+    join = ["--connect", stack.session_config.connect[0], "--namespace", stack.session_config.namespace]
+    scene = str(SCENES_ROOT / "exp1" / "000.json")
+    assert main(["trial", "--scene", scene, "--viewer", *join]) == 2
+    assert "leave --viewer out" in caplog.text
+    assert main(["trial", "--scene", scene, "--ranker", "random", *join]) == 2
+    assert "the running stack's ranker is" in caplog.text and "not 'random'" in caplog.text
+    assert "Traceback" not in caplog.text
