@@ -26,12 +26,12 @@ lane0() {
 }
 
 lane1() {
-  for ranker in baseline cnn random; do for exp in 1 2 3 4; do run 1 "exp$exp-$ranker-s0" "$exp" 0 "$ranker"; done; done
-  for exp in 1 2 3 4; do run 1 "exp$exp-oracle-s0" "$exp" 0 oracle; done
+  run 1 exp4-oracle-s0 4 0 oracle
+  for exp in 2 4 1 3; do for ranker in cnn baseline; do run 1 "exp$exp-$ranker-s0" "$exp" 0 "$ranker"; done; done
+  for exp in 1 2 3; do run 1 "exp$exp-oracle-s0" "$exp" 0 oracle; done
+  for exp in 1 2 3 4; do run 1 "exp$exp-random-s0" "$exp" 0 random; done
   # random with one length against three draws from other proposals: no scene-by-scene question
-  for ranker in baseline cnn; do
-    for exp in 1 2 3 4; do run 1 "exp$exp-$ranker-s0-l20" "$exp" 0 "$ranker" 0.2; done
-  done
+  for exp in 2 4 1 3; do for ranker in cnn baseline; do run 1 "exp$exp-$ranker-s0-l20" "$exp" 0 "$ranker" 0.2; done; done
   for seed in 1 2; do for exp in 2 4; do run 1 "exp$exp-oracle-s$seed" "$exp" "$seed" oracle; done; done
 }
 
