@@ -81,3 +81,11 @@ def test_the_protocol_pages_version_table_is_the_messages():
 
     for schema in [v for v in vars(messages).values() if isinstance(v, Schema)]:
         assert f"`{schema.name}` | {schema.version[0]}.{schema.version[1]} |" in PAGE, schema.name
+
+
+def test_the_run_summaries_behind_the_readme_are_not_ignored_by_git():
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    ignored = subprocess.run(["git", "check-ignore", "-q", "docs/results/runs/exp1-cnn-s0.json"], cwd=root)
+    assert ignored.returncode == 1, "docs/results/runs/ is ignored: its summaries would never reach git"
