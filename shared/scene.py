@@ -156,6 +156,7 @@ def _check_object(obj: Any, where: str, names: set[str]) -> None:
     if name in names:
         raise SceneError(f"{where}.name: {name!r} appears twice")
     names.add(name)
+    where = f"{where} ({name})"   # every later error names the object as well as its place
     shape = obj.get("shape")
     if shape == "box":
         _numbers(obj.get("size"), 3, f"{where}.size", positive=True)

@@ -116,14 +116,17 @@ class SessionConfig:
 def add_session_args(parser: argparse.ArgumentParser) -> None:
     env = SessionConfig.from_env()
     group = parser.add_argument_group("zenoh session")
-    group.add_argument("--mode", choices=MODES, default=env.mode)
+    group.add_argument("--mode", choices=MODES, default=env.mode, help="Zenoh session mode")
     group.add_argument("--connect", "-e", action="append", metavar="ENDPOINT",
                        help=f"endpoint to connect to (default {','.join(env.connect)})")
-    group.add_argument("--listen", "-l", action="append", metavar="ENDPOINT")
-    group.add_argument("--namespace", default=env.namespace)
-    group.add_argument("--zenoh-config", default=env.config_file, metavar="FILE")
-    group.add_argument("--tls-dir", default=env.tls_dir, metavar="DIR")
-    group.add_argument("--identity", default=env.identity)
+    group.add_argument("--listen", "-l", action="append", metavar="ENDPOINT",
+                       help="endpoint to listen on (default none)")
+    group.add_argument("--namespace", default=env.namespace, help="the key prefix NS of every topic (docs/protocol.md)")
+    group.add_argument("--zenoh-config", default=env.config_file, metavar="FILE",
+                       help="a Zenoh JSON5 configuration to start from (default none)")
+    group.add_argument("--tls-dir", default=env.tls_dir, metavar="DIR",
+                       help="certificates for TLS endpoints (docs/deployment.md; default none)")
+    group.add_argument("--identity", default=env.identity, help="whose certificate to present over TLS (default none)")
 
 
 def session_config_from_args(args: argparse.Namespace) -> SessionConfig:

@@ -43,19 +43,26 @@ def count_or_all(text: str) -> int:
 def cmd_up(args: argparse.Namespace) -> int:
     from shared.client import request
     from shared.messages import ACK, RESET_REQUEST
-    from shared.scene import load_scene
+    from shared.scene import SceneError, load_scene
     from shared.service import StopOnSignal
-    from singulate.launcher import Stack, StackOptions
-
-    scene = load_scene(args.scene) if args.scene else None
     from singulate.bench import ranker_env
+    from singulate.launcher import Stack, StackOptions
+    from singulate.names import check_out, check_ranker
 
-    options = StackOptions(namespace=args.namespace, router_port=args.router_port, rerun_port=args.rerun_port,
-                           web_viewer_port=args.web_viewer_port, viewer=args.viewer, skip=tuple(args.skip),
-                           run_dir=Path(args.run_dir) if args.run_dir else None,
-                           extra_env=ranker_env(args.ranker, args.weights))
+    try:   # every name and file checked before anything starts
+        check_ranker(args.ranker, args.weights)
+        check_out(args.run_dir)
+        scene = load_scene(args.scene) if args.scene else None
+        options = StackOptions(namespace=args.namespace, router_port=args.router_port, rerun_port=args.rerun_port,
+                               web_viewer_port=args.web_viewer_port, viewer=args.viewer, skip=tuple(args.skip),
+                               run_dir=Path(args.run_dir) if args.run_dir else None,
+                               extra_env=ranker_env(args.ranker, args.weights))
+        stack = Stack(options)
+    except (ValueError, SceneError) as exc:
+        log.error("%s", exc)
+        return 2
     stop = StopOnSignal()
-    with Stack(options) as stack:
+    with stack:
         print(f"singulate: run {options.run_id}, recording to {stack.run_dir / 'recording.rrd'}", flush=True)
         if args.viewer:
             print(f"singulate: watch live with   rerun --connect {stack.rerun_url}\n"
@@ -160,7 +167,8 @@ def cmd_trial(args: argparse.Namespace) -> int:
         return 2
     code, result = _run_tool(lambda: trial_once(session_config_from_args(args), Path(args.scene), args.ranker,
                                                 args.weights, not args.no_referee_stop,
-                                                Path(args.out) if args.out else None, args.viewer, args.seed, lengths))
+                                                Path(args.out) if args.out else None, args.viewer,
+                                                args.seed or 0, lengths))
     if result is None:
         return code
     run_dir, record = result
@@ -176,7 +184,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from shared.scene import SceneError
     from singulate.bench import BenchOptions, bench, bench_seeds, experiment_scenes, scene_set
 
-    if args.seeds and args.seed != 0:
+    if args.seeds and args.seed is not None:
         log.error("--seed and --seeds: give one (--seeds S ... runs one run per seed)")
         return 2
     try:
@@ -184,7 +192,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             set_name, scenes = scene_set(args.scenes, args.trials)
         else:
             set_name, scenes = f"exp{args.experiment}", experiment_scenes(args.experiment, args.trials)
-        options = BenchOptions(experiment=args.experiment, scenes=scenes, set_name=set_name, seed=args.seed,
+        options = BenchOptions(experiment=args.experiment, scenes=scenes, set_name=set_name, seed=args.seed or 0,
                                ranker=args.ranker, weights=args.weights, out=Path(args.out) if args.out else None,
                                referee_stop=not args.no_referee_stop, record=not args.no_recording,
                                viewer=args.viewer, lengths=_lengths(args))
@@ -216,6 +224,14 @@ def cmd_collect(args: argparse.Namespace) -> int:
         return 2
     if args.lookahead and not args.dense:
         log.error("--lookahead needs --dense")
+        return 2
+    try:
+        if args.weights:
+            from singulate.names import check_weights
+
+            check_weights(args.weights)
+    except ValueError as exc:
+        log.error("%s", exc)
         return 2
     try:
         lengths = _lengths(args)
@@ -323,6 +339,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         return 2
     try:
         if args.table:
+            if not Path(args.table).is_dir():
+                raise ValueError(f"--table {args.table}: not a folder of run summaries")
             table = results_table(load_summaries(Path(args.table)))
             if args.readme:
                 from singulate.summaries import with_table
@@ -485,7 +503,7 @@ def _add_list(sub: argparse._SubParsersAction) -> None:
     doc = sub.add_parser("doctor", help="check Python, the packages, the Vulkan driver, the weights and scenes")
     doc.set_defaults(func=cmd_doctor)
     listing = sub.add_parser("list", help="the names the commands take: rankers, weights or experiments")
-    listing.add_argument("what", choices=("rankers", "weights", "experiments"))
+    listing.add_argument("what", choices=("rankers", "weights", "experiments"), help="which names")
     listing.set_defaults(func=cmd_list)
 
 
@@ -498,11 +516,11 @@ def _add_up(sub: argparse._SubParsersAction) -> None:
     up.add_argument("--ranker", default=DEFAULT_RANKER,
                     help="ranker implementation (`singulate list rankers`; default %(default)s)")
     up.add_argument("--weights", help="the cnn ranker's weights (`singulate list weights`; default its own)")
-    up.add_argument("--namespace", default="singulate")
-    up.add_argument("--router-port", type=int, default=7447)
-    up.add_argument("--rerun-port", type=int, default=9876)
-    up.add_argument("--web-viewer-port", type=int, default=9090)
-    up.add_argument("--run-dir", help="default runs/<run id>")
+    up.add_argument("--namespace", default="singulate", help="the key prefix NS of every topic (docs/protocol.md)")
+    up.add_argument("--router-port", type=int, default=7447, help="the Zenoh router's TCP port on 127.0.0.1")
+    up.add_argument("--rerun-port", type=int, default=9876, help="the Rerun gRPC server's port")
+    up.add_argument("--web-viewer-port", type=int, default=9090, help="the web viewer's port (with --viewer)")
+    up.add_argument("--out", "--run-dir", dest="run_dir", help="run directory (default runs/<run id>)")
     up.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until Ctrl-C)")
     up.add_argument("--timeout", type=float, default=180.0, help="seconds to wait for the services to come up")
     up.set_defaults(func=cmd_up)
@@ -514,15 +532,15 @@ def _add_scene_tools(sub: argparse._SubParsersAction) -> None:
             ("snapshot", "reset to a scene and save one frame (rgb.png, depth.npy, meta.json)", cmd_snapshot),
             ("proposals", "reset to a scene and save perception's segments and push proposals", cmd_proposals)):
         tool = sub.add_parser(name, help=text)
-        tool.add_argument("--scene", required=True)
-        tool.add_argument("--out", required=True)
+        tool.add_argument("--scene", required=True, help="a scene file (docs/scenes.md)")
+        tool.add_argument("--out", required=True, help="the folder the files go in")
         add_session_args(tool)
         tool.set_defaults(func=func)
 
 
 def _add_push(sub: argparse._SubParsersAction) -> None:
     push = sub.add_parser("push", help="reset to a scene, plan the best-ranked push and execute it")
-    push.add_argument("--scene", required=True)
+    push.add_argument("--scene", required=True, help="a scene file (docs/scenes.md)")
     push.add_argument("--out", help="write push.json here")
     push.add_argument("--record", help="when no stack runs: record the private stack's run into this directory")
     add_session_args(push)
@@ -545,9 +563,10 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     which.add_argument("--experiment", type=int, choices=sorted(EXPERIMENTS), help="a shipped set: scenes/expN/")
     which.add_argument("--scenes", metavar="DIR_OR_GLOB",
                        help="any scene set: a folder of scene files (*.json), or a glob of them")
-    bench.add_argument("--trials", type=positive, help="only the first N scenes")
+    bench.add_argument("--trials", type=positive, help="only the first N scenes (default all)")
     bench.add_argument("--seeds", type=int, nargs="+", metavar="S",
-                       help="one run per seed, in OUT/seed-S/, and a summary (mean, spread, pooled interval)")
+                       help="one run per seed, in OUT/seed-S/, and a summary (mean, spread, pooled interval; "
+                            "default one run, of --seed)")
     bench.add_argument("--no-recording", action="store_true", help="no recording.rrd")
     _trial_args(bench)
     add_session_args(bench)
@@ -556,7 +575,8 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
 
 def _add_collect(sub: argparse._SubParsersAction) -> None:
     coll = sub.add_parser("collect", help="labelled push interactions for the Push-CNN (training scenes only)")
-    coll.add_argument("--policy", choices=("random", "cnn"), required=True)
+    coll.add_argument("--policy", choices=("random", "cnn"), required=True,
+                      help="which pushes are executed: uniform random, or the cnn's best (needs --weights)")
     coll.add_argument("--interactions", type=positive, required=True, help="stop once DIR holds this many")
     coll.add_argument("--out", required=True, help="data directory; the same one again continues")
     coll.add_argument("--weights", help=f"the cnn policy's weights ({POLICY_WEIGHTS})")
@@ -695,15 +715,16 @@ def _add_scenes(sub: argparse._SubParsersAction) -> None:
                      help="a shipped experiment's set from its recipe (shared/experiments.py); the flags below "
                           "override it")
     gen.add_argument("--set", help="name of the set, e.g. exp1")
-    gen.add_argument("--count", type=positive)
-    gen.add_argument("--objects", type=positive)
-    gen.add_argument("--family", choices=("test", "test-sponges", "train", "val-shapes"))
-    gen.add_argument("--seed", type=int)
+    gen.add_argument("--count", type=positive, help="scenes in the set (default: --experiment's)")
+    gen.add_argument("--objects", type=positive, help="objects in each pile (default: --experiment's)")
+    gen.add_argument("--family", choices=("test", "test-sponges", "train", "val-shapes"),
+                     help="the shapes drawn from (docs/scenes.md; default: --experiment's, else test)")
+    gen.add_argument("--seed", type=int, help="the generator's seed (default: --experiment's, else 0)")
     gen.add_argument("--out", default="scenes", help="the folder the set's folder goes in")
     gen.add_argument("--force", action="store_true", help="write over a set that is already there")
     gen.set_defaults(func=cmd_scenes_generate)
     val = scenes.add_parser("validate", help="check scene files")
-    val.add_argument("files", nargs="+")
+    val.add_argument("files", nargs="+", help="scene files (docs/scenes.md)")
     val.set_defaults(func=cmd_scenes_validate)
 
 
@@ -726,8 +747,9 @@ def _trial_args(parser: argparse.ArgumentParser) -> None:
                              "0.2 alone: the paper's one length)")
     parser.add_argument("--weights", help="the cnn ranker's weights (`singulate list weights`; default its own)")
     parser.add_argument("--out", help="run directory (default runs/<run id>); the same one again resumes")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="the run's seed: every random choice draws from it (not 0: starts perturbed a little)")
+    parser.add_argument("--seed", type=int,
+                        help="the run's seed: every random choice draws from it (default 0; not 0: starts "
+                             "perturbed a little)")
     parser.add_argument("--no-referee-stop", action="store_true",
                         help="do not end a trial at its first successful check: the robot decides when to stop")
     parser.add_argument("--viewer", action="store_true",

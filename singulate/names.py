@@ -61,11 +61,19 @@ def check_ranker(ranker: str, weights_name: str | None) -> None:
 
 
 def check_weights(name: str) -> None:
-    from shared.push_cnn.network import NAMED_WEIGHTS, resolve_weights
+    """A shipped name, or a .pt file that loads against its manifest (a file given by path is
+    loaded here, so a broken one is one line before any stack starts, not a ranker that dies)."""
+    from shared.push_cnn.network import NAMED_WEIGHTS, WeightsError, load_network, resolve_weights
 
-    if name not in NAMED_WEIGHTS and not (Path(name).suffix == ".pt" and resolve_weights(name).is_file()):
+    if name in NAMED_WEIGHTS:
+        return
+    if not (Path(name).suffix == ".pt" and resolve_weights(name).is_file()):
         raise ValueError(f"unknown weights {name!r}: a .pt file, or one of {', '.join(NAMED_WEIGHTS)} "
                          "(`singulate list weights`)")
+    try:
+        load_network(name)
+    except WeightsError as exc:
+        raise ValueError(f"--weights {exc}") from None
 
 
 def check_out(out: str | Path | None, what: str = "--out") -> None:

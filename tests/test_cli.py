@@ -23,6 +23,12 @@ def _refused(argv: list[str], capsys, needle: str) -> None:
     (["trial", "--scene", "scenes/exp1/000.json", "--weights", "nosuch"], "unknown weights 'nosuch'"),
     (["bench", "--experiment", "1", "--ranker", "baseline", "--weights", "dense-f1"], "--weights is for --ranker cnn"),
     (["bench", "--experiment", "1", "--seed", "1", "--seeds", "0", "1"], "--seed and --seeds"),
+    (["bench", "--experiment", "1", "--seed", "0", "--seeds", "1", "2"], "--seed and --seeds"),
+    (["up", "--ranker", "nosuch"], "unknown ranker 'nosuch'"),
+    (["up", "--ranker", "baseline", "--weights", "dense-f1"], "--weights is for --ranker cnn"),
+    (["up", "--skip", "nosuch"], "--skip names no service"),
+    (["up", "--scene", "no/such/scene.json"], "no/such/scene.json"),
+    (["report", "--table", "no/such/folder"], "not a folder of run summaries"),
     (["bench", "--experiment", "1", "--lengths", "0.2", "0.2"], "lengths"),
     (["collect", "--policy", "random", "--interactions", "5", "--out", "x", "--lookahead"],
      "--lookahead needs --dense"),
@@ -47,6 +53,43 @@ def test_an_out_that_is_a_file_is_refused(tmp_path, caplog):
     target.write_text("not a run")
     assert main(["trial", "--scene", "scenes/exp1/000.json", "--ranker", "baseline", "--out", str(target)]) == 2
     assert "is a file, not a run directory" in caplog.text
+
+
+def test_an_up_whose_run_directory_is_a_file_is_refused(tmp_path, caplog):
+    target = tmp_path / "file"
+    target.write_text("not a run")
+    assert main(["up", "--out", str(target)]) == 2 and "is a file, not a run directory" in caplog.text
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (lambda o: o[0]["pose"]["position"].__setitem__(2, o[0]["pose"]["position"][2] + 1.0), "nothing holds it up"),
+    (lambda o: o[1].update(pose=json.loads(json.dumps(o[0]["pose"]))), "overlap by"),
+    (lambda o: o[0]["pose"]["position"].__setitem__(0, 5.0), "off the table top"),
+    (lambda o: o[1].pop("mass"), "objects[1] (jar_1).mass: missing"),
+])
+def test_scenes_validate_names_a_scene_that_cannot_be(tmp_path, capsys, mutate, needle):
+    scene = json.loads(open("scenes/exp1/000.json").read())
+    mutate(scene["objects"])
+    (tmp_path / "bad.json").write_text(json.dumps(scene))
+    assert main(["scenes", "validate", "scenes/exp1/000.json", str(tmp_path / "bad.json")]) == 1
+    said = capsys.readouterr().out
+    assert needle in said and "bad.json" in said and "1 valid, 1 invalid" in said
+
+
+def test_every_option_of_every_command_says_what_it_does():
+    import argparse
+
+    from singulate.cli import build_parser
+
+    def silent(parser, where):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, child in action.choices.items():
+                    yield from silent(child, f"{where} {name}")
+            elif not action.help and not isinstance(action, argparse._HelpAction):
+                yield f"{where} {'/'.join(action.option_strings) or action.dest}"
+
+    assert list(silent(build_parser(), "singulate")) == []
 
 
 def test_scenes_generate_keeps_a_set_unless_forced(tmp_path, caplog):
@@ -77,6 +120,7 @@ def test_garbage_weights_beside_their_manifest_are_refused_in_one_line(tmp_path)
     with pytest.raises(WeightsError, match="not .*weights") as found:
         load_network(str(weights))
     assert "weights_only" not in str(found.value)
+    assert main(["trial", "--scene", "scenes/exp1/000.json", "--weights", str(weights)]) == 2   # before any stack
     shutil.copy(WEIGHTS_DIR / "dense-f1.pt", tmp_path / "ok.pt")   # the same file under another name loads
     (tmp_path / "ok.json").write_text((WEIGHTS_DIR / "dense-f1.json").read_text())
     load_network(str(tmp_path / "ok.pt"))
