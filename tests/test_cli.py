@@ -138,3 +138,11 @@ def test_doctor_says_what_is_there_and_what_to_do_where_it_is_not(capsys, monkey
     said = capsys.readouterr().out
     assert "FAIL packages: cannot import no-such-package" in said and "make setup" in said
     assert "FAIL rendering (Vulkan)" in said and "lavapipe" in said and "failed to find a rendering device" in said
+
+
+def test_conformance_of_perception_says_the_stacks_errors_at_its_bad_frames_are_expected():
+    from singulate.conformance import Check, report
+
+    checks = [Check("a frame of another schema is refused", True)]
+    assert "are expected" in report(checks, "perception") and "1/1 checks passed" in report(checks, "perception")
+    assert "note:" not in report(checks, "ranker")

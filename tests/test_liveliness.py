@@ -38,3 +38,18 @@ def test_a_lost_token_is_a_loss_even_after_the_service_is_back():
         assert watch.lost_since(["planner"], began) == loss                  # still on record
         assert not watch.wait_up(["ranker"], timeout=0.2)
         watch.close()
+
+
+def test_waiting_says_come_up_for_a_service_never_seen_and_come_back_for_one_lost(caplog):
+    with open_session(SessionConfig(mode="peer", connect=[], listen=[])) as session:
+        watch = AliveWatch(session, KEYS)
+        assert not watch.wait_up(["ranker"], timeout=2.6, every=0.5)
+        assert "waiting for ranker to come up" in caplog.text and "come back" not in caplog.text
+        token = session.liveliness().declare_token(KEYS.alive("ranker", "mine"))
+        _until(lambda: "ranker" in watch.roles())
+        token.undeclare()
+        _until(lambda: "ranker" not in watch.roles())
+        caplog.clear()
+        assert not watch.wait_up(["ranker"], timeout=2.6, every=0.5)
+        assert "waiting for ranker to come back" in caplog.text
+        watch.close()

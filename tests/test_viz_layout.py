@@ -200,3 +200,33 @@ def test_the_why_layers_labels_never_overlap_and_a_handle_gets_one():
     trial.ranked(obs, {"trial_id": "t", "push": 2, "step": 2}, np.array([0.7, 0.7, 0.7]))
     got = {entity: a for _, entity, a in fake.logged}
     assert _labels(got["image/why/top_labels"]) == ["#1 0.70 20/10/5 cm"]
+
+
+def test_the_3d_view_opens_on_the_table_with_every_shipped_object_in_sight():
+    import json
+    from pathlib import Path
+
+    from shared.viz import EYE_POSITION, EYE_TARGET
+
+    eye, target = np.array(EYE_POSITION), np.array(EYE_TARGET)
+    axis = (target - eye) / np.linalg.norm(target - eye)
+    for path in sorted(Path("scenes").glob("exp*/*.json")):
+        scene = json.loads(path.read_text())
+        table = scene["table"]
+        centre = np.array(table["pose"]["position"][:2])
+        assert np.all(np.abs(target[:2] - centre) < np.array(table["size"]) / 2)
+        assert abs(target[2] - table["height"]) < 0.05
+        for obj in scene["objects"]:
+            to = np.array(obj["pose"]["position"]) - eye
+            assert np.degrees(np.arccos(to @ axis / np.linalg.norm(to))) < 20, (path.name, obj["name"])
+
+
+def test_the_depth_panel_has_a_colour_scale_across_its_range():
+    import rerun as rr
+
+    from services.simrobot.viz import DEPTH_RANGE, depth_legend
+
+    legend = depth_legend(rr)
+    labels = [str(x) for x in legend.labels.as_arrow_array().to_pylist()] if legend.labels is not None else []
+    assert f"{DEPTH_RANGE[0]:g} m" in labels and f"{DEPTH_RANGE[1]:g} m" in labels
+    assert len(legend.colors.as_arrow_array()) == len(labels) == 12
