@@ -717,7 +717,7 @@ def _add_scenes(sub: argparse._SubParsersAction) -> None:
     gen.add_argument("--set", help="name of the set, e.g. exp1")
     gen.add_argument("--count", type=positive, help="scenes in the set (default: --experiment's)")
     gen.add_argument("--objects", type=positive, help="objects in each pile (default: --experiment's)")
-    gen.add_argument("--family", choices=("test", "test-sponges", "train", "val-shapes"),
+    gen.add_argument("--family", choices=("test", "test-sponges", "train", "val-shapes", "convex", "convex-val"),
                      help="the shapes drawn from (docs/scenes.md; default: --experiment's, else test)")
     gen.add_argument("--seed", type=int, help="the generator's seed (default: --experiment's, else 0)")
     gen.add_argument("--out", default="scenes", help="the folder the set's folder goes in")

@@ -19,6 +19,8 @@ from services.simrobot.sim import Simulation
 from shared.geometry import min_distance, pose_matrix, surface_points, transform_points, yaw_quat
 from shared.meshes import read_obj
 from shared.scene import SCENE_FORMAT, mesh_path, save_scene
+from shared.shapes import MODES as CONVEX_MODES
+from shared.shapes import draw_convex
 
 TABLE = {
     "size": [0.8, 1.2], "height": 0.72, "thickness": 0.04,
@@ -89,6 +91,8 @@ def draw_objects(family: str, n: int, rng: np.random.Generator) -> list[dict[str
                          "scale": [round(float(rng.uniform(0.8, 1.25)), 3)] * 3,
                          "mass": float(rng.uniform(0.08, 0.5)), "color": rng.uniform(0.1, 0.95, 3).round(3).tolist()})
         return objs
+    if family in CONVEX_MODES:   # procedural convex objects of many families (shared/shapes.py)
+        return [draw_convex(family, k, rng) for k in range(n)]
     raise ValueError(f"unknown object family {family!r}")
 
 
@@ -144,7 +148,8 @@ def _scene(name: str, objs: list[dict[str, Any]], poses: list[list[float]], fami
     for obj, (x, y, z, yaw) in zip(objs, poses):
         objects.append({**obj, "friction": obj.get("friction", 0.5),
                         "pose": {"position": [x, y, z], "quaternion": yaw_quat(yaw)}})
-    return {"format": SCENE_FORMAT, "version": "1.0", "name": name, "object_family": family,
+    version = "1.1" if any("mesh_obj" in o for o in objects) else "1.0"   # 1.1: meshes inlined
+    return {"format": SCENE_FORMAT, "version": version, "name": name, "object_family": family,
             "table": TABLE, "objects": objects}
 
 
