@@ -581,8 +581,9 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     coll.add_argument("--out", required=True, help="data directory; the same one again continues")
     coll.add_argument("--weights", help=f"the cnn policy's weights ({POLICY_WEIGHTS})")
     coll.add_argument("--seed", type=int, default=0, help="scene generation seed")
-    coll.add_argument("--family", choices=("train", "val-shapes"), default="train",
-                      help="object family: train, or val-shapes (shapes never trained on; every scene held out)")
+    coll.add_argument("--family", choices=("train", "val-shapes", "convex", "convex-val"), default="train",
+                      help="object family: train or convex (docs/scenes.md), or val-shapes or convex-val (shapes "
+                           "never trained on; every scene held out)")
     coll.add_argument("--dense", action="store_true",
                       help="also label every proposal of every frame by counterfactual push (privileged)")
     coll.add_argument("--max-pushes", type=positive, help="pushes per scene at most (default: the budget)")

@@ -43,7 +43,16 @@ from shared.client import request, settings_in_use
 from shared.keys import Keys
 from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST, PLAN_REPLY, PLAN_REQUEST
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, POSITIVE_THRESHOLD_ENV, positive_threshold
-from shared.push_cnn.dense import COLLECTION, HELD_OUT_SHAPES, INTERACTIONS, TRAIN_FAMILY, TRIALS, family_of
+from shared.push_cnn.dense import (
+    COLLECTION,
+    CONVEX,
+    CONVEX_VAL,
+    INTERACTIONS,
+    TRAIN_FAMILY,
+    TRIALS,
+    VALIDATION_ONLY,
+    family_of,
+)
 from shared.push_cnn.input import ENCODING_VERSION, encode, scene_image
 from shared.push_cnn.labels import (
     TOOL_PATH,
@@ -66,6 +75,7 @@ log = logging.getLogger("singulate")
 FORMAT = "singulate/collection"
 VERSION = "1.0"
 OBJECTS = (3, 8)          # objects per generated scene, uniform
+CONVEX_OBJECTS = (2, 10)  # the same for the procedural convex families: piles of 2 to 10 (issue 35)
 VALIDATION_SHARE = 0.2    # of the scenes (not of the pushes): held out by scene
 NEED = ("simrobot", "perception", "ranker", "planner")
 
@@ -82,7 +92,7 @@ class CollectOptions:
     workers: int | None = None       # counterfactual processes (default: the CPU count)
     verdicts: bool = False           # with dense: also the planner's verdict on each proposal of held-out scenes
     positive_threshold: float = field(default_factory=positive_threshold)   # read once, as the services do
-    family: str = TRAIN_FAMILY       # or HELD_OUT_SHAPES (val-shapes): for validation only
+    family: str = TRAIN_FAMILY       # or convex; val-shapes and convex-val: for validation only
     lookahead: bool = False          # with dense: also the look-ahead oracle's values (privileged/lookahead.py)
     lengths: tuple[float, ...] | None = None   # perception's push lengths (None: its own setting)
 
@@ -97,8 +107,8 @@ def failed_bits(outcome: Body) -> int:
 
 def split_of(trial_id: str, split_seed: int = 0) -> str:
     """"val" for a fixed fifth of the scenes, by a hash of the trial id: the same scene is in the
-    same split whatever else was collected. Every scene of the val-shapes family is "val"."""
-    if family_of(trial_id) == HELD_OUT_SHAPES:
+    same split whatever else was collected. Every scene of val-shapes and convex-val is "val"."""
+    if family_of(trial_id) in VALIDATION_ONLY:
         return "val"
     digest = hashlib.sha256(f"{split_seed}:{trial_id}".encode()).digest()
     return "val" if int.from_bytes(digest[:4], "little") / 2**32 < VALIDATION_SHARE else "train"
@@ -108,7 +118,8 @@ def scene_for(index: int, seed: int, family: str = TRAIN_FAMILY) -> Body:
     from services.simrobot.scenegen import generate_scene
 
     rng = np.random.default_rng([seed, index])
-    n = int(rng.integers(OBJECTS[0], OBJECTS[1] + 1))
+    low, high = CONVEX_OBJECTS if family in (CONVEX, CONVEX_VAL) else OBJECTS
+    n = int(rng.integers(low, high + 1))
     return generate_scene(f"{family}-{seed}/{index:05d}", n, family, seed=1_000_000 * (seed + 1) + index)
 
 

@@ -66,3 +66,15 @@ def test_a_convex_pile_of_ten_is_generated_settled_and_self_contained(tmp_path):
         assert len(scene["objects"]) == n and scene["version"] == "1.1"
         assert all("mesh_obj" in o for o in scene["objects"] if o["shape"] == "mesh")
     assert main(["scenes", "validate", str(tmp_path / "c10" / "000.json"), str(tmp_path / "v2" / "000.json")]) == 0
+
+
+def test_a_collection_holds_every_convex_val_scene_out_and_draws_piles_of_2_to_10():
+    from singulate.collect import scene_for, split_of
+
+    assert all(split_of(f"convex-val-{seed}/{i:05d}") == "val" for seed in range(3) for i in range(50))
+    assert {split_of(f"convex-0/{i:05d}") for i in range(50)} == {"train", "val"}
+    sizes = {int(np.random.default_rng([0, i]).integers(2, 11)) for i in range(200)}
+    assert sizes == set(range(2, 11))   # the draw scene_for makes for a convex family
+    scene = scene_for(3, 0, "convex")
+    assert scene["name"] == "convex-0/00003" and scene["object_family"] == "convex"
+    assert len(scene["objects"]) == int(np.random.default_rng([0, 3]).integers(2, 11))

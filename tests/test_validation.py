@@ -145,6 +145,7 @@ def test_held_out_shapes_count_apart_in_the_stop_and_weigh_as_much_as_the_traini
     from shared.push_cnn.validation import selection_average_precision, stop_validation
 
     assert family_of("val-shapes-0/00003") == "val-shapes" and family_of("train-2/00003") == "train"
+    assert family_of("convex-1/00003") == "convex" and family_of("convex-val-0/00003") == "convex-val"
     scores = np.array([0.30, 0.10])
     frames = np.array(["train-0/1#1", "val-shapes-0/1#1"])
     stop = stop_validation(scores, np.ones(2), frames, np.array([1, 1]), families=np.array(["train", "val-shapes"]))

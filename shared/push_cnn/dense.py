@@ -32,9 +32,16 @@ INTERACTIONS, TRIALS, COLLECTION = "interactions.jsonl", "trials.jsonl", "collec
 TRAIN_FAMILY, HELD_OUT_SHAPES = "train", "val-shapes"   # object families a collection can label
 
 
+CONVEX, CONVEX_VAL = "convex", "convex-val"   # procedural convex objects (shared/shapes.py, issue 35)
+FAMILIES = (TRAIN_FAMILY, HELD_OUT_SHAPES, CONVEX, CONVEX_VAL)
+VALIDATION_ONLY = (HELD_OUT_SHAPES, CONVEX_VAL)   # every scene of these is held out, none trained on
+
+
 def family_of(trial_id: str) -> str:
-    """A collected scene's object family, from its name (``train-S/NNNNN``, ``val-shapes-S/NNNNN``)."""
-    return HELD_OUT_SHAPES if trial_id.startswith(f"{HELD_OUT_SHAPES}-") else TRAIN_FAMILY
+    """A collected scene's object family, from its name (``train-S/NNNNN``, ``val-shapes-S/NNNNN``,
+    ``convex-S/NNNNN``, ``convex-val-S/NNNNN``; the longest family that prefixes it)."""
+    found = [f for f in FAMILIES if trial_id.startswith(f"{f}-")]
+    return max(found, key=len) if found else TRAIN_FAMILY
 
 
 class DenseFrame(NamedTuple):
