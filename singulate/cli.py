@@ -127,9 +127,15 @@ def cmd_proposals(args: argparse.Namespace) -> int:
 
 
 def cmd_push(args: argparse.Namespace) -> int:
+    from singulate.names import check_out
     from singulate.push import push_scene
 
-    record = Path(args.record) if args.record else None
+    try:
+        check_out(args.out)
+    except ValueError as exc:
+        log.error("%s", exc)
+        return 2
+    record = Path(args.out) if args.out else None
     code, report = _run_tool(lambda: push_scene(args.scene, session_config_from_args(args), args.out, record))
     if report is None:
         return code
@@ -541,8 +547,8 @@ def _add_scene_tools(sub: argparse._SubParsersAction) -> None:
 def _add_push(sub: argparse._SubParsersAction) -> None:
     push = sub.add_parser("push", help="reset to a scene, plan the best-ranked push and execute it")
     push.add_argument("--scene", required=True, help="a scene file (docs/scenes.md)")
-    push.add_argument("--out", help="write push.json here")
-    push.add_argument("--record", help="when no stack runs: record the private stack's run into this directory")
+    push.add_argument("--out", "--record", dest="out",
+                      help="run directory: push.json, and the private stack's recording when no stack runs")
     add_session_args(push)
     push.set_defaults(func=cmd_push)
 

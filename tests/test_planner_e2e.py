@@ -184,10 +184,10 @@ def test_singulate_push_records_a_planned_push_that_moves_the_object(tmp_path):
     scene_path = tmp_path / "single.json"
     save_scene(single_object_scene("single/recorded", seed=1), scene_path)
     run = subprocess.run([sys.executable, "-m", "singulate.cli", "push", "--scene", str(scene_path), "--out",
-                          str(tmp_path / "out"), "--record", str(tmp_path / "run"), "--connect",
+                          str(tmp_path / "run"), "--connect",
                           f"tcp/127.0.0.1:{free_port()}"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    report = json.loads((tmp_path / "out" / "push.json").read_text())
+    report = json.loads((tmp_path / "run" / "push.json").read_text())   # beside the recording
     assert report["planned"] and report["executed"] and report["table_contacts"] == []
     (name, moved), = report["moved"].items()
     assert moved["distance"] >= EFFECT_DISTANCE and moved["angle"] <= EFFECT_ANGLE, report
