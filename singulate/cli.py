@@ -274,7 +274,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     given = {"epochs": args.epochs, "seed": args.seed, "limit": args.limit, "weight_decay": args.weight_decay,
              "keep": args.keep, "lr": args.lr, "init": args.init, "frame_loss": args.frame_loss,
              "dropout": args.dropout, "architecture": args.architecture, "teacher": args.teacher,
-             "distill": args.distill}
+             "distill": args.distill, "rank_loss": args.rank_loss}
     if args.distill is not None and args.teacher is None:
         log.error("--distill needs --teacher")
         return 2
@@ -629,6 +629,10 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--frame-loss", type=float,
                     help="with --dense: add this weight of a per-frame ranking loss (positives first in their "
                          "frame), with batches of whole frames (default 0: none)")
+    tr.add_argument("--rank-loss", type=float,
+                    help="with --dense: add this weight of a listwise ranking loss per frame, softmax(logits) "
+                         "against softmax(proposal_value / 0.05), with batches of whole frames (default 0: none; "
+                         "data collected since push lengths)")
     tr.add_argument("--architecture", choices=("push-cnn-1", "push-cnn-1-bn"),
                     help="of a new network: the paper's (default), or the same with batch normalisation after "
                          "each convolution (a fine-tuning keeps its weights' own)")

@@ -14,6 +14,7 @@ from shared.push_cnn.training import (
     average_precision,
     command_line,
     frame_ranking_loss,
+    listwise_rank_loss,
     load_data,
     train,
     training_batches,
@@ -128,7 +129,7 @@ def evaluate_weights(net, directory):
 
 @pytest.mark.parametrize("changes", [{}, {"epochs": 3, "seed": 2, "limit": 50, "flip": False, "balanced": True,
                                       "weight_decay": 1e-4, "keep": "best", "dense": True, "frame_loss": 0.5,
-                                      "dropout": 0.3, "architecture": "push-cnn-1-bn"}])
+                                      "dropout": 0.3, "architecture": "push-cnn-1-bn", "rank_loss": 0.5}])
 def test_the_recorded_command_gives_the_same_options_again(monkeypatch, tmp_path, changes):
     from shared.push_cnn import training as train_module
     from singulate import cli
@@ -219,3 +220,85 @@ def test_a_teacher_mixes_its_probabilities_into_the_training_targets_only(tmp_pa
     with pytest.raises(ValueError, match="do not mix"):
         train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "f.pt", dense=True, frame_loss=1.0,
                            teacher=options.teacher))
+
+
+def fake_dense_collection(directory, n_scenes=20, proposals=6, values=True, seed=0):
+    """A dense collection of one frame per scene (frames/, inputs/, interactions, collection.json),
+    its proposals' values graded as the one-push oracle's (absent with ``values`` False: an old one)."""
+    rng = np.random.default_rng(seed)
+    for folder in ("frames", "inputs"):
+        (directory / folder).mkdir(parents=True)
+    lines = []
+    for scene in range(n_scenes):
+        segments = np.zeros((1, 48, 64), np.int32)
+        segments[0, 10:30, 10:30], segments[0, 20:40, 36:56] = 1, 2
+        labels = (rng.random(proposals) < 0.3).astype(np.uint8)
+        arrays = {"segments": segments, "grey": rng.integers(40, 160, (1, 48, 64)).astype(np.uint8),
+                  "pushed_grey": np.full((1, 48, 64), 200, np.uint8), "proposal_offsets": np.array([0, proposals]),
+                  "proposal_pixel": rng.uniform(20, 100, (proposals, 2)),
+                  "proposal_angle": rng.uniform(-3, 3, proposals),
+                  "proposal_segment": rng.integers(1, 3, proposals), "proposal_label": labels,
+                  "proposal_score": rng.random(proposals).astype(np.float32)}
+        if values:
+            arrays["proposal_value"] = rng.choice([0.3, 0.4, 0.5, 0.7, 1.0], proposals).astype(np.float32)
+        np.savez(directory / "frames" / f"{scene:05d}.npz", **arrays)
+        np.savez(directory / "inputs" / f"{scene:05d}.npz", inputs=np.zeros((1, 64, 64), np.uint8))
+        trial_id = f"train-{seed}/{scene:05d}"
+        lines.append({"index": scene, "trial_id": trial_id, "scene_index": scene, "push": 1,
+                      "split": split_of(trial_id), "policy": "random", "label": bool(labels[0]),
+                      "counterfactual_label": bool(labels[0]),
+                      "executed": True, "proposal": {"index": 0},
+                      "dense": {"proposals": proposals, "positives": int(labels.sum())}})
+    (directory / "interactions.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
+    (directory / "collection.json").write_text(json.dumps({"policy": "random", "seed": seed, "dense": True}))
+
+
+def test_the_listwise_rank_loss_is_lower_when_the_logits_order_the_proposals_as_their_values():
+    import torch
+
+    frame = torch.tensor([0, 0, 0, 1, 1, 2, 2, 2])
+    values = torch.tensor([1.0, 0.5, 0.3, 0.7, 0.4, 0.9, float("nan"), float("nan")])   # frame 2: one value, left out
+    matching = torch.tensor([4.0, 1, -2, 2, -1, 0, 0, 0])
+    reversed_ = torch.tensor([-2.0, 1, 4, -1, 2, 0, 0, 0])
+    assert listwise_rank_loss(matching, values, frame) < listwise_rank_loss(reversed_, values, frame)
+    # by hand, frame 1 alone: the target puts e^(0.3 / 0.05) / (1 + e^6) on its first proposal
+    one = listwise_rank_loss(torch.tensor([2.0, -1]), torch.tensor([0.7, 0.4]), torch.tensor([1, 1]))
+    target = torch.softmax(torch.tensor([0.7, 0.4]) / 0.05, 0)
+    assert torch.isclose(one, -(target * torch.log_softmax(torch.tensor([2.0, -1]), 0)).sum())
+    # a frame's common offset in logits or values does not matter; no frame with 2 values: 0
+    shifted = listwise_rank_loss(matching + 3, values - 0.1, frame)
+    assert torch.isclose(shifted, listwise_rank_loss(matching, values, frame))
+    assert listwise_rank_loss(matching, torch.full((8,), float("nan")), frame) == 0
+
+
+def test_training_with_the_rank_loss_moves_the_weights_the_same_way_for_a_seed(tmp_path):
+    import torch
+
+    from shared.push_cnn.dense import load_dense_data
+    from shared.push_cnn.network import new_network
+
+    fake_dense_collection(tmp_path / "d")
+    fake_dense_collection(tmp_path / "old", n_scenes=4, values=False, seed=1)
+    data = load_dense_data([tmp_path / "d", tmp_path / "old"])
+    assert np.isfinite(data.values[:120]).all() and np.isnan(data.values[120:]).all()
+    options = {"data": [tmp_path / "d"], "epochs": 1, "dense": True, "rank_loss": 1.0}
+    first = train(TrainOptions(out=tmp_path / "a.pt", **options))
+    train(TrainOptions(out=tmp_path / "b.pt", **options))
+    train(TrainOptions(out=tmp_path / "c.pt", **(options | {"rank_loss": 0.0})))
+    a, b, c = (torch.load(tmp_path / f"{name}.pt") for name in "abc")
+    start = new_network(0).state_dict()
+    assert all(torch.equal(a[name], b[name]) for name in a)            # deterministic for the seed
+    assert not all(torch.equal(a[name], start[name]) for name in a)     # it trained
+    assert not all(torch.equal(a[name], c[name]) for name in a)         # and the term changed the steps
+    assert first["training"]["rank_loss"] == 1.0 and first["training"]["rank_temperature"] == 0.05
+    assert "listwise ranking" in first["training"]["loss"] and "--rank-loss 1.0" in first["command"]
+    assert first["validation"]["regret_frames"] == first["validation"]["frames"] > 0
+    assert 0 <= first["validation"]["mean_regret"] <= 0.7
+
+
+def test_the_rank_loss_needs_dense_data_with_values(tmp_path):
+    fake_dense_collection(tmp_path / "old", n_scenes=6, values=False)
+    with pytest.raises(ValueError, match="needs --dense"):
+        train(TrainOptions(data=[tmp_path / "old"], out=tmp_path / "w.pt", rank_loss=1.0))
+    with pytest.raises(ValueError, match="no training frame has proposal_value"):
+        train(TrainOptions(data=[tmp_path / "old"], out=tmp_path / "w.pt", dense=True, rank_loss=1.0))

@@ -154,3 +154,52 @@ def test_held_out_shapes_count_apart_in_the_stop_and_weigh_as_much_as_the_traini
     by_family = {"train": {"kind_mean_average_precision": 0.5}, "val-shapes": {"kind_mean_average_precision": 0.3}}
     assert selection_average_precision(by_family) == 0.4
     assert selection_average_precision({"train": {"kind_mean_average_precision": None}}) is None
+
+
+def test_regret_is_the_best_value_less_the_pick_among_planned_proposals_where_verdicts_are_asked():
+    from shared.push_cnn.validation import frame_regrets, regret_figures
+
+    # frame a (verdicts): the top score (0.9, value 1.0) has no plan, so the pick is row 1 (0.7 -> value 0.6)
+    # frame b (no verdicts): the top score overall, row 3 (value 0.5); best 0.8: regret 0.3
+    # frame c (old collection, no values): left out and counted
+    scores = np.array([0.9, 0.7, 0.1, 0.8, 0.2, 0.5, 0.4])
+    values = np.array([1.0, 0.6, 0.4, 0.5, 0.8, np.nan, np.nan])
+    frames = np.array(["a", "a", "a", "b", "b", "c", "c"])
+    verdicts = np.array([3, 0, 0, 255, 255, 255, 255])
+    regrets = frame_regrets(scores, values, frames, verdicts == 0, verdicts != 255)
+    assert np.allclose(regrets.regret, [0.4, 0.3]) and regrets.among_planned.tolist() == [True, False]
+    figures = regret_figures(regrets)
+    assert figures["mean_regret"] == 0.35 and figures["regret_frames"] == 2
+    assert figures["mean_regret_planned"] == 0.4 and figures["regret_frames_planned"] == 1
+    assert figures["mean_regret_without_verdicts"] == 0.3 and figures["regret_frames_without_verdicts"] == 1
+    assert figures["regret_frames_without_values"] == 1 and figures["regret_frames_without_plan"] == 0
+
+
+def test_regret_ties_go_to_the_lowest_proposal_index_and_frames_without_a_plan_are_counted_apart():
+    from shared.push_cnn.validation import frame_regrets, regret_figures
+
+    # frame a: rows 0 and 1 tie on score: row 0 (value 0.5) is picked, best 0.9: regret 0.4
+    # frame b: rows 2 and 3 tie, row 2 is the best value: regret 0; frame c: asked, nothing has a plan
+    scores = np.array([0.6, 0.6, 0.3, 0.3, 0.9, 0.1])
+    values = np.array([0.5, 0.9, 1.0, 0.2, 0.7, 0.6])
+    frames = np.array([7, 7, 8, 8, 9, 9])
+    asked = np.array([False, False, False, False, True, True])
+    regrets = frame_regrets(scores, values, frames, np.zeros(6, bool), asked)
+    assert np.allclose(regrets.regret, [0.4, 0.0]) and regrets.without_plan == 1
+    # rows reversed, no verdicts: each tie now goes to the other proposal (frames 7, 8, 9 in order):
+    # 7 picks value 0.9 (its best), 8 picks 0.2 of a best 1.0, 9 picks its top score 0.9 (value 0.7, its best)
+    reversed_rows = frame_regrets(scores[::-1], values[::-1], frames[::-1])
+    assert np.allclose(reversed_rows.regret, [0.0, 0.8, 0.0])
+    assert regret_figures(frame_regrets(scores, np.full(6, np.nan), frames))["mean_regret"] is None
+
+
+def test_dense_validation_reports_regret_beside_ap_and_top1():
+    scores = np.array([0.9, 0.2, 0.3, 0.7])
+    labels = np.array([0.0, 1.0, 0.0, 1.0])
+    frames = np.array(["a", "a", "b", "b"])
+    values = np.array([0.5, 1.0, 0.4, 0.8])   # a: picks 0.5 of a best 1.0; b: picks the best
+    result = dense_validation(scores, labels, frames, np.zeros(4, bool), np.zeros(4), None, values)
+    assert result["mean_regret"] == 0.25 and result["regret_frames"] == 2 and result["top1"] == 0.5
+    assert result["mean_regret_planned"] is None and result["regret_frames_without_verdicts"] == 2
+    old = dense_validation(scores, labels, frames, np.zeros(4, bool), np.zeros(4))   # no values at all
+    assert old["mean_regret"] is None and old["regret_frames_without_values"] == 2

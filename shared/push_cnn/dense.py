@@ -50,6 +50,7 @@ class DenseFrame(NamedTuple):
     labels: np.ndarray              # (P,) uint8 counterfactual labels
     verdicts: np.ndarray | None     # (P,) uint8 planner verdicts (255: not asked), None without --verdicts
     scores: np.ndarray              # (P,) the collecting ranker's scores
+    values: np.ndarray | None = None  # (P,) float32 proposal_value (the one-push oracle's), None before push lengths
 
 
 def frames_of(lines: list[Body]) -> np.ndarray:
@@ -79,7 +80,9 @@ def dense_frames(directory: Path, limit: int | None = None) -> Iterator[DenseFra
             inputs = encode(scene, arrays["proposal_pixel"][rows], arrays["proposal_angle"][rows],
                             arrays["proposal_segment"][rows])
             verdicts = arrays["proposal_verdict"][rows] if "proposal_verdict" in arrays else None
-            yield DenseFrame(line, inputs, arrays["proposal_label"][rows], verdicts, arrays["proposal_score"][rows])
+            values = arrays["proposal_value"][rows] if "proposal_value" in arrays else None
+            yield DenseFrame(line, inputs, arrays["proposal_label"][rows], verdicts, arrays["proposal_score"][rows],
+                             values)
 
 
 def _hash_arrays(digest: Any, path: Path) -> None:
@@ -128,15 +131,18 @@ def manifest(directories: list[Path], limit: int | None = None) -> Body:
 
 def load_dense_data(directories: list[Path], limit: int | None = None) -> "Dataset":
     """Every proposal of every labelled frame as a training set (shared/push_cnn/training.Dataset); its
-    digest is the data set manifest's."""
+    digest is the data set manifest's. ``values``: each proposal's ``proposal_value``, NaN for the
+    frames of collections made before push lengths (none stored)."""
     from shared.push_cnn.training import Dataset
 
-    inputs, labels, lines, per_directory = [], [], [], []
+    inputs, labels, values, lines, per_directory = [], [], [], [], []
     for directory in directories:
         frames = positives = 0
-        for line, x, y, verdicts, _ in dense_frames(directory, limit):
-            inputs.append(x)
+        for frame in dense_frames(directory, limit):
+            line, y, verdicts = frame.line, frame.labels, frame.verdicts
+            inputs.append(frame.inputs)
             labels.append(y)
+            values.append(np.full(len(y), np.nan, np.float32) if frame.values is None else frame.values)
             executed = line["proposal"]["index"]
             lines += [{"trial_id": line["trial_id"], "split": line["split"], "push": line["push"],
                        "proposal": k, "executed": k == executed, "executed_label": bool(line["label"]),
@@ -149,4 +155,5 @@ def load_dense_data(directories: list[Path], limit: int | None = None) -> "Datas
                               "policy": json.loads((directory / COLLECTION).read_text())["policy"], "dense": True})
     label_array = np.concatenate(labels).astype(np.float32)
     return Dataset(np.concatenate(inputs).astype(np.uint8), label_array, np.array([line["split"] for line in lines]),
-                   lines, manifest(directories, limit)["sha256"], per_directory)
+                   lines, manifest(directories, limit)["sha256"], per_directory,
+                   np.concatenate(values).astype(np.float32))

@@ -4,6 +4,9 @@ binary cross-entropy on the sigmoid output, random uniform initialisation). On d
 ``--frame-loss W`` adds W times a per-frame ranking loss: batches are then whole frames, and for
 each frame with a positive proposal the loss is -log of the softmax mass (over the frame's
 proposals' logits) on its positives, which is small when positives rank first in their frame.
+``--rank-loss W`` (dense data with ``proposal_value``) adds W times a listwise loss on the
+values, on batches of whole frames too: per frame, the cross-entropy between softmax(value / tau)
+and softmax(logits) over its proposals with a value.
 ``--teacher W [--distill A]`` distils: each training target becomes (1 - A) x its label + A x the
 probability the weights W give the input (W is any weights file, an ensemble or a mirrored one
 among them), so one network learns what several know at one network's ranking cost. Validation
@@ -63,6 +66,7 @@ class TrainOptions:
     architecture: str = ARCHITECTURE  # of a new network (a fine-tuning keeps its weights' own)
     teacher: str | None = None  # weights whose probabilities join the training targets (distillation)
     distill: float = 0.5     # with a teacher: its probability's share of each training target
+    rank_loss: float = 0.0   # dense only: weight of the listwise loss on proposal values (batches of whole frames)
 
 
 @dataclass
@@ -73,6 +77,7 @@ class Dataset:
     lines: list[Body]
     digest: str              # sha256 of every input and label, in order
     per_directory: list[Body]
+    values: np.ndarray | None = None  # (N,) float32, dense only: proposal_value, NaN where the collection has none
 
 
 def load_data(directories: list[Path], limit: int | None = None) -> Dataset:
@@ -136,7 +141,7 @@ def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray) -> Body:
 FLAGS = {"epochs": "--epochs", "seed": "--seed", "limit": "--limit", "flip": "--no-flip", "balanced": "--balanced",
          "weight_decay": "--weight-decay", "keep": "--keep", "dense": "--dense", "lr": "--lr", "init": "--init",
          "frame_loss": "--frame-loss", "dropout": "--dropout", "architecture": "--architecture",
-         "teacher": "--teacher", "distill": "--distill"}
+         "teacher": "--teacher", "distill": "--distill", "rank_loss": "--rank-loss"}
 
 
 def command_line(options: TrainOptions) -> str:
@@ -215,9 +220,39 @@ def frame_ranking_loss(logits: torch.Tensor, labels: torch.Tensor, frame: torch.
     return torch.stack(losses).mean() if losses else logits.sum() * 0.0
 
 
+# the target's temperature on the value scale: outcomes a step apart on it (0.5 no change, 0.4
+# blocked, 0.6 or so some progress) differ by 0.1, so e^(0.1 / 0.05) = 7.4 times the target mass;
+# the best few proposals share most of it, with no one-hot target on a value's small differences
+RANK_TEMPERATURE = 0.05
+
+
+def listwise_rank_loss(logits: torch.Tensor, values: torch.Tensor, frame: torch.Tensor,
+                       temperature: float = RANK_TEMPERATURE) -> torch.Tensor:
+    """Mean over the frames with at least 2 proposals of finite value of the cross-entropy between
+    softmax(values / temperature) and softmax(logits) over those proposals; 0 without such frames."""
+    losses = []
+    for f in torch.unique(frame):
+        mine = (frame == f) & torch.isfinite(values)
+        if int(mine.sum()) >= 2:
+            target = torch.softmax(values[mine] / temperature, 0)
+            losses.append(-(target * torch.log_softmax(logits[mine], 0)).sum())
+    return torch.stack(losses).mean() if losses else logits.sum() * 0.0
+
+
+def frame_terms(options: TrainOptions, logits: torch.Tensor, labels: torch.Tensor, values: torch.Tensor | None,
+                frame: torch.Tensor) -> torch.Tensor:
+    """The per-frame losses the options weigh in (a batch of whole frames)."""
+    total = logits.sum() * 0.0
+    if options.frame_loss:
+        total = total + options.frame_loss * frame_ranking_loss(logits, labels, frame)
+    if options.rank_loss and values is not None:
+        total = total + options.rank_loss * listwise_rank_loss(logits, values, frame)
+    return total
+
+
 def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.Module, x_all: torch.Tensor,
                  y_all: torch.Tensor, train_idx: np.ndarray, options: TrainOptions, rng: np.random.Generator,
-                 frame: np.ndarray | None = None) -> None:
+                 frame: np.ndarray | None = None, values: torch.Tensor | None = None) -> None:
     net.train()
     for batch in training_batches(train_idx, frame, options.batch, rng):
         x = x_all[batch]
@@ -228,7 +263,8 @@ def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.M
         logits = net(x)
         loss = loss_fn(logits, y_all[batch])
         if frame is not None:
-            loss = loss + options.frame_loss * frame_ranking_loss(logits, y_all[batch], torch.from_numpy(frame[batch]))
+            loss = loss + frame_terms(options, logits, y_all[batch], None if values is None else values[batch],
+                                      torch.from_numpy(frame[batch]))
         loss.backward()
         optimiser.step()
 
@@ -241,15 +277,32 @@ def _report_epoch(entry: Body) -> None:
                      f" AP {val.get('average_precision', float('nan')):.3f}\n")
 
 
+def _check_options(options: TrainOptions) -> None:
+    if options.frame_loss and not options.dense:
+        raise ValueError("--frame-loss needs --dense: executed pushes have one label per frame")
+    if options.frame_loss and options.teacher:
+        raise ValueError("--frame-loss and --teacher do not mix: the ranking loss needs hard labels")
+    if options.rank_loss and not options.dense:
+        raise ValueError("--rank-loss needs --dense: the values are per proposal of dense frames")
+    if options.rank_loss < 0:
+        raise ValueError(f"--rank-loss {options.rank_loss}: a weight must be >= 0")
+
+
+def rank_values(options: TrainOptions, data: Dataset, train_idx: np.ndarray) -> torch.Tensor | None:
+    """The listwise loss's targets (each proposal's value, NaN where none), or None without the loss."""
+    if not options.rank_loss:
+        return None
+    if data.values is None or not np.isfinite(data.values[train_idx]).any():
+        raise ValueError("--rank-loss: no training frame has proposal_value (collections made before push lengths)")
+    return torch.from_numpy(data.values.astype(np.float32))
+
+
 def train(options: TrainOptions) -> Body:
     """Train a network on ``options.data``; writes the weights, their manifest and curves, and
     returns the manifest."""
     began = time.perf_counter()
     torch.manual_seed(options.seed)
-    if options.frame_loss and not options.dense:
-        raise ValueError("--frame-loss needs --dense: executed pushes have one label per frame")
-    if options.frame_loss and options.teacher:
-        raise ValueError("--frame-loss and --teacher do not mix: the ranking loss needs hard labels")
+    _check_options(options)
     data = _load(options)
     train_idx = np.flatnonzero(data.split == "train")
     val_idx = np.flatnonzero(data.split == "val")
@@ -267,10 +320,11 @@ def train(options: TrainOptions) -> Body:
     x_all = torch.from_numpy(as_network_input(data.inputs))
     targets, teacher_sha256 = training_targets(options, data, train_idx)
     y_all = torch.from_numpy(targets)
-    frame = frames_of(data.lines) if options.frame_loss else None
+    frame = frames_of(data.lines) if options.frame_loss or options.rank_loss else None
+    values = rank_values(options, data, train_idx)
     history: list[Body] = []
     for epoch in range(1, options.epochs + 1):
-        _train_epoch(net, optimiser, loss_fn, x_all, y_all, train_idx, options, rng, frame)
+        _train_epoch(net, optimiser, loss_fn, x_all, y_all, train_idx, options, rng, frame, values)
         entry = {"epoch": epoch, "train": evaluate(net, data.inputs[train_idx], data.labels[train_idx]),
                  "val": evaluate(net, data.inputs[val_idx], data.labels[val_idx]) if len(val_idx) else None}
         history.append(entry)
@@ -316,16 +370,28 @@ def _manifest(options: TrainOptions, data: Dataset, history: list[Body], weight:
                     "scenes": sorted({data.lines[i]["trial_id"] for i in val_idx})},
             "directories": data.per_directory,
         },
-        "training": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()
-                     if k not in ("data", "out")} | {"optimiser": "Adam(betas=(0.9, 0.999), eps=1e-8)",
-                                                     "loss": "binary cross-entropy" + (
-                                                         f" + {options.frame_loss} x per-frame ranking"
-                                                         if options.frame_loss else ""),
-                                                     "positive_weight": weight},
+        "training": _training_entry(options, weight),
         "command": command_line(options),
         "commit": records.git_commit(), "torch": torch.__version__, "created": time.time(),
         "history": history, "summary": summary,
     }
+
+
+def _training_entry(options: TrainOptions, weight: float) -> Body:
+    """The manifest's ``training``: every option but the paths, the optimiser and the loss."""
+    entry = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items() if k not in ("data", "out")}
+    entry |= {"optimiser": "Adam(betas=(0.9, 0.999), eps=1e-8)", "loss": loss_name(options), "positive_weight": weight}
+    return entry | ({"rank_temperature": RANK_TEMPERATURE} if options.rank_loss else {})
+
+
+def loss_name(options: TrainOptions) -> str:
+    """The training loss in words, for the manifest."""
+    name = "binary cross-entropy"
+    if options.frame_loss:
+        name += f" + {options.frame_loss} x per-frame ranking"
+    if options.rank_loss:
+        name += f" + {options.rank_loss} x listwise ranking on proposal values (tau {RANK_TEMPERATURE})"
+    return name
 
 
 def plot_curves(history: list[Body], out: Path, title: str) -> None:

@@ -8,6 +8,13 @@ Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
 - ``top1_executable``: the same where the planner's verdict on each proposal is in the data
   (``collect --verdicts``: frames of held-out scenes), for the highest-scored proposal that has a
   plan, counted over the frames where any proposal singulates;
+- ``mean_regret``: over the frames with values (``proposal_value``, collections since push
+  lengths), the mean of the frame's highest value less the value of the ranker's pick: its
+  highest-scored proposal that has a plan where the frame has verdicts, else its highest-scored
+  proposal overall (ties: the lowest proposal index). ``mean_regret_planned`` and
+  ``mean_regret_without_verdicts`` give the two kinds of frame apart, with their counts;
+  ``regret_frames_without_values`` counts the frames left out for want of values, and
+  ``regret_frames_without_plan`` those with verdicts but no proposal with a plan (no pick);
 - ``executed_average_precision``: AP over the pushes the collecting policy really executed, each
   with its executed label (shared/push_cnn/labels.py on ground truth), as the sparse data had them;
 - ``reliability``: the probabilities in ten bins, each bin's mean probability and observed rate;
@@ -34,7 +41,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -75,6 +82,57 @@ def frame_top1_executable(scores: np.ndarray, labels: np.ndarray, frames: np.nda
             ok = rows[planned[rows]]
             hits += bool(len(ok)) and bool(labels[ok[np.argmax(scores[ok])]])
     return hits, counted
+
+
+class Regrets(NamedTuple):
+    regret: np.ndarray          # (F,) per frame with values: its best value less its pick's
+    among_planned: np.ndarray   # (F,) bool: the pick was among the proposals with a plan (the frame has verdicts)
+    without_values: int         # frames left out: no proposal has a value
+    without_plan: int           # frames left out: verdicts, but no proposal with a value has a plan
+
+
+def frame_rows(frames: np.ndarray) -> list[np.ndarray]:
+    """Each frame's row indices, ascending (so that argmax breaks ties by the lowest proposal index)."""
+    _, which = np.unique(frames, return_inverse=True)
+    order = np.argsort(which, kind="stable")
+    return np.split(order, np.cumsum(np.bincount(which))[:-1]) if len(frames) else []
+
+
+def frame_regrets(scores: np.ndarray, values: np.ndarray, frames: np.ndarray, planned: np.ndarray | None = None,
+                  asked: np.ndarray | None = None) -> Regrets:
+    """Per frame with a finite value: its highest value less that of the highest-scored proposal
+    (with a value) that has a plan where the frame has verdicts (any row ``asked``), else of the
+    highest-scored overall. Without ``planned``/``asked``: no verdicts anywhere."""
+    planned = np.ones(len(scores), bool) if planned is None else planned
+    asked = np.zeros(len(scores), bool) if asked is None else asked
+    regret, among_planned, without_values, without_plan = [], [], 0, 0
+    for rows in frame_rows(frames):
+        valued = rows[np.isfinite(values[rows])]
+        if not len(valued):
+            without_values += 1
+            continue
+        with_verdicts = bool(asked[rows].any())
+        candidates = valued[planned[valued]] if with_verdicts else valued
+        if not len(candidates):
+            without_plan += 1
+            continue
+        pick = candidates[np.argmax(scores[candidates])]
+        regret.append(float(values[valued].max() - values[pick]))
+        among_planned.append(with_verdicts)
+    return Regrets(np.array(regret, np.float64), np.array(among_planned, bool), without_values, without_plan)
+
+
+def regret_figures(regrets: Regrets) -> Body:
+    """The ``mean_regret`` figures of the module's docstring."""
+    def mean(x: np.ndarray) -> float | None:
+        return round(float(x.mean()), 4) if len(x) else None
+
+    planned = regrets.among_planned
+    return {"mean_regret": mean(regrets.regret), "regret_frames": int(len(regrets.regret)),
+            "mean_regret_planned": mean(regrets.regret[planned]), "regret_frames_planned": int(planned.sum()),
+            "mean_regret_without_verdicts": mean(regrets.regret[~planned]),
+            "regret_frames_without_verdicts": int((~planned).sum()),
+            "regret_frames_without_plan": regrets.without_plan, "regret_frames_without_values": regrets.without_values}
 
 
 def frame_best(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -147,18 +205,23 @@ def expected_calibration_error(bins: list[Body]) -> float:
 
 
 def dense_validation(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray, executed: np.ndarray,
-                     executed_labels: np.ndarray, verdicts: np.ndarray | None = None) -> Body:
+                     executed_labels: np.ndarray, verdicts: np.ndarray | None = None,
+                     values: np.ndarray | None = None) -> Body:
     """The figures of the module's docstring, for the validation rows given (``verdicts``: each
-    row's planner verdict, ``collect.VERDICTS`` index or 255 where not asked)."""
+    row's planner verdict, ``collect.VERDICTS`` index or 255 where not asked; ``values``: each
+    row's ``proposal_value``, NaN where none)."""
     hits, counted = frame_top1(scores, labels, frames)
     bins = reliability(scores, labels)
     executable: Body = {"top1_executable": None, "top1_executable_hits": 0, "frames_with_verdicts": 0}
-    if verdicts is not None and (verdicts != 255).any():
-        asked = verdicts != 255
+    asked = np.zeros(len(scores), bool) if verdicts is None else verdicts != 255
+    if asked.any():
         e_hits, e_counted = frame_top1_executable(scores, labels, frames, verdicts == 0, asked)
         executable = {"top1_executable": round(e_hits / e_counted, 4) if e_counted else None,
                       "top1_executable_hits": e_hits, "frames_with_verdicts": int(len(np.unique(frames[asked]))),
                       "planned_share": round(float((verdicts[asked] == 0).mean()), 4)}
+    values = np.full(len(scores), np.nan) if values is None else values
+    planned = None if verdicts is None else verdicts == 0
+    executable |= regret_figures(frame_regrets(scores, values, frames, planned, asked))
     return executable | {"proposals": int(len(labels)), "frames": int(len(np.unique(frames))),
             "positive_rate": round(float(labels.mean()), 4) if len(labels) else None,
             "average_precision": round(average_precision(scores, labels), 4),
@@ -170,11 +233,12 @@ def dense_validation(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray,
 
 FRAME_KINDS = {"start": lambda pushes: pushes == 1, "after_a_push": lambda pushes: pushes > 1}   # push 1: the first
 KIND_FIGURES = ("frames", "proposals", "positive_rate", "average_precision", "top1", "frames_with_positive",
-                "top1_executable", "frames_with_verdicts")
+                "top1_executable", "frames_with_verdicts", "mean_regret", "regret_frames")
 
 
 def by_frame_kind(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray, executed: np.ndarray,
-                  executed_labels: np.ndarray, verdicts: np.ndarray | None, pushes: np.ndarray) -> Body:
+                  executed_labels: np.ndarray, verdicts: np.ndarray | None, pushes: np.ndarray,
+                  values: np.ndarray | None = None) -> Body:
     """The main figures apart for a scene's start frames and for frames after a push (``pushes``:
     each row's push number in its scene, 1 for the first): a trial spends most of its pushes on the latter."""
     out: Body = {}
@@ -182,9 +246,13 @@ def by_frame_kind(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray, ex
         rows = select(pushes)
         if rows.any():
             sub = dense_validation(scores[rows], labels[rows], frames[rows], executed[rows], executed_labels[rows],
-                                   None if verdicts is None else verdicts[rows])
+                                   _subset(verdicts, rows), _subset(values, rows))
             out[kind] = {k: sub[k] for k in KIND_FIGURES}
     return out
+
+
+def _subset(column: np.ndarray | None, rows: np.ndarray) -> np.ndarray | None:
+    return None if column is None else column[rows]
 
 
 def plot_reliability(results: dict[str, Body], out: Path) -> None:
@@ -225,17 +293,18 @@ def validation_of(net: Any, data: Any, current: float | None = None) -> Body:
     pushes = np.array([data.lines[i]["push"] for i in val], np.int64)
     families = np.array([family_of(data.lines[i]["trial_id"]) for i in val])
     scores, labels = probabilities(net, data.inputs[val]), data.labels[val].astype(np.float64)
+    values = np.full(len(val), np.nan) if data.values is None else data.values[val].astype(np.float64)
     by_family = {}
     for family in np.unique(families):
         rows = families == family
         sub = dense_validation(scores[rows], labels[rows], frames[rows], executed[rows], executed_labels[rows],
-                               verdicts[rows])
+                               verdicts[rows], values[rows])
         kinds = by_frame_kind(scores[rows], labels[rows], frames[rows], executed[rows], executed_labels[rows],
-                              verdicts[rows], pushes[rows])
+                              verdicts[rows], pushes[rows], values[rows])
         by_family[str(family)] = {k: sub[k] for k in KIND_FIGURES} | {
             "by_frame": kinds, "kind_mean_average_precision": kind_mean_average_precision(kinds)}
-    figures = dense_validation(scores, labels, frames, executed, executed_labels, verdicts)
-    kinds = by_frame_kind(scores, labels, frames, executed, executed_labels, verdicts, pushes)
+    figures = dense_validation(scores, labels, frames, executed, executed_labels, verdicts, values)
+    kinds = by_frame_kind(scores, labels, frames, executed, executed_labels, verdicts, pushes, values)
     return figures | {"by_frame": kinds, "kind_mean_average_precision": kind_mean_average_precision(kinds),
                       "by_family": by_family, "selection_average_precision": selection_average_precision(by_family),
                       "stop": stop_validation(scores, labels, frames, pushes, current, families)}
@@ -346,7 +415,7 @@ def main(weights: list[str], directories: list[Path], plot: Path | None, out: Pa
     if out is not None:
         out.write_text(text + "\n")
     figures = ("selection_average_precision", "kind_mean_average_precision", "average_precision", "top1",
-               "top1_executable",
+               "top1_executable", "mean_regret", "mean_regret_planned", "regret_frames", "regret_frames_without_values",
                "executed_average_precision", "positive_rate", "proposals", "frames")
     summary = {name: {k: r[k] for k in figures} | {f"{kind} AP / top-1": (f["average_precision"], f["top1"])
                                                    for kind, f in r["by_frame"].items()} | _stop_summary(r["stop"])
