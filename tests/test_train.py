@@ -226,10 +226,11 @@ def fake_dense_collection(directory, n_scenes=20, proposals=6, values=True, seed
     """A dense collection of one frame per scene (frames/, inputs/, interactions, collection.json),
     its proposals' values graded as the one-push oracle's (absent with ``values`` False: an old one)."""
     rng = np.random.default_rng(seed)
-    for folder in ("frames", "inputs"):
+    for folder in ("frames", "inputs", "scenes"):
         (directory / folder).mkdir(parents=True)
     lines = []
-    for scene in range(n_scenes):
+    for scene in range(n_scenes):   # piles of 3 and 4 objects in turn
+        (directory / "scenes" / f"{scene:05d}.json").write_text(json.dumps({"objects": [{}] * (3 + scene % 2)}))
         segments = np.zeros((1, 48, 64), np.int32)
         segments[0, 10:30, 10:30], segments[0, 20:40, 36:56] = 1, 2
         labels = (rng.random(proposals) < 0.3).astype(np.uint8)
@@ -294,6 +295,8 @@ def test_training_with_the_rank_loss_moves_the_weights_the_same_way_for_a_seed(t
     assert "listwise ranking" in first["training"]["loss"] and "--rank-loss 1.0" in first["command"]
     assert first["validation"]["regret_frames"] == first["validation"]["frames"] > 0
     assert 0 <= first["validation"]["mean_regret"] <= 0.7
+    by_size = first["validation"]["by_pile_size"]   # the same figures apart for each pile size
+    assert by_size and set(by_size) <= {"3", "4"} and sum(f["frames"] for f in by_size.values()) == first["validation"]["frames"]
 
 
 def test_the_rank_loss_needs_dense_data_with_values(tmp_path):

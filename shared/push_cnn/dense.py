@@ -129,6 +129,12 @@ def manifest(directories: list[Path], limit: int | None = None) -> Body:
             "limit": limit, "counts": counts, "hash_order": __doc__.split("\n\n")[1].replace("\n", " ")}
 
 
+def pile_size(directory: Path, scene_index: int) -> int | None:
+    """How many objects a collected scene starts with (its ``scenes/NNNNN.json``), None without the file."""
+    path = directory / "scenes" / f"{scene_index:05d}.json"
+    return len(json.loads(path.read_text())["objects"]) if path.is_file() else None
+
+
 def load_dense_data(directories: list[Path], limit: int | None = None) -> "Dataset":
     """Every proposal of every labelled frame as a training set (shared/push_cnn/training.Dataset); its
     digest is the data set manifest's. ``values``: each proposal's ``proposal_value``, NaN for the
@@ -138,15 +144,19 @@ def load_dense_data(directories: list[Path], limit: int | None = None) -> "Datas
     inputs, labels, values, lines, per_directory = [], [], [], [], []
     for directory in directories:
         frames = positives = 0
+        sizes: dict[int, int | None] = {}
         for frame in dense_frames(directory, limit):
             line, y, verdicts = frame.line, frame.labels, frame.verdicts
+            index = line["scene_index"]
+            objects = sizes[index] if index in sizes else sizes.setdefault(index, pile_size(directory, index))
             inputs.append(frame.inputs)
             labels.append(y)
             values.append(np.full(len(y), np.nan, np.float32) if frame.values is None else frame.values)
             executed = line["proposal"]["index"]
             lines += [{"trial_id": line["trial_id"], "split": line["split"], "push": line["push"],
                        "proposal": k, "executed": k == executed, "executed_label": bool(line["label"]),
-                       "verdict": None if verdicts is None else int(verdicts[k])} for k in range(len(y))]
+                       "verdict": None if verdicts is None else int(verdicts[k]), "objects": objects}
+                      for k in range(len(y))]
             frames += 1
             positives += int(y.sum())
         n = sum(len(y) for y in labels) - sum(d["used"] for d in per_directory)

@@ -305,8 +305,16 @@ def validation_of(net: Any, data: Any, current: float | None = None) -> Body:
             "by_frame": kinds, "kind_mean_average_precision": kind_mean_average_precision(kinds)}
     figures = dense_validation(scores, labels, frames, executed, executed_labels, verdicts, values)
     kinds = by_frame_kind(scores, labels, frames, executed, executed_labels, verdicts, pushes, values)
+    sizes = np.array([data.lines[i].get("objects") or 0 for i in val], np.int64)
+    by_pile_size = {}
+    for size in np.unique(sizes[sizes > 0]):   # where the ranker fails: dense piles apart from sparse ones
+        rows = sizes == size
+        sub = dense_validation(scores[rows], labels[rows], frames[rows], executed[rows], executed_labels[rows],
+                               verdicts[rows], values[rows])
+        by_pile_size[str(int(size))] = {k: sub[k] for k in KIND_FIGURES}
     return figures | {"by_frame": kinds, "kind_mean_average_precision": kind_mean_average_precision(kinds),
-                      "by_family": by_family, "selection_average_precision": selection_average_precision(by_family),
+                      "by_family": by_family, "by_pile_size": by_pile_size,
+                      "selection_average_precision": selection_average_precision(by_family),
                       "stop": stop_validation(scores, labels, frames, pushes, current, families)}
 
 
