@@ -8,7 +8,11 @@ the pushes worth making has a plan) or ``budget``. The pushes of a failed trial 
 planner refused the higher-ranked ones: the executed push was the k-th tried, k > 1), and, by the
 executed push's oracle score, ``would_help`` (>= 0.6: it was to singulate or open clearance) or
 ``nothing_helps`` (0.5: no push the planner could make was to change anything for the better).
-Prints one JSON line per run directory.
+``promises`` checks the oracle's word against the robot's: of the executed pushes the oracle
+scored 1.0 (its counterfactual push singulated every object), how many were its favourite (planned
+at the first attempt) and how many left the pile singulated when the robot made them; and of those
+scored 0.95 (the look-ahead's two-push path to singulated, ``oracle2``), how many were followed by
+singulation within the next push. Prints one JSON line per run directory.
 """
 
 from __future__ import annotations
@@ -33,7 +37,25 @@ def limits(run_dir: Path) -> dict:
             pushes["top_choice_planned" if p.get("plan_attempts", 1) <= 1 else "top_choice_unplannable"] += 1
             pushes["would_help" if p.get("score", 0.0) >= 0.6 else "nothing_helps"] += 1
     return {"run": str(run_dir), "trials": len(records), "success": len(records) - len(failed),
-            "failed_by_termination": ends, "pushes_of_failed_trials": pushes}
+            "failed_by_termination": ends, "pushes_of_failed_trials": pushes, "promises": promises(records)}
+
+
+def promises(records: list[dict]) -> dict:
+    """What the pushes promised to singulate did (the module's docstring)."""
+    out = {"scored_1": 0, "scored_1_first_choice": 0, "scored_1_singulated": 0,
+           "scored_0_95": 0, "scored_0_95_singulated_within_one_more": 0}
+    for r in records:
+        pushes = r.get("after_push", [])
+        for k, p in enumerate(pushes):
+            score = p.get("score") or 0.0
+            if score >= 0.999:
+                out["scored_1"] += 1
+                out["scored_1_first_choice"] += p.get("plan_attempts", 1) <= 1
+                out["scored_1_singulated"] += bool(p.get("success"))
+            elif abs(score - 0.95) < 1e-6:
+                out["scored_0_95"] += 1
+                out["scored_0_95_singulated_within_one_more"] += any(bool(q.get("success")) for q in pushes[k:k + 2])
+    return out
 
 
 if __name__ == "__main__":
