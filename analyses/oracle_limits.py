@@ -42,7 +42,8 @@ def limits(run_dir: Path) -> dict:
 
 def promises(records: list[dict]) -> dict:
     """What the pushes promised to singulate did (the module's docstring)."""
-    out = {"scored_1": 0, "scored_1_first_choice": 0, "scored_1_singulated": 0,
+    out = {"scored_1": 0, "scored_1_first_choice": 0, "scored_1_singulated": 0, "scored_1_cut_short": 0,
+           "scored_1_min_distance_cm": {"singulated": [], "not": []},
            "scored_0_95": 0, "scored_0_95_singulated_within_one_more": 0}
     for r in records:
         pushes = r.get("after_push", [])
@@ -52,6 +53,10 @@ def promises(records: list[dict]) -> dict:
                 out["scored_1"] += 1
                 out["scored_1_first_choice"] += p.get("plan_attempts", 1) <= 1
                 out["scored_1_singulated"] += bool(p.get("success"))
+                # the planner cut the push short of the length the counterfactual pushed (the arm's reach)
+                out["scored_1_cut_short"] += (p.get("push_length") or p["length"]) < 0.95 * p["length"]
+                kind = "singulated" if p.get("success") else "not"
+                out["scored_1_min_distance_cm"][kind].append(round(100 * (p.get("min_distance") or 0.0), 1))
             elif abs(score - 0.95) < 1e-6:
                 out["scored_0_95"] += 1
                 out["scored_0_95_singulated_within_one_more"] += any(bool(q.get("success")) for q in pushes[k:k + 2])
