@@ -38,6 +38,7 @@ from shared.settings import settings_from_mapping
 
 IMPLEMENTATION = "oracle2-privileged-ground-truth"   # singulate.bench.implementation_of("oracle2")
 K_ENV = "SINGULATE_LOOKAHEAD_K"
+DISCOUNT_ENV = "SINGULATE_LOOKAHEAD_DISCOUNT"
 
 
 class LookaheadRanker(GroundTruthRanker):
@@ -92,7 +93,8 @@ def _build(config: SessionConfig, settings: Oracle2Settings) -> LookaheadRanker:
     return LookaheadRanker(config, settings.workers or None, LookaheadSettings(settings.k, settings.discount))
 
 
-ENTRY = ServiceEntry("ranker", Oracle2Settings, _build, description=__doc__, flags=_flags, env={"k": K_ENV})
+ENTRY = ServiceEntry("ranker", Oracle2Settings, _build, description=__doc__, flags=_flags,
+                     env={"k": K_ENV, "discount": DISCOUNT_ENV})
 
 
 def main(argv: list[str] | None = None) -> int:

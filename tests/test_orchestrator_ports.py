@@ -138,3 +138,15 @@ def test_the_rank_timeout_is_a_setting_and_bench_gives_the_look_ahead_oracle_min
         OrchestratorSettings(rank_timeout_s=0.0)
     assert float(ranker_env("oracle2", None)[RANK_TIMEOUT_ENV]) == 900.0
     assert RANK_TIMEOUT_ENV not in ranker_env("cnn", None)
+
+
+def test_the_look_ahead_oracles_k_and_discount_come_from_the_environment(monkeypatch):
+    from privileged.oracle2 import DISCOUNT_ENV, ENTRY, K_ENV, Oracle2Settings
+    from shared.runner import settings_from_env
+
+    monkeypatch.setenv(K_ENV, "4")
+    monkeypatch.setenv(DISCOUNT_ENV, "0.5")
+    assert settings_from_env(Oracle2Settings, ENTRY.env, "ranker") == Oracle2Settings(k=4, discount=0.5)
+    monkeypatch.setenv(DISCOUNT_ENV, "1.5")
+    with pytest.raises(ValueError):
+        settings_from_env(Oracle2Settings, ENTRY.env, "ranker")

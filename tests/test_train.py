@@ -296,7 +296,8 @@ def test_training_with_the_rank_loss_moves_the_weights_the_same_way_for_a_seed(t
     assert first["validation"]["regret_frames"] == first["validation"]["frames"] > 0
     assert 0 <= first["validation"]["mean_regret"] <= 0.7
     by_size = first["validation"]["by_pile_size"]   # the same figures apart for each pile size
-    assert by_size and set(by_size) <= {"3", "4"} and sum(f["frames"] for f in by_size.values()) == first["validation"]["frames"]
+    assert by_size and set(by_size) <= {"3", "4"}
+    assert sum(f["frames"] for f in by_size.values()) == first["validation"]["frames"]
 
 
 def test_the_rank_loss_needs_dense_data_with_values(tmp_path):
