@@ -76,7 +76,7 @@ def test_bad_input_is_reported_and_the_service_keeps_serving(session, keys):
         assert "version 9.0 is not supported" in msg.ERROR_REPORT.decode(reply.err.payload.to_bytes())["reason"]
     # a scene that fails validation
     broken = dict(SCENE, objects=[dict(SCENE["objects"][0], mass=-1)])
-    with pytest.raises(RequestError, match="objects\\[0\\].mass"):
+    with pytest.raises(RequestError, match="objects\\[0\\] \\(book_0\\).mass"):
         request(session, keys.reset, msg.RESET_REQUEST, {"scene": broken}, msg.ACK)
     seen = receive(reports, msg.ERROR_REPORT, 3, timeout=5)
     reports.undeclare()

@@ -92,7 +92,7 @@ def test_a_missing_or_bad_mesh_is_named(tmp_path):
     with pytest.raises(SceneError, match=r"mine.json: objects\[1\].mesh: cannot read .*meshes/test_wedge.obj"):
         load_scene(tmp_path / "mine.json")
     scene["objects"][1]["mesh_obj"] = "v 0 0 0\n"
-    with pytest.raises(SceneError, match=r"objects\[1\].mesh_obj: an OBJ mesh needs"):
+    with pytest.raises(SceneError, match=r"objects\[1\] \(\w+\).mesh_obj: an OBJ mesh needs"):
         validate_scene(scene)
 
 
