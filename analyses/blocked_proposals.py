@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-import privileged.counterfactual as counterfactual
 from privileged.counterfactual import Counterfactual
 from privileged.lookahead import Seen, Sight
 from services.planner.config import PlannerConfig
@@ -47,9 +46,7 @@ def scene_counts(path: Path, sight: Sight, plan: bool = False) -> dict[str, int]
     scene = load_scene(path)
     seen = sight.start(scene)
     copy = Counterfactual(scene)
-    fingers_only, counterfactual.BLOCKING_PARTS = counterfactual.BLOCKING_PARTS, ("palm",)
-    palm = Counterfactual(scene) if plan else None   # the palm's way down alone, to explain refusals
-    counterfactual.BLOCKING_PARTS = fingers_only
+    palm = Counterfactual(scene, blocking=("palm",)) if plan else None   # its way down alone, to explain refusals
     names = [o["name"] for o in scene["objects"]]
     segments: dict[int | None, set[int]] = {}
     for p, t in zip(seen.proposals, seen.targets):

@@ -105,10 +105,11 @@ class Counterfactual:
     """A physics copy of one scene in which any proposal can be pushed from a packed state."""
 
     def __init__(self, scene: Body, config: PlannerConfig | None = None, rules: LabelRules | None = None,
-                 path: str = TOOL_PATH):
+                 path: str = TOOL_PATH, blocking: tuple[str, ...] = BLOCKING_PARTS):
         if path not in TOOL_PATHS:
             raise ValueError(f"unknown counterfactual tool path {path!r}: one of {TOOL_PATHS}")
         self.scene, self.config, self.rules, self.path = scene, config or PlannerConfig(), rules or LabelRules(), path
+        self.blocking = blocking   # the probe's parts whose way down must be free (another set only to study it)
         self.table_top = table_top_height(scene)
         self.specs = {o["name"]: o for o in scene["objects"]}
         self._fresh()
@@ -137,7 +138,7 @@ class Counterfactual:
         # the corners of the boxes whose way down must be free (BLOCK_TOLERANCE smaller), in the tool frame
         self._probe_corners = [CORNERS * (BOX_HALVES[BOX_PARTS.index(part)] - BLOCK_TOLERANCE)
                                + [float(BOX_CENTRE_X[BOX_PARTS.index(part)]) - pr2.TOOL_X, 0.0, 0.0]
-                               for part in BLOCKING_PARTS]
+                               for part in self.blocking]
         entity = builder.build(name="probe")
         entity.set_pose(PARK)
         return entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
@@ -182,7 +183,7 @@ class Counterfactual:
     def passed_through(self, objects: list[Body], R: np.ndarray, waypoints: list[tuple[np.ndarray, float]]
                        ) -> list[str]:
         """The objects the closed gripper's fingers would have to pass through on their way down
-        to the pre-push pose: their box (less ``BLOCK_TOLERANCE`` all round; ``BLOCKING_PARTS``),
+        to the pre-push pose: their box (less ``BLOCK_TOLERANCE`` all round; ``blocking``),
         swept from above the pose down to it, overlaps their true hulls. No gripper can: the
         kinematic probe would shove them aside as nothing real does, so such a push is not one
         the robot could make."""

@@ -34,10 +34,15 @@ def _read_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
     return v, f
 
 
-def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:
-    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
+def obj_text(vertices: np.ndarray, faces: np.ndarray, digits: int = 6) -> str:
+    """A Wavefront OBJ document of v and f lines, coordinates to ``digits`` decimals (m)."""
+    lines = [f"v {x:.{digits}f} {y:.{digits}f} {z:.{digits}f}" for x, y, z in vertices]
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
-    Path(path).write_text("\n".join(lines) + "\n")
+    return "\n".join(lines) + "\n"
+
+
+def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    Path(path).write_text(obj_text(vertices, faces))
 
 
 def prism(sides: int, radius: float, height: float) -> tuple[np.ndarray, np.ndarray]:

@@ -15,7 +15,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from shared.meshes import hull
+from shared.meshes import hull, obj_text
 
 Points = np.ndarray   # (N, 3) m, a convex shape's corner points (its hull is the shape)
 
@@ -180,12 +180,6 @@ NATIVE = {"convex": ("box", "cylinder"), "convex-val": ()}   # SAPIEN's own shap
 MODES = tuple(MESH_FAMILIES)
 
 
-def obj_text(vertices: np.ndarray, faces: np.ndarray) -> str:
-    """An OBJ document (v and f lines), to 0.1 mm."""
-    lines = [f"v {x:.4f} {y:.4f} {z:.4f}" for x, y, z in vertices] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
-    return "\n".join(lines) + "\n"
-
-
 def _native(kind: str, rng: np.random.Generator) -> tuple[dict[str, Any], float]:
     length, width, height = _size(rng)
     if kind == "box":
@@ -212,7 +206,7 @@ def draw_convex(mode: str, index: int, rng: np.random.Generator) -> dict[str, An
         extent = points.max(axis=0) - points.min(axis=0)
         points = points * np.maximum(1.0, np.array([MIN_WIDTH, MIN_WIDTH, HEIGHT[0]]) / extent)
         vertices, faces = hull(points)
-        fields = {"shape": "mesh", "mesh": f"procedural/{kind}.obj", "mesh_obj": obj_text(vertices, faces)}
+        fields = {"shape": "mesh", "mesh": f"procedural/{kind}.obj", "mesh_obj": obj_text(vertices, faces, 4)}
         volume = float(ConvexHull(vertices).volume)
     mass = float(np.clip(volume * rng.uniform(*DENSITY), *MASS))
     return {"name": f"{mode.replace('-', '_')}_{kind}_{index}", **fields, "mass": round(mass, 4),

@@ -62,15 +62,19 @@ def load_summary(path: Path) -> dict[str, Any]:
         found = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not JSON ({exc})") from None
-    if not isinstance(found, dict) or found.get("format") != FORMAT:
+    if not _is_summary(found):
         raise ValueError(f"{path}: not a run summary ({FORMAT})")
     return found
+
+
+def _is_summary(found: Any) -> bool:
+    return isinstance(found, dict) and found.get("format") == FORMAT
 
 
 def load_summaries(folder: Path) -> list[dict[str, Any]]:
     found = sorted(folder.glob("*.json"))
     out = [json.loads(p.read_text()) for p in found]
-    bad = [str(p) for p, s in zip(found, out) if s.get("format") != FORMAT]
+    bad = [str(p) for p, s in zip(found, out) if not _is_summary(s)]
     if bad:
         raise ValueError(f"not run summaries ({FORMAT}): {', '.join(bad)}")
     return out

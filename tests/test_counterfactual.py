@@ -150,12 +150,10 @@ def test_a_push_whose_gripper_would_stand_inside_a_neighbour_is_blocked(frame):
     assert free["blocked"] == [] and oracle_score(free, 3) > 0.5
 
 
-def test_the_palm_grazing_a_tall_objects_edge_does_not_block_its_push(monkeypatch):
+def test_the_palm_grazing_a_tall_objects_edge_does_not_block_its_push():
     """A lone 20 cm box pushed low from its free side: the fingers come down 1 cm behind it and
     are free; the palm, wider and above them, overlaps its upper edge, as the robot's does (the
     planner plans such pushes), so only the fingers' way down counts."""
-    import privileged.counterfactual as counterfactual
-
     base = json.loads((SCENES_ROOT / "exp1" / "000.json").read_text())
     top = base["table"]["height"]
     tall = {"name": "tall_0", "shape": "box", "size": [0.06, 0.06, 0.2], "mass": 0.3, "color": [0.2, 0.6, 0.2],
@@ -163,5 +161,5 @@ def test_the_palm_grazing_a_tall_objects_edge_does_not_block_its_push(monkeypatc
     scene, physx, top = _settled(dict(base, name="labeller/tall", objects=[tall]))
     push = Proposal(np.array([0.57, 0.0, top + 0.03]), np.array([1.0, 0.0, 0.0]), 0.1, 1)
     assert Counterfactual(scene).label(physx, push, target=0, later=False)["blocked"] == []
-    monkeypatch.setattr(counterfactual, "BLOCKING_PARTS", ("palm", "fingers"))
-    assert Counterfactual(scene).label(physx, push, target=0, later=False)["blocked"] == ["tall_0"]
+    whole_gripper = Counterfactual(scene, blocking=("palm", "fingers"))
+    assert whole_gripper.label(physx, push, target=0, later=False)["blocked"] == ["tall_0"]

@@ -147,8 +147,9 @@ def load_dense_data(directories: list[Path], limit: int | None = None) -> "Datas
         sizes: dict[int, int | None] = {}
         for frame in dense_frames(directory, limit):
             line, y, verdicts = frame.line, frame.labels, frame.verdicts
-            index = line["scene_index"]
-            objects = sizes[index] if index in sizes else sizes.setdefault(index, pile_size(directory, index))
+            if line["scene_index"] not in sizes:
+                sizes[line["scene_index"]] = pile_size(directory, line["scene_index"])
+            objects = sizes[line["scene_index"]]
             inputs.append(frame.inputs)
             labels.append(y)
             values.append(np.full(len(y), np.nan, np.float32) if frame.values is None else frame.values)

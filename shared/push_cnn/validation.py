@@ -62,8 +62,7 @@ STOP_RULE = (f"the largest threshold on p at which at most {100 * FALSE_STOP_LIM
 def frame_top1(scores: np.ndarray, labels: np.ndarray, frames: np.ndarray) -> tuple[int, int]:
     """(hits, frames with a positive): frames where the best-scored proposal is positive."""
     hits = counted = 0
-    for frame in np.unique(frames):
-        rows = np.flatnonzero(frames == frame)
+    for rows in frame_rows(frames):
         if labels[rows].any():
             counted += 1
             hits += bool(labels[rows[np.argmax(scores[rows])]])
@@ -75,9 +74,8 @@ def frame_top1_executable(scores: np.ndarray, labels: np.ndarray, frames: np.nda
     """(hits, frames with a positive) over the frames with verdicts: frames where the best-scored
     proposal that has a plan is positive."""
     hits = counted = 0
-    for frame in np.unique(frames[asked]):
-        rows = np.flatnonzero(frames == frame)
-        if labels[rows].any():
+    for rows in frame_rows(frames):
+        if asked[rows].any() and labels[rows].any():
             counted += 1
             ok = rows[planned[rows]]
             hits += bool(len(ok)) and bool(labels[ok[np.argmax(scores[ok])]])
@@ -294,24 +292,23 @@ def validation_of(net: Any, data: Any, current: float | None = None) -> Body:
     families = np.array([family_of(data.lines[i]["trial_id"]) for i in val])
     scores, labels = probabilities(net, data.inputs[val]), data.labels[val].astype(np.float64)
     values = np.full(len(val), np.nan) if data.values is None else data.values[val].astype(np.float64)
+    columns = (scores, labels, frames, executed, executed_labels, verdicts)
+
+    def main_figures(rows: np.ndarray) -> Body:   # the KIND_FIGURES of a subset of the rows
+        sub = dense_validation(*(c[rows] for c in columns), values[rows])
+        return {k: sub[k] for k in KIND_FIGURES}
+
     by_family = {}
     for family in np.unique(families):
         rows = families == family
-        sub = dense_validation(scores[rows], labels[rows], frames[rows], executed[rows], executed_labels[rows],
-                               verdicts[rows], values[rows])
-        kinds = by_frame_kind(scores[rows], labels[rows], frames[rows], executed[rows], executed_labels[rows],
-                              verdicts[rows], pushes[rows], values[rows])
-        by_family[str(family)] = {k: sub[k] for k in KIND_FIGURES} | {
+        kinds = by_frame_kind(*(c[rows] for c in columns), pushes[rows], values[rows])
+        by_family[str(family)] = main_figures(rows) | {
             "by_frame": kinds, "kind_mean_average_precision": kind_mean_average_precision(kinds)}
-    figures = dense_validation(scores, labels, frames, executed, executed_labels, verdicts, values)
-    kinds = by_frame_kind(scores, labels, frames, executed, executed_labels, verdicts, pushes, values)
+    figures = dense_validation(*columns, values)
+    kinds = by_frame_kind(*columns, pushes, values)
     sizes = np.array([data.lines[i].get("objects") or 0 for i in val], np.int64)
-    by_pile_size = {}
-    for size in np.unique(sizes[sizes > 0]):   # where the ranker fails: dense piles apart from sparse ones
-        rows = sizes == size
-        sub = dense_validation(scores[rows], labels[rows], frames[rows], executed[rows], executed_labels[rows],
-                               verdicts[rows], values[rows])
-        by_pile_size[str(int(size))] = {k: sub[k] for k in KIND_FIGURES}
+    # where the ranker fails: dense piles apart from sparse ones
+    by_pile_size = {str(int(size)): main_figures(sizes == size) for size in np.unique(sizes[sizes > 0])}
     return figures | {"by_frame": kinds, "kind_mean_average_precision": kind_mean_average_precision(kinds),
                       "by_family": by_family, "by_pile_size": by_pile_size,
                       "selection_average_precision": selection_average_precision(by_family),
