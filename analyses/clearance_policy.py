@@ -71,7 +71,7 @@ def main() -> None:
     counts = {f: Counter() for f in args.factors}
     plans = Counter()
     for frame in frames_with_verdicts([Path(d) for d in args.data]):
-        p, blocked, positive = probabilities(net, frame.inputs), frame.scores == 0, frame.labels > 0
+        p, blocked, positive = probabilities(net, frame.inputs, frame.lengths), frame.scores == 0, frame.labels > 0
         for f in args.factors:
             counts[f][("with_positive" if positive.any() else "without_positive", outcome(p, blocked, frame, f, t,
                                                                                             attempts))] += 1

@@ -60,7 +60,8 @@ def count(directories: list[Path], weights: list[str]) -> dict[str, dict]:
                 f["random_top1"] += float((positive & planned).sum() / planned.sum())
                 one_frame, asked = np.zeros(len(positive)), np.ones(len(positive), bool)
                 for name, net in nets.items():
-                    hits, _ = frame_top1_executable(probabilities(net, frame.inputs), frame.labels, one_frame,
+                    p = probabilities(net, frame.inputs, frame.lengths)
+                    hits, _ = frame_top1_executable(p, frame.labels, one_frame,
                                                     planned, asked)
                     f[f"top1_{name}"] += hits
     return {size: {k: round(v, 2) for k, v in figures[size].items()}

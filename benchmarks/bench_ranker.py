@@ -115,12 +115,12 @@ def main() -> None:
             continue
         data = load_data(present)
         val = np.flatnonzero(data.split == "val")
-        figures = evaluate(net, data.inputs[val], data.labels[val])
+        figures = evaluate(net, data.inputs[val], data.labels[val], data.lengths[val])
         rows = {}
         for policy in sorted({line["policy"] for line in data.lines}):
             mine = np.array([i for i in val if data.lines[i]["policy"] == policy])
             if len(mine):
-                rows[policy] = evaluate(net, data.inputs[mine], data.labels[mine])
+                rows[policy] = evaluate(net, data.inputs[mine], data.labels[mine], data.lengths[mine])
         validation[name] = {"sha256": digest, "all": figures, "by_policy": rows}
         print(f"{name} ({resolve_weights(name).name}, sha256 {digest[:12]}): validation {figures['n']} pushes "
               f"({int(data.labels[val].sum())} positive): accuracy {figures['accuracy']:.3f}, average precision "

@@ -244,10 +244,14 @@ def cmd_collect(args: argparse.Namespace) -> int:
     except ValueError as exc:
         log.error("--lengths: %s", exc)
         return 2
+    if args.objects and args.objects[0] > args.objects[1]:
+        log.error("--objects: LOW %d is above HIGH %d", *args.objects)
+        return 2
     options = CollectOptions(policy=args.policy, interactions=args.interactions, out=Path(args.out),
                              weights=args.weights, seed=args.seed, dense=args.dense, max_pushes=args.max_pushes,
                              workers=args.workers, verdicts=args.verdicts, family=args.family,
-                             lookahead=args.lookahead, lengths=lengths)
+                             lookahead=args.lookahead, lengths=lengths,
+                             objects=tuple(args.objects) if args.objects else None)
     if args.positive_threshold is not None:
         try:
             check_threshold(args.positive_threshold, "--positive-threshold")
@@ -593,6 +597,9 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     coll.add_argument("--dense", action="store_true",
                       help="also label every proposal of every frame by counterfactual push (privileged)")
     coll.add_argument("--max-pushes", type=positive, help="pushes per scene at most (default: the budget)")
+    coll.add_argument("--objects", type=positive, nargs=2, metavar=("LOW", "HIGH"),
+                      help="objects per scene, drawn uniformly from LOW to HIGH (default: 3 8 for train and "
+                           "val-shapes, 2 10 for convex and convex-val)")
     coll.add_argument("--workers", type=count_or_all,
                       help="counterfactual processes with --dense (default, and 0: the CPU count)")
     coll.add_argument("--verdicts", action="store_true",
@@ -633,9 +640,10 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                     help="with --dense: add this weight of a listwise ranking loss per frame, softmax(logits) "
                          "against softmax(proposal_value / 0.05), with batches of whole frames (default 0: none; "
                          "data collected since push lengths)")
-    tr.add_argument("--architecture", choices=("push-cnn-1", "push-cnn-1-bn"),
-                    help="of a new network: the paper's (default), or the same with batch normalisation after "
-                         "each convolution (a fine-tuning keeps its weights' own)")
+    tr.add_argument("--architecture", choices=("push-cnn-1", "push-cnn-1-bn", "push-cnn-2"),
+                    help="of a new network: the paper's (default), the same with batch normalisation after "
+                         "each convolution, or push-cnn-2, which also reads each push's length (a fine-tuning "
+                         "keeps its weights' own, but --init of push-cnn-1 weights with push-cnn-2 widens them)")
     tr.add_argument("--dropout", type=float,
                     help="drop this share of the hidden fully connected units while training (default 0); "
                          "the weights and the ranker are unchanged by it")

@@ -95,6 +95,7 @@ class CollectOptions:
     family: str = TRAIN_FAMILY       # or convex; val-shapes and convex-val: for validation only
     lookahead: bool = False          # with dense: also the look-ahead oracle's values (privileged/lookahead.py)
     lengths: tuple[float, ...] | None = None   # perception's push lengths (None: its own setting)
+    objects: tuple[int, int] | None = None     # objects per scene, low and high (None: the family's default)
 
 
 FAILED_BITS = ("on_an_object", "singulated", "one_object_moved", "near_centre", "not_already_singulated")
@@ -114,11 +115,18 @@ def split_of(trial_id: str, split_seed: int = 0) -> str:
     return "val" if int.from_bytes(digest[:4], "little") / 2**32 < VALIDATION_SHARE else "train"
 
 
-def scene_for(index: int, seed: int, family: str = TRAIN_FAMILY) -> Body:
+def objects_for(family: str, objects: tuple[int, int] | None = None) -> tuple[int, int]:
+    """The range of objects per scene, both ends included: the one asked for, else the family's."""
+    if objects is not None:
+        return objects
+    return CONVEX_OBJECTS if family in (CONVEX, CONVEX_VAL) else OBJECTS
+
+
+def scene_for(index: int, seed: int, family: str = TRAIN_FAMILY, objects: tuple[int, int] | None = None) -> Body:
     from services.simrobot.scenegen import generate_scene
 
     rng = np.random.default_rng([seed, index])
-    low, high = CONVEX_OBJECTS if family in (CONVEX, CONVEX_VAL) else OBJECTS
+    low, high = objects_for(family, objects)
     n = int(rng.integers(low, high + 1))
     return generate_scene(f"{family}-{seed}/{index:05d}", n, family, seed=1_000_000 * (seed + 1) + index)
 
@@ -127,7 +135,8 @@ def _check_collection(out: Path, options: CollectOptions) -> Body:
     path = out / COLLECTION
     wanted = {"format": FORMAT, "version": VERSION, "policy": options.policy, "weights": options.weights,
               "seed": options.seed, "encoding": ENCODING_VERSION, "object_family": options.family,
-              "objects": list(OBJECTS), "label_rules": rules_document(), "dense": options.dense,
+              "objects": list(objects_for(options.family, options.objects)), "label_rules": rules_document(),
+              "dense": options.dense,
               "max_pushes": options.max_pushes, "verdicts": options.verdicts,
               "positive_threshold": options.positive_threshold,
               "counterfactual_tool_path": TOOL_PATH if options.dense else None,
@@ -158,7 +167,8 @@ class Labeller:
         self.lines: list[Body] = []
         self.inputs: list[np.ndarray] = []
         self.scenes: dict[str, list[np.ndarray]] = {"segments": [], "grey": [], "pushed_grey": []}
-        self.proposals: dict[str, list[np.ndarray]] = {"pixel": [], "angle": [], "segment": [], "score": []}
+        self.proposals: dict[str, list[np.ndarray]] = {name: [] for name in ("pixel", "angle", "segment", "length",
+                                                                               "score")}
         self.pending: list[tuple[int, Callable[[], dict[str, np.ndarray]]]] = []
         if dense is not None:
             self.proposals |= {name: [] for name in dense.columns}
@@ -178,7 +188,7 @@ class Labeller:
         self.scenes["segments"].append(scene.segments.astype(np.int16))
         self.scenes["grey"].append(scene.grey)
         self.scenes["pushed_grey"].append(scene.pushed_grey)
-        for name in ("pixel", "angle", "segment"):   # all of the frame's, to study its ranking later
+        for name in ("pixel", "angle", "segment", "length"):   # all of the frame's, to study its ranking later
             self.proposals[name].append(np.asarray(props[name]))
         self.proposals["score"].append(np.asarray(outcome.scores, np.float32))
         if self.dense is not None:   # labelled in the workers while the trial goes on; see finish()
@@ -338,7 +348,7 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
         lookahead = LookaheadThread(pool, perception_settings(session, config.keys)) if options.lookahead else None
         try:
             while have + collected < options.interactions:
-                scene = scene_for(index, options.seed, options.family)
+                scene = scene_for(index, options.seed, options.family, options.objects)
                 dense = DenseLabels(session, config.keys, scene, pool, options.verdicts, lookahead) \
                     if pool is not None else None
                 labeller = Labeller(truth, {o["name"]: o for o in scene["objects"]}, table_top_height(scene),

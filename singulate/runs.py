@@ -108,8 +108,31 @@ def summary(records: Iterable[Record]) -> dict[str, Any]:
             "wilson": wilson(ok, len(records)), "pushes_mean": mean, "pushes_std": std, "terminations": ends,
             "executed_rank_median": float(statistics.median(ranks)) if ranks else None,
             "off_table_trials": fell, "off_table_share": fell / len(records) if records else 0.0,
+            "stop_behaviour": stop_behaviour(records),
             "n_objects": sorted({r["n_objects"] for r in records}),
             "experiment": sorted({r["experiment"] for r in records}), "method": sorted({r["method"] for r in records})}
+
+
+def stop_behaviour(records: Iterable[Record]) -> dict[str, Any] | None:
+    """How the robot stops where the referee does not end trials (``--no-referee-stop``, stopping
+    rule ``robot``; None without such trials): ``gave_up`` counts the trials that ended
+    ``no_positive_proposal`` on a pile not singulated (too early); of the ``reached`` trials, whose
+    pile was singulated after some push k, ``stopped_within_one`` counts those whose robot stopped
+    (no positive proposal) after at most k + 1 pushes (not too late)."""
+    robot = [r for r in records if r.get("stopping_rule") == "robot" and r.get("termination") != "aborted"]
+    if not robot:
+        return None
+    gave_up = sum(r["termination"] == "no_positive_proposal" and not r.get("success") for r in robot)
+    reached = within = 0
+    for r in robot:
+        after = r.get("success_after_push") or []
+        first = 0 if r.get("initial_success") else next((k + 1 for k, ok in enumerate(after) if ok), None)
+        if first is None:
+            continue
+        reached += 1
+        within += r["termination"] == "no_positive_proposal" and r.get("pushes", 0) <= first + 1
+    return {"trials": len(robot), "gave_up": gave_up, "gave_up_share": gave_up / len(robot), "reached": reached,
+            "stopped_within_one": within, "stopped_within_one_share": within / reached if reached else None}
 
 
 def final_records(run_dir: Path) -> list[Record]:
@@ -225,6 +248,22 @@ def length_rows(records: Iterable[Record]) -> dict[float, dict[str, int]]:
     return dict(sorted(rows.items(), reverse=True))
 
 
+def stops_markdown(runs: list[tuple[str, list[Record]]]) -> str:
+    """How the robot stopped, for the runs without the referee's stop (none: an empty string)."""
+    lines = []
+    for method, records in runs:
+        stops = stop_behaviour(records)
+        if stops:
+            within = "-" if stops["reached"] == 0 else f"{stops['stopped_within_one']}/{stops['reached']}"
+            lines.append(f"| {method} | {stops['trials']} | {stops['gave_up']}/{stops['trials']} | {within} |")
+    if not lines:
+        return ""
+    return ("\nThe robot's own stop (`--no-referee-stop`): trials that stopped for want of a positive proposal on a "
+            "pile not singulated, and of the trials that singulated, those that stopped within one push after:\n\n"
+            "| Method | Trials | Gave up too early | Stopped within one push |\n|---|---|---|---|\n"
+            + "\n".join(lines) + "\n")
+
+
 def lengths_markdown(runs: list[tuple[str, list[Record]]]) -> str:
     """Success by executed push length: one row per method and length."""
     lines = ["| Scene set | Method | Push length | Pushes (share) | Pushes that singulated the pile | "
@@ -309,7 +348,7 @@ def write_report(run_dirs: list[Path], out_dir: Path) -> tuple[Path, list[Path]]
     table = out_dir / "table.md"
     rows = [(method, records) for key in order for method, records in experiments[key].items()]
     table.write_text(table_markdown(rows, expected) + "\nBy executed push length (the proposal's length):\n\n"
-                     + lengths_markdown(rows))
+                     + lengths_markdown(rows) + stops_markdown(rows))
     figures = []
     for key in order:
         figure = out_dir / ("success_vs_pushes.png" if len(order) == 1 else f"success_vs_pushes_{key}.png")

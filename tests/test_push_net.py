@@ -147,3 +147,21 @@ def test_an_ensemble_ranks_by_the_mean_of_its_members_logits(tmp_path):
     (tmp_path / "e.json").write_text(json.dumps(entry))
     with pytest.raises(push_net.WeightsError, match="members"):
         push_net.load_network(str(tmp_path / "e.pt"))
+
+
+def test_widening_to_push_cnn_2_keeps_the_logits_and_ensembles_mix_both():
+    """with_length_input: push-cnn-1 weights in push-cnn-2, the length's weights 0, so every
+    length scores as before; an ensemble of both kinds takes the two-plane input."""
+    net = push_net.new_network(3)
+    wide = push_net.with_length_input(net)
+    images = np.random.default_rng(0).integers(0, 255, (5, 64, 64), dtype=np.uint8)
+    before = push_net.probabilities(net, images)
+    assert push_net.architecture_of(wide) == push_net.LENGTH_ARCHITECTURE and push_net.takes_length(wide)
+    for length in (0.05, 0.2):
+        assert np.allclose(push_net.probabilities(wide, images, np.full(5, length)), before, atol=1e-6)
+    with torch.no_grad():
+        wide.classifier[1].weight[:, -5] = 1.0   # the 0.05 m band
+    mixed = push_net.LogitMean([net, wide])
+    assert push_net.takes_length(mixed)
+    short, long = (push_net.probabilities(mixed, images, np.full(5, length)) for length in (0.05, 0.2))
+    assert not np.allclose(short, long)

@@ -277,3 +277,25 @@ def test_an_incomplete_run_says_so_and_runs_of_one_method_make_one_row(tmp_path)
     rows = [line for line in table.read_text().splitlines() if line.startswith("| exp1 | 4 |")]
     assert len(rows) == 1 and "| 3/4 |" in rows[0]
     assert figure.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_robots_own_stop_counts_giving_up_early_and_stopping_late(tmp_path):
+    """--no-referee-stop: a trial that stops unsingulated gave up; one singulated after push k
+    stopped in time when it ended for want of a positive proposal by push k + 1."""
+    robot = {"stopping_rule": "robot"}
+    records = [
+        _record("a", success=True, pushes=3, termination="no_positive_proposal", after=(False, True, True)) | robot,
+        _record("b", success=True, pushes=4, termination="no_positive_proposal",
+                after=(True, True, True, True)) | robot,                           # 3 pushes too many
+        _record("c", success=False, pushes=1, termination="no_positive_proposal", after=(False,)) | robot,
+        _record("d", success=True, pushes=6, termination="budget", after=(False,) * 5 + (True,)) | robot,
+        _record("e", success=False, pushes=2, termination="no_plan", after=(False, False)) | robot,
+    ]
+    stops = runs.stop_behaviour(records)
+    assert (stops["trials"], stops["gave_up"], stops["reached"], stops["stopped_within_one"]) == (5, 1, 3, 1)
+    assert runs.stop_behaviour([_record("x")]) is None            # the referee stopped these
+    log = runs.ResultsLog(tmp_path / "results.jsonl")
+    for r in records:
+        log.append(r)
+    table, _ = runs.write_report([tmp_path], tmp_path / "report")
+    assert "| m | 5 | 1/5 | 1/3 |" in table.read_text()

@@ -222,9 +222,11 @@ def test_a_teacher_mixes_its_probabilities_into_the_training_targets_only(tmp_pa
                            teacher=options.teacher))
 
 
-def fake_dense_collection(directory, n_scenes=20, proposals=6, values=True, seed=0):
+def fake_dense_collection(directory, n_scenes=20, proposals=6, values=True, seed=0, lengths=False):
     """A dense collection of one frame per scene (frames/, inputs/, interactions, collection.json),
-    its proposals' values graded as the one-push oracle's (absent with ``values`` False: an old one)."""
+    its proposals' values graded as the one-push oracle's (absent with ``values`` False: an old one).
+    With ``lengths``, each frame's proposals are one handle at 0.2, 0.1 and 0.05 m in turn (one
+    image), and only the 0.1 m pushes are positive: a rule no network blind to length can learn."""
     rng = np.random.default_rng(seed)
     for folder in ("frames", "inputs", "scenes"):
         (directory / folder).mkdir(parents=True)
@@ -242,6 +244,13 @@ def fake_dense_collection(directory, n_scenes=20, proposals=6, values=True, seed
                   "proposal_score": rng.random(proposals).astype(np.float32)}
         if values:
             arrays["proposal_value"] = rng.choice([0.3, 0.4, 0.5, 0.7, 1.0], proposals).astype(np.float32)
+        if lengths:
+            length = np.resize(np.array([0.2, 0.1, 0.05], np.float32), proposals)
+            labels = (length == np.float32(0.1)).astype(np.uint8)
+            for name in ("pixel", "angle", "segment"):
+                arrays[f"proposal_{name}"] = np.repeat(arrays[f"proposal_{name}"][:1], proposals, axis=0)
+            arrays |= {"proposal_length": length, "proposal_label": labels,
+                       "proposal_value": np.where(labels > 0, 1.0, 0.5).astype(np.float32)}
         np.savez(directory / "frames" / f"{scene:05d}.npz", **arrays)
         np.savez(directory / "inputs" / f"{scene:05d}.npz", inputs=np.zeros((1, 64, 64), np.uint8))
         trial_id = f"train-{seed}/{scene:05d}"
@@ -306,3 +315,33 @@ def test_the_rank_loss_needs_dense_data_with_values(tmp_path):
         train(TrainOptions(data=[tmp_path / "old"], out=tmp_path / "w.pt", rank_loss=1.0))
     with pytest.raises(ValueError, match="no training frame has proposal_value"):
         train(TrainOptions(data=[tmp_path / "old"], out=tmp_path / "w.pt", dense=True, rank_loss=1.0))
+
+
+def test_push_cnn_2_learns_what_only_the_length_tells_apart(tmp_path):
+    """One image per frame at three lengths, the middle one positive: push-cnn-2, widened from
+    push-cnn-1 weights (--init, its logits unchanged at the start), learns it; the lengths come
+    from the frames' proposal_length, and a collection of before push lengths reads 0.2 m."""
+    from shared.push_cnn.dense import load_dense_data
+
+    fake_dense_collection(tmp_path / "d", n_scenes=60, lengths=True)
+    fake_dense_collection(tmp_path / "old", n_scenes=2, values=False, seed=1)
+    data = load_dense_data([tmp_path / "d", tmp_path / "old"])
+    assert np.allclose(np.unique(data.lengths[:360]), [0.05, 0.1, 0.2]) and (data.lengths[360:] == 0.2).all()
+    train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "a.pt", epochs=1, dense=True))
+    manifest = train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "b.pt", epochs=8, dense=True, lr=3e-3,
+                                  init=str(tmp_path / "a.pt"), architecture="push-cnn-2"))
+    assert manifest["architecture"] == "push-cnn-2" and "widened to push-cnn-2" in manifest["training"]["init"]
+    assert manifest["history"][-1]["val"]["average_precision"] > 0.95
+    net, _, _ = load_network(str(tmp_path / "b.pt"))
+    image = np.zeros((3, 64, 64), np.uint8)
+    low, high, short = probabilities(net, image, np.array([0.2, 0.1, 0.05]))
+    assert high > max(low, short)
+    with pytest.raises(ValueError, match="needs each input's push length"):
+        probabilities(net, image)
+
+
+def test_push_cnn_2_refuses_frames_whose_lengths_are_unknown(tmp_path):
+    """A push-length collection (values) made before frames stored proposal_length: NaN lengths."""
+    fake_dense_collection(tmp_path / "d", n_scenes=6)
+    with pytest.raises(ValueError, match="lack them"):
+        train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "w.pt", dense=True, architecture="push-cnn-2"))

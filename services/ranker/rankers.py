@@ -176,14 +176,20 @@ class CnnRanker(Ranker):
 
     def rank(self, request: Body) -> np.ndarray:
         from shared.push_cnn.input import encode_frame
-        from shared.push_cnn.network import probabilities
+        from shared.push_cnn.network import probabilities, takes_length
 
-        # the network sees no push length: a handle's proposals of each length share one input and score
+        # a handle's proposals of each length share one input image: encoded once; a network that
+        # sees no push length (push-cnn-1) gives them one score, push-cnn-2 reads each one's length
         columns, inverse = one_per_handle(request["proposals"])
         images = encode_frame(request["segments"], request["depth"], request["K"], request["T_base_camera"],
                               request["table"], columns)
-        scores = balanced(probabilities(self.net, images), self.decision_threshold)[inverse]
-        images = images[inverse]
+        if takes_length(self.net):
+            images = images[inverse]
+            p = probabilities(self.net, images, np.asarray(request["proposals"]["length"], np.float32))
+            scores = balanced(p, self.decision_threshold)
+        else:
+            scores = balanced(probabilities(self.net, images), self.decision_threshold)[inverse]
+            images = images[inverse]
         if self.clearance_check:
             scores[blocked(request["depth"], request["K"], request["T_base_camera"], request["segments"],
                            request["table"], request["proposals"])] = 0.0

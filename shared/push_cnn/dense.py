@@ -19,7 +19,7 @@ import numpy as np
 
 from shared import records
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD
-from shared.push_cnn.input import SceneImage, encode
+from shared.push_cnn.input import LEGACY_LENGTH, SceneImage, encode
 from shared.push_cnn.labels import collection_tool_path
 from shared.wire import Body
 
@@ -51,6 +51,7 @@ class DenseFrame(NamedTuple):
     verdicts: np.ndarray | None     # (P,) uint8 planner verdicts (255: not asked), None without --verdicts
     scores: np.ndarray              # (P,) the collecting ranker's scores
     values: np.ndarray | None = None  # (P,) float32 proposal_value (the one-push oracle's), None before push lengths
+    lengths: np.ndarray | None = None  # (P,) float32 push lengths in m (proposal_length; see frame_lengths)
 
 
 def frames_of(lines: list[Body]) -> np.ndarray:
@@ -82,7 +83,18 @@ def dense_frames(directory: Path, limit: int | None = None) -> Iterator[DenseFra
             verdicts = arrays["proposal_verdict"][rows] if "proposal_verdict" in arrays else None
             values = arrays["proposal_value"][rows] if "proposal_value" in arrays else None
             yield DenseFrame(line, inputs, arrays["proposal_label"][rows], verdicts, arrays["proposal_score"][rows],
-                             values)
+                             values, frame_lengths(arrays, rows))
+
+
+def frame_lengths(arrays: dict[str, np.ndarray], rows: slice) -> np.ndarray | None:
+    """A frame's push lengths: ``proposal_length`` where stored; LEGACY_LENGTH for collections
+    made before push lengths (no ``proposal_value``: they pushed nothing else); None for the
+    push-length collections made before the column, whose lengths cannot be told apart."""
+    if "proposal_length" in arrays:
+        return arrays["proposal_length"][rows].astype(np.float32)
+    if "proposal_value" not in arrays:
+        return np.full(rows.stop - rows.start, LEGACY_LENGTH, np.float32)
+    return None
 
 
 def _hash_arrays(digest: Any, path: Path) -> None:
@@ -141,7 +153,7 @@ def load_dense_data(directories: list[Path], limit: int | None = None) -> "Datas
     frames of collections made before push lengths (none stored)."""
     from shared.push_cnn.training import Dataset
 
-    inputs, labels, values, lines, per_directory = [], [], [], [], []
+    inputs, labels, values, lengths, lines, per_directory = [], [], [], [], [], []
     for directory in directories:
         frames = positives = 0
         sizes: dict[int, int | None] = {}
@@ -153,6 +165,7 @@ def load_dense_data(directories: list[Path], limit: int | None = None) -> "Datas
             inputs.append(frame.inputs)
             labels.append(y)
             values.append(np.full(len(y), np.nan, np.float32) if frame.values is None else frame.values)
+            lengths.append(np.full(len(y), np.nan, np.float32) if frame.lengths is None else frame.lengths)
             executed = line["proposal"]["index"]
             lines += [{"trial_id": line["trial_id"], "split": line["split"], "push": line["push"],
                        "proposal": k, "executed": k == executed, "executed_label": bool(line["label"]),
@@ -167,4 +180,4 @@ def load_dense_data(directories: list[Path], limit: int | None = None) -> "Datas
     label_array = np.concatenate(labels).astype(np.float32)
     return Dataset(np.concatenate(inputs).astype(np.uint8), label_array, np.array([line["split"] for line in lines]),
                    lines, manifest(directories, limit)["sha256"], per_directory,
-                   np.concatenate(values).astype(np.float32))
+                   np.concatenate(values).astype(np.float32), np.concatenate(lengths).astype(np.float32))

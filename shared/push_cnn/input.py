@@ -128,6 +128,21 @@ def encode_frame(segments: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_
     return encode(scene, proposals["pixel"], proposals["angle"], proposals["segment"])
 
 
-def as_network_input(images: np.ndarray) -> np.ndarray:
-    """uint8 inputs (M, 64, 64) -> float32 (M, 1, 64, 64) in [0, 1], the network's input."""
-    return (np.asarray(images, np.float32) / 255.0)[:, None]
+LENGTH_SCALE = 0.2   # m: a push's length as push-cnn-2 reads it, length / LENGTH_SCALE (the longest push: 1)
+LEGACY_LENGTH = 0.2  # m: the one length every collection before push lengths pushed
+
+
+def as_network_input(images: np.ndarray, lengths: np.ndarray | None = None) -> np.ndarray:
+    """uint8 inputs (M, 64, 64) -> float32 (M, 1, 64, 64) in [0, 1], the network's input; with
+    ``lengths`` (M,) in m, (M, 2, 64, 64) whose second plane holds length / LENGTH_SCALE
+    everywhere (push-cnn-2's input: so that mirroring and batching treat it as any input)."""
+    x = (np.asarray(images, np.float32) / 255.0)[:, None]
+    if lengths is None:
+        return x
+    return np.concatenate([x, length_planes(np.asarray(lengths, np.float32), x.shape[-1])], axis=1)
+
+
+def length_planes(lengths: np.ndarray, size: int = INPUT_SIZE) -> np.ndarray:
+    """(M,) lengths in m -> (M, 1, size, size) float32 planes of length / LENGTH_SCALE."""
+    planes = np.asarray(lengths, np.float32).reshape(-1, 1, 1, 1) / np.float32(LENGTH_SCALE)
+    return np.broadcast_to(planes, (len(planes), 1, size, size)).astype(np.float32)

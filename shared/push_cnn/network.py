@@ -19,10 +19,11 @@ import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-from shared.push_cnn.input import ENCODING_VERSION, INPUT_SIZE, as_network_input
+from shared.push_cnn.input import ENCODING_VERSION, INPUT_SIZE, LENGTH_SCALE, as_network_input
 
 ARCHITECTURE = "push-cnn-1"   # the paper's network; bump a name when its layers change: old weights then refuse to load
 BATCH_NORM_ARCHITECTURE = "push-cnn-1-bn"   # the same layers, each convolution followed by batch normalisation
+LENGTH_ARCHITECTURE = "push-cnn-2"   # push-cnn-1 that also reads the push's length, beside the image features
 WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "weights"
 NAMED_WEIGHTS = ("vanilla", "aggregated", "dense-f1", "dense-p1", "dense-f2", "dense-f3", "dense-f4", "dense-f5",
                  "dense-f6", "dense-f7", "dense-f6f7", "dense-f6f7m", "dense-f8", "dense-f8m",
@@ -33,12 +34,17 @@ DEFAULT_WEIGHTS = "dense-f9m"   # --ranker cnn without --weights: chosen by held
 class PushNet(nn.Module):
     """(B, 1, 64, 64) float in [0, 1] -> (B,) logits; ``probabilities`` applies the sigmoid.
     ``batch_norm`` gives ``push-cnn-1-bn``: a BatchNorm2d after each convolution, which
-    ``fold_batch_norm`` merges into it for ranking, so both rank at the same cost."""
+    ``fold_batch_norm`` merges into it for ranking, so both rank at the same cost.
+    ``length_input`` gives ``push-cnn-2``: the input has a second plane, the push's length
+    (shared/push_cnn/input.as_network_input), which joins the image features at the first fully
+    connected layer as ``length_features`` (1024 + 5 inputs): the three lengths of one handle
+    share one image, and only the length tells them apart."""
 
     CHANNELS = (16, 32, 32, 64, 64)
 
-    def __init__(self, batch_norm: bool = False) -> None:
+    def __init__(self, batch_norm: bool = False, length_input: bool = False) -> None:
         super().__init__()
+        self.length_input = length_input
         norm = (lambda c: [nn.BatchNorm2d(c)]) if batch_norm else (lambda c: [])
         # the first convolution has stride 2: at full input resolution it alone took 100 ms per
         # 200 proposals on two cores, 5 times the whole network's time now
@@ -54,15 +60,45 @@ class PushNet(nn.Module):
         layers.append(nn.ReLU())
         c_in = self.CHANNELS[-1]
         self.features = nn.Sequential(*layers)
-        self.classifier = nn.Sequential(nn.Flatten(), nn.Linear(c_in * size * size, 128), nn.ReLU(),
+        width = c_in * size * size + length_input * len(LENGTH_CENTRES)
+        self.classifier = nn.Sequential(nn.Flatten(), nn.Linear(width, 128), nn.ReLU(),
                                         nn.Linear(128, 1))
         # training only (``train --dropout``), on the 128 hidden units; it has no weights, so the
         # weights files' keys stay those of the table, and in eval mode it is the identity
         self.dropout = nn.Dropout(0.0)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        hidden = self.classifier[:3](self.features(x))
+        # the image plane only (a push-cnn-1 member of an ensemble with push-cnn-2 gets both)
+        features = self.classifier[0](self.features(x[:, :1]))
+        if self.length_input:
+            features = torch.cat([features, length_features(x[:, 1, 0, 0] * LENGTH_SCALE)], 1)
+        hidden = self.classifier[1:3](features)
         return self.classifier[3](self.dropout(hidden)).squeeze(1)
+
+
+# m: a push's length reaches push-cnn-2 as hat functions centred here, each 1 at its centre and 0
+# from the next centre on: one scalar alone, in a ReLU layer, learnt a monotone effect only (a
+# test's middle length that singulates stayed out of reach), and each band of lengths needs its own
+LENGTH_CENTRES = (0.05, 0.1, 0.15, 0.2, 0.25)
+LENGTH_WIDTH = 0.05
+
+
+def length_features(lengths: torch.Tensor) -> torch.Tensor:
+    """(B,) lengths in m -> (B, 5) hat features; lengths beyond the centres take the nearest one's."""
+    centres = torch.tensor(LENGTH_CENTRES, dtype=lengths.dtype)
+    clamped = lengths.clamp(LENGTH_CENTRES[0], LENGTH_CENTRES[-1])[:, None]
+    return (1.0 - (clamped - centres).abs() / LENGTH_WIDTH).clamp(min=0.0)
+
+
+def with_length_input(net: PushNet) -> PushNet:
+    """A push-cnn-1 (or -bn) network widened to push-cnn-2, its logits unchanged: the length's
+    weights start at 0, so a fine-tuning starts from what the network knew."""
+    wide = PushNet(batch_norm=any(isinstance(m, nn.BatchNorm2d) for m in net.modules()), length_input=True)
+    state = {name: t.detach().clone() for name, t in net.state_dict().items()}
+    weight = state["classifier.1.weight"]
+    state["classifier.1.weight"] = torch.cat([weight, torch.zeros(weight.shape[0], len(LENGTH_CENTRES))], 1)
+    wide.load_state_dict(state)
+    return wide
 
 
 def init_uniform(net: nn.Module, generator: torch.Generator) -> None:
@@ -77,7 +113,9 @@ def init_uniform(net: nn.Module, generator: torch.Generator) -> None:
                 module.bias.uniform_(-1 / math.sqrt(fan_in), 1 / math.sqrt(fan_in), generator=generator)
 
 
-ARCHITECTURES = {ARCHITECTURE: False, BATCH_NORM_ARCHITECTURE: True}   # name -> batch_norm
+# name -> (batch_norm, length_input)
+ARCHITECTURES = {ARCHITECTURE: (False, False), BATCH_NORM_ARCHITECTURE: (True, False),
+                 LENGTH_ARCHITECTURE: (False, True)}
 ENSEMBLE_ARCHITECTURE = "logit-mean"   # several networks above, their logits averaged (shared/push_cnn/ensemble.py)
 
 
@@ -100,7 +138,8 @@ class LogitMean(nn.Module):
 def network_of(architecture: str) -> PushNet:
     if architecture not in ARCHITECTURES:
         raise ValueError(f"architecture {architecture!r}: this code knows {', '.join(ARCHITECTURES)}")
-    return PushNet(batch_norm=ARCHITECTURES[architecture])
+    batch_norm, length_input = ARCHITECTURES[architecture]
+    return PushNet(batch_norm=batch_norm, length_input=length_input)
 
 
 def new_network(seed: int, architecture: str = ARCHITECTURE) -> PushNet:
@@ -110,7 +149,13 @@ def new_network(seed: int, architecture: str = ARCHITECTURE) -> PushNet:
 
 
 def architecture_of(net: nn.Module) -> str:
-    return BATCH_NORM_ARCHITECTURE if any(isinstance(m, nn.BatchNorm2d) for m in net.modules()) else ARCHITECTURE
+    batch_norm = any(isinstance(m, nn.BatchNorm2d) for m in net.modules())
+    return next(name for name, kind in ARCHITECTURES.items() if kind == (batch_norm, takes_length(net)))
+
+
+def takes_length(net: nn.Module) -> bool:
+    """Whether the network (or an ensemble's members) reads each push's length."""
+    return any(getattr(m, "length_input", False) for m in net.modules())
 
 
 def fold_batch_norm(net: PushNet) -> PushNet:
@@ -125,15 +170,21 @@ def fold_batch_norm(net: PushNet) -> PushNet:
     return net
 
 
-def probabilities(net: PushNet, images: np.ndarray, batch: int = 512) -> np.ndarray:
-    """(M,) success probabilities of uint8 inputs (M, 64, 64), in one pass per ``batch``."""
+def probabilities(net: nn.Module, images: np.ndarray, lengths: np.ndarray | None = None,
+                  batch: int = 512) -> np.ndarray:
+    """(M,) success probabilities of uint8 inputs (M, 64, 64), in one pass per ``batch``; a
+    network that reads push lengths (push-cnn-2) needs ``lengths`` (M,) in m, others ignore them."""
     if len(images) == 0:
         return np.zeros(0)
+    wants = takes_length(net)
+    if wants and (lengths is None or len(lengths) != len(images)):
+        raise ValueError(f"{LENGTH_ARCHITECTURE} needs each input's push length")
     net.eval()
     out = []
     with torch.inference_mode():
         for i in range(0, len(images), batch):
-            out.append(torch.sigmoid(net(torch.from_numpy(as_network_input(images[i:i + batch])))).numpy())
+            x = as_network_input(images[i:i + batch], lengths[i:i + batch] if wants else None)
+            out.append(torch.sigmoid(net(torch.from_numpy(x))).numpy())
     return np.concatenate(out).astype(np.float64)
 
 

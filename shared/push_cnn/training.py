@@ -33,15 +33,18 @@ from torch import nn
 
 from shared import records
 from shared.push_cnn.dense import INTERACTIONS, frames_of
-from shared.push_cnn.input import ENCODING_VERSION, as_network_input
+from shared.push_cnn.input import ENCODING_VERSION, LEGACY_LENGTH, as_network_input, length_planes
 from shared.push_cnn.network import (
     ARCHITECTURE,
     ARCHITECTURES,
+    LENGTH_ARCHITECTURE,
     architecture_of,
     load_network,
     new_network,
     probabilities,
     sha256_of,
+    takes_length,
+    with_length_input,
 )
 from shared.wire import Body
 
@@ -78,6 +81,7 @@ class Dataset:
     digest: str              # sha256 of every input and label, in order
     per_directory: list[Body]
     values: np.ndarray | None = None  # (N,) float32, dense only: proposal_value, NaN where the collection has none
+    lengths: np.ndarray | None = None  # (N,) float32, each push's length in m (push-cnn-2 reads it)
 
 
 def load_data(directories: list[Path], limit: int | None = None) -> Dataset:
@@ -106,11 +110,12 @@ def load_data(directories: list[Path], limit: int | None = None) -> Dataset:
         lines += kept
     images = np.stack(inputs).astype(np.uint8)
     labels = np.array([bool(line["label"]) for line in lines], np.float32)
+    lengths = np.array([line.get("proposal", {}).get("length", LEGACY_LENGTH) for line in lines], np.float32)
     digest = hashlib.sha256()
     digest.update(images.tobytes())
     digest.update(labels.tobytes())
     return Dataset(images, labels, np.array([line["split"] for line in lines]), lines, digest.hexdigest(),
-                   per_directory)
+                   per_directory, lengths=lengths)
 
 
 def average_precision(scores: np.ndarray, labels: np.ndarray) -> float:
@@ -124,8 +129,8 @@ def average_precision(scores: np.ndarray, labels: np.ndarray) -> float:
     return float(precision[hits].sum() / positives)
 
 
-def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray) -> Body:
-    p = probabilities(net, images)
+def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray, lengths: np.ndarray | None = None) -> Body:
+    p = probabilities(net, images, lengths)
     eps = 1e-7
     loss = -np.mean(labels * np.log(p + eps) + (1 - labels) * np.log(1 - p + eps)) if len(p) else float("nan")
     predicted = p >= 0.5
@@ -170,7 +175,14 @@ def _initial_network(options: TrainOptions) -> tuple[nn.Module, str]:
     net, sha256, manifest = load_network(options.init, fold=False)
     if manifest["architecture"] not in ARCHITECTURES:   # an ensemble: fine-tune its members instead
         raise ValueError(f"--init {options.init}: architecture {manifest['architecture']!r} cannot be trained")
+    if options.architecture == LENGTH_ARCHITECTURE and not takes_length(net):
+        wide = with_length_input(net).to(memory_format=torch.channels_last)
+        return wide, f"weights {options.init} (sha256 {sha256}), widened to {LENGTH_ARCHITECTURE} (length weights 0)"
     return net, f"weights {options.init} (sha256 {sha256})"
+
+
+def _rows(column: np.ndarray | None, rows: np.ndarray) -> np.ndarray | None:
+    return None if column is None else column[rows]
 
 
 def training_targets(options: TrainOptions, data: Dataset, train_idx: np.ndarray) -> tuple[np.ndarray, str | None]:
@@ -183,7 +195,8 @@ def training_targets(options: TrainOptions, data: Dataset, train_idx: np.ndarray
         raise ValueError(f"--distill {options.distill}: the teacher's share must be in (0, 1]")
     teacher, digest, _ = load_network(options.teacher)
     targets = data.labels.copy()
-    taught = probabilities(teacher, data.inputs[train_idx]).astype(np.float32)
+    lengths = None if data.lengths is None else data.lengths[train_idx]
+    taught = probabilities(teacher, data.inputs[train_idx], lengths).astype(np.float32)
     targets[train_idx] = (1.0 - options.distill) * targets[train_idx] + options.distill * taught
     return targets, digest
 
@@ -252,13 +265,16 @@ def frame_terms(options: TrainOptions, logits: torch.Tensor, labels: torch.Tenso
 
 def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.Module, x_all: torch.Tensor,
                  y_all: torch.Tensor, train_idx: np.ndarray, options: TrainOptions, rng: np.random.Generator,
-                 frame: np.ndarray | None = None, values: torch.Tensor | None = None) -> None:
+                 frame: np.ndarray | None = None, values: torch.Tensor | None = None,
+                 lengths: np.ndarray | None = None) -> None:
     net.train()
     for batch in training_batches(train_idx, frame, options.batch, rng):
         x = x_all[batch]
         if options.flip:   # rows are across the push: flipping them mirrors the scene about its line
             flip = torch.from_numpy(rng.random(len(batch)) < 0.5)
             x = torch.where(flip[:, None, None, None], x.flip(2), x)
+        if lengths is not None:   # push-cnn-2's second plane, made per batch: it would double x_all
+            x = torch.cat([x, torch.from_numpy(length_planes(lengths[batch], x.shape[-1]))], 1)
         optimiser.zero_grad()
         logits = net(x)
         loss = loss_fn(logits, y_all[batch])
@@ -322,11 +338,17 @@ def train(options: TrainOptions) -> Body:
     y_all = torch.from_numpy(targets)
     frame = frames_of(data.lines) if options.frame_loss or options.rank_loss else None
     values = rank_values(options, data, train_idx)
+    lengths = data.lengths if takes_length(net) else None
+    if lengths is not None and not np.isfinite(lengths).all():
+        raise ValueError(f"{LENGTH_ARCHITECTURE} reads push lengths, and some frames lack them (push-length "
+                         "collections made before frames stored proposal_length)")
     history: list[Body] = []
     for epoch in range(1, options.epochs + 1):
-        _train_epoch(net, optimiser, loss_fn, x_all, y_all, train_idx, options, rng, frame, values)
-        entry = {"epoch": epoch, "train": evaluate(net, data.inputs[train_idx], data.labels[train_idx]),
-                 "val": evaluate(net, data.inputs[val_idx], data.labels[val_idx]) if len(val_idx) else None}
+        _train_epoch(net, optimiser, loss_fn, x_all, y_all, train_idx, options, rng, frame, values, lengths)
+        entry = {"epoch": epoch, "train": evaluate(net, data.inputs[train_idx], data.labels[train_idx],
+                                                   _rows(lengths, train_idx)),
+                 "val": evaluate(net, data.inputs[val_idx], data.labels[val_idx], _rows(lengths, val_idx))
+                 if len(val_idx) else None}
         history.append(entry)
         if options.keep == "best" and entry["val"] and entry["val"]["loss"] <= min(h["val"]["loss"] for h in history):
             best = {name: t.clone() for name, t in net.state_dict().items()}
