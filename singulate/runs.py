@@ -248,6 +248,45 @@ def length_rows(records: Iterable[Record]) -> dict[float, dict[str, int]]:
     return dict(sorted(rows.items(), reverse=True))
 
 
+MODE_PREFIXES = ("convex_val_", "convex_")   # procedural objects' names: <mode>_<family>_<k> (docs/scenes.md)
+
+
+def object_family(name: str) -> str:
+    """An object's shape family from its name: ``convex_val_rock_3`` -> ``rock``, ``soup_can_5`` -> ``soup_can``."""
+    stem = name.rsplit("_", 1)[0] if name.rsplit("_", 1)[-1].isdigit() else name
+    return next((stem[len(p):] for p in MODE_PREFIXES if stem.startswith(p)), stem)
+
+
+def failures_by_family(records: Iterable[Record]) -> dict[str, dict[str, int]]:
+    """Per shape family: the finished trials whose pile held it, and the failed ones in which it
+    was one of the closest pair after the last push (what was left unsingulated), each trial
+    counted once per family."""
+    found: dict[str, dict[str, int]] = {}
+    for r in records:
+        if r.get("termination") == "aborted":
+            continue
+        for family in {object_family(n) for n in r.get("final_poses") or {}}:
+            found.setdefault(family, {"trials": 0, "failed_closest": 0})["trials"] += 1
+        last = (r.get("after_push") or [{}])[-1]
+        if not r.get("success"):
+            for family in {object_family(n) for n in last.get("closest") or []}:
+                found.setdefault(family, {"trials": 0, "failed_closest": 0})["failed_closest"] += 1
+    return dict(sorted(found.items()))
+
+
+def families_markdown(runs: list[tuple[str, list[Record]]]) -> str:
+    """Failed trials by the shape families of the pair left closest, per method."""
+    lines = []
+    for method, records in runs:
+        cells = [f"{family} {f['failed_closest']}/{f['trials']}" for family, f in failures_by_family(records).items()]
+        if cells:
+            lines.append(f"| {method} | {', '.join(cells)} |")
+    if not lines:
+        return ""
+    return ("\nFailed trials by shape family (failed with one of the family in the closest pair after the last push "
+            "/ trials whose pile held the family):\n\n| Method | Families |\n|---|---|\n" + "\n".join(lines) + "\n")
+
+
 def stops_markdown(runs: list[tuple[str, list[Record]]]) -> str:
     """How the robot stopped, for the runs without the referee's stop (none: an empty string)."""
     lines = []
@@ -348,7 +387,7 @@ def write_report(run_dirs: list[Path], out_dir: Path) -> tuple[Path, list[Path]]
     table = out_dir / "table.md"
     rows = [(method, records) for key in order for method, records in experiments[key].items()]
     table.write_text(table_markdown(rows, expected) + "\nBy executed push length (the proposal's length):\n\n"
-                     + lengths_markdown(rows) + stops_markdown(rows))
+                     + lengths_markdown(rows) + stops_markdown(rows) + families_markdown(rows))
     figures = []
     for key in order:
         figure = out_dir / ("success_vs_pushes.png" if len(order) == 1 else f"success_vs_pushes_{key}.png")

@@ -299,3 +299,17 @@ def test_the_robots_own_stop_counts_giving_up_early_and_stopping_late(tmp_path):
         log.append(r)
     table, _ = runs.write_report([tmp_path], tmp_path / "report")
     assert "| m | 5 | 1/5 | 1/3 |" in table.read_text()
+
+
+def test_failures_are_broken_down_by_the_families_left_closest():
+    assert [runs.object_family(n) for n in ("convex_val_rock_3", "convex_box_0", "soup_can_5", "val_frustum_1")] == [
+        "rock", "box", "soup_can", "val_frustum"]
+    poses = {"convex_val_rock_0": {}, "convex_val_rock_1": {}, "convex_val_barrel_2": {}}
+    records = [_record("a", success=False, termination="budget") | {"final_poses": poses,
+                                                                    "after_push": [{"closest": ["convex_val_rock_0",
+                                                                                                "convex_val_rock_1"]}]},
+               _record("b") | {"final_poses": poses, "after_push": [{"closest": ["convex_val_rock_0",
+                                                                                  "convex_val_barrel_2"]}]}]
+    assert runs.failures_by_family(records) == {"barrel": {"trials": 2, "failed_closest": 0},
+                                                "rock": {"trials": 2, "failed_closest": 1}}
+    assert "| m | barrel 0/2, rock 1/2 |" in runs.families_markdown([("m", records)])

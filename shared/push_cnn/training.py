@@ -33,7 +33,7 @@ from torch import nn
 
 from shared import records
 from shared.push_cnn.dense import INTERACTIONS, frames_of
-from shared.push_cnn.input import ENCODING_VERSION, LEGACY_LENGTH, as_network_input, length_planes
+from shared.push_cnn.input import ENCODING_VERSION, LEGACY_LENGTH, length_planes
 from shared.push_cnn.network import (
     ARCHITECTURE,
     ARCHITECTURES,
@@ -269,11 +269,13 @@ def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.M
                  lengths: np.ndarray | None = None) -> None:
     net.train()
     for batch in training_batches(train_idx, frame, options.batch, rng):
-        x = x_all[batch]
+        # the uint8 inputs become the network's floats a batch at a time (as_network_input's
+        # division, so the same values): all of them as floats took 4 times the memory
+        x = (x_all[batch].to(torch.float32) / 255.0)[:, None]
         if options.flip:   # rows are across the push: flipping them mirrors the scene about its line
             flip = torch.from_numpy(rng.random(len(batch)) < 0.5)
             x = torch.where(flip[:, None, None, None], x.flip(2), x)
-        if lengths is not None:   # push-cnn-2's second plane, made per batch: it would double x_all
+        if lengths is not None:   # push-cnn-2's second plane, made per batch too
             x = torch.cat([x, torch.from_numpy(length_planes(lengths[batch], x.shape[-1]))], 1)
         optimiser.zero_grad()
         logits = net(x)
@@ -333,7 +335,7 @@ def train(options: TrainOptions) -> Body:
     weight = (len(train_idx) - positives) / max(positives, 1.0) if options.balanced else 1.0
     loss_fn = nn.BCEWithLogitsLoss(pos_weight=torch.tensor(weight))
     rng = np.random.default_rng(options.seed)
-    x_all = torch.from_numpy(as_network_input(data.inputs))
+    x_all = torch.from_numpy(data.inputs)   # uint8 (N, 64, 64)
     targets, teacher_sha256 = training_targets(options, data, train_idx)
     y_all = torch.from_numpy(targets)
     frame = frames_of(data.lines) if options.frame_loss or options.rank_loss else None
