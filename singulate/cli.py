@@ -278,7 +278,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     given = {"epochs": args.epochs, "seed": args.seed, "limit": args.limit, "weight_decay": args.weight_decay,
              "keep": args.keep, "lr": args.lr, "init": args.init, "frame_loss": args.frame_loss,
              "dropout": args.dropout, "architecture": args.architecture, "teacher": args.teacher,
-             "distill": args.distill, "rank_loss": args.rank_loss}
+             "distill": args.distill, "rank_loss": args.rank_loss, "rank_temperature": args.rank_temperature}
     if args.distill is not None and args.teacher is None:
         log.error("--distill needs --teacher")
         return 2
@@ -640,6 +640,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                     help="with --dense: add this weight of a listwise ranking loss per frame, softmax(logits) "
                          "against softmax(proposal_value / 0.05), with batches of whole frames (default 0: none; "
                          "data collected since push lengths)")
+    tr.add_argument("--rank-temperature", type=float,
+                    help="with --rank-loss: the target's temperature on the value scale, softmax(value / T) "
+                         "(default 0.05; smaller puts more of the target on each frame's best proposals)")
     tr.add_argument("--architecture", choices=("push-cnn-1", "push-cnn-1-bn", "push-cnn-2"),
                     help="of a new network: the paper's (default), the same with batch normalisation after "
                          "each convolution, or push-cnn-2, which also reads each push's length (a fine-tuning "

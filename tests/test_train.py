@@ -129,7 +129,8 @@ def evaluate_weights(net, directory):
 
 @pytest.mark.parametrize("changes", [{}, {"epochs": 3, "seed": 2, "limit": 50, "flip": False, "balanced": True,
                                       "weight_decay": 1e-4, "keep": "best", "dense": True, "frame_loss": 0.5,
-                                      "dropout": 0.3, "architecture": "push-cnn-1-bn", "rank_loss": 0.5}])
+                                      "dropout": 0.3, "architecture": "push-cnn-1-bn", "rank_loss": 0.5,
+                                      "rank_temperature": 0.02}])
 def test_the_recorded_command_gives_the_same_options_again(monkeypatch, tmp_path, changes):
     from shared.push_cnn import training as train_module
     from singulate import cli

@@ -70,6 +70,7 @@ class TrainOptions:
     teacher: str | None = None  # weights whose probabilities join the training targets (distillation)
     distill: float = 0.5     # with a teacher: its probability's share of each training target
     rank_loss: float = 0.0   # dense only: weight of the listwise loss on proposal values (batches of whole frames)
+    rank_temperature: float = 0.05   # the listwise target's temperature on the value scale (RANK_TEMPERATURE)
 
 
 @dataclass
@@ -146,7 +147,8 @@ def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray, lengths: np
 FLAGS = {"epochs": "--epochs", "seed": "--seed", "limit": "--limit", "flip": "--no-flip", "balanced": "--balanced",
          "weight_decay": "--weight-decay", "keep": "--keep", "dense": "--dense", "lr": "--lr", "init": "--init",
          "frame_loss": "--frame-loss", "dropout": "--dropout", "architecture": "--architecture",
-         "teacher": "--teacher", "distill": "--distill", "rank_loss": "--rank-loss"}
+         "teacher": "--teacher", "distill": "--distill", "rank_loss": "--rank-loss",
+         "rank_temperature": "--rank-temperature"}
 
 
 def command_line(options: TrainOptions) -> str:
@@ -259,7 +261,7 @@ def frame_terms(options: TrainOptions, logits: torch.Tensor, labels: torch.Tenso
     if options.frame_loss:
         total = total + options.frame_loss * frame_ranking_loss(logits, labels, frame)
     if options.rank_loss and values is not None:
-        total = total + options.rank_loss * listwise_rank_loss(logits, values, frame)
+        total = total + options.rank_loss * listwise_rank_loss(logits, values, frame, options.rank_temperature)
     return total
 
 
@@ -304,6 +306,8 @@ def _check_options(options: TrainOptions) -> None:
         raise ValueError("--rank-loss needs --dense: the values are per proposal of dense frames")
     if options.rank_loss < 0:
         raise ValueError(f"--rank-loss {options.rank_loss}: a weight must be >= 0")
+    if not options.rank_temperature > 0:
+        raise ValueError(f"--rank-temperature {options.rank_temperature}: it must be > 0")
 
 
 def rank_values(options: TrainOptions, data: Dataset, train_idx: np.ndarray) -> torch.Tensor | None:
@@ -405,7 +409,7 @@ def _training_entry(options: TrainOptions, weight: float) -> Body:
     """The manifest's ``training``: every option but the paths, the optimiser and the loss."""
     entry = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items() if k not in ("data", "out")}
     entry |= {"optimiser": "Adam(betas=(0.9, 0.999), eps=1e-8)", "loss": loss_name(options), "positive_weight": weight}
-    return entry | ({"rank_temperature": RANK_TEMPERATURE} if options.rank_loss else {})
+    return entry
 
 
 def loss_name(options: TrainOptions) -> str:
@@ -414,7 +418,7 @@ def loss_name(options: TrainOptions) -> str:
     if options.frame_loss:
         name += f" + {options.frame_loss} x per-frame ranking"
     if options.rank_loss:
-        name += f" + {options.rank_loss} x listwise ranking on proposal values (tau {RANK_TEMPERATURE})"
+        name += f" + {options.rank_loss} x listwise ranking on proposal values (tau {options.rank_temperature})"
     return name
 
 
