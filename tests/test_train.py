@@ -346,3 +346,11 @@ def test_push_cnn_2_refuses_frames_whose_lengths_are_unknown(tmp_path):
     fake_dense_collection(tmp_path / "d", n_scenes=6)
     with pytest.raises(ValueError, match="lack them"):
         train(TrainOptions(data=[tmp_path / "d"], out=tmp_path / "w.pt", dense=True, architecture="push-cnn-2"))
+
+
+def test_a_blocked_proposal_reads_as_negative_and_old_collections_as_they_were():
+    from shared.push_cnn.dense import frame_labels
+
+    arrays = {"proposal_label": np.array([1, 1, 0, 0], np.uint8), "proposal_blocked": np.array([0, 2, 1, 0], np.uint8)}
+    assert frame_labels(arrays, slice(0, 4)).tolist() == [1, 0, 0, 0]
+    assert frame_labels({"proposal_label": arrays["proposal_label"]}, slice(1, 3)).tolist() == [1, 0]

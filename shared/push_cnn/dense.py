@@ -82,8 +82,19 @@ def dense_frames(directory: Path, limit: int | None = None) -> Iterator[DenseFra
                             arrays["proposal_segment"][rows])
             verdicts = arrays["proposal_verdict"][rows] if "proposal_verdict" in arrays else None
             values = arrays["proposal_value"][rows] if "proposal_value" in arrays else None
-            yield DenseFrame(line, inputs, arrays["proposal_label"][rows], verdicts, arrays["proposal_score"][rows],
+            yield DenseFrame(line, inputs, frame_labels(arrays, rows), verdicts, arrays["proposal_score"][rows],
                              values, frame_lengths(arrays, rows))
+
+
+def frame_labels(arrays: dict[str, np.ndarray], rows: slice) -> np.ndarray:
+    """A frame's labels as training and validation read them: positive by the four criteria,
+    and not ``blocked`` (collections since push lengths store it): a push no gripper can make
+    singulates nothing, whatever the kinematic probe, which shoved the object aside, found. In
+    the 7-10-object piles of data/convex-val-f9m, 702 of its 1,661 positives were blocked."""
+    labels = arrays["proposal_label"][rows]
+    if "proposal_blocked" in arrays:
+        labels = (labels > 0) & (arrays["proposal_blocked"][rows] == 0)
+    return labels.astype(np.uint8)
 
 
 def frame_lengths(arrays: dict[str, np.ndarray], rows: slice) -> np.ndarray | None:

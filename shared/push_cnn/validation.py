@@ -341,7 +341,7 @@ def policy_stops(directory: Path, limit: int | None = None) -> Body:
     singulating proposals were scored 0. Only a collection run with a small ``--positive-threshold`` holds such frames;
     with the protocol's, the trial ended there and nothing was stored (the share is 0)."""
     from shared import records
-    from shared.push_cnn.dense import COLLECTION, INTERACTIONS
+    from shared.push_cnn.dense import COLLECTION, INTERACTIONS, frame_labels
 
     lines = records.ResultsLog(directory / INTERACTIONS).records()[:limit]
     counts = {kind: {"frames_with_positive": 0, "false_stops": 0, "false_stops_every_positive_zero": 0,
@@ -352,7 +352,9 @@ def policy_stops(directory: Path, limit: int | None = None) -> Body:
         by_scene.setdefault(line["scene_index"], []).append(line["push"])
     for index, pushes in sorted(by_scene.items()):
         with np.load(directory / "frames" / f"{index:05d}.npz") as npz:
-            offsets, scores, labels = npz["proposal_offsets"], npz["proposal_score"], npz["proposal_label"]
+            arrays = {name: npz[name] for name in npz.files}
+        offsets, scores = arrays["proposal_offsets"], arrays["proposal_score"]
+        labels = frame_labels(arrays, slice(0, len(scores)))
         for row, push in enumerate(sorted(pushes)):
             rows = slice(int(offsets[row]), int(offsets[row + 1]))
             kind = counts["start" if push == 1 else "after_a_push"]
