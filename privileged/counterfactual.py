@@ -14,6 +14,7 @@ says whether the arm can make the push at all).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,6 +34,9 @@ from shared.robot import pr2
 from shared.scene import table_top_height
 from shared.singulation import FALLEN_DEPTH, SUCCESS_DISTANCE
 from shared.wire import Body
+
+log = logging.getLogger("counterfactual")
+LOST_DEPTH = 1.0   # m below the table top: where an object whose pose PhysX lost is put
 
 UP = np.array([0.0, 0.0, 1.0])
 PARK = sapien.Pose([0.0, 0.0, -5.0])   # where the probe waits, far under the floor
@@ -149,8 +153,19 @@ class Counterfactual:
         return self.objects()
 
     def objects(self) -> list[Body]:
-        return [{"name": s["spec"]["name"], "position": np.asarray(s["position"], np.float64),
-                 "quaternion": np.asarray(s["quaternion"], np.float64)} for s in self.sim.object_states()]
+        """Each object's pose now. PhysX, pushed hard into a tight pile, can return a non-finite
+        pose (seen once in 1,200 training frames of piles of convex shapes): such an object is
+        put ``LOST_DEPTH`` below the table, so the push reads as one that threw it off the table
+        (a label's ``on_table`` fails, the oracles' value 0.1), and the labeller goes on."""
+        out = []
+        for s in self.sim.object_states():
+            position, quaternion = np.asarray(s["position"], np.float64), np.asarray(s["quaternion"], np.float64)
+            if not (np.isfinite(position).all() and np.isfinite(quaternion).all()):
+                log.warning("counterfactual: %s has a non-finite pose after a push: counted as off the table",
+                            s["spec"]["name"])
+                position, quaternion = np.array([0.0, 0.0, self.table_top - LOST_DEPTH]), np.array([1.0, 0, 0, 0])
+            out.append({"name": s["spec"]["name"], "position": position, "quaternion": quaternion})
+        return out
 
     def push(self, physx: bytes, proposal: Proposal, stance: Stance | None = None) -> tuple[list[Body], list[Body]]:
         """Objects before and after pushing ``proposal`` from the packed state ``physx``."""

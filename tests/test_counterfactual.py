@@ -163,3 +163,19 @@ def test_the_palm_grazing_a_tall_objects_edge_does_not_block_its_push():
     assert Counterfactual(scene).label(physx, push, target=0, later=False)["blocked"] == []
     whole_gripper = Counterfactual(scene, blocking=("palm", "fingers"))
     assert whole_gripper.label(physx, push, target=0, later=False)["blocked"] == ["tall_0"]
+
+
+def test_an_object_whose_pose_physx_lost_counts_as_off_the_table():
+    """A non-finite pose from PhysX (a hard push into a tight pile) is put below the table, so
+    the push reads as one that threw the object off, and the labeller's distances stay finite."""
+    from types import SimpleNamespace
+
+    from privileged.counterfactual import Counterfactual
+
+    states = [{"spec": {"name": "a"}, "position": [0.5, 0.0, 0.8], "quaternion": [1.0, 0, 0, 0]},
+              {"spec": {"name": "b"}, "position": [np.nan, 0.0, 0.8], "quaternion": [1.0, 0, 0, 0]}]
+    cf = object.__new__(Counterfactual)
+    cf.sim, cf.table_top = SimpleNamespace(object_states=lambda: states), 0.75
+    objects = cf.objects()
+    assert all(np.isfinite(o["position"]).all() for o in objects)
+    assert cf.fallen(objects) == ["b"]
