@@ -93,9 +93,11 @@ def length_features(lengths: torch.Tensor) -> torch.Tensor:
 
 
 def with_length_input(net: PushNet) -> PushNet:
-    """A push-cnn-1 (or -bn) network widened to push-cnn-2, its logits unchanged: the length's
-    weights start at 0, so a fine-tuning starts from what the network knew."""
-    wide = PushNet(batch_norm=any(isinstance(m, nn.BatchNorm2d) for m in net.modules()), length_input=True)
+    """A push-cnn-1 network widened to push-cnn-2, its logits unchanged: the length's weights
+    start at 0, so a fine-tuning starts from what the network knew."""
+    if architecture_of(net) != ARCHITECTURE:
+        raise ValueError(f"only {ARCHITECTURE} weights widen to {LENGTH_ARCHITECTURE}, not {architecture_of(net)}")
+    wide = PushNet(length_input=True)
     state = {name: t.detach().clone() for name, t in net.state_dict().items()}
     weight = state["classifier.1.weight"]
     state["classifier.1.weight"] = torch.cat([weight, torch.zeros(weight.shape[0], len(LENGTH_CENTRES))], 1)
