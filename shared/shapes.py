@@ -180,6 +180,20 @@ NATIVE = {"convex": ("box", "cylinder"), "convex-val": ()}   # SAPIEN's own shap
 MODES = tuple(MESH_FAMILIES)
 
 
+def object_name(mode: str, kind: str, index: int) -> str:
+    """A procedural object's name, ``<mode>_<family>_<k>`` (``convex_val_rock_3``)."""
+    return f"{mode.replace('-', '_')}_{kind}_{index}"
+
+
+def object_family(name: str) -> str:
+    """Any object's shape family from its name: its index dropped, and a procedural one's mode:
+    ``convex_val_rock_3`` -> ``rock``, ``soup_can_5`` -> ``soup_can``."""
+    stem, _, index = name.rpartition("_")
+    stem = stem if stem and index.isdigit() else name
+    prefixes = sorted((object_name(mode, "", 0).removesuffix("_0") for mode in MODES), key=len, reverse=True)
+    return next((stem[len(p):] for p in prefixes if stem.startswith(p)), stem)
+
+
 def _native(kind: str, rng: np.random.Generator) -> tuple[dict[str, Any], float]:
     length, width, height = _size(rng)
     if kind == "box":
@@ -209,5 +223,5 @@ def draw_convex(mode: str, index: int, rng: np.random.Generator) -> dict[str, An
         fields = {"shape": "mesh", "mesh": f"procedural/{kind}.obj", "mesh_obj": obj_text(vertices, faces, 4)}
         volume = float(ConvexHull(vertices).volume)
     mass = float(np.clip(volume * rng.uniform(*DENSITY), *MASS))
-    return {"name": f"{mode.replace('-', '_')}_{kind}_{index}", **fields, "mass": round(mass, 4),
+    return {"name": object_name(mode, kind, index), **fields, "mass": round(mass, 4),
             "friction": round(float(rng.uniform(*FRICTION)), 3), "color": rng.uniform(0.1, 0.95, 3).round(3).tolist()}

@@ -10,11 +10,13 @@ import platform
 import statistics
 import sys
 import time
+from collections import Counter
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Iterable
 
 from shared.records import Record, ResultsLog, git_commit  # noqa: F401 (runs.ResultsLog, runs.git_commit)
+from shared.shapes import object_family
 
 log = logging.getLogger("singulate")
 
@@ -248,30 +250,19 @@ def length_rows(records: Iterable[Record]) -> dict[float, dict[str, int]]:
     return dict(sorted(rows.items(), reverse=True))
 
 
-MODE_PREFIXES = ("convex_val_", "convex_")   # procedural objects' names: <mode>_<family>_<k> (docs/scenes.md)
-
-
-def object_family(name: str) -> str:
-    """An object's shape family from its name: ``convex_val_rock_3`` -> ``rock``, ``soup_can_5`` -> ``soup_can``."""
-    stem = name.rsplit("_", 1)[0] if name.rsplit("_", 1)[-1].isdigit() else name
-    return next((stem[len(p):] for p in MODE_PREFIXES if stem.startswith(p)), stem)
-
-
 def failures_by_family(records: Iterable[Record]) -> dict[str, dict[str, int]]:
     """Per shape family: the finished trials whose pile held it, and the failed ones in which it
     was one of the closest pair after the last push (what was left unsingulated), each trial
     counted once per family."""
-    found: dict[str, dict[str, int]] = {}
+    trials: Counter[str] = Counter()
+    failed: Counter[str] = Counter()
     for r in records:
         if r.get("termination") == "aborted":
             continue
-        for family in {object_family(n) for n in r.get("final_poses") or {}}:
-            found.setdefault(family, {"trials": 0, "failed_closest": 0})["trials"] += 1
-        last = (r.get("after_push") or [{}])[-1]
+        trials.update({object_family(n) for n in r.get("final_poses") or {}})
         if not r.get("success"):
-            for family in {object_family(n) for n in last.get("closest") or []}:
-                found.setdefault(family, {"trials": 0, "failed_closest": 0})["failed_closest"] += 1
-    return dict(sorted(found.items()))
+            failed.update({object_family(n) for n in (r.get("after_push") or [{}])[-1].get("closest") or []})
+    return {family: {"trials": trials[family], "failed_closest": failed[family]} for family in sorted(trials | failed)}
 
 
 def families_markdown(runs: list[tuple[str, list[Record]]]) -> str:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterator, NamedTuple
+from typing import TYPE_CHECKING, Any, Iterator, Mapping, NamedTuple
 
 import numpy as np
 
@@ -86,7 +86,7 @@ def dense_frames(directory: Path, limit: int | None = None) -> Iterator[DenseFra
                              values, frame_lengths(arrays, rows))
 
 
-def frame_labels(arrays: dict[str, np.ndarray], rows: slice) -> np.ndarray:
+def frame_labels(arrays: Mapping[str, np.ndarray], rows: slice) -> np.ndarray:
     """A frame's labels as training and validation read them: positive by the four criteria,
     and not ``blocked`` (collections since push lengths store it): a push no gripper can make
     singulates nothing, whatever the kinematic probe, which shoved the object aside, found. In

@@ -48,6 +48,11 @@ from shared.push_cnn.network import (
 )
 from shared.wire import Body
 
+# the target's temperature on the value scale: outcomes a step apart on it (0.5 no change, 0.4
+# blocked, 0.6 or so some progress) differ by 0.1, so e^(0.1 / 0.05) = 7.4 times the target mass;
+# the best few proposals share most of it, with no one-hot target on a value's small differences
+RANK_TEMPERATURE = 0.05
+
 
 @dataclass
 class TrainOptions:
@@ -70,7 +75,7 @@ class TrainOptions:
     teacher: str | None = None  # weights whose probabilities join the training targets (distillation)
     distill: float = 0.5     # with a teacher: its probability's share of each training target
     rank_loss: float = 0.0   # dense only: weight of the listwise loss on proposal values (batches of whole frames)
-    rank_temperature: float = 0.05   # the listwise target's temperature on the value scale (RANK_TEMPERATURE)
+    rank_temperature: float = RANK_TEMPERATURE   # the listwise target's temperature on the value scale
 
 
 @dataclass
@@ -197,8 +202,7 @@ def training_targets(options: TrainOptions, data: Dataset, train_idx: np.ndarray
         raise ValueError(f"--distill {options.distill}: the teacher's share must be in (0, 1]")
     teacher, digest, _ = load_network(options.teacher)
     targets = data.labels.copy()
-    lengths = None if data.lengths is None else data.lengths[train_idx]
-    taught = probabilities(teacher, data.inputs[train_idx], lengths).astype(np.float32)
+    taught = probabilities(teacher, data.inputs[train_idx], _rows(data.lengths, train_idx)).astype(np.float32)
     targets[train_idx] = (1.0 - options.distill) * targets[train_idx] + options.distill * taught
     return targets, digest
 
@@ -233,12 +237,6 @@ def frame_ranking_loss(logits: torch.Tensor, labels: torch.Tensor, frame: torch.
             z = logits[mine]
             losses.append(torch.logsumexp(z, 0) - torch.logsumexp(z[positive], 0))
     return torch.stack(losses).mean() if losses else logits.sum() * 0.0
-
-
-# the target's temperature on the value scale: outcomes a step apart on it (0.5 no change, 0.4
-# blocked, 0.6 or so some progress) differ by 0.1, so e^(0.1 / 0.05) = 7.4 times the target mass;
-# the best few proposals share most of it, with no one-hot target on a value's small differences
-RANK_TEMPERATURE = 0.05
 
 
 def listwise_rank_loss(logits: torch.Tensor, values: torch.Tensor, frame: torch.Tensor,

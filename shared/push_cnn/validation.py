@@ -351,10 +351,9 @@ def policy_stops(directory: Path, limit: int | None = None) -> Body:
     for line in lines:
         by_scene.setdefault(line["scene_index"], []).append(line["push"])
     for index, pushes in sorted(by_scene.items()):
-        with np.load(directory / "frames" / f"{index:05d}.npz") as npz:
-            arrays = {name: npz[name] for name in npz.files}
-        offsets, scores = arrays["proposal_offsets"], arrays["proposal_score"]
-        labels = frame_labels(arrays, slice(0, len(scores)))
+        with np.load(directory / "frames" / f"{index:05d}.npz") as npz:   # the columns only, not the images
+            offsets, scores = npz["proposal_offsets"], npz["proposal_score"]
+            labels = frame_labels(npz, slice(0, len(scores)))
         for row, push in enumerate(sorted(pushes)):
             rows = slice(int(offsets[row]), int(offsets[row + 1]))
             kind = counts["start" if push == 1 else "after_a_push"]
