@@ -28,7 +28,7 @@ from services.orchestrator.trial import TrialSpec, run_trial  # noqa: E402
 from services.ranker.rankers import make_ranker  # noqa: E402
 from shared.client import request  # noqa: E402
 from shared.messages import TRIAL_RECORD, TRIAL_REQUEST  # noqa: E402
-from shared.protocol import positive_threshold  # noqa: E402
+from shared.protocol import DEFAULT_STOP_RULE, positive_threshold  # noqa: E402
 from shared.scene import load_scene  # noqa: E402
 from shared.session import open_session  # noqa: E402
 from singulate.bench import ROLES, experiment_scenes, ranker_env  # noqa: E402
@@ -68,7 +68,8 @@ def in_process(scenes: list[dict], ranker: str) -> list[dict]:
     ports = InProcessPorts(make_ranker(ranker))
     records = []
     for scene in scenes:
-        spec = TrialSpec(scene["name"], scene, "exp1", ranker, positive_threshold=positive_threshold())
+        spec = TrialSpec(scene["name"], scene, "exp1", ranker, positive_threshold=positive_threshold(),
+                         stop_rule=DEFAULT_STOP_RULE)   # the orchestrator service's default
         records.append(run_trial(ports, spec))
         print(f"  in process {scene['name']}: {records[-1]['termination']}, {records[-1]['pushes']} pushes", flush=True)
     return records

@@ -217,9 +217,9 @@ PROPOSAL_COLUMNS = struct(  # columns: row i of each is proposal i
 
 PROPOSALS = Schema(
     "singulate/proposals",
-    (1, 1),  # 1.1: optional context (the frame's)
+    (1, 2),  # 1.1: optional context (the frame's); 1.2: optional separation
     struct(
-        optional=("table", "segments", "error", "context"),
+        optional=("table", "segments", "error", "context", "separation"),
         frame_id=Str(max_len=256),
         stamp=Float(lo=0.0),
         width=Int(lo=1, hi=8192),
@@ -232,6 +232,7 @@ PROPOSALS = Schema(
         elapsed=Float(lo=0.0),
         error=Str(max_len=16384),
         context=CONTEXT,
+        separation=struct(gaps=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS)),
     ),
     rule=check_proposals,
 )
@@ -253,9 +254,9 @@ def check_plan_request(body: dict[str, Any]) -> str | None:
 
 PLAN_REQUEST = Schema(
     "singulate/plan_request",
-    (1, 0),
+    (1, 1),  # 1.1: optional threshold
     struct(
-        optional=("max_attempts",),
+        optional=("max_attempts", "threshold"),
         frame_id=Str(max_len=256),
         table=TABLE,
         proposals=struct(
@@ -265,6 +266,7 @@ PLAN_REQUEST = Schema(
         ),
         scores=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),
         max_attempts=Int(lo=1, hi=MAX_PROPOSALS),
+        threshold=Float(lo=0.0, hi=1.0),
     ),
     rule=check_plan_request,
 )
@@ -396,9 +398,9 @@ SERVICE_CONFIG = Schema(
 # A trial record (one line of results.jsonl): plain JSON; docs/protocol.md lists its fields. Those
 # every record has are checked; the rest (what a trial did, and what bench or collect add) pass as
 # they are.
-TERMINATIONS = ("success", "budget", "no_positive_proposal", "no_plan", "aborted")
+TERMINATIONS = ("success", "budget", "no_positive_proposal", "seen_singulated", "no_plan", "aborted")
 TRIAL_RECORD = Schema(
-    "singulate/trial_record", (1, 0),
+    "singulate/trial_record", (1, 1),   # 1.1: termination seen_singulated
     struct(
         open=True,
         optional=("budget", "stopping_rule", "reason", "initial_min_distance", "initial_success", "after_push",

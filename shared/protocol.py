@@ -1,4 +1,5 @@
-"""Protocol-wide constants that are not messages: the positive-score threshold and frame ids."""
+"""Protocol-wide constants that are not messages: the positive-score threshold, the stop rules
+and frame ids."""
 
 from __future__ import annotations
 
@@ -30,6 +31,32 @@ def check_threshold(value: float, what: str = "positive_threshold") -> None:
 
 def is_positive(score: float, threshold: float) -> bool:
     return score >= threshold
+
+
+# How the robot decides it is done (docs/protocol.md, "Stop rules"): "scores" stops when no
+# proposal scores >= the positive threshold (the paper's); "separation" stops when perception sees
+# the pile as n_objects groups at least SEPARATION_GAP apart, and otherwise plans any proposal
+# scored above 0 (ANY_SCORE), so that low scores never end a trial on a pile still together.
+STOP_RULES = ("separation", "scores")
+DEFAULT_STOP_RULE = "separation"
+STOP_RULE_ENV = "SINGULATE_STOP_RULE"
+SEPARATION_GAP = 0.03     # m: the referee's 3 cm; perception's gaps already count 3 cm behind what it sees
+#                           as hidden object (chosen on training piles: docs/results/generalising.md, G2)
+SEPARATION_GAP_ENV = "SINGULATE_SEPARATION_GAP"
+ANY_SCORE = 1e-6          # the planner's threshold under "separation": 0 is the ranker's "cannot push"
+
+
+def check_stop_rule(rule: str, gap: float) -> None:
+    if rule not in STOP_RULES:
+        raise ValueError(f"stop_rule={rule!r}: expected one of {', '.join(STOP_RULES)}")
+    if not 0.0 < gap < 1.0:
+        raise ValueError(f"separation_gap={gap} m is outside (0, 1)")
+
+
+def groups_apart(gaps: np.ndarray, gap: float) -> int:
+    """How many groups, each at least ``gap`` m from every other, perception's single-linkage gaps
+    (singulate/proposals ``separation.gaps``) make: one more than the gaps >= ``gap``."""
+    return 1 + int(np.count_nonzero(np.asarray(gaps, np.float64) >= gap))
 
 
 def rank_order(scores: np.ndarray, lengths: np.ndarray | None = None) -> np.ndarray:

@@ -20,7 +20,7 @@ from shared.experiments import experiment
 from shared.keys import Keys
 from shared.liveliness import LOSS_GRACE_S, RERUNS, AliveWatch, implementations_alive
 from shared.messages import PROGRESS, TRIAL_RECORD, TRIAL_REQUEST
-from shared.protocol import new_run_id
+from shared.protocol import STOP_RULE_ENV, new_run_id
 from shared.scene import load_scene, perturb_scene
 from shared.session import SessionConfig
 from shared.wire import WireError
@@ -49,6 +49,7 @@ class BenchOptions:
     record: bool = True       # recording.rrd in the run directory
     viewer: bool = False      # serve a web viewer on the private stack's recording
     lengths: tuple[float, ...] | None = None   # perception's push lengths (None: its own setting)
+    stop_rule: str | None = None   # the orchestrator's stop rule (None: its own setting; shared/protocol.py)
     weights_given: bool = field(default=False, init=False)   # --weights was given (not the cnn's default)
 
     def __post_init__(self) -> None:
@@ -105,16 +106,27 @@ def scene_set(where: str, trials: int | None = None) -> tuple[str, list[Path]]:
 SLOW_RANKERS = {"oracle2": 900.0}
 
 
-def ranker_env(ranker: str, weights: str | None, lengths: tuple[float, ...] | None = None) -> dict[str, str]:
+def ranker_env(ranker: str, weights: str | None, lengths: tuple[float, ...] | None = None,
+               stop_rule: str | None = None) -> dict[str, str]:
     """The environment a private stack's services start with: the ranker, its weights and, where
-    given, perception's push lengths."""
+    given, perception's push lengths and the orchestrator's stop rule."""
     from services.orchestrator.config import RANK_TIMEOUT_ENV
     from services.perception.config import LENGTHS_ENV
 
     env = {"SINGULATE_RANKER": ranker, "SINGULATE_RANKER_WEIGHTS": weights or ""}
     if ranker in SLOW_RANKERS:
         env[RANK_TIMEOUT_ENV] = repr(SLOW_RANKERS[ranker])
+    if stop_rule:
+        env[STOP_RULE_ENV] = stop_rule
     return env | ({LENGTHS_ENV: ",".join(repr(float(n)) for n in lengths)} if lengths else {})
+
+
+def check_stop_rule(settings: dict[str, Any], stop_rule: str | None) -> None:
+    """A stack whose orchestrator stops by another rule than asked for is refused."""
+    found = settings.get("orchestrator", {}).get("settings", {}).get("stop_rule")
+    if stop_rule and found is not None and found != stop_rule:
+        raise ValueError(f"--stop-rule {stop_rule}: the running stack's orchestrator stops by {found!r} (start it "
+                         f"with {STOP_RULE_ENV}={stop_rule}, or let bench start its own)")
 
 
 def check_lengths(settings: dict[str, Any], lengths: tuple[float, ...] | None) -> None:
@@ -336,7 +348,7 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
                   "privileged": options.ranker in PRIVILEGED_RANKERS,   # ground truth ranks the pushes
                   "ranker": options.ranker, "weights": options.weights,
                   "referee_stop": options.referee_stop, "scenes": [str(p) for p in options.scenes],
-                  "lengths": list(options.lengths) if options.lengths else None,
+                  "lengths": list(options.lengths) if options.lengths else None, "stop_rule": options.stop_rule,
                   "retries": options.retries, "namespace": config.namespace, "settings": protocol_settings()}
     runs.write_manifest(run_dir, run_config)
     done = runs.finished_trials(run_dir)
@@ -344,11 +356,13 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
         print(f"resuming {run_dir}: {len(done)} trials done, 0 to run", flush=True)
     else:
         recording = _recording_name(run_dir) if options.record else None
-        env = ranker_env(options.ranker, options.weights, options.lengths)
+        env = ranker_env(options.ranker, options.weights, options.lengths, options.stop_rule)
         with connect(config, ROLES, run_dir if recording else None, env=env, recording=recording,
                      viewer=options.viewer) as session:
             _check_ranker(session, config, options.ranker)
-            check_lengths(_record_settings(session, config.keys, run_dir), options.lengths)
+            settings = _record_settings(session, config.keys, run_dir)
+            check_lengths(settings, options.lengths)
+            check_stop_rule(settings, options.stop_rule)
             run_trials(session, config, options, run_dir)
     runs.write_report([run_dir], run_dir)
     return run_dir, runs.final_records(run_dir)

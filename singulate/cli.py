@@ -14,7 +14,7 @@ from typing import Any, Callable
 from urllib.parse import quote
 
 from shared.experiments import EXPERIMENTS, experiment
-from shared.protocol import check_threshold
+from shared.protocol import STOP_RULES, check_threshold
 from shared.service import setup_logging
 from shared.session import add_session_args, session_config_from_args
 
@@ -201,7 +201,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         options = BenchOptions(experiment=args.experiment, scenes=scenes, set_name=set_name, seed=args.seed or 0,
                                ranker=args.ranker, weights=args.weights, out=Path(args.out) if args.out else None,
                                referee_stop=not args.no_referee_stop, record=not args.no_recording,
-                               viewer=args.viewer, lengths=_lengths(args))
+                               viewer=args.viewer, lengths=_lengths(args), stop_rule=args.stop_rule)
         config = session_config_from_args(args)
         if args.seeds:
             code, result = _run_tool(lambda: bench_seeds(config, options, args.seeds))
@@ -578,6 +578,10 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
                        help="one run per seed, in OUT/seed-S/, and a summary (mean, spread, pooled interval; "
                             "default one run, of --seed)")
     bench.add_argument("--no-recording", action="store_true", help="no recording.rrd")
+    bench.add_argument("--stop-rule", choices=STOP_RULES,
+                       help="how the robot decides it is done: separation (the orchestrator's default: "
+                            "perception sees every object 3 cm apart) or scores (the paper's: no proposal "
+                            "scores positive); docs/protocol.md, Stop rules")
     _trial_args(bench)
     add_session_args(bench)
     bench.set_defaults(func=cmd_bench)

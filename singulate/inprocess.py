@@ -62,9 +62,10 @@ class InProcessPorts:
         scores = np.clip(np.asarray(self.ranker.rank(rank_request(observation, trial)), dtype=np.float64), 0, 1)
         return scores, {"ranking": time.perf_counter() - began}
 
-    def plan(self, observation: Observation, scores: np.ndarray) -> tuple[Body, dict[str, float]]:
+    def plan(self, observation: Observation, scores: np.ndarray, threshold: float | None = None
+             ) -> tuple[Body, dict[str, float]]:
         began = time.perf_counter()
-        request = plan_request(observation, scores)
+        request = plan_request(observation, scores, threshold)
         f, table = observation.frame, request["table"]
         if self._world is None or self._world[0] != f["frame_id"]:
             world = build_world(f["depth"], f["K"], f["T_base_camera"], table["normal"], float(table["offset"]),
@@ -73,7 +74,7 @@ class InProcessPorts:
         p = request["proposals"]
         seed = frame_seed(self.planner.seed, f.get("context"), f["depth"], f["joints"])
         result = plan_ranked(p["start"], p["direction"], p["length"], scores, self._world[1], f["joints"],
-                             self.planner, seed=seed)
+                             self.planner, threshold=threshold, seed=seed)
         return reply_body(f["frame_id"], result), {"planning": time.perf_counter() - began}
 
     def execute(self, trajectory: Body, context: Body) -> tuple[Body, Observation, dict[str, float]]:

@@ -115,16 +115,19 @@ def summary(records: Iterable[Record]) -> dict[str, Any]:
             "experiment": sorted({r["experiment"] for r in records}), "method": sorted({r["method"] for r in records})}
 
 
+ROBOT_STOPS = ("no_positive_proposal", "seen_singulated")   # the robot's own decisions to stop
+
+
 def stop_behaviour(records: Iterable[Record]) -> dict[str, Any] | None:
     """How the robot stops where the referee does not end trials (``--no-referee-stop``, stopping
-    rule ``robot``; None without such trials): ``gave_up`` counts the trials that ended
-    ``no_positive_proposal`` on a pile not singulated (too early); of the ``reached`` trials, whose
-    pile was singulated after some push k, ``stopped_within_one`` counts those whose robot stopped
-    (no positive proposal) after at most k + 1 pushes (not too late)."""
+    rule ``robot``; None without such trials): ``gave_up`` counts the trials that the robot ended
+    itself (``ROBOT_STOPS``: no positive proposal, or perception saw the pile singulated) on a pile
+    not singulated (too early); of the ``reached`` trials, whose pile was singulated after some push
+    k, ``stopped_within_one`` counts those whose robot stopped after at most k + 1 pushes (not too late)."""
     robot = [r for r in records if r.get("stopping_rule") == "robot" and r.get("termination") != "aborted"]
     if not robot:
         return None
-    gave_up = sum(r["termination"] == "no_positive_proposal" and not r.get("success") for r in robot)
+    gave_up = sum(r["termination"] in ROBOT_STOPS and not r.get("success") for r in robot)
     reached = within = 0
     for r in robot:
         after = r.get("success_after_push") or []
@@ -132,7 +135,7 @@ def stop_behaviour(records: Iterable[Record]) -> dict[str, Any] | None:
         if first is None:
             continue
         reached += 1
-        within += r["termination"] == "no_positive_proposal" and r.get("pushes", 0) <= first + 1
+        within += r["termination"] in ROBOT_STOPS and r.get("pushes", 0) <= first + 1
     return {"trials": len(robot), "gave_up": gave_up, "gave_up_share": gave_up / len(robot), "reached": reached,
             "stopped_within_one": within, "stopped_within_one_share": within / reached if reached else None}
 

@@ -56,10 +56,11 @@ def test_an_object_off_the_table_is_no_success():
 class FakePorts:
     """Stands in for the services: each push moves object b 2 cm away from a (or as told)."""
 
-    def __init__(self, gap=0.0, step=0.02, scores=(0.9, 0.2), plannable=(0, 1), fail_at=None):
-        self.gap, self.step, self.scores = gap, step, np.array(scores)
+    def __init__(self, gap=0.0, step=0.02, scores=(0.9, 0.2), plannable=(0, 1), fail_at=None, seen=None):
+        self.gap, self.step, self.scores, self.seen = gap, step, np.array(scores), seen   # seen: perception's error
         self.plannable, self.fail_at = set(plannable), fail_at
         self.pushes, self.plan_requests, self.rank_contexts, self.events = 0, [], [], []
+        self.plan_thresholds = []
 
     def _observation(self):
         m = len(self.scores)
@@ -67,8 +68,10 @@ class FakePorts:
                      "direction": np.tile([0.0, 1.0, 0.0], (m, 1)), "length": np.full(m, 0.1),
                      "segment": np.arange(1, m + 1, dtype=np.int32)}
         frame_id = f"f{self.pushes}"
-        return Observation({"frame_id": frame_id}, {"frame_id": frame_id, "proposals": proposals},
-                           {"perception": 0.01})
+        body = {"frame_id": frame_id, "proposals": proposals}
+        if self.seen is not None:   # the gap between a and b as perception sees it
+            body["separation"] = {"gaps": np.array([self.gap + self.seen])}
+        return Observation({"frame_id": frame_id}, body, {"perception": 0.01})
 
     def reset(self, scene, context):
         return self._observation()
@@ -77,9 +80,10 @@ class FakePorts:
         self.rank_contexts.append(trial)
         return self.scores.copy(), {"ranking": 0.001}
 
-    def plan(self, observation, scores):
+    def plan(self, observation, scores, threshold=None):
         self.plan_requests.append(scores.copy())
-        order = [int(i) for i in np.argsort(-scores) if scores[i] >= 0.5]
+        self.plan_thresholds.append(threshold)
+        order = [int(i) for i in np.argsort(-scores) if scores[i] >= (0.5 if threshold is None else threshold)]
         tried = order[:1]  # one proposal per request, to exercise the re-requests
         ok = [i for i in tried if i in self.plannable]
         attempts = [{"proposal": i, "score": float(scores[i]), "ok": i in ok, "elapsed": 0.0,
@@ -161,3 +165,35 @@ def test_a_no_plan_reason_counts_the_planners_refusal_codes():
     attempts = [{"code": "object_collision", "reason": "left: pre-push: yaw 0 pitch 90: in collision (of 9 ...)"}] * 3
     attempts += [{"code": "out_of_reach", "reason": "left: ..."}, {"reason": "left: pre-push pose out of reach (3)"}]
     assert reason_summary(attempts) == "3 x object_collision; 1 x out_of_reach; 1 x left: pre-push pose out of reach"
+
+
+def test_the_separation_rule_stops_when_perception_sees_the_pile_apart():
+    # without the referee: perception sees 2 cm, then 4 cm (>= 3): the robot stops after 2 pushes
+    spec = TrialSpec("s1", SCENE, referee_stop=False, stop_rule="separation")
+    record = run_trial(FakePorts(step=0.02, seen=0.0), spec)
+    assert record["termination"] == "seen_singulated" and record["pushes"] == 2 and record["success"]
+    assert record["reason"] == "perception sees 2 groups at least 3.0 cm apart"
+    assert [p["seen_gaps"] for p in record["after_push"]] == [[0.02], [0.04]]
+    assert record["stop_rule"] == "separation"
+    # perception overstating the gap by 2 cm stops it early, on a pile the referee says is not apart
+    record = run_trial(FakePorts(step=0.02, seen=0.02), spec)
+    assert record["termination"] == "seen_singulated" and record["pushes"] == 1 and not record["success"]
+
+
+def test_under_the_separation_rule_low_scores_do_not_end_the_trial():
+    ports = FakePorts(scores=(0.3, 0.0, 0.1), seen=0.0)
+    record = run_trial(ports, TrialSpec("s2", SCENE, stop_rule="separation"))
+    assert record["termination"] == "success" and record["pushes"] == 2
+    assert [p["proposal"] for p in record["after_push"]] == [0, 0]
+    assert ports.plan_thresholds == [1e-6, 1e-6]   # a 0 (cannot push) is never planned
+    # only zeros: nothing may be planned
+    record = run_trial(FakePorts(scores=(0.0, 0.0), seen=0.0), TrialSpec("s3", SCENE, stop_rule="separation"))
+    assert record["termination"] == "no_positive_proposal" and record["pushes"] == 0
+
+
+def test_a_perception_that_does_not_say_leaves_the_scores_rule():
+    ports = FakePorts(scores=(0.3, 0.0, 0.1))
+    record = run_trial(ports, TrialSpec("s4", SCENE, stop_rule="separation"))
+    assert record["termination"] == "no_positive_proposal" and record["pushes"] == 0
+    record = run_trial(ports, TrialSpec("s5", SCENE))
+    assert ports.plan_thresholds == [] and record["stop_rule"] == "scores"

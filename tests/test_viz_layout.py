@@ -171,7 +171,7 @@ def test_a_reply_the_why_layer_cannot_draw_never_reaches_the_trial():
     from services.orchestrator.viz import VizPorts
 
     class Ports:
-        def plan(self, observation: Any, scores: np.ndarray) -> tuple[dict, dict]:
+        def plan(self, observation: Any, scores: np.ndarray, threshold: float | None = None) -> tuple[dict, dict]:
             return {"ok": True, "proposal": 99, "attempts": [{"no": "fields"}]}, {"planning": 0.1}
 
     trial = TrialViz(FakeViz())

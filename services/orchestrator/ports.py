@@ -159,8 +159,10 @@ class ZenohPorts:
                                                        "clearance_check")}
         return scores, {"ranking": reply["elapsed"], "transport": max(0.0, wall - reply["elapsed"])}
 
-    def plan(self, observation: Observation, scores: np.ndarray) -> tuple[Body, dict[str, float]]:
-        reply, wall = self._call("plan", self.keys.plan, PLAN_REQUEST, plan_request(observation, scores), PLAN_REPLY)
+    def plan(self, observation: Observation, scores: np.ndarray, threshold: float | None = None
+             ) -> tuple[Body, dict[str, float]]:
+        reply, wall = self._call("plan", self.keys.plan, PLAN_REQUEST, plan_request(observation, scores, threshold),
+                                 PLAN_REPLY)
         m, k = len(scores), reply.get("proposal")
         if reply["ok"] and (reply.get("trajectory") is None or k is None or not 0 <= k < m):
             raise self._refuse("plan", self.keys.plan, PLAN_REPLY,

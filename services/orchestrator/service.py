@@ -53,7 +53,8 @@ class OrchestratorService(Service):
         spec = TrialSpec(trial_id=body["trial_id"], scene=scene, experiment=body["experiment"],
                          method=body["method"], referee_stop=body["referee_stop"], max_pushes=body.get("max_pushes"),
                          step=body.get("step") or 0, seed=body.get("seed") or 0,
-                         positive_threshold=self.settings.positive_threshold)
+                         positive_threshold=self.settings.positive_threshold, stop_rule=self.settings.stop_rule,
+                         separation_gap=self.settings.separation_gap)
         reruns: list[Body] = []
         while True:
             if not self.watch.wait_up(TRIAL_ROLES, RERUNS.wait_s, stop=self.stopping, who=f"trial {spec.trial_id}"):

@@ -2,8 +2,9 @@
 
 ``run_trial`` holds every rule and does no I/O itself: the ports reach the robot, perception,
 ranker, planner and the referee's ground truth, over Zenoh in the service (``ports.py``) or in
-one process for the benchmark. Per push: rank the frame's proposals, stop when none is positive,
-plan, end when no positive proposal has a plan, execute, check. At most ``push_budget(n)``
+one process for the benchmark. Per push: stop when perception sees the pile singulated (the
+"separation" rule) or rank the frame's proposals and stop when none is positive (the "scores"
+rule), plan, end when no proposal that may be planned has a plan, execute, check. At most ``push_budget(n)``
 pushes; by default the referee ends the trial at the first successful check.
 """
 
@@ -17,13 +18,13 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, is_positive
+from shared.protocol import ANY_SCORE, DEFAULT_POSITIVE_THRESHOLD, SEPARATION_GAP, groups_apart, is_positive
 from shared.scene import table_top_height
 from shared.singulation import Check, check_singulation, push_budget
 from shared.wire import Body
 
-RECORD_VERSION = "1.0"
-TERMINATIONS = ("success", "budget", "no_positive_proposal", "no_plan", "aborted")
+RECORD_VERSION = "1.1"
+TERMINATIONS = ("success", "budget", "no_positive_proposal", "seen_singulated", "no_plan", "aborted")
 
 
 class PortError(RuntimeError):
@@ -40,7 +41,8 @@ class Observation:
 class Ports(Protocol):
     def reset(self, scene: Body, context: Body) -> Observation: ...
     def rank(self, observation: Observation, trial: Body) -> tuple[np.ndarray, dict[str, float]]: ...
-    def plan(self, observation: Observation, scores: np.ndarray) -> tuple[Body, dict[str, float]]: ...
+    def plan(self, observation: Observation, scores: np.ndarray, threshold: float | None = None
+             ) -> tuple[Body, dict[str, float]]: ...
     def execute(self, trajectory: Body, context: Body) -> tuple[Body, Observation, dict[str, float]]: ...
     def ground_truth(self) -> tuple[list[Body], dict[str, float]]: ...
     def progress(self, event: Body) -> None: ...
@@ -56,7 +58,11 @@ class TrialSpec:
     max_pushes: int | None = None
     step: int = 0           # first value of the run's push timeline for this trial
     seed: int = 0           # the run's --seed: every frame's context carries it (docs/protocol.md, Seeds)
-    positive_threshold: float = DEFAULT_POSITIVE_THRESHOLD   # no score >= it ends the trial; only those are planned
+    positive_threshold: float = DEFAULT_POSITIVE_THRESHOLD   # "scores": no score >= it ends the trial
+    # "scores" (the paper's), or "separation": perception seeing n groups separation_gap apart ends
+    # the trial, and any proposal scored above 0 may be planned (shared/protocol.py, STOP_RULES)
+    stop_rule: str = "scores"
+    separation_gap: float = SEPARATION_GAP
 
 
 @dataclass(frozen=True)
@@ -103,11 +109,15 @@ def rank_request(observation: Observation, trial: Body) -> Body:
             "table": p["table"], "segments": p["segments"], "proposals": p["proposals"]}
 
 
-def plan_request(observation: Observation, scores: np.ndarray) -> Body:
-    """The singulate/plan_request body: the frame's proposals with their scores."""
+def plan_request(observation: Observation, scores: np.ndarray, threshold: float | None = None) -> Body:
+    """The singulate/plan_request body: the frame's proposals with their scores (and the least
+    score the planner may try, where the trial sets it)."""
     p = observation.proposals
-    return {"frame_id": p["frame_id"], "table": p["table"], "scores": scores,
+    body = {"frame_id": p["frame_id"], "table": p["table"], "scores": scores,
             "proposals": {name: p["proposals"][name] for name in ("start", "direction", "length")}}
+    if threshold is not None:
+        body["threshold"] = float(threshold)
+    return body
 
 
 MAX_PLAN_ROUNDS = 20
@@ -136,7 +146,7 @@ def plan_positives(ports: Ports, observation: Observation, scores: np.ndarray, s
     left = np.array(scores, dtype=np.float64)
     attempts: list[Body] = []
     for _ in range(MAX_PLAN_ROUNDS):
-        plan, timing = ports.plan(observation, left)
+        plan, timing = ports.plan(observation, left, threshold)
         _add(stage_time, timing)
         attempts += plan["attempts"]
         tried = [a["proposal"] for a in plan["attempts"]]
@@ -148,8 +158,8 @@ def plan_positives(ports: Ports, observation: Observation, scores: np.ndarray, s
     plan["attempts"] = attempts
     if not plan["ok"]:
         positives = sum(is_positive(float(s), threshold) for s in scores)
-        plan["reason"] = f"none of the {positives} positive proposals has a plan ({len(attempts)} tried): " \
-                         + reason_summary(attempts)
+        plan["reason"] = (f"none of the {positives} positive proposals has a plan ({len(attempts)} tried): "
+                          + reason_summary(attempts))
     return plan
 
 
@@ -171,6 +181,7 @@ def new_record(spec: TrialSpec, started: float | None = None) -> Body:
         "scene": scene["name"], "experiment": spec.experiment, "method": spec.method, "n_objects": n,
         "budget": spec.max_pushes if spec.max_pushes is not None else push_budget(n),
         "stopping_rule": "referee" if spec.referee_stop else "robot",
+        "stop_rule": spec.stop_rule, "separation_gap": spec.separation_gap,
         "success": False, "pushes": 0, "termination": None, "reason": "",
         "initial_min_distance": None, "initial_success": False, "after_push": [], "success_after_push": [],
         "min_distance_after_push": [],
@@ -225,6 +236,9 @@ class _TrialRun:
         check, objects = self.referee()
         self.record["initial_min_distance"] = _distance(check.min_distance)
         self.record["initial_success"] = check.success
+        separation = observation.proposals.get("separation")
+        if separation is not None:
+            self.record["initial_seen_gaps"] = np.round(separation["gaps"][:len(self.specs)], 4).tolist()
         self.report("reset", f"{scene['name']}: {len(scene['objects'])} objects, budget {self.budget}", check)
         return observation, check, objects
 
@@ -257,7 +271,11 @@ class _TrialRun:
         check, after = self.referee()
         if self.on_push is not None:
             self.on_push(PushOutcome(record["pushes"], observation, k, scores, objects, after, executed))
-        record["after_push"].append(_push_entry(record["pushes"], observation, k, scores[k], plan, executed, check))
+        entry = _push_entry(record["pushes"], observation, k, scores[k], plan, executed, check)
+        separation = next_observation.proposals.get("separation")
+        if separation is not None:   # what the stop rule saw after the push: the widest gaps, m
+            entry["seen_gaps"] = np.round(separation["gaps"][:len(self.specs)], 4).tolist()
+        record["after_push"].append(entry)
         record["success_after_push"].append(check.success)
         record["min_distance_after_push"].append(_distance(check.min_distance))
         self.previous = {"frame_id": observation.frame["frame_id"], "proposal": k}
@@ -265,16 +283,31 @@ class _TrialRun:
                               f"min distance {100 * check.min_distance:.1f} cm", check)
         return next_observation, check, after
 
+    def seen_apart(self, observation: Observation) -> int | None:
+        """How many groups separation_gap apart perception sees, under the "separation" rule and
+        where perception says (a replacement perception may not: the "scores" rule then holds)."""
+        separation = observation.proposals.get("separation")
+        if self.spec.stop_rule != "separation" or separation is None:
+            return None
+        return groups_apart(separation["gaps"], self.spec.separation_gap)
+
     def pushes(self) -> None:
-        """Push until the referee, the budget, the scores or the planner end the trial."""
-        threshold, record = self.spec.positive_threshold, self.record
+        """Push until the referee, the budget, perception, the scores or the planner end the trial."""
+        record, n = self.record, len(self.spec.scene["objects"])
         observation, check, objects = self.start()
         while True:
             stop = self.stop_before_ranking(check)
             if stop:
                 record["termination"] = stop
                 break
+            groups = self.seen_apart(observation)
+            if groups is not None and groups >= n:
+                record["termination"] = "seen_singulated"
+                gap = 100 * self.spec.separation_gap
+                record["reason"] = f"perception sees {groups} groups at least {gap:.1f} cm apart"
+                break
             scores = self.rank(observation)
+            threshold = self.spec.positive_threshold if groups is None else ANY_SCORE
             if not any(is_positive(float(s), threshold) for s in scores):
                 record["termination"], record["reason"] = "no_positive_proposal", _below(scores, threshold)
                 break

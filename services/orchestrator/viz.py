@@ -232,8 +232,9 @@ class VizPorts:
         self._show(self.viz.ranked, observation, trial, scores)
         return scores, timing
 
-    def plan(self, observation: Any, scores: np.ndarray) -> tuple[Body, dict[str, float]]:
-        reply, timing = self.ports.plan(observation, scores)
+    def plan(self, observation: Any, scores: np.ndarray, threshold: float | None = None
+             ) -> tuple[Body, dict[str, float]]:
+        reply, timing = self.ports.plan(observation, scores, threshold)
         self._show(self.viz.planned, observation, reply)
         return reply, timing
 

@@ -26,4 +26,5 @@ def proposals_body(frame: Body, result: Perception | None, elapsed: float, error
         t = result.table
         body["table"] = {"normal": t.normal, "offset": t.offset, "hull": t.hull}
         body["segments"] = result.segments.astype(np.int32, copy=False)
+        body["separation"] = {"gaps": result.gaps.astype(np.float64, copy=False)}
     return body

@@ -9,6 +9,7 @@ import numpy as np
 from services.perception.config import PerceptionConfig
 from services.perception.proposals import Proposals, make_proposals
 from services.perception.segmentation import segment
+from services.perception.separation import View, gaps
 from services.perception.table import PerceptionError, Table, fit_table
 from shared.geometry import Capsule, back_project, back_project_pixels, near_capsules, project
 
@@ -19,6 +20,7 @@ class Perception:
     segments: np.ndarray     # (H, W) int32 full resolution, 0 = not a segment
     segment_ids: np.ndarray  # (L,) int32 ids of the segments found (before the arm mask)
     proposals: Proposals
+    gaps: np.ndarray         # (k - 1,) m between the groups of points on the table (separation.py)
 
 
 def check_inputs(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray) -> None:
@@ -59,6 +61,7 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: n
     if robot:
         keep &= ~near_capsules(safe[rows, cols], robot, config.robot_margin)
     objects[rows, cols] = keep
+    separation = gaps(safe[objects], View(T_base_camera[:3, 3], table.normal, table.offset))
     labels = np.zeros(objects.shape, np.int32)
     cores = np.zeros(objects.shape, np.int32)
     piece_of = np.zeros(1, np.int64)
@@ -90,7 +93,7 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: n
     proposals = make_proposals(segment_points, table, K, T_base_camera, (depth.shape[1], depth.shape[0]),
                                config, exclude=sees_arm if robot else None, hidden=hidden)
     return Perception(table=table, segments=full, segment_ids=np.array(sorted(segment_points), np.int32),
-                      proposals=proposals)
+                      proposals=proposals, gaps=separation)
 
 
 def hidden_by_another(spots: np.ndarray, seg: np.ndarray, depth: np.ndarray, K: np.ndarray,

@@ -1,5 +1,6 @@
 """What perception shows in Rerun, under /perception: the colour image with the segments over it
-and the proposals as arrows, and the table plane's hull in 3D (base_footprint)."""
+and the proposals as arrows, the table plane's hull in 3D (base_footprint), and one log line per
+frame with the gaps between the groups it sees on the table (what the "separation" stop reads)."""
 
 from __future__ import annotations
 
@@ -46,3 +47,5 @@ class PerceptionViz:
         v.log("world/table_hull", rr.LineStrips3D([np.vstack([hull, hull[:1]])], colors=[[40, 200, 90]]))
         v.log("world/proposals", rr.Arrows3D(origins=p.start, vectors=p.direction * p.length[:, None],
                                              class_ids=p.segment))
+        gaps = ", ".join(f"{100 * g:.1f}" for g in result.gaps[:12]) or "none"
+        v.log("log", rr.TextLog(f"{frame['frame_id']}: {len(result.gaps) + 1} groups on the table, gaps (cm) {gaps}"))

@@ -71,7 +71,7 @@ class PlannerService(Service):
         try:
             world = self._world_of(frame, body["table"])
             result = plan_ranked(p["start"], p["direction"], p["length"], body["scores"], world, frame.joints,
-                                 settings, seed=self._seed_of(frame))
+                                 settings, threshold=body.get("threshold"), seed=self._seed_of(frame))
         except PlanningError as exc:
             raise Rejected(f"frame {frame.frame_id}: {exc}") from None
         self._log_result(frame, result)

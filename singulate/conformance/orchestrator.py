@@ -32,7 +32,7 @@ ROLE = "orchestrator"
 # the reply read as any map, so that every problem of a record is named, not only its first
 ANY_RECORD = Schema(TRIAL_RECORD.name, TRIAL_RECORD.version, struct(open=True))
 TRIAL_S = 900.0   # s a one-push trial may take (the bench waits 3600 s for a whole one)
-TERMINATIONS = ("success", "budget", "no_positive_proposal", "no_plan", "aborted")   # docs/protocol.md
+TERMINATIONS = ("success", "budget", "no_positive_proposal", "seen_singulated", "no_plan", "aborted")   # protocol.md
 TRIAL_CHECKS = ("a trial request (of a newer minor, with a field it does not know) for at most one push on two "
                 "touching boxes ends in a valid singulate/trial_record",
                 "its progress on NS/orchestrator/progress: reset first, ended last")
