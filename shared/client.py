@@ -83,6 +83,8 @@ def settings_in_use(session: zenoh.Session, keys: Any, roles: Iterable[str], tim
         try:
             reply = request(session, keys.config(role), CONFIG_REQUEST, {}, SERVICE_CONFIG, timeout=timeout)
             found[role] = {"implementation": reply["implementation"], "settings": dict(reply["settings"])}
+            if reply.get("commit"):
+                found[role]["commit"] = reply["commit"]
         except (RequestError, WireError) as exc:
             found[role] = {"error": str(exc)}
     return found

@@ -391,8 +391,9 @@ PROGRESS = Schema(
 # The settings a service runs with, on NS/config/ROLE (field names and values of its settings dataclass)
 CONFIG_REQUEST = Schema("singulate/config_request", (1, 0), struct())
 SERVICE_CONFIG = Schema(
-    "singulate/service_config", (1, 0),
-    struct(role=Str(max_len=64), implementation=Str(max_len=256), settings=Map()),
+    "singulate/service_config", (1, 1),   # 1.1: optional commit
+    struct(optional=("commit",), role=Str(max_len=64), implementation=Str(max_len=256), settings=Map(),
+           commit=Str(max_len=128)),
 )
 
 # A trial record (one line of results.jsonl): plain JSON; docs/protocol.md lists its fields. Those

@@ -19,6 +19,7 @@ from typing import Any, Callable
 import zenoh
 
 from shared.messages import CONFIG_REQUEST, ERROR_REPORT, SERVICE_CONFIG
+from shared.records import git_commit
 from shared.session import SessionConfig, open_session
 from shared.wire import Body, Schema, WireError
 
@@ -131,7 +132,8 @@ class Service:
 
     def serve_settings(self, settings: Body) -> None:
         """Answer ``NS/config/ROLE`` with the settings in use, on a lane of its own (never behind work)."""
-        reply = {"role": self.role, "implementation": self.implementation, "settings": settings}
+        reply = {"role": self.role, "implementation": self.implementation, "settings": settings,
+                 "commit": git_commit()}   # once, at start: a lane on other code is refused by it
         self.on_query(self.keys.config(self.role), CONFIG_REQUEST, lambda body, key: (SERVICE_CONFIG, reply),
                       lane="config")
 

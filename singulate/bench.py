@@ -50,6 +50,7 @@ class BenchOptions:
     viewer: bool = False      # serve a web viewer on the private stack's recording
     lengths: tuple[float, ...] | None = None   # perception's push lengths (None: its own setting)
     stop_rule: str | None = None   # the orchestrator's stop rule (None: its own setting; shared/protocol.py)
+    lanes: str | None = None       # "auto": spread the trials over every lane on the router (singulate/lanes.py)
     weights_given: bool = field(default=False, init=False)   # --weights was given (not the cnn's default)
 
     def __post_init__(self) -> None:
@@ -325,6 +326,11 @@ def check_before_start(config: SessionConfig, options: BenchOptions) -> None:
     from singulate.names import check_out, check_ranker, check_weights
 
     check_out(options.out)
+    if options.lanes:
+        if options.viewer:
+            raise ValueError("--viewer serves a private stack's recording; lanes record into their own sink: "
+                             "leave --viewer out")
+        return
     alive = running_stack(config, ROLES)
     if alive is None:
         check_ranker(options.ranker, options.weights if options.weights_given else None)
@@ -349,10 +355,16 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
                   "ranker": options.ranker, "weights": options.weights,
                   "referee_stop": options.referee_stop, "scenes": [str(p) for p in options.scenes],
                   "lengths": list(options.lengths) if options.lengths else None, "stop_rule": options.stop_rule,
+                  "lanes": options.lanes,
                   "retries": options.retries, "namespace": config.namespace, "settings": protocol_settings()}
     runs.write_manifest(run_dir, run_config)
     done = runs.finished_trials(run_dir)
-    if all(load_scene(path)["name"] in done for path in options.scenes):
+    if options.lanes:
+        from singulate.lane_runs import run_on_lanes
+
+        left = sum(load_scene(path)["name"] not in done for path in options.scenes)
+        run_on_lanes(config, options, run_dir, Progress(left, f"{options.set_name} {options.method} on lanes"))
+    elif all(load_scene(path)["name"] in done for path in options.scenes):
         print(f"resuming {run_dir}: {len(done)} trials done, 0 to run", flush=True)
     else:
         recording = _recording_name(run_dir) if options.record else None

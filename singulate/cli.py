@@ -56,7 +56,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         options = StackOptions(namespace=args.namespace, router_port=args.router_port, rerun_port=args.rerun_port,
                                web_viewer_port=args.web_viewer_port, viewer=args.viewer, skip=tuple(args.skip),
                                run_dir=Path(args.run_dir) if args.run_dir else None,
-                               extra_env=ranker_env(args.ranker, args.weights))
+                               extra_env=ranker_env(args.ranker, args.weights), lanes=args.lanes)
         stack = Stack(options)
     except (ValueError, SceneError) as exc:
         log.error("%s", exc)
@@ -201,7 +201,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         options = BenchOptions(experiment=args.experiment, scenes=scenes, set_name=set_name, seed=args.seed or 0,
                                ranker=args.ranker, weights=args.weights, out=Path(args.out) if args.out else None,
                                referee_stop=not args.no_referee_stop, record=not args.no_recording,
-                               viewer=args.viewer, lengths=_lengths(args), stop_rule=args.stop_rule)
+                               viewer=args.viewer, lengths=_lengths(args), stop_rule=args.stop_rule,
+                               lanes=args.lanes)
         config = session_config_from_args(args)
         if args.seeds:
             code, result = _run_tool(lambda: bench_seeds(config, options, args.seeds))
@@ -527,6 +528,8 @@ def _add_up(sub: argparse._SubParsersAction) -> None:
                     help="ranker implementation (`singulate list rankers`; default %(default)s)")
     up.add_argument("--weights", help="the cnn ranker's weights (`singulate list weights`; default its own)")
     up.add_argument("--namespace", default="singulate", help="the key prefix NS of every topic (docs/protocol.md)")
+    up.add_argument("--lanes", type=positive, default=0,
+                    help="N whole stacks under NS-lane0 .. NS-lane<N-1> on one router, for `bench --lanes auto`")
     up.add_argument("--router-port", type=int, default=7447, help="the Zenoh router's TCP port on 127.0.0.1")
     up.add_argument("--rerun-port", type=int, default=9876, help="the Rerun gRPC server's port")
     up.add_argument("--web-viewer-port", type=int, default=9090, help="the web viewer's port (with --viewer)")
@@ -578,6 +581,9 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
                        help="one run per seed, in OUT/seed-S/, and a summary (mean, spread, pooled interval; "
                             "default one run, of --seed)")
     bench.add_argument("--no-recording", action="store_true", help="no recording.rrd")
+    bench.add_argument("--lanes", choices=("auto",),
+                       help="spread the trials over every lane alive on the router (`singulate up --lanes N`), "
+                            "one trial per lane at a time; lanes that come or go are used or left")
     bench.add_argument("--stop-rule", choices=STOP_RULES,
                        help="how the robot decides it is done: separation (the orchestrator's default: "
                             "perception sees every object 3 cm apart) or scores (the paper's: no proposal "

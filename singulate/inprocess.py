@@ -11,7 +11,7 @@ import numpy as np
 from services.orchestrator.trial import Observation, plan_request, rank_request
 from services.perception.codec import proposals_body
 from services.perception.config import PerceptionConfig
-from services.perception.core import perceive
+from services.perception.core import Perception, perceive
 from services.planner.codec import reply_body
 from services.planner.config import PlannerConfig
 from services.planner.core import plan_ranked
@@ -35,6 +35,7 @@ class InProcessPorts:
         self.settle_time = settle_time
         self.ids = FrameIds()
         self._world: tuple[str, Any] | None = None
+        self.perceived: Perception | None = None
 
     def _observe(self, context: Body) -> Observation:
         began = time.perf_counter()
@@ -44,6 +45,7 @@ class InProcessPorts:
         joints = dict(zip(frame.joint_names, frame.joint_positions.tolist()))
         seed = frame_seed(PerceptionConfig().seed, context, frame.depth, joints, "perception")
         seen = perceive(frame.rgb, frame.depth, frame.K, frame.T_base_camera, robot=pr2.arm_capsules(joints), seed=seed)
+        self.perceived = seen   # the last frame's whole result, for analyses that need more than the message
         perceived = time.perf_counter()
         body["joints"] = joints
         return Observation(body, proposals_body(body, seen, perceived - rendered),

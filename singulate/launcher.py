@@ -4,7 +4,9 @@ Starts a Zenoh router (``python -m singulate.router``), a headless Rerun sink th
 ``<run dir>/recording.rrd``, and every service of compose.yaml; prefixes each child's log lines
 with its name; waits until every service's liveliness token is seen. A child that exits while
 the stack runs is started again after a backoff (1, 2, 4 ... 30 s; logged), the router on its
-own port and the sink into a new recording file. On stop, every child's whole process group
+own port and the sink into a new recording file. With ``lanes`` N, every service runs N times,
+once per lane namespace ``<namespace>-lane<i>`` (its own recording, ``<run id>-lane<i>``, in the
+one sink), all on the one router. On stop, every child's whole process group
 ends; a child also gets SIGTERM if the launcher itself dies (even by SIGKILL), so nothing is
 left running.
 """
@@ -29,10 +31,12 @@ from typing import Callable
 
 import zenoh
 
+from shared.keys import Keys
 from shared.liveliness import AliveWatch
 from shared.protocol import new_run_id
 from shared.session import SessionConfig, open_session
 from singulate.compose import REPO_ROOT, ServiceSpec, services
+from singulate.lanes import lane_namespace
 
 log = logging.getLogger("singulate")
 
@@ -115,6 +119,7 @@ class StackOptions:
     run_dir: Path | None = None
     recording: str = "recording.rrd"       # file name in the run directory
     extra_env: dict[str, str] = field(default_factory=dict)
+    lanes: int = 0   # N > 0: N whole stacks under <namespace>-lane0 .. -lane<N-1>, one router (singulate/lanes.py)
 
 
 BACKOFF_S = (1.0, 2.0, 4.0, 8.0, 16.0, 30.0)
@@ -217,6 +222,7 @@ class Stack:
             raise ValueError(f"--skip names no service of compose.yaml: {sorted(unknown)}")
         self.run_dir = options.run_dir or (REPO_ROOT / "runs" / options.run_id)
         self.watch: AliveWatch | None = None
+        self.lane_watches: dict[str, AliveWatch] = {}
         self._session: zenoh.Session | None = None
         self._stopped = False
         self._supervisor_done = threading.Event()
@@ -257,13 +263,23 @@ class Stack:
                 self.children.append(_Child("viewer", lambda k: web, env))
         self._session = open_session(self.session_config)
         self.watch = AliveWatch(self._session, self.session_config.keys)
+        self.lane_watches = {ns: AliveWatch(self._session, Keys(ns)) for ns in self.lane_namespaces}
         for spec in self.specs:
             command = spec.local_command()
             if spec.role == "ranker" and env.get("SINGULATE_RANKER") in PRIVILEGED_RANKERS:
                 command = [sys.executable, "-m", PRIVILEGED_RANKERS[env["SINGULATE_RANKER"]]]
-            self.children.append(_Child(spec.name, lambda k, command=command: command, env))
+            if not o.lanes:
+                self.children.append(_Child(spec.name, lambda k, command=command: command, env))
+            for i, namespace in enumerate(self.lane_namespaces):   # a recording per lane, in one sink
+                lane_env = env | {"SINGULATE_NAMESPACE": namespace,
+                                  "SINGULATE_RERUN_RECORDING": f"{o.run_id}-lane{i}"}
+                self.children.append(_Child(f"{spec.name}.lane{i}", lambda k, command=command: command, lane_env))
         threading.Thread(target=self._supervise, name="supervisor", daemon=True).start()
         return self
+
+    @property
+    def lane_namespaces(self) -> list[str]:
+        return [lane_namespace(self.options.namespace, i) for i in range(self.options.lanes)]
 
     def recording_path(self, start: int) -> Path:
         """The sink's file: the recording name, and a new file after each restart (never over one)."""
@@ -301,10 +317,13 @@ class Stack:
         return self.watch.implementations() if self.watch is not None else set()
 
     def roles_alive(self) -> set[str]:
+        """The roles up: with lanes, those up in every lane."""
+        if self.options.lanes:
+            return set.intersection(*(w.roles() for w in self.lane_watches.values()))
         return self.watch.roles() if self.watch is not None else set()
 
     def wait_ready(self, timeout: float = 120.0) -> None:
-        """Block until every started service's liveliness token is seen."""
+        """Block until every started service's liveliness token is seen (in every lane)."""
         wanted = {s.role for s in self.specs}
         deadline = time.monotonic() + timeout
         while not wanted <= self.roles_alive():

@@ -21,6 +21,7 @@ class Perception:
     segment_ids: np.ndarray  # (L,) int32 ids of the segments found (before the arm mask)
     proposals: Proposals
     gaps: np.ndarray         # (k - 1,) m between the groups of points on the table (separation.py)
+    object_points: np.ndarray  # (M, 3) the points counted as standing on the table, that the gaps are of
 
 
 def check_inputs(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray) -> None:
@@ -61,7 +62,8 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: n
     if robot:
         keep &= ~near_capsules(safe[rows, cols], robot, config.robot_margin)
     objects[rows, cols] = keep
-    separation = gaps(safe[objects], View(T_base_camera[:3, 3], table.normal, table.offset))
+    object_points = safe[objects]
+    separation = gaps(object_points, View(T_base_camera[:3, 3], table.normal, table.offset))
     labels = np.zeros(objects.shape, np.int32)
     cores = np.zeros(objects.shape, np.int32)
     piece_of = np.zeros(1, np.int64)
@@ -93,7 +95,7 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_camera: n
     proposals = make_proposals(segment_points, table, K, T_base_camera, (depth.shape[1], depth.shape[0]),
                                config, exclude=sees_arm if robot else None, hidden=hidden)
     return Perception(table=table, segments=full, segment_ids=np.array(sorted(segment_points), np.int32),
-                      proposals=proposals, gaps=separation)
+                      proposals=proposals, gaps=separation, object_points=object_points)
 
 
 def hidden_by_another(spots: np.ndarray, seg: np.ndarray, depth: np.ndarray, K: np.ndarray,

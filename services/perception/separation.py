@@ -75,14 +75,14 @@ def with_hidden_depth(points: np.ndarray, view: View, depth: float = HIDDEN_DEPT
 
 
 def gaps(points: np.ndarray, view: View | None = None, voxel: float = VOXEL, link: float = LINK,
-         min_voxels: int = MIN_VOXELS, most: int = MAX_GAPS) -> np.ndarray:
+         min_voxels: int = MIN_VOXELS, most: int = MAX_GAPS, hidden_depth: float = HIDDEN_DEPTH) -> np.ndarray:
     """(k - 1,) float64 m: the single-linkage gaps between the components of the (N, 3) points
     above the table, longest first (empty for fewer than two components). With the ``view``, each
-    point also fills ``HIDDEN_DEPTH`` behind it (``with_hidden_depth``): two objects whose contact
+    point also fills ``hidden_depth`` behind it (``with_hidden_depth``): two objects whose contact
     the camera cannot see, one behind the other, are not told apart."""
     seen = thin(points, voxel)
-    if view is not None and len(seen):
-        seen = thin(with_hidden_depth(seen, view), voxel)
+    if view is not None and len(seen) and hidden_depth > 0:
+        seen = thin(with_hidden_depth(seen, view, hidden_depth), voxel)
     parts = components(seen, link, min_voxels)[: most + 1]
     k = len(parts)
     if k < 2:

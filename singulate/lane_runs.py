@@ -1,0 +1,156 @@
+"""``bench --lanes auto``: one run's trials spread over every lane alive on the router.
+
+Each scene is one job, its timeline step 1000 x its index in the run (not the order lanes finish
+in). The lanes are checked against the first one found before they get work: a lane whose
+services run other settings, another implementation or another commit is refused, by name, and
+never used. Records are those of a one-stack run with ``lane`` added (the namespace that ran it).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from shared.client import settings_in_use
+from shared.keys import Keys
+from shared.liveliness import AliveWatch
+from shared.messages import TRIAL_RECORD
+from shared.scene import load_scene, perturb_scene
+from shared.session import SessionConfig, open_session
+from shared.wire import WireError
+from singulate import runs
+from singulate.lanes import AGAIN, DONE, LOST, ROLES, Job, LaneDispatcher, lanes_alive
+
+log = logging.getLogger("singulate")
+
+
+def lane_differences(reference: dict[str, Any], other: dict[str, Any]) -> list[str]:
+    """What a lane's services run differently from the reference lane's (settings_in_use maps):
+    role.field names, the commit and the implementation included; none for the namespace."""
+    found = []
+    for role in ROLES:
+        a, b = reference.get(role, {}), other.get(role, {})
+        for name in ("implementation", "commit"):
+            if a.get(name) != b.get(name):
+                found.append(f"{role}.{name} {b.get(name)!r} (not {a.get(name)!r})")
+        sa, sb = a.get("settings", {}), b.get("settings", {})
+        found += [f"{role}.settings.{k} {sb.get(k)!r} (not {sa.get(k)!r})"
+                  for k in sorted(set(sa) | set(sb)) if sa.get(k) != sb.get(k)]
+    return found
+
+
+class LaneRun:
+    """The state of one run over lanes: its logs, the lanes admitted and refused, each trial's tries."""
+
+    def __init__(self, session: zenoh.Session, config: SessionConfig, options: Any, run_dir: Path):
+        self.session, self.config, self.options, self.run_dir = session, config, options, run_dir
+        self.results = runs.ResultsLog(run_dir / runs.RESULTS)
+        self.aborted = runs.ResultsLog(run_dir / runs.ABORTED)
+        self.lock = threading.Lock()
+        self.reference: dict[str, Any] | None = None
+        self.admitted: dict[str, dict[str, Any]] = {}
+        self.refused: set[str] = set()
+        self.watches: dict[str, AliveWatch] = {}
+        self.tries: dict[int, list[dict[str, Any]]] = {}   # job index -> its aborted attempts
+
+    def find(self) -> list[str]:
+        """The lanes alive now that match the reference (the first lane admitted)."""
+        usable = []
+        for namespace in lanes_alive(self.session, self.config.namespace):
+            if namespace in self.refused:
+                continue
+            if namespace not in self.admitted and not self._admit(namespace):
+                continue
+            usable.append(namespace)
+        return usable
+
+    def _admit(self, namespace: str) -> bool:
+        settings = settings_in_use(self.session, Keys(namespace), ROLES)
+        if self.reference is None:
+            self.reference = settings
+        differences = lane_differences(self.reference, settings) + self._against_options(settings)
+        if differences:
+            self.refused.add(namespace)
+            log.error("lane %s refused: it runs %s", namespace, "; ".join(differences[:8]))
+            return False
+        self.admitted[namespace] = settings
+        self.watches[namespace] = AliveWatch(self.session, Keys(namespace))
+        runs.update_manifest(self.run_dir, {"lanes": {ns: {role: s.get("commit") for role, s in found.items()}
+                                                      for ns, found in self.admitted.items()},
+                                            "settings": self.reference})
+        return True
+
+    def _against_options(self, settings: dict[str, Any]) -> list[str]:
+        """What a lane runs otherwise than the run asks for (its ranker, push lengths, stop rule)."""
+        from singulate.bench import check_lengths, check_stop_rule, implementation_of
+
+        found = []
+        ranker = settings.get("ranker", {}).get("implementation")
+        if ranker != implementation_of(self.options.ranker):
+            found.append(f"ranker {ranker!r} (not {self.options.ranker!r})")
+        for check, wanted in ((check_lengths, self.options.lengths), (check_stop_rule, self.options.stop_rule)):
+            try:
+                check(settings, wanted)
+            except ValueError as exc:
+                found.append(str(exc).split(" (start it")[0])
+        return found
+
+    def work(self, namespace: str, job: Job) -> str:
+        from singulate.bench import _rerun, _trial  # bench imports this module: no cycle at load
+
+        keys, watch, (scene, scene_file) = Keys(namespace), self.watches[namespace], job.item
+        if watch.missing(ROLES):
+            return LOST
+        record = _trial(self.session, keys, self.options, scene, 1000 * job.index, watch)
+        earlier = self.tries.setdefault(job.index, [])
+        record |= {"scene_file": scene_file, "attempt": len(earlier) + 1, "reruns": list(earlier), "lane": namespace}
+        lost = bool(watch.missing(ROLES))
+        final = record["termination"] != "aborted" or (not lost and len(earlier) >= self.options.retries)
+        with self.lock:
+            if record["termination"] == "aborted":
+                self.aborted.append(record)
+                earlier.append(_rerun(record))
+            if final:
+                self.results.append(record)
+                job.record = record
+        if final:
+            return DONE
+        return LOST if lost else AGAIN
+
+
+def run_on_lanes(config: SessionConfig, options: Any, run_dir: Path, progress: Any) -> list[dict[str, Any]]:
+    """Every scene of the run not finished yet, over the lanes; returns the finished records."""
+    from singulate.bench import _scene_file
+
+    done = runs.finished_trials(run_dir)
+    jobs = []
+    for index, path in enumerate(options.scenes):
+        scene = perturb_scene(load_scene(path), options.seed)
+        if scene["name"] not in done:
+            jobs.append(Job(index, (scene, _scene_file(path))))
+    if done:
+        print(f"resuming {run_dir}: {len(done)} trials done, {len(jobs)} to run", flush=True)
+    with open_session(config) as session:
+        lane_run = LaneRun(session, config, options, run_dir)
+
+        def on_attempt(sample: zenoh.Sample) -> None:   # an attempt a lane's orchestrator aborted and reran
+            try:
+                record = TRIAL_RECORD.decode(sample.payload.to_bytes(), str(sample.key_expr))
+            except WireError as exc:
+                log.warning("%s", exc)
+                return
+            with lane_run.lock:
+                lane_run.aborted.append(record | {"lane": str(sample.key_expr).rsplit("/orchestrator/", 1)[0]})
+
+        sub = session.declare_subscriber("**/orchestrator/attempt", on_attempt)
+        try:
+            LaneDispatcher(lane_run.find, lane_run.work, done=lambda job: progress.finished(job.record)).run(jobs)
+        finally:
+            sub.undeclare()
+            for watch in lane_run.watches.values():
+                watch.close()
+    return runs.final_records(run_dir)

@@ -1,0 +1,44 @@
+"""Two lanes on one router (``up --lanes 2``) and one run spread over them (``bench --lanes
+auto``): every trial once, its timeline step from its scene's index, a lane that loses its
+orchestrator mid-trial gives the trial back to the other lane, and the manifest names both."""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import pytest
+
+from shared.session import open_session
+from singulate.bench import BenchOptions, bench, experiment_scenes
+from singulate.launcher import Stack, StackOptions
+
+pytestmark = pytest.mark.e2e
+
+
+def test_a_run_over_two_lanes_survives_one_losing_its_orchestrator(tmp_path):
+    options = StackOptions(namespace="lanes", router_port=0, rerun=False, run_dir=tmp_path / "stack", lanes=2,
+                           extra_env={"SINGULATE_RANKER": "baseline"})
+    with Stack(options) as stack:
+        stack.wait_ready(timeout=300)
+        run = BenchOptions(experiment=1, scenes=experiment_scenes(1, 3), ranker="baseline", out=tmp_path / "run",
+                           record=False, lanes="auto")
+        ended: list = []
+        started = threading.Event()   # lane 1 reset the robot for its first trial: it is inside it
+        with open_session(stack.session_config) as session:
+            sub = session.declare_subscriber("lanes-lane1/orchestrator/progress", lambda sample: started.set())
+            thread = threading.Thread(target=lambda: ended.append(bench(stack.session_config, run)), daemon=True)
+            thread.start()
+            assert started.wait(300), "lane 1 never started a trial"
+            stack.kill("orchestrator.lane1")
+            sub.undeclare()
+        thread.join(timeout=900)
+        assert ended, "the run did not end"
+    run_dir, records = ended[0]
+    assert sorted(r["trial_id"] for r in records) == ["exp1/000", "exp1/001", "exp1/002"]
+    assert all(r["termination"] != "aborted" for r in records), [r["reason"] for r in records]
+    moved = [r for r in records if any(x.get("missing") == "orchestrator" for x in r["reruns"])]
+    assert len(moved) == 1 and moved[0]["attempt"] == 2
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert set(manifest["lanes"]) == {"lanes-lane0", "lanes-lane1"} and manifest["config"]["lanes"] == "auto"
+    assert {r["lane"] for r in records} <= {"lanes-lane0", "lanes-lane1"}
