@@ -10,9 +10,11 @@ frame's points standing on the table (perception's ``object_points``), the camer
 the referee's check, from the start to the first success. ``evaluate`` replays the rule on them
 for every hidden depth and gap of the grid and prints one JSON line each: ``false_stop`` counts
 the trials it would have stopped before the referee's first success (or on a pile never
-singulated), ``seen_at_success`` the singulated trials it sees apart at that very frame. The rule
-fixed before the figures were seen: the least ``false_stop`` + missed at success; ties to the
-larger gap, then the smaller hidden depth.
+singulated), ``seen_at_success`` the singulated trials it sees apart at that very frame. The
+rule: the least errors (``false_stop`` + singulated trials not seen apart at success); ties to
+the larger gap, then the smaller hidden depth. It was written after a first pass of the same
+kind (other trajectories, the arms not masked from the points) had picked 3 cm and 3 cm by it,
+and before these frames were collected.
 """
 
 from __future__ import annotations

@@ -40,8 +40,8 @@ def is_positive(score: float, threshold: float) -> bool:
 STOP_RULES = ("separation", "scores")
 DEFAULT_STOP_RULE = "separation"
 STOP_RULE_ENV = "SINGULATE_STOP_RULE"
-SEPARATION_GAP = 0.03     # m: the referee's 3 cm; perception's gaps already count 3 cm behind what it sees
-#                           as hidden object (chosen on training piles: docs/results/generalising.md, G2)
+SEPARATION_GAP = 0.035    # m: the referee's 3 cm and 5 mm; perception's gaps already count 3 cm behind what
+#                           it sees as hidden object (both chosen on training piles: analyses/separation_tuning.py)
 SEPARATION_GAP_ENV = "SINGULATE_SEPARATION_GAP"
 ANY_SCORE = 1e-6          # the planner's threshold under "separation": 0 is the ranker's "cannot push"
 

@@ -586,7 +586,7 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
                             "one trial per lane at a time; lanes that come or go are used or left")
     bench.add_argument("--stop-rule", choices=STOP_RULES,
                        help="how the robot decides it is done: separation (the orchestrator's default: "
-                            "perception sees every object 3 cm apart) or scores (the paper's: no proposal "
+                            "perception sees every object 3.5 cm apart) or scores (the paper's: no proposal "
                             "scores positive); docs/protocol.md, Stop rules")
     _trial_args(bench)
     add_session_args(bench)

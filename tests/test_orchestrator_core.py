@@ -168,11 +168,11 @@ def test_a_no_plan_reason_counts_the_planners_refusal_codes():
 
 
 def test_the_separation_rule_stops_when_perception_sees_the_pile_apart():
-    # without the referee: perception sees 2 cm, then 4 cm (>= 3): the robot stops after 2 pushes
+    # without the referee: perception sees 2 cm, then 4 cm (>= 3.5): the robot stops after 2 pushes
     spec = TrialSpec("s1", SCENE, referee_stop=False, stop_rule="separation")
     record = run_trial(FakePorts(step=0.02, seen=0.0), spec)
     assert record["termination"] == "seen_singulated" and record["pushes"] == 2 and record["success"]
-    assert record["reason"] == "perception sees 2 groups at least 3.0 cm apart"
+    assert record["reason"] == "perception sees 2 groups at least 3.5 cm apart"
     assert [p["seen_gaps"] for p in record["after_push"]] == [[0.02], [0.04]]
     assert record["stop_rule"] == "separation"
     # perception overstating the gap by 2 cm stops it early, on a pile the referee says is not apart
