@@ -44,9 +44,12 @@ def summarize(run_dir: Path, row: str | None = None, order: int = 50) -> dict[st
     figures, lengths = summary(records), lengths_of(manifest)
     method = method_label(run_dir, records)
     argv = manifest["sessions"][0].get("argv") or []
+    stop = stop_rule_of(records)
+    default_row = f"{method}, lengths {'/'.join(f'{100 * n:g}' for n in lengths or [0.2])} cm" + \
+        (", separation stop" if stop == "separation" else "")
     return {
         "format": FORMAT, "version": VERSION, "set": config.get("set"), "method": method,
-        "row": row or f"{method}, lengths {'/'.join(f'{100 * n:g}' for n in lengths or [0.2])} cm",
+        "row": row or default_row, "stop_rule": stop,
         "order": order, "seed": config.get("seed", 0), "lengths": lengths, "privileged": bool(config.get("privileged")),
         "trials": figures["trials"], "expected": len(config.get("scenes") or []), "success": figures["success"],
         "pushes_mean": round(figures["pushes_mean"], 3), "terminations": figures["terminations"],
@@ -55,6 +58,14 @@ def summarize(run_dir: Path, row: str | None = None, order: int = 50) -> dict[st
         "outcomes": {r["trial_id"]: {"success": bool(r.get("success")), "pushes": r.get("pushes", 0),
                                      "termination": r.get("termination")} for r in records},
     }
+
+
+def stop_rule_of(records: list[dict[str, Any]]) -> str:
+    """The robot's stop rule in a run's records: "scores" for records from before stop rules."""
+    rules = {r.get("stop_rule") or "scores" for r in records if r.get("termination") != "aborted"}
+    if len(rules) > 1:
+        raise ValueError(f"a run with several stop rules: {sorted(rules)}")
+    return rules.pop() if rules else "scores"
 
 
 def load_summary(path: Path) -> dict[str, Any]:
@@ -116,9 +127,10 @@ def compare(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
 
 
 def file_name(summary: dict[str, Any]) -> str:
-    """Where a summary goes in its folder: ``<set>-<method>-s<seed>[-l<lengths in cm>].json``."""
+    """Where a summary goes in its folder: ``<set>-<method>-s<seed>[-l<lengths in cm>][-separation].json``."""
     lengths = summary["lengths"]
     tag = "" if lengths is None else "-l" + "_".join(f"{100 * n:g}" for n in lengths)
+    tag += "-separation" if summary.get("stop_rule") == "separation" else ""
     return f"{summary['set']}-{summary['method']}-s{summary['seed']}{tag}.json".replace("/", "_")
 
 
