@@ -211,12 +211,28 @@ def perturb_scene(scene: dict[str, Any], seed: int) -> dict[str, Any]:
     """The start scene of a run with ``seed``: unchanged for 0; otherwise a copy in which every
     object is shifted in the table plane by at most ``PERTURB_SHIFT`` (uniform over the disc),
     turned about the vertical by at most ``PERTURB_YAW`` and its friction scaled by a factor in
-    1 ± ``PERTURB_FRICTION``, all drawn from a hash of the seed and the scene's name."""
+    1 ± ``PERTURB_FRICTION``, all drawn from a hash of the seed and the scene's name. A draw that
+    makes objects pass through each other (the scene would be refused) is drawn again from the
+    same generator, at most ``PERTURB_DRAWS`` times: a valid first draw is what it always was."""
     if seed == 0:
         return scene
     from shared.seeding import scene_seed
 
     rng = np.random.default_rng(scene_seed(seed, scene["name"]))
+    for _ in range(PERTURB_DRAWS):
+        out = _perturbed(scene, rng)
+        try:
+            validate_scene(copy.deepcopy(out), scene["name"])
+            return out
+        except SceneError:
+            continue
+    return out   # refused where it is used, saying why
+
+
+PERTURB_DRAWS = 20
+
+
+def _perturbed(scene: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
     out = copy.deepcopy(scene)
     for obj in out["objects"]:
         radius, heading = PERTURB_SHIFT * math.sqrt(rng.random()), rng.uniform(-math.pi, math.pi)

@@ -110,3 +110,16 @@ def test_seed_0_keeps_the_scene_and_another_perturbs_it_a_little_and_repeatably(
         ratio = after["friction"] / before.get("friction", 0.5)
         assert abs(ratio - 1) <= PERTURB_FRICTION
     validate_scene(one)
+
+
+def test_a_perturbation_that_would_make_objects_overlap_is_drawn_again():
+    scene = load_scene(SCENES_ROOT / "exp2" / "009.json")   # seed 1's first draw overlaps two objects by 0.6 cm
+    from shared.scene import _perturbed
+    from shared.seeding import scene_seed
+
+    first = _perturbed(scene, np.random.default_rng(scene_seed(1, scene["name"])))
+    with pytest.raises(SceneError, match="overlap"):
+        validate_scene(first)
+    again = perturb_scene(scene, 1)
+    assert again != first and again == perturb_scene(scene, 1)
+    validate_scene(again)
