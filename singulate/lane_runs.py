@@ -70,9 +70,10 @@ class LaneRun:
 
     def _admit(self, namespace: str) -> bool:
         settings = settings_in_use(self.session, Keys(namespace), ROLES)
-        if self.reference is None:
+        differences = self._against_options(settings)
+        if self.reference is None and not differences:   # the first lane that runs what was asked
             self.reference = settings
-        differences = lane_differences(self.reference, settings) + self._against_options(settings)
+        differences += lane_differences(self.reference or settings, settings)
         if differences:
             self.refused.add(namespace)
             log.error("lane %s refused: it runs %s", namespace, "; ".join(differences[:8]))
