@@ -35,9 +35,12 @@ def thin(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
     if len(points) == 0:
         return np.zeros((0, 3))
     cells = np.floor(points / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
+    cells -= cells.min(axis=0)
+    span = cells.max(axis=0) + 1
+    key = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]   # in the cells' lexicographic order
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
     sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse.ravel(), points)
+    np.add.at(sums, inverse, points)
     return sums / counts[:, None]
 
 
