@@ -9,7 +9,7 @@ success. For each gap t the rule (stop at the first push after which perception 
 groups at least t apart) is replayed per trial:
 - ``false_stop``: it would have stopped before the referee's first success (at the start's frame
   too, where the record has it), or on a pile that was never singulated (a trial lost: "gave up
-  on a pile not singulated");
+  on a pile not singulated"; ``stop_outcome``, shared with analyses/separation_tuning.py);
 - ``seen_at_success``: of the trials singulated, it sees the pile apart at that very push (the
   robot stops at once instead of pushing on).
 Prints one JSON line per gap.
@@ -29,33 +29,41 @@ from singulate.runs import final_records  # noqa: E402
 GAPS = (0.03, 0.035, 0.04, 0.045, 0.05, 0.06)
 
 
+def stop_outcome(apart: list[bool], success: list[bool]) -> tuple[bool, bool | None]:
+    """One trial's frames in order (perception sees the pile apart; the referee says singulated):
+    whether the rule stops before the first success (or on a pile never singulated), and whether
+    it sees the pile apart at that first success (None: never singulated)."""
+    first_success = next((k for k, ok in enumerate(success) if ok), None)
+    first_apart = next((k for k, ok in enumerate(apart) if ok), None)
+    false_stop = first_apart is not None and (first_success is None or first_apart < first_success)
+    return false_stop, None if first_success is None else apart[first_success]
+
+
+def tally(outcomes: list[tuple[bool, bool | None]]) -> dict:
+    """The counts of ``stop_outcome`` over trials."""
+    singulated = [seen for _, seen in outcomes if seen is not None]
+    return {"trials": len(outcomes), "false_stop": sum(f for f, _ in outcomes), "singulated": len(singulated),
+            "seen_at_success": sum(singulated)}
+
+
 def replay(records: list[dict], gap: float) -> dict:
-    trials = false_stop = singulated = seen_at_success = 0
+    outcomes = []
     for r in records:
         pushes = r.get("after_push") or []
         if r.get("termination") == "aborted" or r.get("initial_success") or not pushes:
             continue
         if any(p.get("seen_gaps") is None for p in pushes):
             raise SystemExit(f"{r['trial_id']}: pushes without seen_gaps (a run before the separation rule?)")
-        trials += 1
         n = r["n_objects"]
-        initial = r.get("initial_seen_gaps")   # the start's frame, where the run recorded it
-        apart = [groups_apart(p["seen_gaps"], gap) >= n for p in pushes]
-        if initial is not None and groups_apart(initial, gap) >= n:
-            false_stop += 1   # it would not have pushed at all
-            continue
+        frames = [p["seen_gaps"] for p in pushes]
         success = [bool(p["success"]) for p in pushes]
-        first_success = next((k for k, ok in enumerate(success) if ok), None)
-        first_apart = next((k for k, ok in enumerate(apart) if ok), None)
-        if first_apart is not None and (first_success is None or first_apart < first_success):
-            false_stop += 1
-        if first_success is not None:
-            singulated += 1
-            seen_at_success += apart[first_success]
-    return {"gap": gap, "trials": trials, "false_stop": false_stop,
-            "false_stop_share": round(false_stop / trials, 4) if trials else None, "singulated": singulated,
-            "seen_at_success": seen_at_success,
-            "seen_at_success_share": round(seen_at_success / singulated, 4) if singulated else None}
+        if r.get("initial_seen_gaps") is not None:   # the start's frame, where the run recorded it
+            frames, success = [r["initial_seen_gaps"], *frames], [False, *success]
+        outcomes.append(stop_outcome([groups_apart(g, gap) >= n for g in frames], success))
+    counts = tally(outcomes)
+    trials, singulated = counts["trials"], counts["singulated"]
+    return {"gap": gap, **counts, "false_stop_share": round(counts["false_stop"] / trials, 4) if trials else None,
+            "seen_at_success_share": round(counts["seen_at_success"] / singulated, 4) if singulated else None}
 
 
 def main(argv: list[str]) -> None:

@@ -29,6 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from analyses.separation_stop import stop_outcome, tally  # noqa: E402
 from services.orchestrator.trial import TrialSpec, run_trial  # noqa: E402
 from services.perception.separation import View, gaps  # noqa: E402
 from services.ranker.rankers import RankerOptions, make_ranker  # noqa: E402
@@ -83,23 +84,18 @@ def collect(out: Path, weights: str, scenes: list[str]) -> None:
 
 
 def replay(frames: dict[str, list[dict]], hidden_depth: float, gap: float) -> dict:
-    trials = false_stop = singulated = seen = 0
+    outcomes = []
     for zs in frames.values():
         success = [bool(z["success"]) for z in zs]
         if success[0]:
             continue
-        trials += 1
         n = int(zs[0]["n"])
         apart = [groups_apart(gaps(z["points"].astype(np.float64), View(z["camera"], z["normal"], float(z["offset"])),
                                    hidden_depth=hidden_depth), gap) >= n for z in zs]
-        first_success = next((k for k, ok in enumerate(success) if ok), None)
-        first_apart = next((k for k, ok in enumerate(apart) if ok), None)
-        false_stop += first_apart is not None and (first_success is None or first_apart < first_success)
-        if first_success is not None:
-            singulated += 1
-            seen += apart[first_success]
-    return {"hidden_depth": hidden_depth, "gap": gap, "trials": trials, "false_stop": false_stop,
-            "singulated": singulated, "seen_at_success": seen, "errors": false_stop + singulated - seen}
+        outcomes.append(stop_outcome(apart, success))
+    counts = tally(outcomes)
+    return {"hidden_depth": hidden_depth, "gap": gap, **counts,
+            "errors": counts["false_stop"] + counts["singulated"] - counts["seen_at_success"]}
 
 
 def evaluate(out: Path) -> None:

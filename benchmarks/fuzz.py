@@ -21,12 +21,14 @@ answers NS/config/ROLE. Prints one JSON line.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import random
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -84,7 +86,8 @@ def paths(spec: Struct, prefix: tuple = ()) -> list[tuple[tuple, Any]]:
 
 
 def _set(body: dict, path: tuple, value: Any) -> dict:
-    body = json.loads(json.dumps(body, default=lambda b: {"__bytes__": b.hex()}), object_hook=_bytes)
+    """A copy of ``body`` with the field at ``path`` set to ``value`` (or dropped: ``_DROP``)."""
+    body = copy.deepcopy(body)
     target = body
     for name in path[:-1]:
         target = target[name]
@@ -93,10 +96,6 @@ def _set(body: dict, path: tuple, value: Any) -> dict:
     else:
         target[path[-1]] = value
     return body
-
-
-def _bytes(d: dict) -> Any:
-    return bytes.fromhex(d["__bytes__"]) if set(d) == {"__bytes__"} else d
 
 
 _DROP = object()
@@ -224,9 +223,9 @@ def main() -> None:
             with open_session(stack.session_config) as session:
                 keys = stack.session_config.keys
                 watch = AliveWatch(session, keys)
-                errors: dict[str, int] = {}
-                sub = session.declare_subscriber(keys.all_errors, lambda s: errors.__setitem__(
-                    str(s.key_expr).rsplit("/", 1)[-1], errors.get(str(s.key_expr).rsplit("/", 1)[-1], 0) + 1))
+                errors: Counter[str] = Counter()   # error reports by role
+                sub = session.declare_subscriber(
+                    keys.all_errors, lambda sample: errors.update([str(sample.key_expr).rsplit("/", 1)[-1]]))
                 rows = [fuzz_key(session, watch, t, args.malformed, args.adversarial, args.seed)
                         for t in targets(keys) if not args.keys or t[0] in args.keys]
                 time.sleep(2.0)

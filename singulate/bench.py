@@ -122,21 +122,30 @@ def ranker_env(ranker: str, weights: str | None, lengths: tuple[float, ...] | No
     return env | ({LENGTHS_ENV: ",".join(repr(float(n)) for n in lengths)} if lengths else {})
 
 
-def check_stop_rule(settings: dict[str, Any], stop_rule: str | None) -> None:
-    """A stack whose orchestrator stops by another rule than asked for is refused."""
-    found = settings.get("orchestrator", {}).get("settings", {}).get("stop_rule")
-    if stop_rule and found is not None and found != stop_rule:
-        raise ValueError(f"--stop-rule {stop_rule}: the running stack's orchestrator stops by {found!r} (start it "
-                         f"with {STOP_RULE_ENV}={stop_rule}, or let bench start its own)")
+def stack_differences(settings: dict[str, Any], lengths: tuple[float, ...] | None,
+                      stop_rule: str | None) -> list[str]:
+    """What a stack's services (settings_in_use) run otherwise than asked: perception's push
+    lengths, the orchestrator's stop rule; nothing where the option was not given or the service
+    does not say."""
+    found = []
+    proposed = settings.get("perception", {}).get("settings", {}).get("lengths")
+    if lengths and proposed is not None and tuple(float(n) for n in proposed) != tuple(float(n) for n in lengths):
+        found.append(f"--lengths {' '.join(map(str, lengths))}: the running stack's perception proposes "
+                     f"{' '.join(map(str, proposed))}")
+    rule = settings.get("orchestrator", {}).get("settings", {}).get("stop_rule")
+    if stop_rule and rule is not None and rule != stop_rule:
+        found.append(f"--stop-rule {stop_rule}: the running stack's orchestrator stops by {rule!r}")
+    return found
 
 
-def check_lengths(settings: dict[str, Any], lengths: tuple[float, ...] | None) -> None:
-    """A stack whose perception proposes other push lengths than asked for is refused."""
-    found = settings.get("perception", {}).get("settings", {}).get("lengths")
-    if lengths and found is not None and tuple(float(n) for n in found) != tuple(float(n) for n in lengths):
-        raise ValueError(f"--lengths {' '.join(map(str, lengths))}: the running stack's perception proposes "
-                         f"{' '.join(map(str, found))} (start it with SINGULATE_PUSH_LENGTHS, or let bench start "
-                         "its own)")
+def check_stack(settings: dict[str, Any], lengths: tuple[float, ...] | None, stop_rule: str | None) -> None:
+    """A stack that runs otherwise than asked (``stack_differences``) is refused, saying how to start one."""
+    from services.perception.config import LENGTHS_ENV
+
+    differences = stack_differences(settings, lengths, stop_rule)
+    if differences:
+        raise ValueError("; ".join(differences) + f" (start it with {LENGTHS_ENV} or {STOP_RULE_ENV}, or let "
+                                                  "bench start its own)")
 
 
 def implementation_of(ranker: str) -> str:
@@ -373,8 +382,7 @@ def bench(config: SessionConfig, options: BenchOptions) -> tuple[Path, list[dict
                      viewer=options.viewer) as session:
             _check_ranker(session, config, options.ranker)
             settings = _record_settings(session, config.keys, run_dir)
-            check_lengths(settings, options.lengths)
-            check_stop_rule(settings, options.stop_rule)
+            check_stack(settings, options.lengths, options.stop_rule)
             run_trials(session, config, options, run_dir)
     runs.write_report([run_dir], run_dir)
     return run_dir, runs.final_records(run_dir)

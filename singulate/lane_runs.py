@@ -87,17 +87,12 @@ class LaneRun:
 
     def _against_options(self, settings: dict[str, Any]) -> list[str]:
         """What a lane runs otherwise than the run asks for (its ranker, push lengths, stop rule)."""
-        from singulate.bench import check_lengths, check_stop_rule, implementation_of
+        from singulate.bench import implementation_of, stack_differences
 
-        found = []
+        found = stack_differences(settings, self.options.lengths, self.options.stop_rule)
         ranker = settings.get("ranker", {}).get("implementation")
         if ranker != implementation_of(self.options.ranker):
             found.append(f"ranker {ranker!r} (not {self.options.ranker!r})")
-        for check, wanted in ((check_lengths, self.options.lengths), (check_stop_rule, self.options.stop_rule)):
-            try:
-                check(settings, wanted)
-            except ValueError as exc:
-                found.append(str(exc).split(" (start it")[0])
         return found
 
     def work(self, namespace: str, job: Job) -> str:

@@ -236,9 +236,9 @@ class _TrialRun:
         check, objects = self.referee()
         self.record["initial_min_distance"] = _distance(check.min_distance)
         self.record["initial_success"] = check.success
-        separation = observation.proposals.get("separation")
-        if separation is not None:
-            self.record["initial_seen_gaps"] = np.round(separation["gaps"][:len(self.specs)], 4).tolist()
+        seen = self.seen_gaps(observation)
+        if seen is not None:
+            self.record["initial_seen_gaps"] = seen
         self.report("reset", f"{scene['name']}: {len(scene['objects'])} objects, budget {self.budget}", check)
         return observation, check, objects
 
@@ -272,9 +272,9 @@ class _TrialRun:
         if self.on_push is not None:
             self.on_push(PushOutcome(record["pushes"], observation, k, scores, objects, after, executed))
         entry = _push_entry(record["pushes"], observation, k, scores[k], plan, executed, check)
-        separation = next_observation.proposals.get("separation")
-        if separation is not None:   # what the stop rule saw after the push: the widest gaps, m
-            entry["seen_gaps"] = np.round(separation["gaps"][:len(self.specs)], 4).tolist()
+        seen = self.seen_gaps(next_observation)
+        if seen is not None:   # what the stop rule saw after the push
+            entry["seen_gaps"] = seen
         record["after_push"].append(entry)
         record["success_after_push"].append(check.success)
         record["min_distance_after_push"].append(_distance(check.min_distance))
@@ -282,6 +282,12 @@ class _TrialRun:
         self.report("pushed", f"push {record['pushes']}/{self.budget}: proposal {k} (score {scores[k]:.2f}), "
                               f"min distance {100 * check.min_distance:.1f} cm", check)
         return next_observation, check, after
+
+    def seen_gaps(self, observation: Observation) -> list[float] | None:
+        """For the record: the widest of perception's separation gaps (as many as the pile has
+        objects, m), or None where perception sent none."""
+        separation = observation.proposals.get("separation")
+        return None if separation is None else np.round(separation["gaps"][:len(self.specs)], 4).tolist()
 
     def seen_apart(self, observation: Observation) -> int | None:
         """How many groups separation_gap apart perception sees, under the "separation" rule and

@@ -47,5 +47,5 @@ class PerceptionViz:
         v.log("world/table_hull", rr.LineStrips3D([np.vstack([hull, hull[:1]])], colors=[[40, 200, 90]]))
         v.log("world/proposals", rr.Arrows3D(origins=p.start, vectors=p.direction * p.length[:, None],
                                              class_ids=p.segment))
-        gaps = ", ".join(f"{100 * g:.1f}" for g in result.gaps[:12]) or "none"
-        v.log("log", rr.TextLog(f"{frame['frame_id']}: {len(result.gaps) + 1} groups on the table, gaps (cm) {gaps}"))
+        gaps = ", ".join(f"{100 * g:.1f}" for g in result.gaps[:12]) or "none"   # k gaps: k + 1 groups seen
+        v.log("log", rr.TextLog(f"{frame['frame_id']}: gaps between the groups on the table (cm) {gaps}"))
