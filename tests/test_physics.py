@@ -2,11 +2,15 @@
 much loss in a rocking contact, which the objects' angular damping stands in for."""
 
 import math
+import threading
+import time
 
 import numpy as np
 import sapien
 
+import services.simrobot.sim as sim_module
 from services.simrobot.sim import Simulation
+from shared.robot import pr2
 from shared.scene import SCENES_ROOT, load_scene, table_top_height
 
 
@@ -27,3 +31,29 @@ def test_a_bottle_nudged_onto_its_rim_comes_to_rest_standing():
     assert sim.settle(10.0, min_time=0.5) < 6.0
     assert entity.pose.p[2] > table_top_height(scene) + 0.06  # still standing on the table
     assert np.linalg.norm(entity.pose.p[:2] - [0.6, 0.0]) < 0.05
+
+
+
+def test_the_physics_loop_sleeps_every_few_ms_so_an_abort_thread_can_run(monkeypatch):
+    """SAPIEN releases and retakes the GIL on each call, which starves a waiting thread (an
+    abort was once answered only after the motion, seconds later): stepping sleeps, briefly,
+    whenever YIELD_EVERY_S of wall time went by (here a clock that advances 2 ms per reading)."""
+    sim = Simulation(render=False)
+    clock, sleeps = [0.0], []
+    monkeypatch.setattr(sim_module.time, "perf_counter", lambda: clock.__setitem__(0, clock[0] + 0.002) or clock[0])
+    monkeypatch.setattr(sim_module.time, "sleep", sleeps.append)
+    sim._yielded = 0.0
+    sim.step(30)
+    assert sim_module.YIELD_EVERY_S == 0.005 and len(sleeps) == 10 and all(0 < s <= 1e-3 for s in sleeps)
+
+
+def test_an_abort_from_another_thread_ends_a_long_hold():
+    sim = Simulation(render=False)
+    names = pr2.arm_joints("left")
+    q = sim.qpos()[sim.arm_indices("left")]
+    abort = threading.Event()
+    setter = threading.Thread(target=lambda: (time.sleep(0.05), abort.set()))
+    setter.start()
+    result = sim.track(names, np.array([0.0, 600.0]), np.stack([q, q]), abort)
+    setter.join()
+    assert not result.ok and result.error == "aborted" and sim.time < 600.0

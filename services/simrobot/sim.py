@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import tempfile
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -20,6 +21,7 @@ from shared.messages import ROBOT_LABEL
 from shared.robot import pr2
 from shared.scene import mesh_path, validate_scene
 
+YIELD_EVERY_S = 0.005  # s of stepping between the 0.1 ms sleeps that let other threads run
 ROBOT_COLLISION_GROUP_BIT = 1  # a bit shared by every robot shape in collision group 2: no self collision
 
 
@@ -90,6 +92,7 @@ class Simulation:
         self.exec_config = execution or ExecutionConfig()
         self.with_robot, self.with_render = with_robot, render
         self.time = 0.0
+        self._yielded = time.perf_counter()
         self.scene_doc: dict[str, Any] | None = None
         self.scene_generation = 0  # counts loads, so observers can tell a new scene
         self._new_world()
@@ -244,6 +247,16 @@ class Simulation:
                 self.robot.set_qf(self.robot.compute_passive_force(gravity=True, coriolis_and_centrifugal=True))
             self.scene.step()
             self.time += self.exec_config.timestep
+            self._let_others_run()
+
+    def _let_others_run(self) -> None:
+        """Sleep 0.1 ms every YIELD_EVERY_S of stepping. SAPIEN's calls release the GIL and take
+        it back at once, so a thread waiting for it (an abort's handler, Zenoh's callbacks) never
+        gets it while the physics loops: aborts were answered only after the motion (seconds)."""
+        now = time.perf_counter()
+        if now - self._yielded > YIELD_EVERY_S:
+            time.sleep(1e-4)
+            self._yielded = time.perf_counter()
 
     def settle(self, max_time: float = 3.0, speed_tol: float = 2e-3, min_time: float = 0.2) -> float:
         """Step until every object is at rest (or max_time); returns the simulated time spent."""

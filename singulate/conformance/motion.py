@@ -25,10 +25,9 @@ EXECUTE_S = 120.0
 HOLD_S = 120.0        # s of the held part an abort cuts short
 ABORT_AFTER_S = 1.5   # s after the execute request the aborts begin (the first part lasts 1 s)
 STAY_TOL = 0.02       # rad: an arm that "did not move"
-# s an abort may take to be answered: simrobot on a 2-core machine answered in 3.6-7.1 s in some
-# runs (2 s was the limit before); in 14 later runs, under load too, within 0.5 s (73-267 ms where
-# timed; no delay between arrival and reply: cause not found); a real robot's driver should be fast
-ABORT_ANSWER_S = 9.0
+# s an abort may take to be answered. simrobot once took 3.6-7.1 s: its physics loop kept the GIL
+# from the abort's thread (services/simrobot/sim.py, _let_others_run); since, well under 0.1 s
+ABORT_ANSWER_S = 2.0
 MOTION_CHECKS = (
     "execute a small motion near home (left shoulder 0.08 rad up, wrist roll 0.2 rad, and back): ok, "
     "a frame after it, the arm home",
