@@ -81,6 +81,19 @@ services:
       singulate.role: orchestrator
     networks: [singulate]
 
+  # privileged (reads ground truth): counterfactual labels beside the lane's simrobot, for
+  # `singulate collect --lanes auto`; started by `singulate up --labeller` or `--profile collect`
+  labeller:
+    image: singulate:latest
+    command: ["python", "-m", "privileged.labeller"]
+    environment: *service-env
+    depends_on: [router]
+    profiles: [collect]
+    labels:
+      singulate.kind: labeller
+      singulate.role: labeller
+    networks: [singulate]
+
 networks:
   singulate:
     internal: false

@@ -70,6 +70,10 @@ class Keys:
     def ground_truth_state(self) -> str:
         return self._k("groundtruth", "state")
 
+    @property
+    def ground_truth_label(self) -> str:
+        return self._k("groundtruth", "label")
+
     # perception
     @property
     def proposals(self) -> str:

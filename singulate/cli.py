@@ -56,7 +56,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         options = StackOptions(namespace=args.namespace, router_port=args.router_port, rerun_port=args.rerun_port,
                                web_viewer_port=args.web_viewer_port, viewer=args.viewer, skip=tuple(args.skip),
                                run_dir=Path(args.run_dir) if args.run_dir else None,
-                               extra_env=ranker_env(args.ranker, args.weights), lanes=args.lanes)
+                               extra_env=ranker_env(args.ranker, args.weights), lanes=args.lanes,
+                               labeller=args.labeller)
         stack = Stack(options)
     except (ValueError, SceneError) as exc:
         log.error("%s", exc)
@@ -252,7 +253,10 @@ def cmd_collect(args: argparse.Namespace) -> int:
                              weights=args.weights, seed=args.seed, dense=args.dense, max_pushes=args.max_pushes,
                              workers=args.workers, verdicts=args.verdicts, family=args.family,
                              lookahead=args.lookahead, lengths=lengths,
-                             objects=tuple(args.objects) if args.objects else None)
+                             objects=tuple(args.objects) if args.objects else None, lanes=args.lanes == "auto")
+    if args.lanes and args.lookahead:
+        log.error("--lookahead runs in this process only: not with --lanes")
+        return 2
     if args.positive_threshold is not None:
         try:
             check_threshold(args.positive_threshold, "--positive-threshold")
@@ -530,6 +534,8 @@ def _add_up(sub: argparse._SubParsersAction) -> None:
     up.add_argument("--namespace", default="singulate", help="the key prefix NS of every topic (docs/protocol.md)")
     up.add_argument("--lanes", type=positive, default=0,
                     help="N whole stacks under NS-lane0 .. NS-lane<N-1> on one router, for `bench --lanes auto`")
+    up.add_argument("--labeller", action="store_true",
+                    help="also the privileged labeller (per lane): counterfactual labels for `collect --lanes auto`")
     up.add_argument("--router-port", type=int, default=7447, help="the Zenoh router's TCP port on 127.0.0.1")
     up.add_argument("--rerun-port", type=int, default=9876, help="the Rerun gRPC server's port")
     up.add_argument("--web-viewer-port", type=int, default=9090, help="the web viewer's port (with --viewer)")
@@ -623,6 +629,10 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
                       help="the policy's positive threshold on scores (default: SINGULATE_POSITIVE_THRESHOLD, "
                            "else 0.5); a small one, e.g. 1e-6, never stops for want of a positive proposal, "
                            "so the frames where it would have stopped are labelled too")
+    coll.add_argument("--lanes", choices=("auto",),
+                      help="spread the scenes over every lane alive on the router (`singulate up --lanes N "
+                           "--labeller`), one scene per lane at a time; each lane's labeller labels its frames "
+                           "(else this process's workers); the data are those of one stack")
     add_session_args(coll)
     coll.set_defaults(func=cmd_collect)
 

@@ -25,6 +25,7 @@ import os
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -39,9 +40,17 @@ from services.orchestrator.ports import Latest, ZenohPorts
 from services.orchestrator.trial import PushOutcome, TrialSpec, run_trial
 from services.perception.config import PerceptionConfig
 from services.planner.core import CODES as PLANNER_CODES
-from shared.client import request, settings_in_use
+from shared.client import RequestError, request, settings_in_use
 from shared.keys import Keys
-from shared.messages import GROUND_TRUTH, PHYSICS_STATE, PHYSICS_STATE_REQUEST, PLAN_REPLY, PLAN_REQUEST
+from shared.messages import (
+    GROUND_TRUTH,
+    LABEL_REPLY,
+    LABEL_REQUEST,
+    PHYSICS_STATE,
+    PHYSICS_STATE_REQUEST,
+    PLAN_REPLY,
+    PLAN_REQUEST,
+)
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD, POSITIVE_THRESHOLD_ENV, positive_threshold
 from shared.push_cnn.dense import (
     COLLECTION,
@@ -65,7 +74,7 @@ from shared.push_cnn.labels import (
 from shared.scene import table_top_height
 from shared.session import SessionConfig
 from shared.settings import settings_from_mapping
-from shared.wire import Body
+from shared.wire import Body, WireError
 from singulate import runs
 from singulate.bench import ranker_env
 from singulate.client import connect
@@ -78,6 +87,7 @@ OBJECTS = (3, 8)          # objects per generated scene, uniform
 CONVEX_OBJECTS = (2, 10)  # the same for the procedural convex families: piles of 2 to 10 (issue 35)
 VALIDATION_SHARE = 0.2    # of the scenes (not of the pushes): held out by scene
 NEED = ("simrobot", "perception", "ranker", "planner")
+LABEL_TIMEOUT_S = 900.0   # s a lane's labeller may take over one frame (200 proposals on a busy host)
 
 
 @dataclass
@@ -96,6 +106,7 @@ class CollectOptions:
     lookahead: bool = False          # with dense: also the look-ahead oracle's values (privileged/lookahead.py)
     lengths: tuple[float, ...] | None = None   # perception's push lengths (None: its own setting)
     objects: tuple[int, int] | None = None     # objects per scene, low and high (None: the family's default)
+    lanes: bool = False              # spread the scenes over the lanes alive on the router (singulate/lane_collect.py)
 
 
 FAILED_BITS = ("on_an_object", "singulated", "one_object_moved", "near_centre", "not_already_singulated")
@@ -207,6 +218,12 @@ class Labeller:
         })
         self.next += 1
 
+    def renumber(self, first: int) -> None:
+        """The lines' interaction indices from ``first`` (lanes finish scenes out of order)."""
+        for k, line in enumerate(self.lines):
+            line["index"] = first + k
+        self.next = first + len(self.lines)
+
     def finish(self) -> None:
         """Waits for the frames' dense labels and adds them, in push order, to the columns and lines."""
         for line, (k, outcome) in zip(self.lines, self.pending):
@@ -238,32 +255,77 @@ VERDICTS = ("plan", *PLANNER_CODES, "no_plan")
 NOT_ASKED = 255
 
 
+class LocalLabels:
+    """A frame's proposals labelled in this process's workers, from the lane's physics state."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, pool: LabelPool):
+        self.session, self.keys, self.pool = session, keys, pool
+
+    def physx(self, frame_id: str) -> bytes:
+        state = request(self.session, self.keys.ground_truth_state, PHYSICS_STATE_REQUEST, {"frame_id": frame_id},
+                        PHYSICS_STATE, timeout=30.0)
+        return state["physx"].tobytes()
+
+    def submit(self, frame_id: str, scene: Body, proposals: list, aims: list[int | None]) -> Callable[[], list[Body]]:
+        return self.pool.submit(scene["name"], scene, self.physx(frame_id), proposals, aims, later=False)
+
+
+class RemoteLabels:
+    """A frame's proposals labelled by the lane's labeller (privileged/labeller.py), asked on a
+    thread while the trial goes on; where it fails, by this process's workers instead."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, fallback: LocalLabels):
+        self.session, self.keys, self.fallback = session, keys, fallback
+        self.asking = ThreadPoolExecutor(max_workers=4, thread_name_prefix=f"label-{keys.namespace}")
+
+    def submit(self, frame_id: str, scene: Body, proposals: list, aims: list[int | None]) -> Callable[[], list[Body]]:
+        body = {"frame_id": frame_id, "targets": np.array([-1 if a is None else a for a in aims], np.int32),
+                "later": False,
+                "proposals": {"start": np.array([p.start for p in proposals], np.float64).reshape(-1, 3),
+                              "direction": np.array([p.direction for p in proposals], np.float64).reshape(-1, 3),
+                              "length": np.array([p.length for p in proposals], np.float64),
+                              "segment": np.array([p.segment for p in proposals], np.int32)}}
+        asked = self.asking.submit(request, self.session, self.keys.ground_truth_label, LABEL_REQUEST, body,
+                                   LABEL_REPLY, timeout=LABEL_TIMEOUT_S)
+
+        def outcomes() -> list[Body]:
+            try:
+                return asked.result()["outcomes"]
+            except (RequestError, WireError) as exc:
+                log.warning("the labeller of %s failed on frame %s (%s): labelled here instead",
+                            self.keys.namespace, frame_id, exc)
+                return self.fallback.submit(frame_id, scene, proposals, aims)()
+        return outcomes
+
+    def close(self) -> None:
+        self.asking.shutdown(wait=False, cancel_futures=True)
+
+
 class DenseLabels:
     """Every proposal of a frame labelled by counterfactual push from simrobot's physics state of
-    that frame (privileged/counterfactual.py), as columns for the frame's npz; with ``verdicts``,
-    also the planner's verdict on each proposal alone, on the frames of held-out scenes; with
-    ``lookahead`` (a ``Lookahead`` on its own thread), the look-ahead oracle's values too."""
+    that frame (privileged/counterfactual.py), as columns for the frame's npz; by ``labels`` (this
+    process's workers, or the lane's labeller); with ``verdicts``, also the planner's verdict on
+    each proposal alone, on the frames of held-out scenes; with ``lookahead`` (a ``Lookahead`` on
+    its own thread, on this process's workers), the look-ahead oracle's values too."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, scene: Body, pool: LabelPool, verdicts: bool = False,
-                 lookahead: "LookaheadThread | None" = None):
-        self.session, self.keys, self.scene, self.pool, self.verdicts = session, keys, scene, pool, verdicts
+    def __init__(self, session: zenoh.Session, keys: Keys, scene: Body, labels: "LocalLabels | RemoteLabels",
+                 verdicts: bool = False, lookahead: "LookaheadThread | None" = None):
+        self.session, self.keys, self.scene, self.labels, self.verdicts = session, keys, scene, labels, verdicts
         self.lookahead = lookahead
-        self.key = scene["name"]
         self.columns = DENSE_COLUMNS + (("verdict",) if verdicts else ()) + (("lookahead",) if lookahead else ())
 
     def frame(self, frame_id: str, seen: Body, labels: np.ndarray, split: str,
               context: Body | None = None) -> Callable[[], dict[str, np.ndarray]]:
         """Starts labelling the frame (its state is fetched now), asks the planner where wanted; the
         returned call waits for the columns."""
-        state = request(self.session, self.keys.ground_truth_state, PHYSICS_STATE_REQUEST, {"frame_id": frame_id},
-                        PHYSICS_STATE, timeout=30.0)
         proposals = proposals_of(seen["proposals"])
-        aims, physx = targets(proposals, seen["segments"], labels), state["physx"].tobytes()
+        aims = targets(proposals, seen["segments"], labels)
         if self.lookahead is not None:
+            physx = self.labels.physx(frame_id)   # only ever local: collect refuses --lookahead with --lanes
             looked = self.lookahead.submit(self.scene, physx, proposals, aims, context or {})
             pending = lambda: looked.result().first   # noqa: E731
         else:
-            pending = self.pool.submit(self.key, self.scene, physx, proposals, aims, later=False)
+            pending = self.labels.submit(frame_id, self.scene, proposals, aims)
         verdicts = None
         if self.verdicts:   # while the workers label
             verdicts = self.planner_verdicts(seen) if split == "val" else np.full(len(proposals), NOT_ASKED, np.uint8)
@@ -335,40 +397,75 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
     document["sittings"].append(sitting)
     (out / COLLECTION).write_text(json.dumps(document, indent=1) + "\n")
     began = time.perf_counter()
-    collected = positives = 0
-    ranker = "random" if options.policy == "random" else "cnn"
     pool = LabelPool(options.workers) if options.dense else None
+    store = _Store(out, trials, document, sitting, began, have, options.interactions)
+    try:
+        if options.lanes:
+            from singulate.lane_collect import collect_on_lanes
+
+            collect_on_lanes(config, options, store, pool, index)
+        else:
+            _collect_here(config, options, store, pool, index)
+    finally:
+        store.join()
+        if pool is not None:
+            pool.close()
+    sitting.update(_figures(store.collected, store.positives, began, have) | {"finished": time.time()})
+    (out / COLLECTION).write_text(json.dumps(document, indent=1) + "\n")
+    return sitting
+
+
+def collect_differences(settings: dict, options: CollectOptions) -> list[str]:
+    """What a stack (settings_in_use) runs otherwise than the collection asks: its ranker, the
+    policy's weights, perception's push lengths."""
+    from singulate.bench import stack_differences
+
+    found = stack_differences(settings, options.lengths, None)
+    ranker = settings.get("ranker", {}).get("settings", {})
+    wanted = "random" if options.policy == "random" else "cnn"
+    if ranker.get("impl") != wanted:
+        found.append(f"ranker {ranker.get('impl')!r} (not {wanted!r})")
+    elif wanted == "cnn" and ranker.get("weights") != options.weights:
+        found.append(f"ranker weights {ranker.get('weights')!r} (not {options.weights!r})")
+    return found
+
+
+def new_labeller(truth: Latest, scene: Body, index: int, options: CollectOptions, first: int,
+                 dense: "DenseLabels | None") -> "Labeller":
+    return Labeller(truth, {o["name"]: o for o in scene["objects"]}, table_top_height(scene), scene["name"], index,
+                    options.policy, first, dense)
+
+
+def _collect_here(config: SessionConfig, options: CollectOptions, store: "_Store", pool: LabelPool | None,
+                  index: int) -> None:
+    """One stack's scenes in order (a private one where none runs), until enough are stored."""
+    ranker = "random" if options.policy == "random" else "cnn"
     # the planner plans only proposals at or above the threshold: the stack's services get the collector's
     env = ranker_env(ranker, options.weights, options.lengths) | {POSITIVE_THRESHOLD_ENV:
                                                                   repr(options.positive_threshold)}
     with connect(config, NEED, env=env) as session:
+        differences = collect_differences(settings_in_use(session, config.keys, ("ranker", "perception")), options)
+        if differences:   # a running stack joined: its pushes would not be the policy's
+            raise ValueError(f"the stack on {config.namespace} runs {'; '.join(differences)}: start it with "
+                             "`singulate up --ranker R --weights W`, or on a free namespace collect starts its own")
         ports = ZenohPorts(session, config.keys)
         truth = Latest(session, config.keys.ground_truth_frame, GROUND_TRUTH)
-        store = _Store(out, trials, document, sitting, began, have, options.interactions)
+        labels = LocalLabels(session, config.keys, pool) if pool is not None else None
         lookahead = LookaheadThread(pool, perception_settings(session, config.keys)) if options.lookahead else None
         try:
-            while have + collected < options.interactions:
+            while store.have + store.collected < options.interactions:
                 scene = scene_for(index, options.seed, options.family, options.objects)
-                dense = DenseLabels(session, config.keys, scene, pool, options.verdicts, lookahead) \
-                    if pool is not None else None
-                labeller = Labeller(truth, {o["name"]: o for o in scene["objects"]}, table_top_height(scene),
-                                    scene["name"], index, options.policy, have + collected, dense)
-                record = _collect_scene(ports, scene, index, options, labeller)
-                collected += len(labeller.lines)
-                positives += sum(line["label"] for line in labeller.lines)
-                store.after(labeller, record, collected, positives)   # while the next scene runs
+                dense = DenseLabels(session, config.keys, scene, labels, options.verdicts, lookahead) \
+                    if labels is not None else None
+                labeller = new_labeller(truth, scene, index, options, store.have + store.collected, dense)
+                store.after(labeller, _collect_scene(ports, scene, index, options, labeller))
                 index += 1
         finally:
-            store.join()
+            store.join()   # the last scene's labels, while the session is open
             truth.close()
             ports.close()
             if lookahead is not None:
                 lookahead.close()
-            if pool is not None:
-                pool.close()
-    sitting.update(_figures(collected, positives, began, have) | {"finished": time.time()})
-    (out / COLLECTION).write_text(json.dumps(document, indent=1) + "\n")
-    return sitting
 
 
 def _collect_scene(ports: ZenohPorts, scene: Body, index: int, options: CollectOptions, labeller: Labeller) -> Body:
@@ -388,18 +485,24 @@ def _collect_scene(ports: ZenohPorts, scene: Body, index: int, options: CollectO
 
 class _Store:
     """Writes each scene on a thread of its own, in scene order: its frame's dense labels finish in the
-    workers while the next scene's trial runs. A scene counts as collected once its record is written."""
+    workers while the next scene's trial runs. A scene counts as collected once its record is written;
+    ``collected`` and ``positives`` count the interactions handed over so far."""
 
     def __init__(self, out: Path, trials: runs.ResultsLog, document: Body, sitting: Body, began: float, have: int,
                  wanted: int):
         self.out, self.trials, self.document, self.sitting = out, trials, document, sitting
         self.began, self.have, self.wanted = began, have, wanted
+        self.collected = self.positives = 0
         self.thread: threading.Thread | None = None
         self.error: BaseException | None = None
 
-    def after(self, labeller: Labeller, record: Body, collected: int, positives: int) -> None:
+    def after(self, labeller: "Labeller", record: Body) -> None:
+        """Hands a finished scene over (in scene order): its lines take the next interaction indices."""
+        labeller.renumber(self.have + self.collected)
+        self.collected += len(labeller.lines)
+        self.positives += sum(line["label"] for line in labeller.lines)
         self.join()
-        self.thread = threading.Thread(target=self._write, args=(labeller, record, collected, positives))
+        self.thread = threading.Thread(target=self._write, args=(labeller, record, self.collected, self.positives))
         self.thread.start()
 
     def join(self) -> None:
@@ -410,7 +513,7 @@ class _Store:
             error, self.error = self.error, None
             raise error
 
-    def _write(self, labeller: Labeller, record: Body, collected: int, positives: int) -> None:
+    def _write(self, labeller: "Labeller", record: Body, collected: int, positives: int) -> None:
         try:
             labeller.write(self.out)
             self.trials.append(record)

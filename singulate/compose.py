@@ -28,12 +28,13 @@ def read_compose(path: Path = COMPOSE_FILE) -> dict:
         return yaml.safe_load(fh)
 
 
-def services(path: Path = COMPOSE_FILE) -> list[ServiceSpec]:
-    """The stack's services (label singulate.kind=service), in file order."""
+def services(path: Path = COMPOSE_FILE, kind: str = "service") -> list[ServiceSpec]:
+    """The stack's services (label singulate.kind=service), or those of another kind (the
+    ``labeller``), in file order."""
     out = []
     for name, spec in read_compose(path)["services"].items():
         labels = spec.get("labels", {})
-        if labels.get("singulate.kind") != "service":
+        if labels.get("singulate.kind") != kind:
             continue
         command = spec.get("command")
         if not isinstance(command, list) or not all(isinstance(c, str) for c in command):

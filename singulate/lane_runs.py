@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import threading
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import zenoh
 
@@ -43,24 +43,23 @@ def lane_differences(reference: dict[str, Any], other: dict[str, Any]) -> list[s
     return found
 
 
-class LaneRun:
-    """The state of one run over lanes: its logs, the lanes admitted and refused, each trial's tries."""
+class LaneAdmission:
+    """The lanes of a run: found alive on the router, each checked once before it gets work
+    against what the run asks (``against``: its differences from the options) and against the
+    first lane admitted (``lane_differences``); ``on_admit`` sees every admitted lane's settings."""
 
-    def __init__(self, session: zenoh.Session, config: SessionConfig, options: Any, run_dir: Path):
-        self.session, self.config, self.options, self.run_dir = session, config, options, run_dir
-        self.results = runs.ResultsLog(run_dir / runs.RESULTS)
-        self.aborted = runs.ResultsLog(run_dir / runs.ABORTED)
-        self.lock = threading.Lock()
+    def __init__(self, session: zenoh.Session, base: str, against: Callable[[dict[str, Any]], list[str]],
+                 on_admit: Callable[[dict[str, dict[str, Any]], dict[str, Any]], None] | None = None):
+        self.session, self.base, self.against, self.on_admit = session, base, against, on_admit
         self.reference: dict[str, Any] | None = None
         self.admitted: dict[str, dict[str, Any]] = {}
         self.refused: set[str] = set()
         self.watches: dict[str, AliveWatch] = {}
-        self.tries: dict[int, list[dict[str, Any]]] = {}   # job index -> its aborted attempts
 
     def find(self) -> list[str]:
         """The lanes alive now that match the reference (the first lane admitted)."""
         usable = []
-        for namespace in lanes_alive(self.session, self.config.namespace):
+        for namespace in lanes_alive(self.session, self.base):
             if namespace in self.refused:
                 continue
             if namespace not in self.admitted and not self._admit(namespace):
@@ -70,7 +69,7 @@ class LaneRun:
 
     def _admit(self, namespace: str) -> bool:
         settings = settings_in_use(self.session, Keys(namespace), ROLES)
-        differences = self._against_options(settings)
+        differences = self.against(settings)
         if self.reference is None and not differences:   # the first lane that runs what was asked
             self.reference = settings
         differences += lane_differences(self.reference or settings, settings)
@@ -80,10 +79,34 @@ class LaneRun:
             return False
         self.admitted[namespace] = settings
         self.watches[namespace] = AliveWatch(self.session, Keys(namespace))
-        runs.update_manifest(self.run_dir, {"lanes": {ns: {role: s.get("commit") for role, s in found.items()}
-                                                      for ns, found in self.admitted.items()},
-                                            "settings": self.reference})
+        if self.on_admit is not None:
+            self.on_admit(self.admitted, self.reference or settings)
         return True
+
+    def close(self) -> None:
+        for watch in self.watches.values():
+            watch.close()
+
+
+def lanes_manifest(admitted: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Each admitted lane's commit, role by role, for a run's manifest."""
+    return {ns: {role: s.get("commit") for role, s in found.items()} for ns, found in admitted.items()}
+
+
+class LaneRun:
+    """The state of one run over lanes: its logs, the lanes admitted and refused, each trial's tries."""
+
+    def __init__(self, session: zenoh.Session, config: SessionConfig, options: Any, run_dir: Path):
+        self.session, self.config, self.options, self.run_dir = session, config, options, run_dir
+        self.results = runs.ResultsLog(run_dir / runs.RESULTS)
+        self.aborted = runs.ResultsLog(run_dir / runs.ABORTED)
+        self.lock = threading.Lock()
+        self.lanes = LaneAdmission(session, config.namespace, self._against_options, self._manifest)
+        self.find, self.watches = self.lanes.find, self.lanes.watches
+        self.tries: dict[int, list[dict[str, Any]]] = {}   # job index -> its aborted attempts
+
+    def _manifest(self, admitted: dict[str, dict[str, Any]], reference: dict[str, Any]) -> None:
+        runs.update_manifest(self.run_dir, {"lanes": lanes_manifest(admitted), "settings": reference})
 
     def _against_options(self, settings: dict[str, Any]) -> list[str]:
         """What a lane runs otherwise than the run asks for (its ranker, push lengths, stop rule)."""
@@ -147,6 +170,5 @@ def run_on_lanes(config: SessionConfig, options: Any, run_dir: Path, progress: A
             LaneDispatcher(lane_run.find, lane_run.work, done=lambda job: progress.finished(job.record)).run(jobs)
         finally:
             sub.undeclare()
-            for watch in lane_run.watches.values():
-                watch.close()
+            lane_run.lanes.close()
     return runs.final_records(run_dir)

@@ -120,6 +120,7 @@ class StackOptions:
     recording: str = "recording.rrd"       # file name in the run directory
     extra_env: dict[str, str] = field(default_factory=dict)
     lanes: int = 0   # N > 0: N whole stacks under <namespace>-lane0 .. -lane<N-1>, one router (singulate/lanes.py)
+    labeller: bool = False   # also compose.yaml's labeller (privileged: counterfactual labels, per lane)
 
 
 BACKOFF_S = (1.0, 2.0, 4.0, 8.0, 16.0, 30.0)
@@ -214,7 +215,7 @@ class Stack:
         self.options = options
         self.children: list[_Child] = []
         self.specs: list[ServiceSpec] = [
-            s for s in services()
+            s for s in services() + (services(kind="labeller") if options.labeller else [])
             if s.name not in options.skip and (options.only is None or s.name in options.only)
         ]
         unknown = set(options.skip) - {s.name for s in services()}

@@ -25,13 +25,17 @@ def test_compose_services_are_what_the_launcher_runs():
         assert tuple(compose["services"][name]["command"]) == command
         assert command[:2] == ("python", "-m")
     kinds = {spec["labels"]["singulate.kind"] for spec in compose["services"].values()}
-    assert kinds == {"router", "rerun", "service"}
+    assert kinds == {"router", "rerun", "service", "labeller"}
+    assert "labeller" not in launched   # privileged: only when asked for, in compose by its profile
+    assert compose["services"]["labeller"]["profiles"] == ["collect"]
+    with_labeller = {s.name: s.command for s in Stack(StackOptions(router_port=0, labeller=True)).specs}
+    assert with_labeller["labeller"] == ("python", "-m", "privileged.labeller")
 
 
 def test_compose_services_reach_the_router_by_its_service_name():
     compose = read_compose()
     for spec in compose["services"].values():
-        if spec["labels"]["singulate.kind"] == "service":
+        if spec["labels"]["singulate.kind"] in ("service", "labeller"):
             assert spec["environment"]["SINGULATE_ZENOH_CONNECT"] == "tcp/router:7447"
             assert "router" in spec["depends_on"]
             assert spec["image"] == compose["services"]["router"]["image"]

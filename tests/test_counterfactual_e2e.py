@@ -35,7 +35,27 @@ def test_a_frames_physics_restores_a_copy_where_ground_truth_has_the_objects(sta
                 PHYSICS_STATE, timeout=30)
 
 
-def test_a_dense_collection_labels_every_proposal_of_its_frames(stack, tmp_path):
+@pytest.fixture(scope="module")
+def random_stack(tmp_path_factory):
+    """A stack whose ranker is the random policy's (the shared one runs the baseline)."""
+    from singulate.launcher import Stack, StackOptions
+
+    options = StackOptions(namespace="dense", router_port=0, rerun=False, run_dir=tmp_path_factory.mktemp("dense"),
+                           only=("simrobot", "perception", "ranker", "planner"),
+                           extra_env={"SINGULATE_RANKER": "random"})
+    with Stack(options) as running:
+        running.wait_ready(timeout=180)
+        yield running
+
+
+def test_a_collection_refuses_a_running_stack_whose_ranker_is_not_its_policy(stack, tmp_path):
+    options = CollectOptions(policy="random", interactions=1, out=tmp_path / "no", dense=True, max_pushes=1)
+    with pytest.raises(ValueError, match="ranker 'baseline' \\(not 'random'\\)"):
+        collect(stack.session_config, options)
+
+
+def test_a_dense_collection_labels_every_proposal_of_its_frames(random_stack, tmp_path):
+    stack = random_stack
     out = tmp_path / "dense"
     options = CollectOptions(policy="random", interactions=1, out=out, dense=True, max_pushes=1, workers=1)
     figures = collect(stack.session_config, options)
@@ -96,18 +116,19 @@ def test_the_planners_verdict_on_each_proposal_alone(stack, session, keys):
 
     scene = load_scene(SCENES_ROOT / "exp1" / "002.json")
     _, seen = reset_and_perceive(session, keys, scene)
-    verdicts = DenseLabels(session, keys, scene, pool=None, verdicts=True).planner_verdicts(seen)
+    verdicts = DenseLabels(session, keys, scene, labels=None, verdicts=True).planner_verdicts(seen)
     assert len(verdicts) == len(seen["proposals"]["length"]) and (verdicts < len(VERDICTS)).all()
     assert (verdicts == VERDICTS.index("plan")).any(), "some proposal of a 4-object pile has a plan"
 
 
-def test_a_dense_collection_stores_the_look_ahead_oracles_values(stack, tmp_path):
+def test_a_dense_collection_stores_the_look_ahead_oracles_values(random_stack, tmp_path):
     """With --lookahead, each frame's top proposals get the look-ahead oracle's score, the rest NaN."""
     from privileged.lookahead import LookaheadSettings
 
     out = tmp_path / "lookahead"
-    collect(stack.session_config, CollectOptions(policy="random", interactions=1, out=out, dense=True, max_pushes=1,
-                                                 workers=2, lookahead=True))
+    options = CollectOptions(policy="random", interactions=1, out=out, dense=True, max_pushes=1, workers=2,
+                             lookahead=True)
+    collect(random_stack.session_config, options)
     frames = np.load(out / "frames" / "00000.npz")
     value, ahead = frames["proposal_value"], frames["proposal_lookahead"]
     looked = ~np.isnan(ahead)

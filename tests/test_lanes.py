@@ -50,3 +50,76 @@ def test_a_lane_on_other_code_or_settings_is_named_by_what_differs():
              "planner": dict(ref["planner"])}
     assert lane_differences(ref, ref) == []
     assert lane_differences(ref, other) == ["ranker.commit 'def' (not 'abc')", "ranker.settings.seed 1 (not 0)"]
+
+
+# ---------------------------------------------------------------- collect --lanes
+
+
+def test_a_collection_refuses_a_lane_with_another_policy_weights_or_lengths():
+    from singulate.collect import CollectOptions, collect_differences
+
+    options = CollectOptions(policy="cnn", interactions=10, out=None, weights="convex-g1-sharpm", lengths=(0.2, 0.1))
+    lane = {"ranker": {"settings": {"impl": "cnn", "weights": "convex-g1-sharpm"}},
+            "perception": {"settings": {"lengths": [0.2, 0.1]}}}
+    assert collect_differences(lane, options) == []
+    other = {**lane, "ranker": {"settings": {"impl": "cnn", "weights": "dense-f9m"}}}
+    assert collect_differences(other, options) == ["ranker weights 'dense-f9m' (not 'convex-g1-sharpm')"]
+    assert collect_differences({**lane, "ranker": {"settings": {"impl": "baseline"}}}, options) == \
+        ["ranker 'baseline' (not 'cnn')"]
+    short = {**lane, "perception": {"settings": {"lengths": [0.2]}}}
+    assert len(collect_differences(short, options)) == 1 and "--lengths" in collect_differences(short, options)[0]
+
+
+def test_a_round_never_holds_a_scene_the_collection_would_not_store():
+    from singulate.collect import CollectOptions
+    from singulate.lane_collect import most_interactions
+
+    assert most_interactions(CollectOptions(policy="random", interactions=1, out=None, max_pushes=4)) == 4
+    # no limit: the budget of the family's largest pile, floor(1.3 x 10) + 1
+    assert most_interactions(CollectOptions(policy="random", interactions=1, out=None, family="convex")) == 14
+
+
+class _Lines:
+    """A stand-in Labeller: its lines, renumbered as the store hands them their indices."""
+
+    def __init__(self, scene: int, pushes: int):
+        self.lines = [{"index": 0, "scene_index": scene, "label": k == 0} for k in range(pushes)]
+
+    def renumber(self, first: int) -> None:
+        for k, line in enumerate(self.lines):
+            line["index"] = first + k
+
+
+def test_scenes_that_finish_out_of_order_are_stored_in_scene_order_with_running_indices(tmp_path):
+    from singulate.collect import _Store
+    from singulate.lane_collect import LaneCollection
+
+    written = []
+    store = _Store(tmp_path, None, {}, {}, 0.0, have=5, wanted=100)
+    store._write = lambda labeller, record, collected, positives: written.append((record["trial_id"], labeller))
+    collection = LaneCollection.__new__(LaneCollection)
+    collection.store, collection.finished, collection.next_stored = store, {}, 2
+    for index, pushes in ((4, 1), (2, 3), (5, 2), (3, 2)):   # the order the lanes finish in
+        collection.done(Job(index, None, (_Lines(index, pushes), {"trial_id": f"s{index}"})))
+    store.join()
+    assert [name for name, _ in written] == ["s2", "s3", "s4", "s5"]
+    assert [line["index"] for _, labeller in written for line in labeller.lines] == list(range(5, 13))
+    assert store.collected == 8 and store.positives == 4
+
+
+def test_a_label_request_with_columns_of_other_lengths_is_refused_and_outcomes_go_plain():
+    import numpy as np
+    import pytest
+
+    from privileged.labeller import plain, scene_key
+    from shared.messages import LABEL_REQUEST
+
+    body = {"frame_id": "f", "later": False, "targets": np.array([0, -1], np.int32),
+            "proposals": {"start": np.zeros((2, 3)), "direction": np.tile([1.0, 0, 0], (2, 1)),
+                          "length": np.array([0.2, 0.1]), "segment": np.array([3, 4], np.int32)}}
+    assert LABEL_REQUEST.decode(LABEL_REQUEST.encode(body))["targets"].tolist() == [0, -1]
+    body["targets"] = np.array([0], np.int32)
+    with pytest.raises(ValueError, match="proposals.start has 2 rows, targets 1"):
+        LABEL_REQUEST.encode(body)
+    assert plain({"a": np.float64(0.5), "b": [np.bool_(True)], "c": np.arange(2)}) == {"a": 0.5, "b": [True], "c": [0, 1]}
+    assert scene_key({"name": "s", "objects": [1]}) != scene_key({"name": "s", "objects": [2]})

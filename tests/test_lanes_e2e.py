@@ -42,3 +42,28 @@ def test_a_run_over_two_lanes_survives_one_losing_its_orchestrator(tmp_path):
     manifest = json.loads((run_dir / "manifest.json").read_text())
     assert set(manifest["lanes"]) == {"lanes-lane0", "lanes-lane1"} and manifest["config"]["lanes"] == "auto"
     assert {r["lane"] for r in records} <= {"lanes-lane0", "lanes-lane1"}
+
+
+def test_a_collection_over_two_lanes_labelled_by_their_labellers_is_the_one_stack_collection(tmp_path):
+    """Two scenes, one a lane, each lane's frames labelled by its own labeller: the data hash
+    equal to the same collection on lane 0 alone, labelled in this process."""
+    from dataclasses import replace
+
+    from shared.push_cnn.dense import manifest
+    from singulate.collect import CollectOptions, collect
+
+    def options(out):
+        return CollectOptions(policy="random", interactions=2, out=out, dense=True, max_pushes=1, workers=1,
+                              lanes=out.name == "lanes")
+
+    lanes = StackOptions(namespace="coll", router_port=0, rerun=False, run_dir=tmp_path / "stack", lanes=2,
+                         labeller=True, extra_env={"SINGULATE_RANKER": "random", "SINGULATE_LABELLER_WORKERS": "1"})
+    with Stack(lanes) as running:
+        running.wait_ready(timeout=300)
+        figures = collect(running.session_config, options(tmp_path / "lanes"))
+        collect(replace(running.session_config, namespace="coll-lane0"), options(tmp_path / "one"))
+    assert figures["collected"] == 2 and set(figures["lanes"]) == {"coll-lane0", "coll-lane1"}
+    records = [json.loads(line) for line in (tmp_path / "lanes" / "trials.jsonl").read_text().splitlines()]
+    assert [r["trial_id"] for r in records] == ["train-0/00000", "train-0/00001"]
+    assert {r["lane"] for r in records} == {"coll-lane0", "coll-lane1"}
+    assert manifest([tmp_path / "lanes"])["sha256"] == manifest([tmp_path / "one"])["sha256"]
