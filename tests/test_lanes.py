@@ -121,5 +121,6 @@ def test_a_label_request_with_columns_of_other_lengths_is_refused_and_outcomes_g
     body["targets"] = np.array([0], np.int32)
     with pytest.raises(ValueError, match="proposals.start has 2 rows, targets 1"):
         LABEL_REQUEST.encode(body)
-    assert plain({"a": np.float64(0.5), "b": [np.bool_(True)], "c": np.arange(2)}) == {"a": 0.5, "b": [True], "c": [0, 1]}
+    outcome = {"a": np.float64(0.5), "b": [np.bool_(True)], "c": np.arange(2)}
+    assert plain(outcome) == {"a": 0.5, "b": [True], "c": [0, 1]}
     assert scene_key({"name": "s", "objects": [1]}) != scene_key({"name": "s", "objects": [2]})
