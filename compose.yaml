@@ -94,6 +94,21 @@ services:
       singulate.role: labeller
     networks: [singulate]
 
+  # lanes for `bench --lanes auto` and `collect --lanes auto`: each replica is one whole lane
+  # (the five services above, under NS-lane<i>, i the lowest index no lane holds);
+  # `docker compose --profile lanes up router lane` (`singulate up --lanes N` does the same here)
+  lane:
+    image: singulate:latest
+    command: ["python", "-m", "singulate.cli", "lane", "--connect", "tcp/router:7447", "--ranker", "cnn"]
+    environment: *service-env
+    depends_on: [router]
+    profiles: [lanes]
+    deploy:
+      replicas: 3
+    labels:
+      singulate.kind: lane
+    networks: [singulate]
+
 networks:
   singulate:
     internal: false

@@ -93,6 +93,42 @@ def cmd_up(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_lane(args: argparse.Namespace) -> int:
+    from shared.service import StopOnSignal
+    from shared.session import open_session
+    from singulate.bench import ranker_env
+    from singulate.lanes import claim_lane, lane_namespace
+    from singulate.launcher import Stack, StackOptions
+    from singulate.names import check_ranker
+
+    try:
+        check_ranker(args.ranker, args.weights)
+    except ValueError as exc:
+        log.error("%s", exc)
+        return 2
+    config = session_config_from_args(args)
+    stop = StopOnSignal()
+    with open_session(config) as session:   # holds the claim for as long as the lane runs
+        index, token = (args.index, None) if args.index is not None else claim_lane(session, config.namespace)
+        namespace = lane_namespace(config.namespace, index)
+        options = StackOptions(namespace=namespace, join=config, rerun=False, labeller=args.labeller,
+                               extra_env=ranker_env(args.ranker, args.weights))
+        with Stack(options) as stack:
+            try:
+                stack.wait_ready(timeout=args.timeout)
+            except RuntimeError as exc:
+                log.error("%s", exc)
+                return 1
+            print(f"singulate: lane {namespace} up ({', '.join(sorted(stack.roles_alive()))}) on "
+                  f"{','.join(config.connect)}; Ctrl-C stops it", flush=True)
+            while not stop.wait(0.5):   # the stack restarts whatever exits, and logs it
+                pass
+        if token is not None:
+            token.undeclare()
+    print(f"singulate: lane {namespace} stopped", flush=True)
+    return 0
+
+
 def _run_tool(call: Callable[[], Any]) -> tuple[int, Any]:
     """(exit code, result) of a one-shot tool: 2 for a bad scene file, name or value (said before
     anything ran), 1 for a stack that failed it."""
@@ -481,7 +517,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=DefaultsHelp)
     parser.add_argument("--version", action="version", version=version())
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_up, _add_scene_tools, _add_push, _add_trial, _add_bench, _add_collect, _add_train,
+    for add in (_add_up, _add_lane, _add_scene_tools, _add_push, _add_trial, _add_bench, _add_collect, _add_train,
                 _add_ensemble, _add_report, _add_conformance, _add_dataset, _add_scenes, _add_list):
         add(sub)
     _show_defaults(parser)
@@ -520,6 +556,19 @@ def _add_list(sub: argparse._SubParsersAction) -> None:
     listing = sub.add_parser("list", help="the names the commands take: rankers, weights or experiments")
     listing.add_argument("what", choices=("rankers", "weights", "experiments"), help="which names")
     listing.set_defaults(func=cmd_list)
+
+
+def _add_lane(sub: argparse._SubParsersAction) -> None:
+    lane = sub.add_parser("lane", help="one whole lane (the five services) joined to a running router "
+                                       "(compose's lane service, a host of a cluster)")
+    lane.add_argument("--index", type=int, help="run as NS-lane<I> (default: claim the lowest index no lane holds)")
+    lane.add_argument("--ranker", default=DEFAULT_RANKER,
+                      help="ranker implementation (`singulate list rankers`; default %(default)s)")
+    lane.add_argument("--weights", help="the cnn ranker's weights (`singulate list weights`; default its own)")
+    lane.add_argument("--labeller", action="store_true", help="also the privileged labeller, for `collect --lanes`")
+    lane.add_argument("--timeout", type=float, default=300.0, help="seconds to wait for the services to come up")
+    add_session_args(lane)
+    lane.set_defaults(func=cmd_lane)
 
 
 def _add_up(sub: argparse._SubParsersAction) -> None:

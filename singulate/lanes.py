@@ -52,6 +52,42 @@ def lanes_alive(session: zenoh.Session, base: str, timeout: float = 2.0) -> list
     return sorted(alive, key=lambda ns: lane_index(base, ns) or 0)
 
 
+CLAIM_ROLE = "lane"   # NS-lane<i>/alive/lane/<session id>: who holds lane i (``singulate lane``)
+CLAIM_SETTLE_S = 1.5  # s a claim waits for rival claims of the same index to show
+
+
+def lanes_taken(session: zenoh.Session, base: str, timeout: float = 2.0) -> set[int]:
+    """The indices of ``base``'s lanes with any liveliness token up (a service or a claim)."""
+    taken = set()
+    for reply in session.liveliness().get("**/alive/*/*", timeout=timeout):
+        if reply.ok is not None:
+            index = lane_index(base, str(reply.ok.key_expr).split("/alive/")[0])
+            if index is not None:
+                taken.add(index)
+    return taken
+
+
+def claim_lane(session: zenoh.Session, base: str, settle_s: float = CLAIM_SETTLE_S, tries: int = 64
+               ) -> tuple[int, Any]:
+    """The lowest lane index no one holds, and the liveliness token that holds it for as long as
+    it is kept. Lanes started at once (compose's replicas) may claim the same index: after
+    ``settle_s`` the claim of the smallest session id keeps it, the others try the next one."""
+    me = str(session.zid())
+    for _ in range(tries):
+        taken = lanes_taken(session, base)
+        index = next(i for i in range(len(taken) + 1) if i not in taken)
+        prefix = f"{lane_namespace(base, index)}/alive/{CLAIM_ROLE}"
+        token = session.liveliness().declare_token(f"{prefix}/{me}")
+        time.sleep(settle_s)
+        rivals = sorted(str(r.ok.key_expr).rsplit("/", 1)[1]
+                        for r in session.liveliness().get(f"{prefix}/*", timeout=2.0) if r.ok is not None)
+        if not rivals or rivals[0] == me:
+            return index, token
+        token.undeclare()
+        time.sleep(settle_s * (rivals.index(me) if me in rivals else 1) / 4)   # lose in turn, not all at once
+    raise RuntimeError(f"no lane of {base} could be claimed in {tries} tries")
+
+
 @dataclass
 class Job:
     index: int                 # the scene's place in the run: its timeline step is 1000 * index

@@ -25,7 +25,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -121,6 +121,7 @@ class StackOptions:
     extra_env: dict[str, str] = field(default_factory=dict)
     lanes: int = 0   # N > 0: N whole stacks under <namespace>-lane0 .. -lane<N-1>, one router (singulate/lanes.py)
     labeller: bool = False   # also compose.yaml's labeller (privileged: counterfactual labels, per lane)
+    join: SessionConfig | None = None   # the router to join instead of starting one (``singulate lane``)
 
 
 BACKOFF_S = (1.0, 2.0, 4.0, 8.0, 16.0, 30.0)
@@ -234,6 +235,8 @@ class Stack:
 
     @property
     def session_config(self) -> SessionConfig:
+        if self.options.join is not None:
+            return replace(self.options.join, namespace=self.options.namespace, identity=None)
         return SessionConfig(mode="client", connect=[f"tcp/127.0.0.1:{self.router_port}"], listen=[],
                              namespace=self.options.namespace)
 
@@ -246,12 +249,8 @@ class Stack:
         o = self.options
         if o.rerun:   # only the recording goes there: a stack that records nothing leaves no empty run directory
             self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.router_port = o.router_port or free_port()
-        if port_open(self.router_port):
-            raise RuntimeError(f"port {self.router_port} is taken (another stack?): pass --router-port")
-        router = [sys.executable, "-m", "singulate.router", "--listen", f"tcp/127.0.0.1:{self.router_port}"]
-        self.children.append(_Child("router", lambda k: router, self._env()))
-        _wait_port(self.router_port, 30, "the Zenoh router")
+        if o.join is None:
+            self._start_router()
         env = self._env()
         if o.rerun:
             self.rerun_port = o.rerun_port or free_port()
@@ -277,6 +276,14 @@ class Stack:
                 self.children.append(_Child(f"{spec.name}.lane{i}", lambda k, command=command: command, lane_env))
         threading.Thread(target=self._supervise, name="supervisor", daemon=True).start()
         return self
+
+    def _start_router(self) -> None:
+        self.router_port = self.options.router_port or free_port()
+        if port_open(self.router_port):
+            raise RuntimeError(f"port {self.router_port} is taken (another stack?): pass --router-port")
+        router = [sys.executable, "-m", "singulate.router", "--listen", f"tcp/127.0.0.1:{self.router_port}"]
+        self.children.append(_Child("router", lambda k: router, self._env()))
+        _wait_port(self.router_port, 30, "the Zenoh router")
 
     @property
     def lane_namespaces(self) -> list[str]:

@@ -25,7 +25,7 @@ def test_compose_services_are_what_the_launcher_runs():
         assert tuple(compose["services"][name]["command"]) == command
         assert command[:2] == ("python", "-m")
     kinds = {spec["labels"]["singulate.kind"] for spec in compose["services"].values()}
-    assert kinds == {"router", "rerun", "service", "labeller"}
+    assert kinds == {"router", "rerun", "service", "labeller", "lane"}
     assert "labeller" not in launched   # privileged: only when asked for, in compose by its profile
     assert compose["services"]["labeller"]["profiles"] == ["collect"]
     with_labeller = {s.name: s.command for s in Stack(StackOptions(router_port=0, labeller=True)).specs}
@@ -35,7 +35,7 @@ def test_compose_services_are_what_the_launcher_runs():
 def test_compose_services_reach_the_router_by_its_service_name():
     compose = read_compose()
     for spec in compose["services"].values():
-        if spec["labels"]["singulate.kind"] in ("service", "labeller"):
+        if spec["labels"]["singulate.kind"] in ("service", "labeller", "lane"):
             assert spec["environment"]["SINGULATE_ZENOH_CONNECT"] == "tcp/router:7447"
             assert "router" in spec["depends_on"]
             assert spec["image"] == compose["services"]["router"]["image"]
@@ -53,3 +53,14 @@ def test_docker_compose_accepts_the_file_if_available():
     if "is not a docker command" in result.stderr or "unknown" in result.stderr.lower():
         pytest.skip("docker compose plugin not installed")
     assert result.returncode == 0, result.stderr
+
+
+def test_the_lane_service_is_replicas_of_singulate_lane_claiming_their_index():
+    from singulate.cli import build_parser
+
+    lane = read_compose()["services"]["lane"]
+    assert lane["deploy"]["replicas"] >= 2 and lane["profiles"] == ["lanes"]
+    command = lane["command"]
+    assert command[:4] == ["python", "-m", "singulate.cli", "lane"]
+    args = build_parser().parse_args(command[3:])
+    assert args.func.__name__ == "cmd_lane" and args.index is None and args.connect == ["tcp/router:7447"]

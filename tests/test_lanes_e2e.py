@@ -67,3 +67,57 @@ def test_a_collection_over_two_lanes_labelled_by_their_labellers_is_the_one_stac
     assert [r["trial_id"] for r in records] == ["train-0/00000", "train-0/00001"]
     assert {r["lane"] for r in records} == {"coll-lane0", "coll-lane1"}
     assert manifest([tmp_path / "lanes"])["sha256"] == manifest([tmp_path / "one"])["sha256"]
+
+
+def test_lanes_started_at_once_claim_distinct_indices_past_a_lane_in_use(stack):
+    """``singulate lane`` (compose's replicas) claims the lowest index no lane holds: three at once
+    beside a lane 0 already up get 1, 2 and 3."""
+    from dataclasses import replace
+
+    from singulate.lanes import claim_lane
+
+    config = replace(stack.session_config, namespace="claimtest")
+    with open_session(config) as busy:
+        up = busy.liveliness().declare_token("claimtest-lane0/alive/simrobot/sapien")
+        sessions = [open_session(config) for _ in range(3)]
+        claims: dict[int, tuple] = {}
+        threads = [threading.Thread(target=lambda k=k: claims.update({k: claim_lane(sessions[k], "claimtest", 0.5)}))
+                   for k in range(3)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join(timeout=60)
+        assert sorted(index for index, _ in claims.values()) == [1, 2, 3]
+        for session in sessions:
+            session.close()
+        up.undeclare()
+
+
+def test_singulate_lane_joins_a_router_as_the_first_free_lane_and_stops_on_sigterm(stack):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from singulate.lanes import lanes_alive
+
+    router = stack.session_config.connect[0]
+    lane = subprocess.Popen([sys.executable, "-m", "singulate.cli", "lane", "--connect", router, "--namespace",
+                             "lanecmd", "--ranker", "baseline"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True)
+    try:
+        with open_session(stack.session_config) as session:
+            deadline = time.monotonic() + 240
+            while lanes_alive(session, "lanecmd") != ["lanecmd-lane0"]:
+                assert time.monotonic() < deadline and lane.poll() is None, "the lane did not come up"
+                time.sleep(1.0)
+            lane.send_signal(signal.SIGTERM)
+            assert lane.wait(timeout=60) == 0
+            assert "lane lanecmd-lane0 stopped" in lane.stdout.read()
+            deadline = time.monotonic() + 30
+            while lanes_alive(session, "lanecmd") and time.monotonic() < deadline:
+                time.sleep(0.5)
+            assert lanes_alive(session, "lanecmd") == []
+    finally:
+        if lane.poll() is None:
+            lane.kill()
