@@ -26,7 +26,7 @@ BATCH_NORM_ARCHITECTURE = "push-cnn-1-bn"   # the same layers, each convolution 
 LENGTH_ARCHITECTURE = "push-cnn-2"   # push-cnn-1 that also reads the push's length, beside the image features
 WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "weights"
 NAMED_WEIGHTS = ("vanilla", "aggregated", "dense-f1", "dense-p1", "dense-f2", "dense-f3", "dense-f4", "dense-f5",
-                 "dense-f6", "dense-f7", "dense-f6f7", "dense-f6f7m", "dense-f8", "dense-f8m",
+                 "dense-f6", "dense-f7", "dense-f8", "dense-f8m",
                  "dense-f9", "dense-f9m", "convex-g1-cnn1", "convex-g1-sharp", "convex-g1-sharpm")
 # --ranker cnn without --weights: chosen by held-out validation alone (since issue 35, the least
 # mean regret on data/convex-val-f9m, docs/push_cnn.md)
