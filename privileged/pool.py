@@ -72,3 +72,11 @@ def proposals_of(columns: Body) -> list[Proposal]:
     """Proposal objects from protocol columns (``start``, ``direction``, ``length``, ``segment``)."""
     return [Proposal(np.asarray(s, np.float64), np.asarray(d, np.float64), float(n), int(g))
             for s, d, n, g in zip(columns["start"], columns["direction"], columns["length"], columns["segment"])]
+
+
+def columns_of(proposals: list[Proposal]) -> Body:
+    """Protocol columns of Proposal objects (the inverse of ``proposals_of``)."""
+    return {"start": np.array([p.start for p in proposals], np.float64).reshape(-1, 3),
+            "direction": np.array([p.direction for p in proposals], np.float64).reshape(-1, 3),
+            "length": np.array([p.length for p in proposals], np.float64),
+            "segment": np.array([p.segment for p in proposals], np.int32)}

@@ -126,41 +126,6 @@ PHYSICS_STATE = Schema(
 )
 
 
-def check_label_request(body: dict[str, Any]) -> str | None:
-    """One target per proposal, every column as long."""
-    n = len(body["targets"])
-    for name, column in body["proposals"].items():
-        if len(column) != n:
-            return f"proposals.{name} has {len(column)} rows, targets {n}"
-    return None
-
-
-# privileged: counterfactual labels of a frame's proposals, from a labeller beside the lane's
-# simrobot (privileged/labeller.py; ``collect --lanes``)
-LABEL_REQUEST = Schema(
-    "singulate/label_request",
-    (1, 0),
-    struct(
-        frame_id=Str(max_len=256),
-        proposals=struct(
-            start=Array("float64", (None, 3), finite=True, max_elements=3 * 4096),
-            direction=Array("float64", (None, 3), finite=True, max_elements=3 * 4096),
-            length=Array("float64", (None,), finite=True, max_elements=4096),
-            segment=Array("int32", (None,), max_elements=4096),
-        ),
-        targets=Array("int32", (None,), max_elements=4096),   # the object index each proposal lies on; -1: none
-        later=Bool(),                                          # also the oracle's longer settling
-    ),
-    rule=check_label_request,
-)
-
-LABEL_REPLY = Schema(
-    "singulate/label_reply",
-    (1, 0),
-    struct(frame_id=Str(max_len=256), outcomes=ListOf(Map(), max_len=4096)),
-)
-
-
 ACK = Schema(
     "singulate/ack",
     (1, 0),
@@ -250,6 +215,38 @@ PROPOSAL_COLUMNS = struct(  # columns: row i of each is proposal i
     length=Array("float64", (None,), finite=True, max_elements=MAX_PROPOSALS),
     segment=Array("int32", (None,), max_elements=MAX_PROPOSALS),
 )
+
+def check_label_request(body: dict[str, Any]) -> str | None:
+    """One target per proposal, every column as long."""
+    n = len(body["targets"])
+    for name, column in body["proposals"].items():
+        if len(column) != n:
+            return f"proposals.{name} has {len(column)} rows, targets {n}"
+    return None
+
+
+PUSH_COLUMNS = ("start", "direction", "length", "segment")   # what a counterfactual push needs of a proposal
+
+# privileged: counterfactual labels of a frame's proposals, from a labeller beside the lane's
+# simrobot (privileged/labeller.py; ``collect --lanes``)
+LABEL_REQUEST = Schema(
+    "singulate/label_request",
+    (1, 0),
+    struct(
+        frame_id=Str(max_len=256),
+        proposals=struct(**{name: PROPOSAL_COLUMNS.fields[name] for name in PUSH_COLUMNS}),
+        targets=Array("int32", (None,), max_elements=MAX_PROPOSALS),   # the object each proposal lies on; -1: none
+        later=Bool(),                                                   # also the oracle's longer settling
+    ),
+    rule=check_label_request,
+)
+
+LABEL_REPLY = Schema(
+    "singulate/label_reply",
+    (1, 0),
+    struct(frame_id=Str(max_len=256), outcomes=ListOf(Map(), max_len=MAX_PROPOSALS)),
+)
+
 
 PROPOSALS = Schema(
     "singulate/proposals",

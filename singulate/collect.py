@@ -35,7 +35,7 @@ import zenoh
 
 from privileged.counterfactual import targets
 from privileged.lookahead import LookaheadSettings, LookaheadThread, path_value
-from privileged.pool import LabelPool, proposals_of
+from privileged.pool import LabelPool, columns_of, proposals_of
 from services.orchestrator.ports import Latest, ZenohPorts
 from services.orchestrator.trial import PushOutcome, TrialSpec, run_trial
 from services.perception.config import PerceptionConfig
@@ -171,9 +171,9 @@ class Labeller:
     """Turns each executed push of a trial into a stored interaction."""
 
     def __init__(self, truth: Latest, specs: dict[str, Body], table_top: float, trial_id: str, index: int,
-                 policy: str, first: int, dense: "DenseLabels | None" = None):
+                 policy: str, dense: "DenseLabels | None" = None):
         self.truth, self.specs, self.table_top = truth, specs, table_top
-        self.trial_id, self.index, self.policy, self.next = trial_id, index, policy, first
+        self.trial_id, self.index, self.policy = trial_id, index, policy
         self.dense = dense
         self.lines: list[Body] = []
         self.inputs: list[np.ndarray] = []
@@ -206,7 +206,7 @@ class Labeller:
             self.pending.append((k, self.dense.frame(f["frame_id"], p, labels, split_of(self.trial_id),
                                                      f.get("context"))))
         self.lines.append({
-            "index": self.next, "trial_id": self.trial_id, "scene_index": self.index, "push": outcome.push,
+            "index": len(self.lines), "trial_id": self.trial_id, "scene_index": self.index, "push": outcome.push,
             "split": split_of(self.trial_id), "policy": self.policy, "frame_id": f["frame_id"],
             "input": {"file": f"inputs/{self.index:05d}.npz", "row": len(self.inputs) - 1},
             "proposal": {"index": k, "pixel": props["pixel"][k].tolist(), "angle": round(float(props["angle"][k]), 5),
@@ -216,13 +216,12 @@ class Labeller:
             "score": round(float(outcome.scores[k]), 5), "proposals": len(props["angle"]),
             "executed": bool(outcome.executed.get("ok")), "segment_share": share, **label,
         })
-        self.next += 1
 
     def renumber(self, first: int) -> None:
-        """The lines' interaction indices from ``first`` (lanes finish scenes out of order)."""
+        """The lines' interaction indices from ``first``, the interactions stored before this
+        scene (known once the scenes before it are stored: lanes finish them out of order)."""
         for k, line in enumerate(self.lines):
             line["index"] = first + k
-        self.next = first + len(self.lines)
 
     def finish(self) -> None:
         """Waits for the frames' dense labels and adds them, in push order, to the columns and lines."""
@@ -280,11 +279,7 @@ class RemoteLabels:
 
     def submit(self, frame_id: str, scene: Body, proposals: list, aims: list[int | None]) -> Callable[[], list[Body]]:
         body = {"frame_id": frame_id, "targets": np.array([-1 if a is None else a for a in aims], np.int32),
-                "later": False,
-                "proposals": {"start": np.array([p.start for p in proposals], np.float64).reshape(-1, 3),
-                              "direction": np.array([p.direction for p in proposals], np.float64).reshape(-1, 3),
-                              "length": np.array([p.length for p in proposals], np.float64),
-                              "segment": np.array([p.segment for p in proposals], np.int32)}}
+                "later": False, "proposals": columns_of(proposals)}
         asked = self.asking.submit(request, self.session, self.keys.ground_truth_label, LABEL_REQUEST, body,
                                    LABEL_REPLY, timeout=LABEL_TIMEOUT_S)
 
@@ -398,7 +393,7 @@ def collect(config: SessionConfig, options: CollectOptions) -> Body:
     (out / COLLECTION).write_text(json.dumps(document, indent=1) + "\n")
     began = time.perf_counter()
     pool = LabelPool(options.workers) if options.dense else None
-    store = _Store(out, trials, document, sitting, began, have, options.interactions)
+    store = SceneStore(out, trials, document, sitting, began, have, options.interactions)
     try:
         if options.lanes:
             from singulate.lane_collect import collect_on_lanes
@@ -422,26 +417,24 @@ def collect_differences(settings: dict, options: CollectOptions) -> list[str]:
 
     found = stack_differences(settings, options.lengths, None)
     ranker = settings.get("ranker", {}).get("settings", {})
-    wanted = "random" if options.policy == "random" else "cnn"
-    if ranker.get("impl") != wanted:
-        found.append(f"ranker {ranker.get('impl')!r} (not {wanted!r})")
-    elif wanted == "cnn" and ranker.get("weights") != options.weights:
+    if ranker.get("impl") != options.policy:   # the policy is the ranker's name: random or cnn
+        found.append(f"ranker {ranker.get('impl')!r} (not {options.policy!r})")
+    elif options.policy == "cnn" and ranker.get("weights") != options.weights:
         found.append(f"ranker weights {ranker.get('weights')!r} (not {options.weights!r})")
     return found
 
 
-def new_labeller(truth: Latest, scene: Body, index: int, options: CollectOptions, first: int,
+def new_labeller(truth: Latest, scene: Body, index: int, options: CollectOptions,
                  dense: "DenseLabels | None") -> "Labeller":
     return Labeller(truth, {o["name"]: o for o in scene["objects"]}, table_top_height(scene), scene["name"], index,
-                    options.policy, first, dense)
+                    options.policy, dense)
 
 
-def _collect_here(config: SessionConfig, options: CollectOptions, store: "_Store", pool: LabelPool | None,
+def _collect_here(config: SessionConfig, options: CollectOptions, store: "SceneStore", pool: LabelPool | None,
                   index: int) -> None:
     """One stack's scenes in order (a private one where none runs), until enough are stored."""
-    ranker = "random" if options.policy == "random" else "cnn"
     # the planner plans only proposals at or above the threshold: the stack's services get the collector's
-    env = ranker_env(ranker, options.weights, options.lengths) | {POSITIVE_THRESHOLD_ENV:
+    env = ranker_env(options.policy, options.weights, options.lengths) | {POSITIVE_THRESHOLD_ENV:
                                                                   repr(options.positive_threshold)}
     with connect(config, NEED, env=env) as session:
         differences = collect_differences(settings_in_use(session, config.keys, ("ranker", "perception")), options)
@@ -457,8 +450,8 @@ def _collect_here(config: SessionConfig, options: CollectOptions, store: "_Store
                 scene = scene_for(index, options.seed, options.family, options.objects)
                 dense = DenseLabels(session, config.keys, scene, labels, options.verdicts, lookahead) \
                     if labels is not None else None
-                labeller = new_labeller(truth, scene, index, options, store.have + store.collected, dense)
-                store.after(labeller, _collect_scene(ports, scene, index, options, labeller))
+                labeller = new_labeller(truth, scene, index, options, dense)
+                store.after(labeller, collect_scene(ports, scene, index, options, labeller))
                 index += 1
         finally:
             store.join()   # the last scene's labels, while the session is open
@@ -468,7 +461,7 @@ def _collect_here(config: SessionConfig, options: CollectOptions, store: "_Store
                 lookahead.close()
 
 
-def _collect_scene(ports: ZenohPorts, scene: Body, index: int, options: CollectOptions, labeller: Labeller) -> Body:
+def collect_scene(ports: ZenohPorts, scene: Body, index: int, options: CollectOptions, labeller: Labeller) -> Body:
     """One scene's trial, its pushes labelled (dense labels may still be under way); returns its record."""
     (options.out / "scenes" / f"{index:05d}.json").write_text(json.dumps(scene) + "\n")
     record = run_trial(ports, TrialSpec(trial_id=scene["name"], scene=scene, experiment="collect",
@@ -483,7 +476,7 @@ def _collect_scene(ports: ZenohPorts, scene: Body, index: int, options: CollectO
     return record
 
 
-class _Store:
+class SceneStore:
     """Writes each scene on a thread of its own, in scene order: its frame's dense labels finish in the
     workers while the next scene's trial runs. A scene counts as collected once its record is written;
     ``collected`` and ``positives`` count the interactions handed over so far."""

@@ -28,9 +28,9 @@ from singulate.collect import (
     DenseLabels,
     LocalLabels,
     RemoteLabels,
-    _collect_scene,
-    _Store,
+    SceneStore,
     collect_differences,
+    collect_scene,
     new_labeller,
     objects_for,
     scene_for,
@@ -73,7 +73,7 @@ class _Lane:
 class LaneCollection:
     """The scenes of one collection over lanes, stored in scene order as they finish."""
 
-    def __init__(self, session: Any, config: SessionConfig, options: CollectOptions, store: _Store,
+    def __init__(self, session: Any, config: SessionConfig, options: CollectOptions, store: SceneStore,
                  pool: LabelPool | None):
         self.session, self.options, self.store, self.pool = session, options, store, pool
         self.admission = LaneAdmission(session, config.namespace, lambda s: collect_differences(s, options),
@@ -99,8 +99,8 @@ class LaneCollection:
         scene = scene_for(job.index, self.options.seed, self.options.family, self.options.objects)
         dense = DenseLabels(self.session, lane.keys, scene, lane.labels, self.options.verdicts) \
             if lane.labels is not None else None
-        labeller = new_labeller(lane.truth, scene, job.index, self.options, 0, dense)
-        record = _collect_scene(lane.ports, scene, job.index, self.options, labeller)
+        labeller = new_labeller(lane.truth, scene, job.index, self.options, dense)
+        record = collect_scene(lane.ports, scene, job.index, self.options, labeller)
         if record["termination"] == "aborted" and lane.watch.missing(NEED):
             return LOST   # the lane went away mid-scene: the scene runs again, whole, elsewhere
         job.record = (labeller, record | {"lane": namespace})
@@ -129,7 +129,7 @@ class LaneCollection:
             self.admission.close()
 
 
-def collect_on_lanes(config: SessionConfig, options: CollectOptions, store: _Store, pool: LabelPool | None,
+def collect_on_lanes(config: SessionConfig, options: CollectOptions, store: SceneStore, pool: LabelPool | None,
                      index: int) -> None:
     """The collection from scene ``index`` on, over the lanes of ``config``'s namespace."""
     with open_session(config) as session:

@@ -37,9 +37,9 @@ def lane_index(base: str, namespace: str) -> int | None:
     return int(found.group(1)) if found else None
 
 
-def lanes_alive(session: zenoh.Session, base: str, timeout: float = 2.0) -> list[str]:
-    """The namespaces of the lanes of ``base`` whose every role has its liveliness token up, in
-    lane order (one liveliness query over every namespace)."""
+def lane_roles(session: zenoh.Session, base: str, timeout: float = 2.0) -> dict[str, set[str]]:
+    """The roles with a liveliness token up in each lane namespace of ``base`` (one liveliness
+    query over every namespace; a claim of ``singulate lane`` counts as the role ``lane``)."""
     roles: dict[str, set[str]] = {}
     for reply in session.liveliness().get("**/alive/*/*", timeout=timeout):
         if reply.ok is None:
@@ -48,23 +48,18 @@ def lanes_alive(session: zenoh.Session, base: str, timeout: float = 2.0) -> list
         namespace = "/".join(parts[:-3])
         if len(parts) >= 4 and parts[-3] == "alive" and lane_index(base, namespace) is not None:
             roles.setdefault(namespace, set()).add(parts[-2])
-    alive = [ns for ns, found in roles.items() if set(ROLES) <= found]
+    return roles
+
+
+def lanes_alive(session: zenoh.Session, base: str, timeout: float = 2.0) -> list[str]:
+    """The namespaces of the lanes of ``base`` whose every role has its liveliness token up, in
+    lane order."""
+    alive = [ns for ns, found in lane_roles(session, base, timeout).items() if set(ROLES) <= found]
     return sorted(alive, key=lambda ns: lane_index(base, ns) or 0)
 
 
 CLAIM_ROLE = "lane"   # NS-lane<i>/alive/lane/<session id>: who holds lane i (``singulate lane``)
 CLAIM_SETTLE_S = 1.5  # s a claim waits for rival claims of the same index to show
-
-
-def lanes_taken(session: zenoh.Session, base: str, timeout: float = 2.0) -> set[int]:
-    """The indices of ``base``'s lanes with any liveliness token up (a service or a claim)."""
-    taken = set()
-    for reply in session.liveliness().get("**/alive/*/*", timeout=timeout):
-        if reply.ok is not None:
-            index = lane_index(base, str(reply.ok.key_expr).split("/alive/")[0])
-            if index is not None:
-                taken.add(index)
-    return taken
 
 
 def claim_lane(session: zenoh.Session, base: str, settle_s: float = CLAIM_SETTLE_S, tries: int = 64
@@ -74,7 +69,7 @@ def claim_lane(session: zenoh.Session, base: str, settle_s: float = CLAIM_SETTLE
     ``settle_s`` the claim of the smallest session id keeps it, the others try the next one."""
     me = str(session.zid())
     for _ in range(tries):
-        taken = lanes_taken(session, base)
+        taken = {lane_index(base, namespace) for namespace in lane_roles(session, base)}
         index = next(i for i in range(len(taken) + 1) if i not in taken)
         prefix = f"{lane_namespace(base, index)}/alive/{CLAIM_ROLE}"
         token = session.liveliness().declare_token(f"{prefix}/{me}")

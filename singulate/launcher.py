@@ -215,11 +215,11 @@ class Stack:
     def __init__(self, options: StackOptions):
         self.options = options
         self.children: list[_Child] = []
+        known = services() + (services(kind="labeller") if options.labeller else [])
         self.specs: list[ServiceSpec] = [
-            s for s in services() + (services(kind="labeller") if options.labeller else [])
-            if s.name not in options.skip and (options.only is None or s.name in options.only)
+            s for s in known if s.name not in options.skip and (options.only is None or s.name in options.only)
         ]
-        unknown = set(options.skip) - {s.name for s in services()}
+        unknown = set(options.skip) - {s.name for s in known}
         if unknown:
             raise ValueError(f"--skip names no service of compose.yaml: {sorted(unknown)}")
         self.run_dir = options.run_dir or (REPO_ROOT / "runs" / options.run_id)

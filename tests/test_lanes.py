@@ -91,11 +91,11 @@ class _Lines:
 
 
 def test_scenes_that_finish_out_of_order_are_stored_in_scene_order_with_running_indices(tmp_path):
-    from singulate.collect import _Store
+    from singulate.collect import SceneStore
     from singulate.lane_collect import LaneCollection
 
     written = []
-    store = _Store(tmp_path, None, {}, {}, 0.0, have=5, wanted=100)
+    store = SceneStore(tmp_path, None, {}, {}, 0.0, have=5, wanted=100)
     store._write = lambda labeller, record, collected, positives: written.append((record["trial_id"], labeller))
     collection = LaneCollection.__new__(LaneCollection)
     collection.store, collection.finished, collection.next_stored = store, {}, 2
