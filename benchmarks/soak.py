@@ -1,6 +1,10 @@
 """Soak benchmark: N trials while services are killed K times; nothing may be lost or wrong.
 
     python benchmarks/soak.py --trials 20 --faults 5 [--seed 0] [--ranker baseline] [--out DIR]
+    python benchmarks/soak.py --lanes 3 --trials 500 --faults 50 --router-restarts 5 --partitions 1
+
+The second form, over lanes in network namespaces with router restarts and a partition, is
+benchmarks/soak_lanes.py (its docstring says what it measures). The first:
 
 A private stack (router and the five services, no Rerun sink) runs the first N scenes of
 scenes/exp1..exp4 through ``singulate bench``'s own trial loop. K trials, drawn with the seed,
@@ -121,12 +125,24 @@ def verify(session: Any, keys: Any, record: dict[str, Any], scene: dict[str, Any
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--trials", type=int, default=20)
-    parser.add_argument("--faults", type=int, default=5)
+    parser.add_argument("--trials", type=int, help="default 20; with --lanes 500")
+    parser.add_argument("--faults", type=int, help="service kills (default 5; with --lanes 50)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--ranker", default="baseline")
     parser.add_argument("--out", type=Path, default=None)
+    lanes = parser.add_argument_group("multi-lane mode (benchmarks/soak_lanes.py; root, for ip netns)")
+    lanes.add_argument("--lanes", type=int, help="N lanes, each in its own network namespace")
+    lanes.add_argument("--router-restarts", type=int, default=5)
+    lanes.add_argument("--partitions", type=int, default=1, help="cuts of one lane from the router")
+    lanes.add_argument("--partition-s", type=float, default=10.0, help="how long a cut lasts")
+    lanes.add_argument("--phases", nargs="+", choices=("reference", "faults"), default=["reference", "faults"])
     args = parser.parse_args()
+    if args.lanes:
+        import soak_lanes
+
+        args.trials, args.kills = args.trials or 500, 50 if args.faults is None else args.faults
+        return soak_lanes.main(args)
+    args.trials, args.faults = args.trials or 20, 5 if args.faults is None else args.faults
     scene_paths = all_scenes()[:args.trials]
     scenes = {load_scene(p)["name"]: load_scene(p) for p in scene_paths}
     out = args.out or REPO_ROOT / "runs" / f"soak-{time.strftime('%Y%m%d-%H%M%S')}"

@@ -27,6 +27,8 @@ from singulate.lanes import AGAIN, DONE, LOST, ROLES, Job, LaneDispatcher, lanes
 
 log = logging.getLogger("singulate")
 
+ADMIT_WAIT_S = 2.0   # s a newly admitted lane's watch waits for the tokens it was found by
+
 
 def lane_differences(reference: dict[str, Any], other: dict[str, Any]) -> list[str]:
     """What a lane's services run differently from the reference lane's (settings_in_use maps):
@@ -78,7 +80,8 @@ class LaneAdmission:
             log.error("lane %s refused: it runs %s", namespace, "; ".join(differences[:8]))
             return False
         self.admitted[namespace] = settings
-        self.watches[namespace] = AliveWatch(self.session, Keys(namespace))
+        self.watches[namespace] = watch = AliveWatch(self.session, Keys(namespace))
+        watch.wait_up(ROLES, ADMIT_WAIT_S)   # its history comes in a moment: not a lane lost at once
         if self.on_admit is not None:
             self.on_admit(self.admitted, self.reference or settings)
         return True
