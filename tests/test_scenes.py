@@ -97,6 +97,16 @@ def test_generation_is_seeded_and_gives_a_cluttered_start():
     assert all(o["name"].startswith("train_") for o in a["objects"])
 
 
+def test_a_draw_that_settles_into_an_overlap_is_drawn_again():
+    """Seed 10138 (``scenes generate --family convex --objects 5 --seed 1``, scene 138): its first
+    cluttered draw settles with two objects 6 mm inside each other, which no scene file may hold;
+    the generator draws again instead of failing to save."""
+    from services.simrobot.scenegen import generate_scene
+
+    scene = generate_scene("t/138", 5, "convex", seed=10138)
+    validate_scene(scene, "t/138")
+
+
 @pytest.mark.parametrize("name", ["test_hex_box", "test_wedge", "train_oct_box", "train_tri_prism", "train_pebble",
                                   "val_frustum", "val_parallelogram", "val_pentagon", "val_chamfered_box", "val_dome"])
 def test_shipped_meshes_are_the_generators_and_wind_outward(name):

@@ -18,7 +18,7 @@ import sapien
 from services.simrobot.sim import Simulation
 from shared.geometry import min_distance, pose_matrix, surface_points, transform_points, yaw_quat
 from shared.meshes import read_obj
-from shared.scene import SCENE_FORMAT, mesh_path, save_scene
+from shared.scene import SCENE_FORMAT, SceneError, mesh_path, save_scene, validate_scene
 from shared.shapes import MODES as CONVEX_MODES
 from shared.shapes import draw_convex
 
@@ -239,6 +239,11 @@ def generate_scene(name: str, n_objects: int, family: str, seed: int, max_tries:
             obj["pose"]["quaternion"] = [round(v / norm, 6) for v in obj["pose"]["quaternion"]]
         last = check_clutter(draft, want_stacked=n_stacked > 0) or ""
         if not last:
+            try:   # the check a scene file gets (settling can leave two objects a few mm inside each other)
+                validate_scene(draft, name)
+            except SceneError as exc:
+                last = str(exc)
+                continue
             return draft
     raise RuntimeError(f"{name}: no valid cluttered scene in {max_tries} draws (last: {last})")
 
