@@ -16,6 +16,7 @@ from singulate.compose import REPO_ROOT, read_compose, services
 from singulate.lanes import lane_namespace
 
 K8S = REPO_ROOT / "deploy" / "k8s"
+YAML12_NUMBER = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?")
 VERSION = "1.30"   # the pod-index label the lanes read is beta from 1.28, GA in 1.32
 
 
@@ -74,3 +75,34 @@ def test_the_driver_finds_the_lanes_through_the_router_service():
     assert router["port"] == 7447
     assert _kind("Deployment", "router")["spec"]["template"]["spec"]["containers"][0]["command"] == \
         read_compose()["services"]["router"]["command"]
+
+
+def test_each_collection_lane_runs_a_lane_and_its_labeller_as_singulate_up_does():
+    """collect.yaml's pods: the five roles as in lanes.yaml, plus compose.yaml's labeller, under the
+    collection's own base namespace, with the ranker on the Job's policy and weights."""
+    lane = {c["name"]: c for c in _kind("StatefulSet", "lane")["spec"]["template"]["spec"]["containers"]}
+    pod = {c["name"]: c for c in _kind("StatefulSet", "collect-lane")["spec"]["template"]["spec"]["containers"]}
+    labeller = next(s for s in services(kind="labeller"))
+    assert set(pod) == set(lane) | {labeller.role}
+    assert pod[labeller.role]["command"] == list(labeller.command)
+    job = _kind("Job", "collect")["spec"]["template"]["spec"]["containers"][0]["command"]
+    assert job[:4] == ["python", "-m", "singulate.cli", "collect"]
+    option = {name: job[job.index(name) + 1] for name in ("--lanes", "--connect", "--namespace", "--weights", "--policy")}
+    assert option["--lanes"] == "auto" and option["--connect"] == "tcp/router:7447"
+    # a bare 1e-6 or 4 is a string to PyYAML (YAML 1.1) but a number to the API server (YAML 1.2)
+    text = (K8S / "collect.yaml").read_text()
+    for part in job:
+        if YAML12_NUMBER.fullmatch(part):
+            assert f"'{part}'" in text or f'"{part}"' in text, f"collect.yaml: quote {part} in the command"
+    for role, c in pod.items():
+        env = {e["name"]: e.get("value") for e in c["env"]}
+        assert env["SINGULATE_NAMESPACE"] == lane_namespace(option["--namespace"], "$(LANE_INDEX)"), role
+        assert c["command"] == lane.get(role, c)["command"]
+    ranker = {e["name"]: e.get("value") for e in pod["ranker"]["env"]}
+    assert (ranker["SINGULATE_RANKER"], ranker["SINGULATE_RANKER_WEIGHTS"]) == (option["--policy"], option["--weights"])
+
+
+def test_the_jobs_share_one_run_volume():
+    claims = {v["persistentVolumeClaim"]["claimName"] for kind in ("bench", "collect")
+              for v in _kind("Job", kind)["spec"]["template"]["spec"]["volumes"] if "persistentVolumeClaim" in v}
+    assert claims == {_kind("PersistentVolumeClaim", "singulate-runs")["metadata"]["name"]}

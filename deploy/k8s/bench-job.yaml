@@ -1,15 +1,5 @@
 # One bench spread over every lane alive (a Job: it ends when the run ends; the same Job again
-# resumes the run in the volume). Change the command's arguments for another run.
-apiVersion: v1
-kind: PersistentVolumeClaim
-metadata:
-  name: singulate-runs
-  labels: {app.kubernetes.io/name: singulate}
-spec:
-  accessModes: [ReadWriteOnce]
-  resources:
-    requests: {storage: 5Gi}
----
+# resumes the run in the volume of runs-volume.yaml). Change the command's arguments for another run.
 apiVersion: batch/v1
 kind: Job
 metadata:
