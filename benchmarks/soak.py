@@ -123,7 +123,7 @@ def verify(session: Any, keys: Any, record: dict[str, Any], scene: dict[str, Any
     return None
 
 
-def main() -> int:
+def arguments() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--trials", type=int, help="default 20; with --lanes 500")
     parser.add_argument("--faults", type=int, help="service kills (default 5; with --lanes 50)")
@@ -136,7 +136,11 @@ def main() -> int:
     lanes.add_argument("--partitions", type=int, default=1, help="cuts of one lane from the router")
     lanes.add_argument("--partition-s", type=float, default=10.0, help="how long a cut lasts")
     lanes.add_argument("--phases", nargs="+", choices=("reference", "faults"), default=["reference", "faults"])
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def main() -> int:
+    args = arguments()
     if args.lanes:
         import soak_lanes
 
