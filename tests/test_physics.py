@@ -57,3 +57,25 @@ def test_an_abort_from_another_thread_ends_a_long_hold():
     result = sim.track(names, np.array([0.0, 600.0]), np.stack([q, q]), abort)
     setter.join()
     assert not result.ok and result.error == "aborted" and sim.time < 600.0
+
+
+def test_clearing_the_mesh_caches_changes_neither_motion_nor_image(monkeypatch):
+    """simrobot clears SAPIEN's mesh caches after MESH_CACHE_LIMIT distinct meshes (procedural
+    shapes grew it without bound); a mesh read and cooked again must move and look the same."""
+    scene = load_scene(SCENES_ROOT / "cval4" / "000.json")   # procedural convex meshes, inlined
+    sim = Simulation()
+    sim.load(scene)
+    sim.settle(1.0)
+    before, image = sim.object_states(), sim.render().rgb
+
+    cleared = []
+    real_clear = sim_module.clear_mesh_caches
+    monkeypatch.setattr(sim_module, "clear_mesh_caches", lambda: cleared.append(1) or real_clear())
+    monkeypatch.setattr(sim_module, "MESH_CACHE_LIMIT", 1)
+    sim.load(scene)   # a new world, and more than 1 mesh loaded: the caches go first
+    sim.settle(1.0)
+    assert cleared == [1]
+    after = sim.object_states()
+    for a, b in zip(before, after):
+        assert np.array_equal(a["position"], b["position"]) and np.array_equal(a["quaternion"], b["quaternion"])
+    assert np.array_equal(sim.render().rgb, image)

@@ -22,7 +22,21 @@ from shared.robot import pr2
 from shared.scene import mesh_path, validate_scene
 
 YIELD_EVERY_S = 0.005  # s of stepping between the 0.1 ms sleeps that let other threads run
+# SAPIEN keeps every mesh file it loads (render models, cooked PhysX convexes) until its caches
+# are cleared: procedural shapes bring new meshes with every scene, and simrobot grew without
+# bound (benchmarks/bench_sim_memory.py). After this many distinct object meshes a new world
+# clears both caches; the robot's meshes load again once.
+MESH_CACHE_LIMIT = 256
+_meshes_loaded: set[str] = set()   # object meshes loaded since the caches were last cleared
 ROBOT_COLLISION_GROUP_BIT = 1  # a bit shared by every robot shape in collision group 2: no self collision
+
+
+def clear_mesh_caches() -> None:
+    """Drop SAPIEN's cached meshes; the scenes alive keep what they use (the caches hold only
+    references), and a mesh loaded again is read and cooked again, to the same shape."""
+    sapien.render.clear_cache(models=True, images=False)
+    sapien.physx.clear_cache()
+    _meshes_loaded.clear()
 
 
 @dataclass
@@ -103,6 +117,8 @@ class Simulation:
         one scene would not move the same way: every load starts from a new one."""
         # without rendering, the table and objects get no visual shapes (the same motion, cheaper to
         # build, which the counterfactual labeller does for every push)
+        if MESH_CACHE_LIMIT and len(_meshes_loaded) > MESH_CACHE_LIMIT:
+            clear_mesh_caches()
         self.scene = sapien.Scene()
         self.scene.set_timestep(self.exec_config.timestep)
         self.scene.add_ground(0.0, render=self.with_render)
@@ -226,6 +242,7 @@ class Simulation:
                 builder.add_cylinder_visual(along_z, spec["radius"], spec["height"] / 2, material=color)
         else:
             path, scale = str(mesh_path(spec)), spec.get("scale", [1.0, 1.0, 1.0])
+            _meshes_loaded.add(path)
             builder.add_convex_collision_from_file(path, scale=scale, material=material)
             if self.with_render:
                 builder.add_visual_from_file(path, scale=scale, material=sapien.render.RenderMaterial(base_color=color))
