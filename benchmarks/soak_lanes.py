@@ -423,7 +423,19 @@ def detection_s(fault: dict[str, Any], aborted: list[dict[str, Any]]) -> float |
     return round(min(found) - fault["at"], 3) if found else None
 
 
+def reference_summary(out: Path, phases: dict[str, Any], lanes: int) -> dict[str, Any]:
+    """The fault-free run alone (``--phases reference``): its trials and memory slopes."""
+    slopes = memory_slopes(out / "reference" / "memory.jsonl")
+    worst = max((s["mb_per_100_trials"] for s in slopes.values() if s["mb_per_100_trials"] is not None), default=None)
+    finals = runs.final_records(out / "reference")
+    return {"benchmark": "soak-lanes", "lanes": lanes, "reference_trials": len(finals),
+            "memory_slope_mb_per_100_trials": {n: s["mb_per_100_trials"] for n, s in slopes.items()},
+            "memory_slope_worst": worst, "memory": slopes, "phases": phases, "run_dir": str(out)}
+
+
 def summary(out: Path, scenes: list[Path], phases: dict[str, Any], lanes: int) -> dict[str, Any]:
+    if not (out / "faults" / runs.RESULTS).exists():
+        return reference_summary(out, phases, lanes)
     names = [load_scene(p)["name"] for p in scenes]
     reference = {r["trial_id"]: r for r in runs.final_records(out / "reference")}
     records = runs.ResultsLog(out / "faults" / runs.RESULTS).records()
