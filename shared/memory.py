@@ -13,8 +13,9 @@ def pin_mmap_threshold(nbytes: int = 1 << 20) -> bool:
 
     glibc raises its threshold once the first frame-sized buffer is freed, and from then on such
     buffers come from a heap that fragments: the orchestrator grew in 5 MB steps over 50 trials.
-    The price is fresh pages for each such buffer, a few ms per frame, which the services on the
-    frame path (perception, planner) do not pay. False where the C library is not glibc."""
+    The price is fresh pages for each such buffer, a few ms per frame, which the services that
+    only read frames (perception, planner) do not pay; the orchestrator and simrobot (which
+    renders three 8.3 MB pictures a frame) pin it. False where the C library is not glibc."""
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
         return bool(libc.mallopt(M_MMAP_THRESHOLD, nbytes))

@@ -7,6 +7,7 @@ import argparse
 import sys
 
 from services.simrobot.config import SimRobotSettings
+from shared.memory import pin_mmap_threshold
 from shared.runner import ServiceEntry, run_service
 
 
@@ -24,7 +25,13 @@ def _build(config, settings: SimRobotSettings):
                            settle_time=settings.settle_time)
 
 
-ENTRY = ServiceEntry("simrobot", SimRobotSettings, _build, description=__doc__, flags=_flags)
+def _before(settings: SimRobotSettings) -> None:
+    # each render frees and takes again three float32 pictures of 8.3 MB: from the heap, they
+    # fragment it (simrobot grew in steps of about 16 MB over 500 trials); mapped, they go back
+    pin_mmap_threshold()
+
+
+ENTRY = ServiceEntry("simrobot", SimRobotSettings, _build, description=__doc__, flags=_flags, before=_before)
 
 
 def main(argv: list[str] | None = None) -> int:
