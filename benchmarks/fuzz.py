@@ -4,7 +4,8 @@ serve a valid request afterwards.
 
     python benchmarks/fuzz.py [--malformed 2000] [--adversarial 100] [--seed 0] [--keys rank plan ...]
 
-A private stack (baseline ranker, no Rerun sink) starts on loopback. Per key, from an example
+A private stack (baseline ranker, the privileged labeller of ``collect --lanes``, no Rerun
+sink) starts on loopback. Per key, from an example
 body built from the key's schema (shared/messages.py; required fields only):
 - ``malformed`` cases that the wire must refuse before any work (docs/protocol.md, "Envelope and
   encoding"): the envelope truncated, random bytes, an unknown major, another schema, the body not
@@ -43,7 +44,7 @@ from shared.session import open_session  # noqa: E402
 from shared.wire import Array, Bool, Float, Int, ListOf, Map, Schema, Str, Struct  # noqa: E402
 from singulate.launcher import Stack, StackOptions  # noqa: E402
 
-ROLES = ("simrobot", "perception", "ranker", "planner", "orchestrator")
+ROLES = ("simrobot", "perception", "ranker", "planner", "orchestrator", "labeller")   # the labeller: collect's
 QUERY_S = 30.0   # s a refused or adversarial query may take before it counts as a hang
 
 
@@ -177,6 +178,7 @@ def targets(keys: Any) -> list[tuple[str, str, str, Schema]]:
              ("physics_state", "query", keys.ground_truth_state, m.PHYSICS_STATE_REQUEST),
              ("rank", "query", keys.rank, m.RANK_REQUEST), ("plan", "query", keys.plan, m.PLAN_REQUEST),
              ("trial", "query", keys.trial, m.TRIAL_REQUEST),
+             ("label", "query", keys.ground_truth_label, m.LABEL_REQUEST),
              ("frame", "publication", keys.frame, m.FRAME), ("proposals", "publication", keys.proposals, m.PROPOSALS)]
     return found + [(f"config/{role}", "query", keys.config(role), m.CONFIG_REQUEST) for role in ROLES]
 
@@ -217,7 +219,7 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         options = StackOptions(namespace="fuzz", router_port=0, rerun=False, run_dir=Path(tmp),
-                               extra_env={"SINGULATE_RANKER": "baseline"})
+                               extra_env={"SINGULATE_RANKER": "baseline"}, labeller=True)
         with Stack(options) as stack:
             stack.wait_ready(timeout=300)
             with open_session(stack.session_config) as session:
