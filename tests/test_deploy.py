@@ -87,7 +87,8 @@ def test_each_collection_lane_runs_a_lane_and_its_labeller_as_singulate_up_does(
     assert pod[labeller.role]["command"] == list(labeller.command)
     job = _kind("Job", "collect")["spec"]["template"]["spec"]["containers"][0]["command"]
     assert job[:4] == ["python", "-m", "singulate.cli", "collect"]
-    option = {name: job[job.index(name) + 1] for name in ("--lanes", "--connect", "--namespace", "--weights", "--policy")}
+    names = ("--lanes", "--connect", "--namespace", "--weights", "--policy")
+    option = {name: job[job.index(name) + 1] for name in names}
     assert option["--lanes"] == "auto" and option["--connect"] == "tcp/router:7447"
     # a bare 1e-6 or 4 is a string to PyYAML (YAML 1.1) but a number to the API server (YAML 1.2)
     text = (K8S / "collect.yaml").read_text()

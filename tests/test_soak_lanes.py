@@ -11,6 +11,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 
 import soak_lanes  # noqa: E402
+
 from singulate.lanes import ROLES  # noqa: E402
 
 
