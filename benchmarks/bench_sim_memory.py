@@ -24,16 +24,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from services.simrobot import sim as simulation  # noqa: E402
+from shared.memory import resident_mb  # noqa: E402
 from shared.scene import load_scene  # noqa: E402
 
 WARMUP = 50
-
-
-def rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    raise RuntimeError("no VmRSS")
 
 
 def main() -> int:
@@ -54,7 +48,10 @@ def main() -> int:
         sim.load(load_scene(path))
         sim.render()
         spent += time.perf_counter() - began
-        samples.append((i, rss_mb()))
+        mb = resident_mb()
+        if mb is None:
+            raise RuntimeError("no VmRSS in /proc/self/status")
+        samples.append((i, mb))
         if i % 25 == 0:
             print(f"{i} loads: {samples[-1][1]:.1f} MB", flush=True)
     warm = np.array([s for s in samples if s[0] > WARMUP] or samples, dtype=float)

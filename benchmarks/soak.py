@@ -42,6 +42,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from shared.client import RequestError, request  # noqa: E402
+from shared.memory import resident_mb  # noqa: E402
 from shared.messages import GROUND_TRUTH, GROUND_TRUTH_REQUEST, PROGRESS  # noqa: E402
 from shared.scene import load_scene, table_top_height  # noqa: E402
 from shared.session import open_session  # noqa: E402
@@ -56,17 +57,6 @@ POSE_TOLERANCE_M = 1e-3
 
 def all_scenes() -> list[Path]:
     return [p for k in (1, 2, 3, 4) for p in sorted((REPO_ROOT / "scenes" / f"exp{k}").glob("*.json"))]
-
-
-def rss_mb(pid: int) -> float | None:
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
 
 
 class Faults:
@@ -166,7 +156,7 @@ def main() -> int:
 
         def sample_memory() -> None:
             for role, pid in stack.pids().items():
-                if role in memory and (mb := rss_mb(pid)) is not None:
+                if role in memory and (mb := resident_mb(pid)) is not None:
                     memory[role].append((pid, mb))
 
         def after_trial(record: dict[str, Any]) -> None:

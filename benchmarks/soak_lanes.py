@@ -40,12 +40,13 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from shared.memory import resident_mb  # noqa: E402
 from shared.scene import load_scene  # noqa: E402
 from shared.session import SessionConfig, open_session  # noqa: E402
 from singulate import runs  # noqa: E402
@@ -188,16 +189,6 @@ class Processes:
                 os.killpg(proc.pid, signal.SIGKILL)
 
 
-def rss_mb(pid: int) -> float | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
-
-
 class Memory:
     """Each process's resident memory after every trial, appended to ``memory.jsonl``."""
 
@@ -207,7 +198,7 @@ class Memory:
     def sample(self, trials_done: int) -> None:
         row = {"trials": trials_done, "rss_mb": {}}
         for name, pid in self.processes.pids().items():
-            if (mb := rss_mb(pid)) is not None:
+            if (mb := resident_mb(pid)) is not None:
                 row["rss_mb"][name] = [pid, round(mb, 2)]
         with open(self.path, "a") as fh:
             fh.write(json.dumps(row) + "\n")
@@ -423,14 +414,27 @@ def detection_s(fault: dict[str, Any], aborted: list[dict[str, Any]]) -> float |
     return round(min(found) - fault["at"], 3) if found else None
 
 
+FAULT_KINDS = ("kill", "router", "partition")
+
+
+def memory_figures(out: Path) -> dict[str, Any]:
+    """The reference's memory slope per process and the worst of them."""
+    slopes = {n: s["mb_per_100_trials"] for n, s in memory_slopes(out / "reference" / "memory.jsonl").items()}
+    return {"memory_slope_mb_per_100_trials": slopes,
+            "memory_slope_worst": max((v for v in slopes.values() if v is not None), default=None)}
+
+
+def by_kind(faults: list[dict[str, Any]], value: Callable[[dict[str, Any]], float | None]) -> dict[str, Any]:
+    """The percentiles of ``value`` over the faults of each kind (those where it is not None)."""
+    return {kind: percentiles([v for f in faults if f["kind"] == kind and (v := value(f)) is not None])
+            for kind in FAULT_KINDS}
+
+
 def reference_summary(out: Path, phases: dict[str, Any], lanes: int) -> dict[str, Any]:
     """The fault-free run alone (``--phases reference``): its trials and memory slopes."""
-    slopes = memory_slopes(out / "reference" / "memory.jsonl")
-    worst = max((s["mb_per_100_trials"] for s in slopes.values() if s["mb_per_100_trials"] is not None), default=None)
     finals = runs.final_records(out / "reference")
-    return {"benchmark": "soak-lanes", "lanes": lanes, "reference_trials": len(finals),
-            "memory_slope_mb_per_100_trials": {n: s["mb_per_100_trials"] for n, s in slopes.items()},
-            "memory_slope_worst": worst, "memory": slopes, "phases": phases, "run_dir": str(out)}
+    return {"benchmark": "soak-lanes", "lanes": lanes, "reference_trials": len(finals), **memory_figures(out),
+            "memory": memory_slopes(out / "reference" / "memory.jsonl"), "phases": phases, "run_dir": str(out)}
 
 
 def summary(out: Path, scenes: list[Path], phases: dict[str, Any], lanes: int) -> dict[str, Any]:
@@ -447,14 +451,6 @@ def summary(out: Path, scenes: list[Path], phases: dict[str, Any], lanes: int) -
     path = out / "faults" / "faults.jsonl"
     faults = [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
     made = [f for f in faults if "skipped" not in f]
-    recovery = {kind: percentiles([f["recovery_s"] for f in made if f["kind"] == kind and f["recovery_s"] is not None])
-                for kind in ("kill", "router", "partition")}
-    detected = {kind: percentiles([d for f in made if f["kind"] == kind and (d := detection_s(f, aborted)) is not None])
-                for kind in ("kill", "router", "partition")}
-    gone = {kind: percentiles([f["gone_s"] for f in made if f["kind"] == kind and f.get("gone_s") is not None])
-            for kind in ("kill", "router", "partition")}
-    slopes = memory_slopes(out / "reference" / "memory.jsonl")
-    worst = max((s["mb_per_100_trials"] for s in slopes.values() if s["mb_per_100_trials"] is not None), default=None)
     return {
         "benchmark": "soak-lanes", "lanes": lanes, "trials": len(names),
         "records": sum(by_trial.values()), "lost": sum(1 for n in names if by_trial[n] != 1),
@@ -466,10 +462,10 @@ def summary(out: Path, scenes: list[Path], phases: dict[str, Any], lanes: int) -
         "kills_skipped": len(faults) - len(made),
         "router_restarts": len([f for f in made if f["kind"] == "router"]),
         "partitions": len([f for f in made if f["kind"] == "partition"]),
-        "detection_s": detected, "gone_s": gone, "recovery_s": recovery,
-        "unrecovered": sum(1 for f in made if f["recovery_s"] is None),
-        "memory_slope_mb_per_100_trials": {n: s["mb_per_100_trials"] for n, s in slopes.items()},
-        "memory_slope_worst": worst, "terminations": dict(Counter(r["termination"] for r in finals)),
+        "detection_s": by_kind(made, lambda f: detection_s(f, aborted)),
+        "gone_s": by_kind(made, lambda f: f.get("gone_s")), "recovery_s": by_kind(made, lambda f: f["recovery_s"]),
+        "unrecovered": sum(1 for f in made if f["recovery_s"] is None), **memory_figures(out),
+        "terminations": dict(Counter(r["termination"] for r in finals)),
         "phases": phases, "run_dir": str(out),
     }
 

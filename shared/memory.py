@@ -21,3 +21,12 @@ def pin_mmap_threshold(nbytes: int = 1 << 20) -> bool:
         return bool(libc.mallopt(M_MMAP_THRESHOLD, nbytes))
     except (OSError, AttributeError):
         return False
+
+
+def resident_mb(pid: int | str = "self") -> float | None:
+    """A process's resident memory (VmRSS) in MB; None once it is gone (Linux /proc)."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return next((int(line.split()[1]) / 1024.0 for line in fh if line.startswith("VmRSS:")), None)
+    except OSError:
+        return None
