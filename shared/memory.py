@@ -23,6 +23,15 @@ def pin_mmap_threshold(nbytes: int = 1 << 20) -> bool:
         return False
 
 
+def available_bytes() -> int | None:
+    """Memory the system could give now without swapping (MemAvailable), None where unknown (Linux /proc)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            return next((int(line.split()[1]) * 1024 for line in fh if line.startswith("MemAvailable:")), None)
+    except OSError:
+        return None
+
+
 def resident_mb(pid: int | str = "self") -> float | None:
     """A process's resident memory (VmRSS) in MB; None once it is gone (Linux /proc)."""
     try:

@@ -319,7 +319,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     given = {"epochs": args.epochs, "seed": args.seed, "limit": args.limit, "weight_decay": args.weight_decay,
              "keep": args.keep, "lr": args.lr, "init": args.init, "frame_loss": args.frame_loss,
              "dropout": args.dropout, "architecture": args.architecture, "teacher": args.teacher,
-             "distill": args.distill, "rank_loss": args.rank_loss, "rank_temperature": args.rank_temperature}
+             "distill": args.distill, "rank_loss": args.rank_loss, "rank_temperature": args.rank_temperature,
+             "stream": args.stream}
     if args.distill is not None and args.teacher is None:
         log.error("--distill needs --teacher")
         return 2
@@ -725,6 +726,10 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                     help="with --teacher: the teacher's share of each training target (default 0.5)")
     tr.add_argument("--keep", choices=("last", "best"),
                     help="the last epoch's weights (default), or the epoch of least validation loss")
+    tr.add_argument("--stream", metavar="auto|off|FILE",
+                    help="with --dense: write the inputs to FILE and train from it memory-mapped, a batch at a "
+                         "time; auto (default) does so, beside --out, when they would take over half the memory "
+                         "available; off holds them in memory (the weights are the same either way)")
     tr.set_defaults(func=cmd_train)
 
 

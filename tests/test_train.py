@@ -2,6 +2,7 @@
 left-out pushes, learning a separable rule, the manifest, and average precision."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -354,3 +355,34 @@ def test_a_blocked_proposal_reads_as_negative_and_old_collections_as_they_were()
     arrays = {"proposal_label": np.array([1, 1, 0, 0], np.uint8), "proposal_blocked": np.array([0, 2, 1, 0], np.uint8)}
     assert frame_labels(arrays, slice(0, 4)).tolist() == [1, 0, 0, 0]
     assert frame_labels({"proposal_label": arrays["proposal_label"]}, slice(1, 3)).tolist() == [1, 0]
+
+
+def test_streamed_inputs_train_the_same_weights_as_inputs_in_memory(tmp_path):
+    import torch
+
+    from shared.push_cnn.dense import load_dense_data
+
+    fake_dense_collection(tmp_path / "d")
+    kept = load_dense_data([tmp_path / "d"])
+    streamed = load_dense_data([tmp_path / "d"], stream=tmp_path / "cache" / "inputs.u8")
+    assert isinstance(streamed.inputs, np.memmap) and not streamed.inputs.flags.writeable
+    assert np.array_equal(streamed.inputs, kept.inputs) and streamed.digest == kept.digest
+    options = {"data": [tmp_path / "d"], "epochs": 2, "dense": True, "rank_loss": 1.0, "keep": "best"}
+    a = train(TrainOptions(out=tmp_path / "a.pt", stream="off", **options))
+    b = train(TrainOptions(out=tmp_path / "b.pt", stream=str(tmp_path / "b.inputs.u8"), **options))
+    assert (tmp_path / "b.inputs.u8").stat().st_size == len(kept.inputs) * 64 * 64
+    wa, wb = torch.load(tmp_path / "a.pt"), torch.load(tmp_path / "b.pt")
+    assert all(torch.equal(wa[name], wb[name]) for name in wa)
+    assert a["summary"]["validation"]["mean_regret"] == b["summary"]["validation"]["mean_regret"]
+
+
+def test_auto_streams_only_inputs_that_would_take_over_half_the_memory_available(tmp_path):
+    from shared.push_cnn.training import stream_file
+
+    options = TrainOptions(data=[], out=tmp_path / "w.pt", dense=True)
+    rows = 1000                                    # 4.1 MB of inputs
+    assert stream_file(options, rows, 10 ** 9) is None
+    assert stream_file(options, rows, 8 * 10 ** 6) == tmp_path / "w.inputs.u8"
+    assert stream_file(options, rows, None) is None                    # memory unknown: as before
+    assert stream_file(TrainOptions(data=[], out=tmp_path / "w.pt", stream="off"), rows, 1) is None
+    assert stream_file(TrainOptions(data=[], out=tmp_path / "w.pt", stream="x.u8"), rows, 10 ** 12) == Path("x.u8")

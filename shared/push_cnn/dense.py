@@ -19,7 +19,7 @@ import numpy as np
 
 from shared import records
 from shared.protocol import DEFAULT_POSITIVE_THRESHOLD
-from shared.push_cnn.input import LEGACY_LENGTH, SceneImage, encode
+from shared.push_cnn.input import INPUT_SIZE, LEGACY_LENGTH, SceneImage, encode
 from shared.push_cnn.labels import collection_tool_path
 from shared.wire import Body
 
@@ -158,13 +158,53 @@ def pile_size(directory: Path, scene_index: int) -> int | None:
     return len(json.loads(path.read_text())["objects"]) if path.is_file() else None
 
 
-def load_dense_data(directories: list[Path], limit: int | None = None) -> "Dataset":
+class InputStore:
+    """Where a data set's inputs go as they are encoded: memory, or (``stream``) a file of raw
+    rows that becomes a read-only memory map, so that a data set larger than memory trains from
+    the page cache a batch at a time (``singulate train --stream``)."""
+
+    def __init__(self, stream: Path | None = None):
+        self.stream, self.rows, self.shape = stream, 0, (INPUT_SIZE, INPUT_SIZE)
+        self._parts: list[np.ndarray] = []
+        self._file = None
+        if stream is not None:
+            stream.parent.mkdir(parents=True, exist_ok=True)
+            self._file = stream.open("wb")
+
+    def add(self, inputs: np.ndarray) -> None:
+        inputs = np.ascontiguousarray(inputs, np.uint8)
+        self.rows += len(inputs)
+        if self._file is None:
+            self._parts.append(inputs)
+        else:
+            self._file.write(inputs.tobytes())
+
+    def array(self) -> np.ndarray:
+        """(N, 64, 64) uint8: in memory, or a memory map of the stream file."""
+        if self._file is None:
+            return np.concatenate(self._parts) if self._parts else np.zeros((0, *self.shape), np.uint8)
+        self._file.close()
+        if self.rows == 0:
+            return np.zeros((0, *self.shape), np.uint8)
+        return np.memmap(self.stream, np.uint8, "r", shape=(self.rows, *self.shape))
+
+
+def dense_rows(directories: list[Path], limit: int | None = None) -> int:
+    """How many proposals the dense data set of ``directories`` holds, by its interaction lines
+    (0 for lines without a ``dense`` count: collections before it)."""
+    return sum(line.get("dense", {}).get("proposals", 0)
+               for directory in directories for line in records.ResultsLog(directory / INTERACTIONS).records()[:limit])
+
+
+def load_dense_data(directories: list[Path], limit: int | None = None, stream: Path | None = None) -> "Dataset":
     """Every proposal of every labelled frame as a training set (shared/push_cnn/training.Dataset); its
     digest is the data set manifest's. ``values``: each proposal's ``proposal_value``, NaN for the
-    frames of collections made before push lengths (none stored)."""
+    frames of collections made before push lengths (none stored). ``stream``: the inputs go to
+    this file and come back memory-mapped (``InputStore``), not held in memory."""
     from shared.push_cnn.training import Dataset
 
-    inputs, labels, values, lengths, lines, per_directory = [], [], [], [], [], []
+    store = InputStore(stream)
+    labels, values, lengths, lines, per_directory = [], [], [], [], []
     for directory in directories:
         frames = positives = 0
         sizes: dict[int, int | None] = {}
@@ -173,7 +213,7 @@ def load_dense_data(directories: list[Path], limit: int | None = None) -> "Datas
             if line["scene_index"] not in sizes:
                 sizes[line["scene_index"]] = pile_size(directory, line["scene_index"])
             objects = sizes[line["scene_index"]]
-            inputs.append(frame.inputs)
+            store.add(frame.inputs)
             labels.append(y)
             values.append(np.full(len(y), np.nan, np.float32) if frame.values is None else frame.values)
             lengths.append(np.full(len(y), np.nan, np.float32) if frame.lengths is None else frame.lengths)
@@ -189,6 +229,6 @@ def load_dense_data(directories: list[Path], limit: int | None = None) -> "Datas
                               "positives": positives, "positive_rate": round(positives / max(n, 1), 4),
                               "policy": json.loads((directory / COLLECTION).read_text())["policy"], "dense": True})
     label_array = np.concatenate(labels).astype(np.float32)
-    return Dataset(np.concatenate(inputs).astype(np.uint8), label_array, np.array([line["split"] for line in lines]),
+    return Dataset(store.array(), label_array, np.array([line["split"] for line in lines]),
                    lines, manifest(directories, limit)["sha256"], per_directory,
                    np.concatenate(values).astype(np.float32), np.concatenate(lengths).astype(np.float32))

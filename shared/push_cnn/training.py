@@ -33,7 +33,7 @@ from torch import nn
 
 from shared import records
 from shared.push_cnn.dense import INTERACTIONS, frames_of
-from shared.push_cnn.input import ENCODING_VERSION, LEGACY_LENGTH, length_planes
+from shared.push_cnn.input import ENCODING_VERSION, INPUT_SIZE, LEGACY_LENGTH, length_planes
 from shared.push_cnn.network import (
     ARCHITECTURE,
     ARCHITECTURES,
@@ -52,6 +52,9 @@ from shared.wire import Body
 # blocked, 0.6 or so some progress) differ by 0.1, so e^(0.1 / 0.05) = 7.4 times the target mass;
 # the best few proposals share most of it, with no one-hot target on a value's small differences
 RANK_TEMPERATURE = 0.05
+# --stream auto: the inputs stream from a file once they would take more than this share of the
+# memory available (the network, the batches, the evaluation's scores and the page cache need the rest)
+STREAM_SHARE = 0.5
 
 
 @dataclass
@@ -76,6 +79,7 @@ class TrainOptions:
     distill: float = 0.5     # with a teacher: its probability's share of each training target
     rank_loss: float = 0.0   # dense only: weight of the listwise loss on proposal values (batches of whole frames)
     rank_temperature: float = RANK_TEMPERATURE   # the listwise target's temperature on the value scale
+    stream: str = "auto"     # dense only: "auto", "off" or a file for the inputs (stream_file)
 
 
 @dataclass
@@ -135,8 +139,11 @@ def average_precision(scores: np.ndarray, labels: np.ndarray) -> float:
     return float(precision[hits].sum() / positives)
 
 
-def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray, lengths: np.ndarray | None = None) -> Body:
-    p = probabilities(net, images, lengths)
+def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray, lengths: np.ndarray | None = None,
+             rows: np.ndarray | None = None) -> Body:
+    """Loss, accuracy, AP, precision and recall on ``labels``; ``rows``: of these rows of ``images`` only
+    (``labels`` and ``lengths`` are theirs), read a batch at a time."""
+    p = probabilities(net, images, lengths, rows=rows)
     eps = 1e-7
     loss = -np.mean(labels * np.log(p + eps) + (1 - labels) * np.log(1 - p + eps)) if len(p) else float("nan")
     predicted = p >= 0.5
@@ -167,11 +174,28 @@ def command_line(options: TrainOptions) -> str:
     return " ".join(parts)
 
 
+def stream_file(options: TrainOptions, rows: int, available: int | None) -> Path | None:
+    """Where a dense data set's inputs stream to (``--stream``), or None to hold them in memory:
+    ``--stream auto`` (the default) streams when the inputs (``rows`` of 4 kB) would take more than
+    STREAM_SHARE of the memory available now, ``--stream off`` never does, a path always does."""
+    if options.stream == "off":
+        return None
+    if options.stream != "auto":
+        return Path(options.stream)
+    if available is None or rows * INPUT_SIZE * INPUT_SIZE <= STREAM_SHARE * available:
+        return None
+    return options.out.with_suffix(".inputs.u8")
+
+
 def _load(options: TrainOptions) -> Dataset:
     if options.dense:
-        from shared.push_cnn.dense import load_dense_data
+        from shared.memory import available_bytes
+        from shared.push_cnn.dense import dense_rows, load_dense_data
 
-        return load_dense_data(options.data, options.limit)
+        stream = stream_file(options, dense_rows(options.data, options.limit), available_bytes())
+        if stream is not None:
+            sys.stderr.write(f"inputs stream to {stream} (memory-mapped, read a batch at a time)\n")
+        return load_dense_data(options.data, options.limit, stream)
     return load_data(options.data, options.limit)
 
 
@@ -202,7 +226,7 @@ def training_targets(options: TrainOptions, data: Dataset, train_idx: np.ndarray
         raise ValueError(f"--distill {options.distill}: the teacher's share must be in (0, 1]")
     teacher, digest, _ = load_network(options.teacher)
     targets = data.labels.copy()
-    taught = probabilities(teacher, data.inputs[train_idx], _rows(data.lengths, train_idx)).astype(np.float32)
+    taught = probabilities(teacher, data.inputs, _rows(data.lengths, train_idx), rows=train_idx).astype(np.float32)
     targets[train_idx] = (1.0 - options.distill) * targets[train_idx] + options.distill * taught
     return targets, digest
 
@@ -263,7 +287,7 @@ def frame_terms(options: TrainOptions, logits: torch.Tensor, labels: torch.Tenso
     return total
 
 
-def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.Module, x_all: torch.Tensor,
+def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.Module, x_all: np.ndarray,
                  y_all: torch.Tensor, train_idx: np.ndarray, options: TrainOptions, rng: np.random.Generator,
                  frame: np.ndarray | None = None, values: torch.Tensor | None = None,
                  lengths: np.ndarray | None = None) -> None:
@@ -271,7 +295,7 @@ def _train_epoch(net: nn.Module, optimiser: torch.optim.Optimizer, loss_fn: nn.M
     for batch in training_batches(train_idx, frame, options.batch, rng):
         # the uint8 inputs become the network's floats a batch at a time (as_network_input's
         # division, so the same values): all of them as floats took 4 times the memory
-        x = (x_all[batch].to(torch.float32) / 255.0)[:, None]
+        x = (torch.from_numpy(x_all[batch]).to(torch.float32) / 255.0)[:, None]
         if options.flip:   # rows are across the push: flipping them mirrors the scene about its line
             flip = torch.from_numpy(rng.random(len(batch)) < 0.5)
             x = torch.where(flip[:, None, None, None], x.flip(2), x)
@@ -337,7 +361,7 @@ def train(options: TrainOptions) -> Body:
     weight = (len(train_idx) - positives) / max(positives, 1.0) if options.balanced else 1.0
     loss_fn = nn.BCEWithLogitsLoss(pos_weight=torch.tensor(weight))
     rng = np.random.default_rng(options.seed)
-    x_all = torch.from_numpy(data.inputs)   # uint8 (N, 64, 64)
+    x_all = data.inputs   # uint8 (N, 64, 64), in memory or memory-mapped (--stream)
     targets, teacher_sha256 = training_targets(options, data, train_idx)
     y_all = torch.from_numpy(targets)
     frame = frames_of(data.lines) if options.frame_loss or options.rank_loss else None
@@ -349,9 +373,9 @@ def train(options: TrainOptions) -> Body:
     history: list[Body] = []
     for epoch in range(1, options.epochs + 1):
         _train_epoch(net, optimiser, loss_fn, x_all, y_all, train_idx, options, rng, frame, values, lengths)
-        entry = {"epoch": epoch, "train": evaluate(net, data.inputs[train_idx], data.labels[train_idx],
-                                                   _rows(lengths, train_idx)),
-                 "val": evaluate(net, data.inputs[val_idx], data.labels[val_idx], _rows(lengths, val_idx))
+        entry = {"epoch": epoch, "train": evaluate(net, data.inputs, data.labels[train_idx], _rows(lengths, train_idx),
+                                                   train_idx),
+                 "val": evaluate(net, data.inputs, data.labels[val_idx], _rows(lengths, val_idx), val_idx)
                  if len(val_idx) else None}
         history.append(entry)
         if options.keep == "best" and entry["val"] and entry["val"]["loss"] <= min(h["val"]["loss"] for h in history):

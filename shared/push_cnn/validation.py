@@ -291,7 +291,7 @@ def validation_of(net: Any, data: Any, current: float | None = None) -> Body:
     pushes = np.array([data.lines[i]["push"] for i in val], np.int64)
     families = np.array([family_of(data.lines[i]["trial_id"]) for i in val])
     lengths = None if data.lengths is None else data.lengths[val]
-    scores, labels = probabilities(net, data.inputs[val], lengths), data.labels[val].astype(np.float64)
+    scores, labels = probabilities(net, data.inputs, lengths, rows=val), data.labels[val].astype(np.float64)
     values = np.full(len(val), np.nan) if data.values is None else data.values[val].astype(np.float64)
     columns = (scores, labels, frames, executed, executed_labels, verdicts)
 
