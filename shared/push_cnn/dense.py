@@ -52,6 +52,7 @@ class DenseFrame(NamedTuple):
     scores: np.ndarray              # (P,) the collecting ranker's scores
     values: np.ndarray | None = None  # (P,) float32 proposal_value (the one-push oracle's), None before push lengths
     lengths: np.ndarray | None = None  # (P,) float32 push lengths in m (proposal_length; see frame_lengths)
+    blocked: np.ndarray | None = None  # (P,) uint8 proposal_blocked (collections since push lengths), else None
 
 
 def frames_of(lines: list[Body]) -> np.ndarray:
@@ -82,8 +83,9 @@ def dense_frames(directory: Path, limit: int | None = None) -> Iterator[DenseFra
                             arrays["proposal_segment"][rows])
             verdicts = arrays["proposal_verdict"][rows] if "proposal_verdict" in arrays else None
             values = arrays["proposal_value"][rows] if "proposal_value" in arrays else None
+            blocked = arrays["proposal_blocked"][rows] if "proposal_blocked" in arrays else None
             yield DenseFrame(line, inputs, frame_labels(arrays, rows), verdicts, arrays["proposal_score"][rows],
-                             values, frame_lengths(arrays, rows))
+                             values, frame_lengths(arrays, rows), blocked)
 
 
 def frame_labels(arrays: Mapping[str, np.ndarray], rows: slice) -> np.ndarray:
