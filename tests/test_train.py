@@ -357,7 +357,7 @@ def test_a_blocked_proposal_reads_as_negative_and_old_collections_as_they_were()
     assert frame_labels({"proposal_label": arrays["proposal_label"]}, slice(1, 3)).tolist() == [1, 0]
 
 
-def test_streamed_inputs_train_the_same_weights_as_inputs_in_memory(tmp_path):
+def test_streamed_inputs_train_the_same_weights_as_inputs_in_memory(tmp_path, monkeypatch, capsys):
     import torch
 
     from shared.push_cnn.dense import load_dense_data
@@ -374,6 +374,14 @@ def test_streamed_inputs_train_the_same_weights_as_inputs_in_memory(tmp_path):
     wa, wb = torch.load(tmp_path / "a.pt"), torch.load(tmp_path / "b.pt")
     assert all(torch.equal(wa[name], wb[name]) for name in wa)
     assert a["summary"]["validation"]["mean_regret"] == b["summary"]["validation"]["mean_regret"]
+    # a file auto chose is removed when training ends; one the user named stays
+    monkeypatch.setattr("shared.memory.available_bytes", lambda: 1)
+    capsys.readouterr()
+    train(TrainOptions(out=tmp_path / "c.pt", **options))
+    assert f"inputs stream to {tmp_path / 'c.inputs.u8'}" in capsys.readouterr().err
+    assert not (tmp_path / "c.inputs.u8").exists()
+    wc = torch.load(tmp_path / "c.pt")
+    assert all(torch.equal(wa[name], wc[name]) for name in wa)
 
 
 def test_auto_streams_only_inputs_that_would_take_over_half_the_memory_available(tmp_path):

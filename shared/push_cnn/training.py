@@ -402,6 +402,8 @@ def train(options: TrainOptions) -> Body:
             manifest["stop"] = stop_entry(manifest["validation"]["stop"], data.digest, list(options.data))
     options.out.with_suffix(".json").write_text(json.dumps(manifest, indent=1) + "\n")
     plot_curves(history, options.out.with_suffix(".curves.png"), options.out.stem)
+    if options.stream == "auto" and isinstance(data.inputs, np.memmap):   # a file it chose, not the user
+        Path(data.inputs.filename).unlink(missing_ok=True)
     return manifest
 
 
