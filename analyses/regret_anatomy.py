@@ -27,10 +27,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from privileged.oracle import BLOCKED_SCORE as BLOCKED  # noqa: E402  (also a push that closes clearance)
 from shared.push_cnn.dense import dense_frames  # noqa: E402
 from shared.push_cnn.network import load_network, probabilities  # noqa: E402
-
-BLOCKED = 0.4   # privileged/oracle.BLOCKED_SCORE, also a push that closes clearance
 
 
 def outcome_class(v: float, blocked: bool = False) -> str:

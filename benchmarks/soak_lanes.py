@@ -417,11 +417,11 @@ def detection_s(fault: dict[str, Any], aborted: list[dict[str, Any]]) -> float |
 FAULT_KINDS = ("kill", "router", "partition")
 
 
-def memory_figures(out: Path) -> dict[str, Any]:
-    """The reference's memory slope per process and the worst of them."""
-    slopes = {n: s["mb_per_100_trials"] for n, s in memory_slopes(out / "reference" / "memory.jsonl").items()}
-    return {"memory_slope_mb_per_100_trials": slopes,
-            "memory_slope_worst": max((v for v in slopes.values() if v is not None), default=None)}
+def memory_figures(slopes: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The reference's memory slope per process (``memory_slopes``) and the worst of them."""
+    per = {n: s["mb_per_100_trials"] for n, s in slopes.items()}
+    return {"memory_slope_mb_per_100_trials": per,
+            "memory_slope_worst": max((v for v in per.values() if v is not None), default=None)}
 
 
 def by_kind(faults: list[dict[str, Any]], value: Callable[[dict[str, Any]], float | None]) -> dict[str, Any]:
@@ -433,8 +433,9 @@ def by_kind(faults: list[dict[str, Any]], value: Callable[[dict[str, Any]], floa
 def reference_summary(out: Path, phases: dict[str, Any], lanes: int) -> dict[str, Any]:
     """The fault-free run alone (``--phases reference``): its trials and memory slopes."""
     finals = runs.final_records(out / "reference")
-    return {"benchmark": "soak-lanes", "lanes": lanes, "reference_trials": len(finals), **memory_figures(out),
-            "memory": memory_slopes(out / "reference" / "memory.jsonl"), "phases": phases, "run_dir": str(out)}
+    slopes = memory_slopes(out / "reference" / "memory.jsonl")
+    return {"benchmark": "soak-lanes", "lanes": lanes, "reference_trials": len(finals), **memory_figures(slopes),
+            "memory": slopes, "phases": phases, "run_dir": str(out)}
 
 
 def summary(out: Path, scenes: list[Path], phases: dict[str, Any], lanes: int) -> dict[str, Any]:
@@ -464,7 +465,8 @@ def summary(out: Path, scenes: list[Path], phases: dict[str, Any], lanes: int) -
         "partitions": len([f for f in made if f["kind"] == "partition"]),
         "detection_s": by_kind(made, lambda f: detection_s(f, aborted)),
         "gone_s": by_kind(made, lambda f: f.get("gone_s")), "recovery_s": by_kind(made, lambda f: f["recovery_s"]),
-        "unrecovered": sum(1 for f in made if f["recovery_s"] is None), **memory_figures(out),
+        "unrecovered": sum(1 for f in made if f["recovery_s"] is None),
+        **memory_figures(memory_slopes(out / "reference" / "memory.jsonl")),
         "terminations": dict(Counter(r["termination"] for r in finals)),
         "phases": phases, "run_dir": str(out),
     }

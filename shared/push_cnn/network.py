@@ -176,19 +176,23 @@ def fold_batch_norm(net: PushNet) -> PushNet:
 
 
 def probabilities(net: nn.Module, images: np.ndarray, lengths: np.ndarray | None = None,
-                  batch: int = 512) -> np.ndarray:
+                  batch: int = 512, rows: np.ndarray | None = None) -> np.ndarray:
     """(M,) success probabilities of uint8 inputs (M, 64, 64), in one pass per ``batch``; a
-    network that reads push lengths (push-cnn-2) needs ``lengths`` (M,) in m, others ignore them."""
-    if len(images) == 0:
+    network that reads push lengths (push-cnn-2) needs ``lengths`` (M,) in m, others ignore them.
+    ``rows``: score only these M rows of ``images``, gathered a batch at a time (a memory-mapped
+    data set is never read whole); ``lengths`` are then the M rows' own."""
+    m = len(images) if rows is None else len(rows)
+    if m == 0:
         return np.zeros(0)
     wants = takes_length(net)
-    if wants and (lengths is None or len(lengths) != len(images)):
+    if wants and (lengths is None or len(lengths) != m):
         raise ValueError(f"{LENGTH_ARCHITECTURE} needs each input's push length")
     net.eval()
     out = []
     with torch.inference_mode():
-        for i in range(0, len(images), batch):
-            x = as_network_input(images[i:i + batch], lengths[i:i + batch] if wants else None)
+        for i in range(0, m, batch):
+            chunk = images[i:i + batch] if rows is None else images[rows[i:i + batch]]
+            x = as_network_input(chunk, lengths[i:i + batch] if wants else None)
             out.append(torch.sigmoid(net(torch.from_numpy(x))).numpy())
     return np.concatenate(out).astype(np.float64)
 

@@ -143,9 +143,7 @@ def evaluate(net: nn.Module, images: np.ndarray, labels: np.ndarray, lengths: np
              rows: np.ndarray | None = None) -> Body:
     """Loss, accuracy, AP, precision and recall on ``labels``; ``rows``: of these rows of ``images`` only
     (``labels`` and ``lengths`` are theirs), read a batch at a time."""
-    from shared.push_cnn.validation import scores_of  # validation imports this module
-
-    p = probabilities(net, images, lengths) if rows is None else scores_of(net, images, lengths, rows)
+    p = probabilities(net, images, lengths, rows=rows)
     eps = 1e-7
     loss = -np.mean(labels * np.log(p + eps) + (1 - labels) * np.log(1 - p + eps)) if len(p) else float("nan")
     predicted = p >= 0.5
@@ -228,9 +226,7 @@ def training_targets(options: TrainOptions, data: Dataset, train_idx: np.ndarray
         raise ValueError(f"--distill {options.distill}: the teacher's share must be in (0, 1]")
     teacher, digest, _ = load_network(options.teacher)
     targets = data.labels.copy()
-    from shared.push_cnn.validation import scores_of
-
-    taught = scores_of(teacher, data.inputs, _rows(data.lengths, train_idx), train_idx).astype(np.float32)
+    taught = probabilities(teacher, data.inputs, _rows(data.lengths, train_idx), rows=train_idx).astype(np.float32)
     targets[train_idx] = (1.0 - options.distill) * targets[train_idx] + options.distill * taught
     return targets, digest
 

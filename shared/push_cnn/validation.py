@@ -277,22 +277,11 @@ def plot_reliability(results: dict[str, Body], out: Path) -> None:
     plt.close(fig)
 
 
-SCORED_AT_ONCE = 4096   # rows read from the inputs at a time: a memory-mapped data set is never read whole
-
-
-def scores_of(net: Any, inputs: np.ndarray, lengths: np.ndarray | None, rows: np.ndarray) -> np.ndarray:
-    """The probabilities of ``rows`` of ``inputs`` (``lengths``: those rows' own), SCORED_AT_ONCE at a time."""
-    from shared.push_cnn.network import probabilities
-
-    chunks = [probabilities(net, inputs[rows[i:i + SCORED_AT_ONCE]],
-                            None if lengths is None else lengths[i:i + SCORED_AT_ONCE])
-              for i in range(0, len(rows), SCORED_AT_ONCE)]
-    return np.concatenate(chunks) if chunks else np.zeros(0)
-
-
 def validation_of(net: Any, data: Any, current: float | None = None) -> Body:
     """The figures of ``net`` on the validation rows of a dense data set (shared/push_cnn/training.Dataset);
     ``current``: the weights' own stop threshold on p, if known."""
+    from shared.push_cnn.network import probabilities
+
     val = np.flatnonzero(data.split == "val")
     frames = frames_of(data.lines)[val]
     executed = np.array([data.lines[i]["executed"] for i in val], bool)
@@ -302,7 +291,7 @@ def validation_of(net: Any, data: Any, current: float | None = None) -> Body:
     pushes = np.array([data.lines[i]["push"] for i in val], np.int64)
     families = np.array([family_of(data.lines[i]["trial_id"]) for i in val])
     lengths = None if data.lengths is None else data.lengths[val]
-    scores, labels = scores_of(net, data.inputs, lengths, val), data.labels[val].astype(np.float64)
+    scores, labels = probabilities(net, data.inputs, lengths, rows=val), data.labels[val].astype(np.float64)
     values = np.full(len(val), np.nan) if data.values is None else data.values[val].astype(np.float64)
     columns = (scores, labels, frames, executed, executed_labels, verdicts)
 
