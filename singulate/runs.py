@@ -123,21 +123,26 @@ def stop_behaviour(records: Iterable[Record]) -> dict[str, Any] | None:
     rule ``robot``; None without such trials): ``gave_up`` counts the trials that the robot ended
     itself (``ROBOT_STOPS``: no positive proposal, or perception saw the pile singulated) on a pile
     not singulated (too early); of the ``reached`` trials, whose pile was singulated after some push
-    k, ``stopped_within_one`` counts those whose robot stopped after at most k + 1 pushes (not too late)."""
+    k, ``stopped_within_one`` counts those whose robot stopped after at most k + 1 pushes (not too late),
+    and ``ended_within_one`` those that ended so, whatever ended them: a pile singulated by the
+    budget's last push ends there, and the robot never had the choice."""
     robot = [r for r in records if r.get("stopping_rule") == "robot" and r.get("termination") != "aborted"]
     if not robot:
         return None
     gave_up = sum(r["termination"] in ROBOT_STOPS and not r.get("success") for r in robot)
-    reached = within = 0
+    reached = within = ended = 0
     for r in robot:
         after = r.get("success_after_push") or []
         first = 0 if r.get("initial_success") else next((k + 1 for k, ok in enumerate(after) if ok), None)
         if first is None:
             continue
         reached += 1
-        within += r["termination"] in ROBOT_STOPS and r.get("pushes", 0) <= first + 1
+        in_time = r.get("pushes", 0) <= first + 1
+        within += r["termination"] in ROBOT_STOPS and in_time
+        ended += in_time
     return {"trials": len(robot), "gave_up": gave_up, "gave_up_share": gave_up / len(robot), "reached": reached,
-            "stopped_within_one": within, "stopped_within_one_share": within / reached if reached else None}
+            "stopped_within_one": within, "stopped_within_one_share": within / reached if reached else None,
+            "ended_within_one": ended}
 
 
 def final_records(run_dir: Path) -> list[Record]:
@@ -287,13 +292,19 @@ def stops_markdown(runs: list[tuple[str, list[Record]]]) -> str:
     for method, records in runs:
         stops = stop_behaviour(records)
         if stops:
-            within = "-" if stops["reached"] == 0 else f"{stops['stopped_within_one']}/{stops['reached']}"
-            lines.append(f"| {method} | {stops['trials']} | {stops['gave_up']}/{stops['trials']} | {within} |")
+            reached = stops["reached"]
+            within = "-" if reached == 0 else f"{stops['stopped_within_one']}/{reached}"
+            ended = "-" if reached == 0 else f"{stops['ended_within_one']}/{reached}"
+            trials = stops["trials"]
+            lines.append(f"| {method} | {trials} | {stops['gave_up']}/{trials} | {within} | {ended} |")
     if not lines:
         return ""
-    return ("\nThe robot's own stop (`--no-referee-stop`): trials that stopped for want of a positive proposal on a "
-            "pile not singulated, and of the trials that singulated, those that stopped within one push after:\n\n"
-            "| Method | Trials | Gave up too early | Stopped within one push |\n|---|---|---|---|\n"
+    return ("\nThe robot's own stop (`--no-referee-stop`): trials that the robot stopped itself (no positive "
+            "proposal, or perception saw the pile apart) on a pile not singulated; of the trials that singulated, "
+            "those that stopped themselves within one push after, and those that anything (the budget too) ended "
+            "within one push after:\n\n"
+            "| Method | Trials | Gave up too early | Stopped within one push | Ended within one push |\n"
+            "|---|---|---|---|---|\n"
             + "\n".join(lines) + "\n")
 
 

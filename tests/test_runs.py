@@ -281,7 +281,8 @@ def test_an_incomplete_run_says_so_and_runs_of_one_method_make_one_row(tmp_path)
 
 def test_the_robots_own_stop_counts_giving_up_early_and_stopping_late(tmp_path):
     """--no-referee-stop: a trial that stops unsingulated gave up; one singulated after push k
-    stopped in time when it ended for want of a positive proposal by push k + 1."""
+    stopped in time when it ended for want of a positive proposal by push k + 1, and ended in time
+    when anything (the budget too) ended it by then."""
     robot = {"stopping_rule": "robot"}
     records = [
         _record("a", success=True, pushes=3, termination="no_positive_proposal", after=(False, True, True)) | robot,
@@ -293,12 +294,13 @@ def test_the_robots_own_stop_counts_giving_up_early_and_stopping_late(tmp_path):
     ]
     stops = runs.stop_behaviour(records)
     assert (stops["trials"], stops["gave_up"], stops["reached"], stops["stopped_within_one"]) == (5, 1, 3, 1)
+    assert stops["ended_within_one"] == 2                         # d: singulated by the budget's last push
     assert runs.stop_behaviour([_record("x")]) is None            # the referee stopped these
     log = runs.ResultsLog(tmp_path / "results.jsonl")
     for r in records:
         log.append(r)
     table, _ = runs.write_report([tmp_path], tmp_path / "report")
-    assert "| m | 5 | 1/5 | 1/3 |" in table.read_text()
+    assert "| m | 5 | 1/5 | 1/3 | 2/3 |" in table.read_text()
 
 
 def test_failures_are_broken_down_by_the_families_left_closest():
