@@ -105,7 +105,7 @@ def test_the_names_are_listed_and_the_version_said(capsys):
     assert main(["list", "rankers"]) == 0
     listed = capsys.readouterr().out
     assert all(name in listed for name in ("cnn", "baseline", "random", "oracle", "oracle2"))
-    assert main(["list", "weights"]) == 0 and capsys.readouterr().out.startswith("convex-g7-ownm")
+    assert main(["list", "weights"]) == 0 and capsys.readouterr().out.startswith("convex-g8-ownm")
     with pytest.raises(SystemExit) as stop:
         main(["--version"])
     assert stop.value.code == 0 and capsys.readouterr().out.startswith("singulate ")

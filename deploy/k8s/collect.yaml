@@ -1,7 +1,7 @@
 # A dense collection over lanes (`singulate collect --lanes auto`): its own lanes, each pod one
 # whole stack and its privileged labeller (compose.yaml's `labeller`, as `singulate up --labeller`
 # starts it), so every pod labels its own frames with its own cores. The lanes run the policy the
-# collection asks for (the cnn with convex-g7-ownm here: change both the ranker's weights and
+# collection asks for (the cnn with convex-g8-ownm here: change both the ranker's weights and
 # the Job's --weights) under singulate-collect-lane<i>, apart from the bench's lanes (lanes.yaml).
 # The Job writes the data directory into the volume of runs-volume.yaml; the same Job again
 # continues it. Sizes: lanes.yaml's, the labeller's as simrobot's (it runs the same physics).
@@ -80,7 +80,7 @@ spec:
         - {name: SINGULATE_ZENOH_MODE, value: client}
         - {name: SINGULATE_ZENOH_CONNECT, value: 'tcp/router:7447'}
         - {name: SINGULATE_RANKER, value: cnn}
-        - {name: SINGULATE_RANKER_WEIGHTS, value: convex-g7-ownm}
+        - {name: SINGULATE_RANKER_WEIGHTS, value: convex-g8-ownm}
         volumeMounts:
         - {name: tls, mountPath: /tls, readOnly: true}
         resources:
@@ -146,7 +146,7 @@ spec:
       containers:
       - name: collect
         image: singulate:latest
-        command: [python, -m, singulate.cli, collect, --policy, cnn, --weights, convex-g7-ownm, --family, convex,
+        command: [python, -m, singulate.cli, collect, --policy, cnn, --weights, convex-g8-ownm, --family, convex,
           --dense, --max-pushes, '4', --positive-threshold, '1e-6', --interactions, '700', --seed, '2', --lanes, auto,
           --connect, 'tcp/router:7447', --namespace, singulate-collect, --out, /runs/data/convex-cluster-2]
         env:

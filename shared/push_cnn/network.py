@@ -25,14 +25,14 @@ ARCHITECTURE = "push-cnn-1"   # the paper's network; bump a name when its layers
 BATCH_NORM_ARCHITECTURE = "push-cnn-1-bn"   # the same layers, each convolution followed by batch normalisation
 LENGTH_ARCHITECTURE = "push-cnn-2"   # push-cnn-1 that also reads the push's length, beside the image features
 WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "weights"
-NAMED_WEIGHTS = ("vanilla", "aggregated", "dense-f1", "dense-p1", "dense-f2", "dense-f3", "dense-f4", "dense-f5",
-                 "dense-f6", "dense-f7", "dense-f8",
-                 "dense-f9", "dense-f9m", "convex-g1-cnn1", "convex-g1-sharp", "convex-g1-sharpm",
+NAMED_WEIGHTS = ("vanilla", "aggregated", "dense-f1", "dense-p1", "dense-f3", "dense-f9", "dense-f9m",
+                 "convex-g1-cnn1", "convex-g1-sharp", "convex-g1-sharpm",
                  "convex-g6-bce2", "convex-g6-bce2m", "convex-g6-cnn1", "convex-g6-cnn1m",
-                 "convex-g7-own", "convex-g7-ownm")
+                 "convex-g7-own", "convex-g7-ownm", "convex-g7-cnn1", "convex-g7-cnn1m",
+                 "convex-g8-own", "convex-g8-ownm", "convex-g8-cnn1", "convex-g8-cnn1m")
 # --ranker cnn without --weights: since issue 35's round G7 the most successes in trials on the
-# validation families (cval4-8, seeds 0-2), never on exp1-exp4 (docs/push_cnn.md)
-DEFAULT_WEIGHTS = "convex-g7-ownm"
+# validation families (cval4-8, seeds 0-2), never on exp1-exp4 (docs/push_cnn.md); round G8's
+DEFAULT_WEIGHTS = "convex-g8-ownm"
 
 
 class PushNet(nn.Module):

@@ -33,7 +33,7 @@ Figures, for any weights (the shipped ``vanilla`` and ``aggregated`` too):
 - ``policy_stops``, per data directory: the collecting policy's own false stops, by the scores it
   gave while collecting (its clearance check included) against the protocol's 0.5.
 
-    singulate dataset validate data/dense-random-p1 data/dense-p1-1 data/dense-f2-2 --weights dense-f3 dense-f2
+    singulate dataset validate data/dense-random-p1 data/dense-p1-1 data/dense-f2-2 --weights dense-f3 dense-f1
 """
 
 from __future__ import annotations
