@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml scripts/ensure_vulkan.sh
 	$(VENV)/bin/ruff --version
 	touch $(STAMP)
 
-# one 4-object trial with the default learned ranker (cnn, weights dense-f9m), watched live in the
+# one 4-object trial with the default learned ranker (cnn, weights convex-g8-ownm), watched live in the
 # browser link it prints; then how it ended and how to open the recording
 demo: $(STAMP)
 	$(VENV)/bin/singulate trial --scene $(SCENE) --ranker $(RANKER) $(DEMO_ARGS)
