@@ -31,7 +31,7 @@ NAMED_WEIGHTS = ("vanilla", "aggregated", "dense-f1", "dense-p1", "dense-f3", "d
                  "convex-g7-own", "convex-g7-ownm", "convex-g7-cnn1", "convex-g7-cnn1m",
                  "convex-g8-own", "convex-g8-ownm", "convex-g8-cnn1", "convex-g8-cnn1m")
 # --ranker cnn without --weights: since issue 35's round G7 the most successes in trials on the
-# validation families (cval4-8, seeds 0-2), never on exp1-exp4 (docs/push_cnn.md); round G8's
+# validation families (cval4-8, seeds 0-2), never on exp1-exp4 (docs/push_cnn.md); this is G8's choice
 DEFAULT_WEIGHTS = "convex-g8-ownm"
 
 
