@@ -89,3 +89,10 @@ def test_the_run_summaries_behind_the_readme_are_not_ignored_by_git():
     root = Path(__file__).resolve().parent.parent
     ignored = subprocess.run(["git", "check-ignore", "-q", "docs/results/runs/exp1-cnn-s0.json"], cwd=root)
     assert ignored.returncode == 1, "docs/results/runs/ is ignored: its summaries would never reach git"
+
+
+def test_the_protocol_pages_weights_list_is_named_weights():
+    # the list is kept by hand in two places; this keeps them one list
+    from shared.push_cnn.network import DEFAULT_WEIGHTS, NAMED_WEIGHTS
+
+    assert f"(`--weights {'|'.join(NAMED_WEIGHTS)}|PATH`, default `{DEFAULT_WEIGHTS}`" in PAGE
