@@ -92,7 +92,7 @@ def test_the_run_summaries_behind_the_readme_are_not_ignored_by_git():
 
 
 def test_the_protocol_pages_weights_list_is_named_weights():
-    # the list is kept by hand in two places; this keeps them one list
+    # the list is kept by hand in two places; this keeps them the same
     from shared.push_cnn.network import DEFAULT_WEIGHTS, NAMED_WEIGHTS
 
     assert f"(`--weights {'|'.join(NAMED_WEIGHTS)}|PATH`, default `{DEFAULT_WEIGHTS}`" in PAGE
